@@ -1,5 +1,5 @@
 //! The bodies of the fuzz targets in `tests/fuzz/`, kept in the library so that the fuzz targets
-//! and the corpus replay (`tests/fuzz_replay.rs`) run the same code. Not part of the API.
+//! and the corpus replay (`tests/it/fuzz_replay.rs`) run the same code. Not part of the API.
 //!
 //! Each function takes arbitrary bytes, feeds them to the parsers, and panics only where a parser
 //! broke one of its promises (a panic inside it, or an accepted input whose result breaks a

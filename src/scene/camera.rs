@@ -34,11 +34,15 @@ pub fn basis(camera: &Camera) -> (DVec3, DVec3, DVec3) {
 /// `jitter` shifts the image by a fraction of a pixel (for jittered anti-aliasing passes).
 pub fn view_proj_relative(camera: &Camera, width: u32, height: u32, jitter: (f64, f64)) -> DMat4 {
     let (forward, _, up) = basis(camera);
-    let view = DMat4::look_to_rh(DVec3::ZERO, forward, up);
+    let view = glam::dcamera::rh::view::look_to_mat4(DVec3::ZERO, forward, up);
     let aspect = f64::from(width) / f64::from(height);
-    // Swapping near and far in glam's 0..1 projection gives reversed Z.
-    let mut proj =
-        DMat4::perspective_rh(camera.fov_y.to_radians(), aspect, camera.far, camera.near);
+    // Swapping near and far in glam's 0..1 (Direct3D-convention) projection gives reversed Z.
+    let mut proj = glam::dcamera::rh::proj::directx::perspective(
+        camera.fov_y.to_radians(),
+        aspect,
+        camera.far,
+        camera.near,
+    );
     proj.y_axis.y = -proj.y_axis.y;
     // A shift of one pixel is 2 / size in NDC, applied after the perspective divide.
     let shift = DMat4::from_translation(DVec3::new(

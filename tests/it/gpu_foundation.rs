@@ -1,7 +1,7 @@
 //! The Vulkan backbone on a real device (lavapipe in CI), validation on throughout: readback at odd
 //! sizes, teardown without leaks, and a rendered scene held to the double-precision reference.
 
-mod common;
+use crate::common;
 
 use ash::vk;
 use glam::{DVec3, Vec3};

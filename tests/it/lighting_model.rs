@@ -2,7 +2,7 @@
 //! against the double-precision reference `lampa::reference::light`: the two statements of the
 //! light model must agree.
 
-mod common;
+use crate::common;
 
 use ash::vk;
 use glam::{DVec3, Vec4};

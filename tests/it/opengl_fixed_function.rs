@@ -19,10 +19,10 @@
 //! Needs Mesa's EGL and DRI drivers (Debian: libegl1, libegl-mesa0, libgl1-mesa-dri); without
 //! them the test fails and says so.
 
-mod common;
-mod gl;
+use crate::common;
+use crate::gl;
 
-use glam::{DMat4, DVec3};
+use glam::DVec3;
 use lampa::capture::encode_rgb8;
 use lampa::scene::{self, camera, Encoding, Geometry, LightKind, Object, Shading, Transform};
 use lampa::scene::{mesh::TriangleMesh, tessellate};
@@ -241,9 +241,14 @@ fn gl_frame(
 ) -> gl::GlFrame {
     let cam = &scene.camera;
     let (forward, _, up) = camera::basis(cam);
-    let view = DMat4::look_to_rh(DVec3::ZERO, forward, up);
+    let view = glam::dcamera::rh::view::look_to_mat4(DVec3::ZERO, forward, up);
     let aspect = f64::from(scene.output.width) / f64::from(scene.output.height);
-    let projection = DMat4::perspective_rh_gl(cam.fov_y.to_radians(), aspect, cam.near, cam.far);
+    let projection = glam::dcamera::rh::proj::opengl::perspective(
+        cam.fov_y.to_radians(),
+        aspect,
+        cam.near,
+        cam.far,
+    );
 
     let gl_lights = lights
         .iter()

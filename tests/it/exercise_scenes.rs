@@ -2,7 +2,7 @@
 //! image (one ray per pixel centre through the same triangles), and the default scene against its
 //! golden image. Small images keep lavapipe and the CPU reference fast.
 
-mod common;
+use crate::common;
 
 use lampa::compare::{self, Metric};
 use lampa::scene::{self, Encoding, Scene, Shading};

@@ -1,0 +1,16 @@
+//! lampa's integration tests, in one binary: one process opens one validated device for every GPU
+//! test (lavapipe and the Khronos layer take about a second to start), and links lampa once.
+//! Each module is one concern; `common` holds the shared device and the reference helpers.
+
+mod common;
+mod gl;
+
+mod animation;
+mod bad_input;
+mod cli;
+mod exercise_scenes;
+mod faults;
+mod fuzz_replay;
+mod gpu_foundation;
+mod lighting_model;
+mod opengl_fixed_function;
