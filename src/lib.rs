@@ -25,6 +25,7 @@
 //! (passes, specialisation constants, buffers, and what was left out) -> GPU resources, uploaded
 //! once -> per frame, only the light buffer is written -> readback -> encoders.
 
+pub mod bvh;
 pub mod capture;
 pub mod compare;
 pub mod frame;

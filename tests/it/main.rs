@@ -7,6 +7,7 @@ mod gl;
 
 mod animation;
 mod bad_input;
+mod bvh_traversal;
 mod cli;
 mod exercise_scenes;
 mod faults;

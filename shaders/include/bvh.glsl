@@ -1,0 +1,353 @@
+// Ray queries against the scene's BVH: the provider of SurfaceHit, scene_closest and scene_any
+// that shaders/include/trace.glsl calls (see the interface in the tracer's notes). Its CPU twin is
+// src/bvh/traverse.rs (same node test, same order, same stack), and src/bvh/mod.rs writes the
+// layout read here: change them together.
+//
+// The tree is a compressed eight-wide BVH (Ylitie, Karras and Laine 2017) built by obvhs; every
+// coordinate is relative to the camera eye. Traversal is iterative: a node's hit children are one
+// bit group (nearest first, by the ray's octant), a group with children left is pushed, and a short
+// stack (BVH_STACK_SIZE, the tree's depth, from the plan) holds them.
+#ifndef LAMPA_BVH_GLSL
+#define LAMPA_BVH_GLSL
+
+#ifndef BVH_SET
+#define BVH_SET 1
+#endif
+
+#define PRIM_TRIANGLE 0u
+#define PRIM_SPHERE 1u
+#define PRIM_RECTANGLE 2u
+#define PRIM_MATERIAL_MASK 0x3fffffffu
+
+// The deepest tree traversed; src/bvh refuses deeper ones, and the plan sets it to the tree's own
+// depth so lavapipe keeps a smaller stack per lane.
+layout(constant_id = 40) const uint BVH_STACK_SIZE = 32u;
+
+// 5 uvec4 per node: obvhs's CwBvhNode, 80 bytes, little-endian bytes.
+layout(std430, set = BVH_SET, binding = 0) readonly buffer BvhNodes { uvec4 bvh_nodes[]; };
+// 4 uvec4 per primitive (float bits): see GpuPrimitive in src/bvh/mod.rs; the last word is
+// kind << 30 | material.
+layout(std430, set = BVH_SET, binding = 1) readonly buffer BvhPrimitives { uvec4 bvh_prims[]; };
+// 3 vec4 per primitive: a triangle's corner shading normals.
+layout(std430, set = BVH_SET, binding = 2) readonly buffer BvhNormals { vec4 bvh_normals[]; };
+
+struct SurfaceHit {
+    float t;               // distance along the unit ray direction
+    vec3 position;         // camera-relative hit point
+    vec3 geometric_normal; // unit; triangles: normalize((p1-p0) x (p2-p0)); spheres: outward;
+                           // rectangles: their normal. Not flipped towards the ray.
+    vec3 shading_normal;   // unit; triangles: barycentric corner normals renormalised (zero ->
+                           // geometric); spheres, rectangles: the geometric normal
+    uint material;         // GPU material index (front)
+    uint primitive;        // index in the BVH's primitive (leaf) order
+};
+
+#ifdef BVH_COUNT_WORK
+// Node visits and primitive tests of the current invocation, for tests and bench counters.
+uint bvh_work_nodes = 0u;
+uint bvh_work_prims = 0u;
+#endif
+
+// Same guard as MIN_DIRECTION in src/bvh/traverse.rs: 1/d stays finite, so the slab test never
+// computes 0 * inf.
+const float BVH_MIN_DIRECTION = 1e-20;
+
+struct BvhRay {
+    vec3 origin;
+    vec3 dir;
+    vec3 inv_dir;
+    uint oct_inv;   // bit 2: +x, 1: +y, 0: +z
+    // Watertight triangle test (Woop, Benthin, Wald 2013): the axis of largest |dir| is z, the
+    // other two are kept in winding order, and the shear maps dir to +z.
+    uint kx, ky, kz;
+    vec3 shear;
+};
+
+BvhRay bvh_ray(vec3 origin, vec3 dir) {
+    BvhRay r;
+    r.origin = origin;
+    r.dir = dir;
+    vec3 guarded = dir;
+    for (int i = 0; i < 3; ++i) {
+        if (abs(dir[i]) < BVH_MIN_DIRECTION) {
+            guarded[i] = dir[i] < 0.0 ? -BVH_MIN_DIRECTION : BVH_MIN_DIRECTION;
+        }
+    }
+    r.inv_dir = 1.0 / guarded;
+    r.oct_inv = (dir.x < 0.0 ? 0u : 4u) | (dir.y < 0.0 ? 0u : 2u) | (dir.z < 0.0 ? 0u : 1u);
+    vec3 a = abs(dir);
+    r.kz = a.x > a.y ? (a.x > a.z ? 0u : 2u) : (a.y > a.z ? 1u : 2u);
+    r.kx = r.kz == 2u ? 0u : r.kz + 1u;
+    r.ky = r.kx == 2u ? 0u : r.kx + 1u;
+    if (dir[r.kz] < 0.0) {
+        uint k = r.kx;
+        r.kx = r.ky;
+        r.ky = k;
+    }
+    r.shear = vec3(dir[r.kx] / dir[r.kz], dir[r.ky] / dir[r.kz], 1.0 / dir[r.kz]);
+    return r;
+}
+
+vec4 bvh_prim_row(uint prim, uint row) {
+    return uintBitsToFloat(bvh_prims[4u * prim + row]);
+}
+
+uint bvh_prim_header(uint prim) {
+    return bvh_prims[4u * prim + 3u].w;
+}
+
+// Watertight ray/triangle: t in (0, t_max), barycentrics of the three corners in `bary`.
+bool bvh_triangle(BvhRay r, uint prim, float t_max, out float t, out vec3 bary) {
+    vec3 a = bvh_prim_row(prim, 0u).xyz - r.origin;
+    vec3 b = bvh_prim_row(prim, 1u).xyz - r.origin;
+    vec3 c = bvh_prim_row(prim, 2u).xyz - r.origin;
+    float ax = a[r.kx] - r.shear.x * a[r.kz];
+    float ay = a[r.ky] - r.shear.y * a[r.kz];
+    float bx = b[r.kx] - r.shear.x * b[r.kz];
+    float by = b[r.ky] - r.shear.y * b[r.kz];
+    float cx = c[r.kx] - r.shear.x * c[r.kz];
+    float cy = c[r.ky] - r.shear.y * c[r.kz];
+    float u = cx * by - cy * bx;
+    float v = ax * cy - ay * cx;
+    float w = bx * ay - by * ax;
+    if ((u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0)) {
+        return false;
+    }
+    float det = u + v + w;
+    if (det == 0.0) {
+        return false;
+    }
+    float tz = u * (r.shear.z * a[r.kz]) + v * (r.shear.z * b[r.kz]) + w * (r.shear.z * c[r.kz]);
+    t = tz / det;
+    bary = vec3(u, v, w) / det;
+    return t > 0.0 && t < t_max;
+}
+
+// The unit sphere in the primitive's frame (an ellipsoid in the world): the careful quadratic of
+// Ray Tracing Gems chapter 7, as solve_unit_sphere in src/bvh/mod.rs.
+bool bvh_sphere(BvhRay r, uint prim, float t_max, out float t) {
+    vec4 r0 = bvh_prim_row(prim, 0u);
+    vec4 r1 = bvh_prim_row(prim, 1u);
+    vec4 r2 = bvh_prim_row(prim, 2u);
+    vec3 o = vec3(dot(r0.xyz, r.origin), dot(r1.xyz, r.origin), dot(r2.xyz, r.origin))
+           + vec3(r0.w, r1.w, r2.w);
+    vec3 d = vec3(dot(r0.xyz, r.dir), dot(r1.xyz, r.dir), dot(r2.xyz, r.dir));
+    float qa = dot(d, d);
+    float qb = -dot(o, d);
+    vec3 closest = o + (qb / qa) * d;
+    float disc = qa * (1.0 - dot(closest, closest));
+    if (!(disc >= 0.0) || qa == 0.0) {
+        return false;
+    }
+    float qc = dot(o, o) - 1.0;
+    float q = qb + (qb >= 0.0 ? 1.0 : -1.0) * sqrt(disc);
+    float t0 = q == 0.0 ? 0.0 : qc / q;
+    float t1 = q == 0.0 ? 0.0 : q / qa;
+    float near_t = min(t0, t1);
+    float far_t = max(t0, t1);
+    if (near_t > 0.0 && near_t < t_max) {
+        t = near_t;
+        return true;
+    }
+    t = far_t;
+    return far_t > 0.0 && far_t < t_max;
+}
+
+bool bvh_rectangle(BvhRay r, uint prim, float t_max, out float t) {
+    vec3 c = bvh_prim_row(prim, 0u).xyz;
+    vec3 n = bvh_prim_row(prim, 1u).xyz;
+    float denom = dot(r.dir, n);
+    if (denom == 0.0) {
+        return false;
+    }
+    t = dot(c - r.origin, n) / denom;
+    vec3 q = r.origin + t * r.dir - c;
+    return t > 0.0 && t < t_max && abs(dot(q, bvh_prim_row(prim, 2u).xyz)) <= 1.0
+        && abs(dot(q, bvh_prim_row(prim, 3u).xyz)) <= 1.0;
+}
+
+bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary) {
+#ifdef BVH_COUNT_WORK
+    bvh_work_prims += 1u;
+#endif
+    uint kind = bvh_prim_header(prim) >> 30;
+    bary = vec3(1.0, 0.0, 0.0);
+    if (kind == PRIM_TRIANGLE) {
+        return bvh_triangle(r, prim, t_max, t, bary);
+    } else if (kind == PRIM_SPHERE) {
+        return bvh_sphere(r, prim, t_max, t);
+    }
+    return bvh_rectangle(r, prim, t_max, t);
+}
+
+uint bvh_byte(uint word, uint i) {
+    return (word >> (8u * i)) & 0xffu;
+}
+
+// The hit mask of one node, as node_hits in src/bvh/traverse.rs: bits 24..32 the inner children
+// met (at 24 + (slot ^ octant): the highest bit is the nearest), bits 0..24 the leaf primitives met
+// (offsets from the node's primitive base).
+uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint imask) {
+#ifdef BVH_COUNT_WORK
+    bvh_work_nodes += 1u;
+#endif
+    uvec4 n0 = bvh_nodes[5u * node];
+    uvec4 n1 = bvh_nodes[5u * node + 1u];
+    uvec4 n2 = bvh_nodes[5u * node + 2u];
+    uvec4 n3 = bvh_nodes[5u * node + 3u];
+    uvec4 n4 = bvh_nodes[5u * node + 4u];
+    bases = n1.xy;
+    imask = n0.w >> 24;
+    vec3 p = uintBitsToFloat(n0.xyz);
+    uvec3 e = (uvec3(n0.w) >> uvec3(0u, 8u, 16u)) & 0xffu;
+    vec3 adjusted_inv = uintBitsToFloat(e << 23) * r.inv_dir;
+    vec3 adjusted_origin = (p - r.origin) * r.inv_dir;
+    // Per axis, the words of the near and far planes: min for a positive direction, else max.
+    uvec2 lo_x = r.inv_dir.x < 0.0 ? n2.zw : n2.xy;
+    uvec2 hi_x = r.inv_dir.x < 0.0 ? n2.xy : n2.zw;
+    uvec2 lo_y = r.inv_dir.y < 0.0 ? n3.zw : n3.xy;
+    uvec2 hi_y = r.inv_dir.y < 0.0 ? n3.xy : n3.zw;
+    uvec2 lo_z = r.inv_dir.z < 0.0 ? n4.zw : n4.xy;
+    uvec2 hi_z = r.inv_dir.z < 0.0 ? n4.xy : n4.zw;
+    uint hits = 0u;
+    for (uint i = 0u; i < 8u; ++i) {
+        uint half_word = i >> 2;
+        uint k = i & 3u;
+        uint meta = bvh_byte(half_word == 0u ? n1.z : n1.w, k);
+        if (meta == 0u) {
+            continue;
+        }
+        vec3 near_q = vec3(bvh_byte(lo_x[half_word], k), bvh_byte(lo_y[half_word], k),
+                           bvh_byte(lo_z[half_word], k));
+        vec3 far_q = vec3(bvh_byte(hi_x[half_word], k), bvh_byte(hi_y[half_word], k),
+                          bvh_byte(hi_z[half_word], k));
+        vec3 t_near = near_q * adjusted_inv + adjusted_origin;
+        vec3 t_far = far_q * adjusted_inv + adjusted_origin;
+        float t0 = max(max(t_near.x, t_near.y), max(t_near.z, 0.0));
+        float t1 = min(min(t_far.x, t_far.y), min(t_far.z, t_max));
+        if (t0 <= t1) {
+            bool inner = ((meta & (meta << 1)) & 0x10u) != 0u;
+            uint bit = (meta ^ (inner ? r.oct_inv : 0u)) & 0x1fu;
+            hits |= ((meta >> 5) & 7u) << bit;
+        }
+    }
+    return hits;
+}
+
+// The walk shared by the closest-hit and any-hit queries. On return `best_t`, `best_prim` and
+// `best_bary` describe the nearest hit found (with `any`, the first).
+bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_prim,
+              out vec3 best_bary) {
+    best_t = t_max;
+    best_prim = 0xffffffffu;
+    best_bary = vec3(0.0);
+    uvec2 stack[BVH_STACK_SIZE];
+    uint sp = 0u;
+    uvec2 current = uvec2(0u, 0x80000000u);
+    uvec2 prims = uvec2(0u);
+    while (true) {
+        while (prims.y != 0u) {
+            uint k = uint(findMSB(prims.y));
+            prims.y &= ~(1u << k);
+            float t;
+            vec3 bary;
+            if (bvh_primitive(r, prims.x + k, best_t, t, bary)) {
+                best_t = t;
+                best_prim = prims.x + k;
+                best_bary = bary;
+                if (any) {
+                    return true;
+                }
+            }
+        }
+        if ((current.y & 0xff000000u) != 0u) {
+            uint hits_imask = current.y;
+            uint offset = uint(findMSB(hits_imask));
+            current.y &= ~(1u << offset);
+            if ((current.y & 0xff000000u) != 0u) {
+                stack[sp] = current;
+                sp += 1u;
+            }
+            uint slot = (offset - 24u) ^ r.oct_inv;
+            uint relative = bitCount(hits_imask & ~(0xffffffffu << slot));
+            uvec2 bases;
+            uint imask;
+            uint hits = bvh_node_hits(r, current.x + relative, best_t, bases, imask);
+            current = uvec2(bases.x, (hits & 0xff000000u) | imask);
+            prims = uvec2(bases.y, hits & 0x00ffffffu);
+        } else {
+            current = uvec2(0u);
+        }
+        if (prims.y == 0u && (current.y & 0xff000000u) == 0u) {
+            if (sp == 0u) {
+                break;
+            }
+            sp -= 1u;
+            current = stack[sp];
+        }
+    }
+    return best_prim != 0xffffffffu;
+}
+
+bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
+    BvhRay r = bvh_ray(origin, dir);
+    float t;
+    uint prim;
+    vec3 bary;
+    hit.t = t_max;
+    hit.position = vec3(0.0);
+    hit.geometric_normal = vec3(0.0, 0.0, 1.0);
+    hit.shading_normal = vec3(0.0, 0.0, 1.0);
+    hit.material = 0u;
+    hit.primitive = 0xffffffffu;
+    if (!bvh_walk(r, t_max, false, t, prim, bary)) {
+        return false;
+    }
+    uint header = bvh_prim_header(prim);
+    uint kind = header >> 30;
+    hit.t = t;
+    hit.material = header & PRIM_MATERIAL_MASK;
+    hit.primitive = prim;
+    if (kind == PRIM_TRIANGLE) {
+        vec3 p0 = bvh_prim_row(prim, 0u).xyz;
+        vec3 p1 = bvh_prim_row(prim, 1u).xyz;
+        vec3 p2 = bvh_prim_row(prim, 2u).xyz;
+        // On the triangle's own plane, not the ray's rounding of it.
+        hit.position = bary.x * p0 + bary.y * p1 + bary.z * p2;
+        vec3 g = cross(p1 - p0, p2 - p0);
+        float g_len = length(g);
+        // A hit triangle has a non-zero det, hence a non-zero area, but its cross product may
+        // still underflow in f32: fall back on the ray.
+        hit.geometric_normal = g_len > 0.0 ? g / g_len : -dir;
+        vec3 s = bary.x * bvh_normals[3u * prim].xyz + bary.y * bvh_normals[3u * prim + 1u].xyz
+               + bary.z * bvh_normals[3u * prim + 2u].xyz;
+        float s_len = length(s);
+        hit.shading_normal = s_len > 0.0 ? s / s_len : hit.geometric_normal;
+    } else if (kind == PRIM_SPHERE) {
+        vec4 r0 = bvh_prim_row(prim, 0u);
+        vec4 r1 = bvh_prim_row(prim, 1u);
+        vec4 r2 = bvh_prim_row(prim, 2u);
+        hit.position = origin + t * dir;
+        vec3 q = vec3(dot(r0.xyz, hit.position), dot(r1.xyz, hit.position),
+                      dot(r2.xyz, hit.position)) + vec3(r0.w, r1.w, r2.w);
+        // The gradient of |W p + w|^2 is W^T q: outward whatever the transform's handedness.
+        vec3 g = q.x * r0.xyz + q.y * r1.xyz + q.z * r2.xyz;
+        float g_len = length(g);
+        hit.geometric_normal = g_len > 0.0 ? g / g_len : -dir;
+        hit.shading_normal = hit.geometric_normal;
+    } else {
+        hit.position = origin + t * dir;
+        hit.geometric_normal = bvh_prim_row(prim, 1u).xyz;
+        hit.shading_normal = hit.geometric_normal;
+    }
+    return true;
+}
+
+bool scene_any(vec3 origin, vec3 dir, float t_max) {
+    float t;
+    uint prim;
+    vec3 bary;
+    return bvh_walk(bvh_ray(origin, dir), t_max, true, t, prim, bary);
+}
+
+#endif

@@ -1,0 +1,556 @@
+//! The BVH over the traced world, built on the CPU and flattened to what
+//! `shaders/include/bvh.glsl` reads. Knows nothing of Vulkan: it is tested without a device.
+//!
+//! The tree is obvhs's: PLOC with reinsertion, collapsed into the compressed eight-wide layout of
+//! Ylitie, Karras and Laine (2017), whose 80-byte nodes halve the node visits of a binary tree.
+//! lampa adds what the GPU needs around it:
+//! - Coordinates are relative to the camera eye (as the raster pass), rounded once to `f32`, so
+//!   a scene far from the origin keeps its precision near the camera.
+//! - Boxes are conservative in `f32`: widened past their rounding, so a ray that meets a
+//!   primitive always meets every box above it.
+//! - Primitives are stored in leaf order (a leaf's primitives are consecutive), 64 bytes each,
+//!   holding exactly what the intersection test reads: a triangle's three corners, a sphere's
+//!   world-to-unit matrix, a rectangle's plane and dual axes. Shading normals sit in a second
+//!   array, read only for the closest hit.
+
+pub mod primitive;
+pub mod traverse;
+
+pub use primitive::{primitives, Primitive};
+
+use bytemuck::{Pod, Zeroable};
+use glam::{DMat3, DVec3, Vec3A};
+use obvhs::aabb::Aabb;
+use obvhs::cwbvh::node::CwBvhNode;
+use obvhs::BvhBuildParams;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Primitive kinds, in the top two bits of a primitive's header word (bvh.glsl's `PRIM_*`).
+pub const PRIM_TRIANGLE: u32 = 0;
+pub const PRIM_SPHERE: u32 = 1;
+pub const PRIM_RECTANGLE: u32 = 2;
+/// The header's low 30 bits hold the GPU material index.
+pub const MATERIAL_MASK: u32 = (1 << 30) - 1;
+
+/// The deepest tree the GPU traversal's stack holds (bvh.glsl's `BVH_STACK_SIZE`). An eight-wide
+/// tree of 2^25 triangles (the scene cap) is about 9 levels deep when balanced; 32 leaves room
+/// for very unbalanced trees, and a deeper one is refused before upload rather than traversed
+/// wrong.
+pub const STACK_SIZE: u32 = 32;
+
+/// One primitive as bvh.glsl reads it: four vec4 rows; `rows[3][3]`'s bits are the header
+/// (`kind << 30 | material`).
+/// - triangle: rows 0-2 the corners (xyz), camera-relative;
+/// - sphere: rows 0-2 the world-to-unit-sphere matrix `[W | w]` on camera-relative points;
+/// - rectangle: row 0 the centre, row 1 the unit normal, rows 2-3 the dual axes `du`, `dv`
+///   (a point `p` is inside when `|du.(p-c)| <= 1` and `|dv.(p-c)| <= 1`).
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct GpuPrimitive {
+    pub rows: [[f32; 4]; 4],
+}
+
+impl GpuPrimitive {
+    pub fn header(&self) -> u32 {
+        self.rows[3][3].to_bits()
+    }
+    pub fn kind(&self) -> u32 {
+        self.header() >> 30
+    }
+    pub fn material(&self) -> u32 {
+        self.header() & MATERIAL_MASK
+    }
+    fn row(&self, i: usize) -> DVec3 {
+        DVec3::new(
+            self.rows[i][0] as f64,
+            self.rows[i][1] as f64,
+            self.rows[i][2] as f64,
+        )
+    }
+}
+
+/// A triangle's three unit shading normals (xyz of each row); zero for other primitives.
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct GpuNormals {
+    pub rows: [[f32; 4]; 3],
+}
+
+/// obvhs's presets, from the fastest build to the best tree.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    Fastest,
+    VeryFast,
+    Fast,
+    Medium,
+    Slow,
+    VerySlow,
+}
+
+impl Preset {
+    pub const ALL: [Preset; 6] = [
+        Preset::Fastest,
+        Preset::VeryFast,
+        Preset::Fast,
+        Preset::Medium,
+        Preset::Slow,
+        Preset::VerySlow,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Fastest => "fastest",
+            Preset::VeryFast => "very_fast",
+            Preset::Fast => "fast",
+            Preset::Medium => "medium",
+            Preset::Slow => "slow",
+            Preset::VerySlow => "very_slow",
+        }
+    }
+
+    fn params(self) -> BvhBuildParams {
+        match self {
+            Preset::Fastest => BvhBuildParams::fastest_build(),
+            Preset::VeryFast => BvhBuildParams::very_fast_build(),
+            Preset::Fast => BvhBuildParams::fast_build(),
+            Preset::Medium => BvhBuildParams::medium_build(),
+            Preset::Slow => BvhBuildParams::slow_build(),
+            Preset::VerySlow => BvhBuildParams::very_slow_build(),
+        }
+    }
+}
+
+/// The preset lampa builds with: see the `bvh` bench for the build rate and SAH cost of each.
+pub const DEFAULT_PRESET: Preset = Preset::Fast;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BvhError {
+    #[error(
+        "the scene's BVH is {depth} levels deep, deeper than the GPU traversal's stack of \
+         {STACK_SIZE}: the geometry is degenerate (many coincident or nested primitives)"
+    )]
+    TooDeep { depth: u32 },
+    #[error("the scene has {0} traced primitives, more than the GPU's 32-bit indices can address")]
+    TooMany(usize),
+}
+
+/// The flattened BVH: what the trace pass uploads.
+#[derive(Clone, Debug)]
+pub struct Bvh {
+    /// CWBVH8 nodes, root first; at least one (an empty scene has a node with no children).
+    pub nodes: Vec<CwBvhNode>,
+    /// In leaf order; at least one entry (a zeroed one for an empty scene, never referenced).
+    pub primitives: Vec<GpuPrimitive>,
+    /// Per entry of `primitives`.
+    pub normals: Vec<GpuNormals>,
+    /// Per entry of `primitives`, its index in the list the tree was built from.
+    pub source: Vec<u32>,
+    /// Node levels from the root to the deepest leaf's node (1 for a single node).
+    pub depth: u32,
+    /// Surface-area cost of the tree, see [`sah_cost`].
+    pub sah_cost: f64,
+    /// Wall time of the whole build, from primitives to GPU layout.
+    pub build_ms: f64,
+}
+
+impl Bvh {
+    pub fn is_empty(&self) -> bool {
+        self.source.is_empty()
+    }
+    /// Bytes of the three GPU arrays together.
+    pub fn gpu_bytes(&self) -> u64 {
+        (std::mem::size_of_val(self.nodes.as_slice())
+            + std::mem::size_of_val(self.primitives.as_slice())
+            + std::mem::size_of_val(self.normals.as_slice())) as u64
+    }
+}
+
+/// Rounds a box outwards to `f32` with a margin of 2^-20 of its largest coordinate: far more than
+/// the half-ulp of rounding (2^-24) and the few ulps a slab test in `f32` can be off by, so the box
+/// encloses the primitive as the shader intersects it.
+fn conservative(lo: DVec3, hi: DVec3) -> Aabb {
+    let magnitude = lo.abs().max(hi.abs()).max_element();
+    let pad = magnitude * (1.0 / 1048576.0) + f64::from(f32::MIN_POSITIVE);
+    Aabb::new(
+        Vec3A::from((lo - pad).as_vec3()),
+        Vec3A::from((hi + pad).as_vec3()),
+    )
+}
+
+fn row(v: DVec3, w: f32) -> [f32; 4] {
+    let v = v.as_vec3();
+    [v.x, v.y, v.z, w]
+}
+
+/// A primitive's GPU record, normals and conservative box, camera-relative.
+fn flatten_one(
+    p: &Primitive,
+    eye: DVec3,
+    gpu_material: &[u32],
+) -> (GpuPrimitive, GpuNormals, Aabb) {
+    let material = gpu_material
+        .get(p.material() as usize)
+        .copied()
+        .unwrap_or(0)
+        & MATERIAL_MASK;
+    let header = |kind: u32| f32::from_bits(kind << 30 | material);
+    match p {
+        Primitive::Triangle {
+            positions, normals, ..
+        } => {
+            // The box of the rounded corners is the box of what the shader intersects.
+            let corners = positions.map(|q| (q - eye).as_vec3().as_dvec3());
+            let lo = corners[0].min(corners[1]).min(corners[2]);
+            let hi = corners[0].max(corners[1]).max(corners[2]);
+            let record = GpuPrimitive {
+                rows: [
+                    row(corners[0], 0.0),
+                    row(corners[1], 0.0),
+                    row(corners[2], 0.0),
+                    [0.0, 0.0, 0.0, header(PRIM_TRIANGLE)],
+                ],
+            };
+            let n = GpuNormals {
+                rows: normals.map(|n| row(n, 0.0)),
+            };
+            (record, n, conservative(lo, hi))
+        }
+        Primitive::Sphere { unit_to_world, .. } => {
+            let world_to_unit = unit_to_world.inverse();
+            let w = DMat3::from_mat4(world_to_unit);
+            // On camera-relative points p: unit = W (p + eye) + t = W p + (W eye + t).
+            let offset = w * eye + world_to_unit.w_axis.truncate();
+            let rows_of_w = w.transpose();
+            let (lo, hi) = p.bounds();
+            let record = GpuPrimitive {
+                rows: [
+                    row(rows_of_w.x_axis, offset.x as f32),
+                    row(rows_of_w.y_axis, offset.y as f32),
+                    row(rows_of_w.z_axis, offset.z as f32),
+                    [0.0, 0.0, 0.0, header(PRIM_SPHERE)],
+                ],
+            };
+            (
+                record,
+                GpuNormals::default(),
+                conservative(lo - eye, hi - eye),
+            )
+        }
+        Primitive::Rectangle {
+            center,
+            half_u,
+            half_v,
+            normal,
+            ..
+        } => {
+            let n = half_u.cross(*half_v);
+            let n2 = n.length_squared();
+            let du = half_v.cross(n) / n2;
+            let dv = n.cross(*half_u) / n2;
+            let (lo, hi) = p.bounds();
+            let record = GpuPrimitive {
+                rows: [
+                    row(*center - eye, 0.0),
+                    row(*normal, 0.0),
+                    row(du, 0.0),
+                    row(dv, header(PRIM_RECTANGLE)),
+                ],
+            };
+            (
+                record,
+                GpuNormals::default(),
+                conservative(lo - eye, hi - eye),
+            )
+        }
+    }
+}
+
+/// Builds the tree over `primitives` with coordinates relative to `eye`; `gpu_material` maps a
+/// scene material index to the GPU's (the renderer uploads only the materials in use).
+pub fn build(
+    primitives: &[Primitive],
+    eye: DVec3,
+    gpu_material: &[u32],
+    preset: Preset,
+) -> Result<Bvh, BvhError> {
+    let start = Instant::now();
+    if u32::try_from(primitives.len()).is_err() {
+        return Err(BvhError::TooMany(primitives.len()));
+    }
+    let flat: Vec<(GpuPrimitive, GpuNormals, Aabb)> = primitives
+        .par_iter()
+        .map(|p| flatten_one(p, eye, gpu_material))
+        .collect();
+    if flat.is_empty() {
+        return Ok(Bvh {
+            nodes: vec![CwBvhNode::zeroed()],
+            primitives: vec![GpuPrimitive::zeroed()],
+            normals: vec![GpuNormals::zeroed()],
+            source: Vec::new(),
+            depth: 1,
+            sah_cost: 0.0,
+            build_ms: start.elapsed().as_secs_f64() * 1e3,
+        });
+    }
+    let boxes: Vec<Aabb> = flat.iter().map(|f| f.2).collect();
+    let mut core = std::time::Duration::ZERO;
+    let tree = obvhs::cwbvh::builder::build_cwbvh(&boxes, preset.params(), &mut core);
+    let source = tree.primitive_indices.clone();
+    let (records, normals): (Vec<GpuPrimitive>, Vec<GpuNormals>) = source
+        .par_iter()
+        .map(|&i| (flat[i as usize].0, flat[i as usize].1))
+        .unzip();
+    let depth = depth(&tree.nodes, 0);
+    if depth > STACK_SIZE {
+        return Err(BvhError::TooDeep { depth });
+    }
+    let sah_cost = sah_cost(&tree.nodes);
+    Ok(Bvh {
+        nodes: tree.nodes,
+        primitives: records,
+        normals,
+        source,
+        depth,
+        sah_cost,
+        build_ms: start.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// Whether child slot `i` of `node` is an inner node (its meta byte is in 24..32).
+fn is_inner(node: &CwBvhNode, i: usize) -> bool {
+    node.imask & (1 << i) != 0
+}
+
+fn depth(nodes: &[CwBvhNode], index: u32) -> u32 {
+    let node = &nodes[index as usize];
+    let mut deepest = 0;
+    for i in 0..8 {
+        if is_inner(node, i) {
+            // Inner children are stored in slot order from child_base_idx.
+            let child = node.child_base_idx + (u32::from(node.imask) & ((1 << i) - 1)).count_ones();
+            deepest = deepest.max(depth(nodes, child));
+        }
+    }
+    1 + deepest
+}
+
+/// The surface-area heuristic cost of a CWBVH8: the expected work of a ray that meets the root,
+/// counting 1 per node visit (one test of up to eight child boxes) and 1 per primitive test, each
+/// weighted by the probability that a random ray through the root's box meets the box that
+/// leads to it (the ratio of surface areas).
+pub fn sah_cost(nodes: &[CwBvhNode]) -> f64 {
+    let root_area = f64::from(nodes[0].aabb().half_area());
+    if root_area <= 0.0 {
+        return 1.0;
+    }
+    let mut cost = 1.0;
+    for node in nodes {
+        for i in 0..8 {
+            let meta = node.child_meta[i];
+            if meta == 0 {
+                continue;
+            }
+            let area = f64::from(node.child_aabb(i).half_area()) / root_area;
+            cost += if is_inner(node, i) {
+                area
+            } else {
+                area * f64::from((meta >> 5).count_ones())
+            };
+        }
+    }
+    cost
+}
+
+/// Nearest intersection of the ray `origin + t dir` (t in (0, t_max)) with one GPU primitive, in
+/// double precision on the record's `f32` values: the oracle that the GPU traversal and
+/// [`traverse`] are held to. Returns `t` and, for triangles, the barycentrics of corners 1 and 2.
+pub fn intersect_f64(
+    p: &GpuPrimitive,
+    origin: DVec3,
+    dir: DVec3,
+    t_max: f64,
+) -> Option<(f64, f64, f64)> {
+    match p.kind() {
+        PRIM_TRIANGLE => {
+            let (a, b, c) = (p.row(0), p.row(1), p.row(2));
+            let (e1, e2) = (b - a, c - a);
+            let pv = dir.cross(e2);
+            let det = e1.dot(pv);
+            if det == 0.0 {
+                return None;
+            }
+            let s = origin - a;
+            let u = s.dot(pv) / det;
+            let q = s.cross(e1);
+            let v = dir.dot(q) / det;
+            let t = e2.dot(q) / det;
+            (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0 && t < t_max).then_some((t, u, v))
+        }
+        PRIM_SPHERE => {
+            let w = DMat3::from_cols(p.row(0), p.row(1), p.row(2)).transpose();
+            let offset = DVec3::new(
+                p.rows[0][3] as f64,
+                p.rows[1][3] as f64,
+                p.rows[2][3] as f64,
+            );
+            let o = w * origin + offset;
+            let d = w * dir;
+            let (t0, t1) = solve_unit_sphere(o, d)?;
+            [t0, t1]
+                .into_iter()
+                .find(|&t| t > 0.0 && t < t_max)
+                .map(|t| (t, 0.0, 0.0))
+        }
+        PRIM_RECTANGLE => {
+            let (c, n, du, dv) = (p.row(0), p.row(1), p.row(2), p.row(3));
+            let denom = dir.dot(n);
+            if denom == 0.0 {
+                return None;
+            }
+            let t = (c - origin).dot(n) / denom;
+            let q = origin + t * dir - c;
+            (t > 0.0 && t < t_max && q.dot(du).abs() <= 1.0 && q.dot(dv).abs() <= 1.0)
+                .then_some((t, 0.0, 0.0))
+        }
+        _ => None,
+    }
+}
+
+/// The two roots (ascending) of |o + t d| = 1, by Ray Tracing Gems chapter 7: the discriminant
+/// from the distance of the centre to the line (no cancellation for far or grazing rays), the
+/// near root as c/q and the far one as q/a.
+pub fn solve_unit_sphere(o: DVec3, d: DVec3) -> Option<(f64, f64)> {
+    let a = d.dot(d);
+    let b = -o.dot(d);
+    let closest = o + (b / a) * d;
+    let disc = a * (1.0 - closest.dot(closest));
+    // A NaN discriminant (a zero direction) is a miss too.
+    if disc.is_nan() || disc < 0.0 || a == 0.0 {
+        return None;
+    }
+    let c = o.dot(o) - 1.0;
+    let q = b + b.signum() * disc.sqrt();
+    let (t0, t1) = if q == 0.0 { (0.0, 0.0) } else { (c / q, q / a) };
+    Some((t0.min(t1), t0.max(t1)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A triangle soup on a jittered grid of small triangles, in world space.
+    pub(crate) fn soup(n: usize, seed: u64) -> Vec<Primitive> {
+        let mut rng = crate::bvh::traverse::tests::Rng(seed);
+        (0..n)
+            .map(|_| {
+                let c = DVec3::new(
+                    rng.range(-5.0, 5.0),
+                    rng.range(-5.0, 5.0),
+                    rng.range(-5.0, 5.0),
+                );
+                let positions = [0, 1, 2].map(|_| {
+                    c + DVec3::new(
+                        rng.range(-0.3, 0.3),
+                        rng.range(-0.3, 0.3),
+                        rng.range(-0.3, 0.3),
+                    )
+                });
+                Primitive::Triangle {
+                    positions,
+                    normals: [DVec3::Y; 3],
+                    material: 0,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_primitive_is_in_exactly_one_leaf_and_boxes_enclose_it() {
+        let prims = soup(3000, 7);
+        let eye = DVec3::new(1.0, 2.0, 30.0);
+        let bvh = build(&prims, eye, &[0], Preset::Fast).unwrap();
+        let mut seen = vec![false; prims.len()];
+        for &s in &bvh.source {
+            assert!(!seen[s as usize], "primitive {s} twice");
+            seen[s as usize] = true;
+        }
+        assert!(seen.iter().all(|&s| s));
+        // Each leaf slot's box, as quantised in its node, encloses its primitives' corners.
+        let mut leaf_prims = 0;
+        for node in &bvh.nodes {
+            for i in 0..8 {
+                let meta = node.child_meta[i];
+                if meta == 0 || is_inner(node, i) {
+                    continue;
+                }
+                let b = node.child_aabb(i);
+                for k in 0..(meta >> 5).count_ones() {
+                    let p = &bvh.primitives
+                        [(node.primitive_base_idx + (meta & 0x1f) as u32 + k) as usize];
+                    for r in 0..3 {
+                        let v = Vec3A::new(p.rows[r][0], p.rows[r][1], p.rows[r][2]);
+                        assert!(b.contains_point(v), "{v} outside {b:?}");
+                    }
+                    leaf_prims += 1;
+                }
+            }
+        }
+        assert_eq!(leaf_prims, prims.len());
+        assert!(bvh.depth >= 2 && bvh.depth <= STACK_SIZE, "{}", bvh.depth);
+        assert!(bvh.sah_cost > 1.0);
+    }
+
+    #[test]
+    fn empty_and_single_primitive_scenes_build() {
+        let empty = build(&[], DVec3::ZERO, &[], Preset::Fast).unwrap();
+        assert!(empty.is_empty());
+        assert_eq!((empty.nodes.len(), empty.primitives.len()), (1, 1));
+        let one = build(&soup(1, 3), DVec3::ZERO, &[0], Preset::Fast).unwrap();
+        assert_eq!(one.source, vec![0]);
+        assert!(!one.nodes.is_empty());
+    }
+
+    #[test]
+    fn records_carry_kind_material_and_camera_relative_coordinates() {
+        let eye = DVec3::new(1e5, 0.0, 0.0);
+        let prims = vec![
+            Primitive::Sphere {
+                unit_to_world: glam::DMat4::from_translation(DVec3::new(1e5, 0.0, -10.0))
+                    * glam::DMat4::from_scale(DVec3::splat(2.0)),
+                material: 2,
+            },
+            Primitive::Rectangle {
+                center: DVec3::new(1e5, -1.0, 0.0),
+                half_u: DVec3::new(3.0, 0.0, 0.0),
+                half_v: DVec3::new(0.0, 0.0, -3.0),
+                normal: DVec3::Y,
+                material: 1,
+            },
+        ];
+        let bvh = build(&prims, eye, &[5, 6, 7], Preset::Fast).unwrap();
+        let sphere = &bvh.primitives[bvh.source.iter().position(|&s| s == 0).unwrap()];
+        assert_eq!((sphere.kind(), sphere.material()), (PRIM_SPHERE, 7));
+        // From the eye straight at the sphere's centre: it is 10 away with radius 2.
+        let (t, _, _) = intersect_f64(sphere, DVec3::ZERO, DVec3::NEG_Z, f64::INFINITY).unwrap();
+        assert!((t - 8.0).abs() < 1e-6, "{t}");
+        let rect = &bvh.primitives[bvh.source.iter().position(|&s| s == 1).unwrap()];
+        assert_eq!((rect.kind(), rect.material()), (PRIM_RECTANGLE, 6));
+        let down = DVec3::new(0.0, -1.0, -1.0).normalize();
+        let (t, _, _) = intersect_f64(rect, DVec3::ZERO, down, f64::INFINITY).unwrap();
+        assert!((t - 2f64.sqrt()).abs() < 1e-6, "{t}");
+        let past = DVec3::new(0.0, -1.0, -4.0).normalize();
+        assert!(intersect_f64(rect, DVec3::ZERO, past, f64::INFINITY).is_none());
+    }
+
+    #[test]
+    fn careful_quadratic_keeps_far_and_grazing_roots() {
+        // A unit sphere 1e7 away: the naive b^2 - 4ac loses every digit of the discriminant.
+        let (t0, t1) = solve_unit_sphere(DVec3::new(0.0, 0.0, 1e7), DVec3::NEG_Z).unwrap();
+        assert_eq!((t0, t1), (1e7 - 1.0, 1e7 + 1.0));
+        assert!(solve_unit_sphere(DVec3::new(1.000001, 0.0, 5.0), DVec3::NEG_Z).is_none());
+        let (t0, t1) = solve_unit_sphere(DVec3::new(0.999999, 0.0, 5.0), DVec3::NEG_Z).unwrap();
+        assert!(t0 < 5.0 && t1 > 5.0 && (t1 - t0) < 0.01);
+    }
+}

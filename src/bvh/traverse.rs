@@ -1,0 +1,341 @@
+//! The CPU twin of `shaders/include/bvh.glsl`'s traversal: the same node test in `f32`, the same
+//! visiting order and stack, with the primitives tested in double precision
+//! ([`intersect_f64`]). It holds the flattened layout to the brute-force answer without a device,
+//! and counts node visits per ray, the figure that dominates a tracer on lavapipe.
+
+use super::{intersect_f64, Bvh, STACK_SIZE};
+use glam::{DVec3, Vec3};
+use obvhs::cwbvh::node::CwBvhNode;
+
+/// A ray direction component below this magnitude is replaced by it (keeping its sign) before
+/// the reciprocal: the slab test then sees a huge but finite 1/d, never 0 * inf = NaN. 1e-20
+/// times the largest node scale lampa meets (2^40) stays far below f32's range. bvh.glsl uses the
+/// same value.
+pub const MIN_DIRECTION: f32 = 1e-20;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    pub t: f64,
+    /// Index into `Bvh::primitives` (leaf order).
+    pub primitive: u32,
+    pub u: f64,
+    pub v: f64,
+}
+
+/// Per-ray work, for tests and for the traversal report.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Work {
+    pub nodes: u32,
+    pub primitives: u32,
+}
+
+/// The ray's octant, inverted, as the child-ordering key: bit 2 for +x, 1 for +y, 0 for +z.
+pub fn octant_inv(dir: Vec3) -> u32 {
+    (if dir.x < 0.0 { 0 } else { 4 })
+        | (if dir.y < 0.0 { 0 } else { 2 })
+        | (if dir.z < 0.0 { 0 } else { 1 })
+}
+
+fn safe_inverse(dir: Vec3) -> Vec3 {
+    let guard = |d: f32| {
+        if d.abs() < MIN_DIRECTION {
+            // -0.0 counts as positive, as the shader's `d < 0.0` and the octant do.
+            if d < 0.0 {
+                -MIN_DIRECTION
+            } else {
+                MIN_DIRECTION
+            }
+        } else {
+            d
+        }
+    };
+    Vec3::new(1.0 / guard(dir.x), 1.0 / guard(dir.y), 1.0 / guard(dir.z))
+}
+
+/// The hit mask of one node: bits 24..32 the inner children met (at 24 + (slot ^ octant), so the
+/// highest bit is the nearest child), bits 0..24 the leaf primitives met (offsets from the node's
+/// primitive base). As bvh.glsl's `bvh_node_hits`.
+fn node_hits(node: &CwBvhNode, origin: Vec3, inv_dir: Vec3, oct_inv: u32, t_max: f32) -> u32 {
+    let scale = Vec3::new(
+        f32::from_bits(u32::from(node.e[0]) << 23),
+        f32::from_bits(u32::from(node.e[1]) << 23),
+        f32::from_bits(u32::from(node.e[2]) << 23),
+    );
+    let adjusted_inv = scale * inv_dir;
+    let adjusted_origin = (node.p - origin) * inv_dir;
+    let mut hits = 0;
+    for i in 0..8 {
+        let meta = u32::from(node.child_meta[i]);
+        if meta == 0 {
+            continue;
+        }
+        let pick = |lo: u8, hi: u8, negative: bool| {
+            if negative {
+                (f32::from(hi), f32::from(lo))
+            } else {
+                (f32::from(lo), f32::from(hi))
+            }
+        };
+        let (x0, x1) = pick(node.child_min_x[i], node.child_max_x[i], inv_dir.x < 0.0);
+        let (y0, y1) = pick(node.child_min_y[i], node.child_max_y[i], inv_dir.y < 0.0);
+        let (z0, z1) = pick(node.child_min_z[i], node.child_max_z[i], inv_dir.z < 0.0);
+        let near = Vec3::new(x0, y0, z0) * adjusted_inv + adjusted_origin;
+        let far = Vec3::new(x1, y1, z1) * adjusted_inv + adjusted_origin;
+        let t0 = near.max_element().max(0.0);
+        let t1 = far.min_element().min(t_max);
+        if t0 <= t1 {
+            let inner = (meta & (meta << 1)) & 0x10 != 0;
+            let bit = (meta ^ if inner { oct_inv } else { 0 }) & 0x1f;
+            let bits = (meta >> 5) & 7;
+            hits |= bits << bit;
+        }
+    }
+    hits
+}
+
+/// Walks the tree; `test(primitive, t_max)` returns a hit distance below `t_max` or `None`, and
+/// returning `true` from `stop` after a hit ends the walk (any-hit).
+fn walk(
+    bvh: &Bvh,
+    origin: Vec3,
+    dir: Vec3,
+    mut t_max: f64,
+    any: bool,
+    work: &mut Work,
+) -> Option<Hit> {
+    if bvh.is_empty() {
+        return None;
+    }
+    let inv_dir = safe_inverse(dir);
+    let oct_inv = octant_inv(dir);
+    let (o64, d64) = (origin.as_dvec3(), dir.as_dvec3());
+    let mut stack = [(0u32, 0u32); STACK_SIZE as usize];
+    let mut sp = 0usize;
+    let mut current = (0u32, 0x8000_0000u32);
+    let mut prims = (0u32, 0u32);
+    let mut best: Option<Hit> = None;
+    loop {
+        while prims.1 != 0 {
+            let k = 31 - prims.1.leading_zeros();
+            prims.1 &= !(1 << k);
+            let index = prims.0 + k;
+            work.primitives += 1;
+            if let Some((t, u, v)) = intersect_f64(&bvh.primitives[index as usize], o64, d64, t_max)
+            {
+                t_max = t;
+                best = Some(Hit {
+                    t,
+                    primitive: index,
+                    u,
+                    v,
+                });
+                if any {
+                    return best;
+                }
+            }
+        }
+        if current.1 & 0xff00_0000 != 0 {
+            let hits_imask = current.1;
+            let offset = 31 - hits_imask.leading_zeros();
+            current.1 &= !(1 << offset);
+            if current.1 & 0xff00_0000 != 0 {
+                stack[sp] = current;
+                sp += 1;
+            }
+            let slot = (offset - 24) ^ oct_inv;
+            let relative = (hits_imask & !(u32::MAX << slot)).count_ones();
+            let node = &bvh.nodes[(current.0 + relative) as usize];
+            work.nodes += 1;
+            let hits = node_hits(node, origin, inv_dir, oct_inv, t_max as f32);
+            current = (
+                node.child_base_idx,
+                (hits & 0xff00_0000) | u32::from(node.imask),
+            );
+            prims = (node.primitive_base_idx, hits & 0x00ff_ffff);
+        } else {
+            current = (0, 0);
+        }
+        if prims.1 == 0 && current.1 & 0xff00_0000 == 0 {
+            if sp == 0 {
+                break;
+            }
+            sp -= 1;
+            current = stack[sp];
+        }
+    }
+    best
+}
+
+/// The nearest hit with 0 < t < t_max.
+pub fn closest(bvh: &Bvh, origin: Vec3, dir: Vec3, t_max: f64, work: &mut Work) -> Option<Hit> {
+    walk(bvh, origin, dir, t_max, false, work)
+}
+
+/// Whether anything is hit with 0 < t < t_max.
+pub fn any(bvh: &Bvh, origin: Vec3, dir: Vec3, t_max: f64, work: &mut Work) -> bool {
+    walk(bvh, origin, dir, t_max, true, work).is_some()
+}
+
+/// The nearest hit by testing every primitive: the reference for [`closest`].
+pub fn brute_force(bvh: &Bvh, origin: Vec3, dir: Vec3, t_max: f64) -> Option<Hit> {
+    let (o, d) = (origin.as_dvec3(), dir.as_dvec3());
+    let mut best: Option<Hit> = None;
+    let mut t_max = t_max;
+    for (i, p) in bvh.primitives.iter().enumerate().take(bvh.source.len()) {
+        if let Some((t, u, v)) = intersect_f64(p, o, d, t_max) {
+            t_max = t;
+            best = Some(Hit {
+                t,
+                primitive: i as u32,
+                u,
+                v,
+            });
+        }
+    }
+    best
+}
+
+/// The hit point of `hit` on its primitive, for rays aimed at known points.
+pub fn point(origin: DVec3, dir: DVec3, hit: &Hit) -> DVec3 {
+    origin + hit.t * dir
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::bvh::{build, Preset, Primitive};
+
+    /// xorshift64*: deterministic, so a failing ray can be reproduced by its index.
+    pub(crate) struct Rng(pub u64);
+
+    impl Rng {
+        pub fn next(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+        }
+        pub fn range(&mut self, a: f64, b: f64) -> f64 {
+            a + (b - a) * self.next()
+        }
+        pub fn unit(&mut self) -> DVec3 {
+            loop {
+                let v = DVec3::new(
+                    self.range(-1.0, 1.0),
+                    self.range(-1.0, 1.0),
+                    self.range(-1.0, 1.0),
+                );
+                if v.length() > 0.1 && v.length() <= 1.0 {
+                    return v.normalize();
+                }
+            }
+        }
+    }
+
+    fn mixed_scene() -> Vec<Primitive> {
+        let mut prims = crate::bvh::tests::soup(2000, 5);
+        let mut rng = Rng(99);
+        for i in 0..40 {
+            let c = DVec3::new(
+                rng.range(-6.0, 6.0),
+                rng.range(-6.0, 6.0),
+                rng.range(-6.0, 6.0),
+            );
+            prims.push(Primitive::Sphere {
+                unit_to_world: glam::DMat4::from_translation(c)
+                    * glam::DMat4::from_rotation_y(i as f64)
+                    * glam::DMat4::from_scale(DVec3::new(0.5, 0.2 + 0.02 * i as f64, 0.8)),
+                material: 0,
+            });
+        }
+        for _ in 0..10 {
+            let c = DVec3::new(
+                rng.range(-6.0, 6.0),
+                rng.range(-6.0, 6.0),
+                rng.range(-6.0, 6.0),
+            );
+            let half_u = rng.unit() * 2.0;
+            let half_v = rng.unit().cross(half_u).normalize() * 1.5;
+            prims.push(Primitive::Rectangle {
+                center: c,
+                half_u,
+                half_v,
+                normal: half_u.cross(half_v).normalize(),
+                material: 0,
+            });
+        }
+        prims
+    }
+
+    #[test]
+    fn traversal_finds_what_brute_force_finds() {
+        let prims = mixed_scene();
+        let eye = DVec3::new(0.5, 1.0, 20.0);
+        for preset in [Preset::Fastest, Preset::Fast, Preset::VerySlow] {
+            let bvh = build(&prims, eye, &[0], preset).unwrap();
+            let mut rng = Rng(1234);
+            let mut work = Work::default();
+            let mut hits = 0;
+            for i in 0..4000 {
+                // Half the rays from the eye into the scene, half from inside it.
+                let origin = if i % 2 == 0 {
+                    Vec3::ZERO
+                } else {
+                    (DVec3::new(
+                        rng.range(-6.0, 6.0),
+                        rng.range(-6.0, 6.0),
+                        rng.range(-6.0, 6.0),
+                    ) - eye)
+                        .as_vec3()
+                };
+                let target = DVec3::new(
+                    rng.range(-6.0, 6.0),
+                    rng.range(-6.0, 6.0),
+                    rng.range(-6.0, 6.0),
+                ) - eye;
+                let dir = (target - origin.as_dvec3()).normalize().as_vec3();
+                let expected = brute_force(&bvh, origin, dir, f64::INFINITY);
+                let got = closest(&bvh, origin, dir, f64::INFINITY, &mut work);
+                assert_eq!(got, expected, "{preset:?} ray {i}");
+                assert_eq!(
+                    any(&bvh, origin, dir, f64::INFINITY, &mut work),
+                    expected.is_some()
+                );
+                if let Some(h) = expected {
+                    hits += 1;
+                    // A shadow ray stopping just short of the hit sees nothing nearer.
+                    let short = closest(&bvh, origin, dir, h.t * 0.999, &mut work);
+                    assert!(
+                        short.is_none(),
+                        "{preset:?} ray {i}: {short:?} before {h:?}"
+                    );
+                }
+            }
+            assert!(hits > 1000, "the rays meet the scene: {hits}");
+        }
+    }
+
+    #[test]
+    fn axis_aligned_rays_and_degenerate_directions_are_handled() {
+        let prims = mixed_scene();
+        let bvh = build(&prims, DVec3::ZERO, &[0], Preset::Fast).unwrap();
+        let mut work = Work::default();
+        for dir in [
+            Vec3::X,
+            Vec3::NEG_X,
+            Vec3::Y,
+            Vec3::NEG_Y,
+            Vec3::Z,
+            Vec3::NEG_Z,
+        ] {
+            for k in 0..50 {
+                let origin = Vec3::new(k as f32 * 0.2 - 5.0, 0.1 * k as f32 - 2.5, 0.3);
+                let expected = brute_force(&bvh, origin, dir, f64::INFINITY);
+                assert_eq!(
+                    closest(&bvh, origin, dir, f64::INFINITY, &mut work),
+                    expected
+                );
+            }
+        }
+    }
+}

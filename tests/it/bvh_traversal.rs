@@ -1,0 +1,364 @@
+//! `shaders/include/bvh.glsl` on lavapipe against the CPU: the same rays through the same
+//! flattened BVH must give the same hits (primitive, distance, normals) as the CPU twin of the
+//! traversal with primitives tested in double precision (`lampa::bvh::traverse`), and a closed
+//! mesh must not leak (the watertight triangle test).
+
+use crate::common;
+
+use ash::vk;
+use glam::{DVec3, Vec3, Vec4};
+use gpu_allocator::MemoryLocation;
+use lampa::bvh::traverse::{self, Work};
+use lampa::bvh::{Bvh, Preset, Primitive};
+use lampa::gpu::commands::Commands;
+use lampa::gpu::pipeline::{self, SpecConstants};
+use lampa::gpu::{Buffer, Context};
+use std::sync::Arc;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct GpuRay {
+    origin: Vec4,
+    dir: Vec4,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+struct GpuResult {
+    hit: Vec4,
+    position: Vec4,
+    geometric: Vec4,
+    shading: Vec4,
+}
+
+struct Answer {
+    hit: Option<(f32, u32)>,
+    material: u32,
+    any: bool,
+    nodes: u32,
+    position: Vec3,
+    geometric: Vec3,
+    shading: Vec3,
+}
+
+fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Vec<Answer> {
+    let gpu_rays: Vec<GpuRay> = rays
+        .iter()
+        .map(|&(o, d, t_max)| GpuRay {
+            origin: o.extend(t_max),
+            dir: d.extend(0.0),
+        })
+        .collect();
+    let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+    let buffers = [
+        Buffer::with_data(ctx, "rays", bytemuck::cast_slice(&gpu_rays), storage).unwrap(),
+        Buffer::new(
+            ctx,
+            "results",
+            std::mem::size_of_val(gpu_rays.as_slice()) as u64 * 2,
+            storage,
+            MemoryLocation::GpuToCpu,
+        )
+        .unwrap(),
+        Buffer::with_data(ctx, "bvh nodes", bytemuck::cast_slice(&bvh.nodes), storage).unwrap(),
+        Buffer::with_data(
+            ctx,
+            "bvh primitives",
+            bytemuck::cast_slice(&bvh.primitives),
+            storage,
+        )
+        .unwrap(),
+        Buffer::with_data(
+            ctx,
+            "bvh normals",
+            bytemuck::cast_slice(&bvh.normals),
+            storage,
+        )
+        .unwrap(),
+    ];
+    let stage = vk::ShaderStageFlags::COMPUTE;
+    let set_layouts = [
+        pipeline::storage_buffer_layout(ctx, 2, stage).unwrap(),
+        pipeline::storage_buffer_layout(ctx, 3, stage).unwrap(),
+    ];
+    let d = &ctx.device;
+    let layout = unsafe {
+        d.create_pipeline_layout(
+            &vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts),
+            None,
+        )
+    }
+    .unwrap();
+    let spec = SpecConstants::default().u32(40, "BVH_STACK_SIZE", bvh.depth);
+    let compute =
+        pipeline::compute_pipeline(ctx, lampa::shaders::TEST_BVH_RAYS_COMP, &spec, layout).unwrap();
+    let sizes = [vk::DescriptorPoolSize {
+        ty: vk::DescriptorType::STORAGE_BUFFER,
+        descriptor_count: 5,
+    }];
+    let pool = unsafe {
+        d.create_descriptor_pool(
+            &vk::DescriptorPoolCreateInfo::default()
+                .max_sets(2)
+                .pool_sizes(&sizes),
+            None,
+        )
+    }
+    .unwrap();
+    let sets = unsafe {
+        d.allocate_descriptor_sets(
+            &vk::DescriptorSetAllocateInfo::default()
+                .descriptor_pool(pool)
+                .set_layouts(&set_layouts),
+        )
+    }
+    .unwrap();
+    let raw: Vec<vk::Buffer> = buffers.iter().map(|b| b.raw).collect();
+    pipeline::write_storage_buffers(ctx, sets[0], &raw[..2]);
+    pipeline::write_storage_buffers(ctx, sets[1], &raw[2..]);
+
+    let commands = Commands::new(ctx, 1).unwrap();
+    let cmd = commands.begin(0).unwrap();
+    let to_host = [vk::MemoryBarrier2::default()
+        .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
+        .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_WRITE)
+        .dst_stage_mask(vk::PipelineStageFlags2::HOST)
+        .dst_access_mask(vk::AccessFlags2::HOST_READ)];
+    unsafe {
+        d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, compute);
+        d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, layout, 0, &sets, &[]);
+        d.cmd_dispatch(cmd, (rays.len() as u32).div_ceil(64), 1, 1);
+        d.cmd_pipeline_barrier2(
+            cmd,
+            &vk::DependencyInfo::default().memory_barriers(&to_host),
+        );
+    }
+    commands.submit(0).unwrap();
+    commands.wait(0, "the BVH rays").unwrap();
+    let results: Vec<GpuResult> = bytemuck::cast_slice(buffers[1].read().unwrap()).to_vec();
+    unsafe {
+        d.destroy_descriptor_pool(pool, None);
+        d.destroy_pipeline(compute, None);
+        d.destroy_pipeline_layout(layout, None);
+        for l in set_layouts {
+            d.destroy_descriptor_set_layout(l, None);
+        }
+    }
+    results
+        .iter()
+        .take(rays.len())
+        .map(|r| {
+            let prim = r.hit.y.to_bits();
+            Answer {
+                hit: (prim != u32::MAX).then_some((r.hit.x, prim)),
+                material: r.hit.z.to_bits(),
+                any: r.hit.w.to_bits() == 1,
+                nodes: r.position.w.to_bits(),
+                position: r.position.truncate(),
+                geometric: r.geometric.truncate(),
+                shading: r.shading.truncate(),
+            }
+        })
+        .collect()
+}
+
+/// xorshift64*, so a failing ray is reproducible by its index.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, a: f64, b: f64) -> f64 {
+        a + (b - a) * self.next()
+    }
+    fn point(&mut self, lo: DVec3, hi: DVec3) -> DVec3 {
+        DVec3::new(
+            self.range(lo.x, hi.x),
+            self.range(lo.y, hi.y),
+            self.range(lo.z, hi.z),
+        )
+    }
+}
+
+/// The shipped spheres scene (tessellated meshes are not in it: its spheres are exact), plus the
+/// room (a teapot mesh, planes), in one list of primitives around the spheres' camera.
+fn scene_primitives() -> (Vec<Primitive>, DVec3) {
+    let mut all = Vec::new();
+    let mut eye = DVec3::ZERO;
+    for (i, name) in ["spheres", "room"].iter().enumerate() {
+        let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        let scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+        if i == 0 {
+            eye = scene.camera.eye;
+        }
+        let world = lampa::scene::tessellate::build_world(&scene);
+        all.extend(lampa::bvh::primitives(&scene, &world));
+    }
+    (all, eye)
+}
+
+#[test]
+fn gpu_traversal_gives_the_cpu_hits() {
+    let ctx = common::context();
+    let (prims, eye) = scene_primitives();
+    assert!(prims.iter().any(|p| matches!(p, Primitive::Sphere { .. })));
+    assert!(prims
+        .iter()
+        .any(|p| matches!(p, Primitive::Rectangle { .. })));
+    let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
+    let bvh = lampa::bvh::build(&prims, eye, &materials, Preset::Fast).unwrap();
+    let (lo, hi) = prims.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), p| {
+            let (a, b) = p.bounds();
+            (lo.min(a), hi.max(b))
+        },
+    );
+    let (lo, hi) = (lo - eye, hi - eye);
+    let mut rng = Rng(42);
+    let mut rays = Vec::new();
+    for i in 0..6000 {
+        // Camera rays, rays from inside the scene, and shadow-like rays with a finite t_max.
+        let origin = if i % 3 == 0 {
+            DVec3::ZERO
+        } else {
+            rng.point(lo, hi)
+        };
+        let dir = (rng.point(lo, hi) - origin).normalize();
+        let t_max = if i % 3 == 2 {
+            rng.range(0.5, 10.0)
+        } else {
+            f64::from(f32::MAX)
+        };
+        rays.push((origin.as_vec3(), dir.as_vec3(), t_max as f32));
+    }
+    let answers = trace_on_gpu(&ctx, &bvh, &rays);
+    common::assert_no_validation_messages(&ctx);
+
+    let (mut hits, mut other_primitive, mut hit_or_miss, mut cpu_nodes, mut gpu_nodes) =
+        (0, 0, 0, 0u64, 0u64);
+    for (i, (&(o, d, t_max), gpu)) in rays.iter().zip(&answers).enumerate() {
+        let mut work = Work::default();
+        let cpu = traverse::closest(&bvh, o, d, f64::from(t_max), &mut work);
+        cpu_nodes += u64::from(work.nodes);
+        gpu_nodes += u64::from(gpu.nodes);
+        assert_eq!(
+            gpu.any,
+            gpu.hit.is_some(),
+            "ray {i}: any-hit and closest-hit disagree"
+        );
+        match (cpu, gpu.hit) {
+            (None, None) => {}
+            (Some(c), Some((t, prim))) => {
+                hits += 1;
+                // f32 against f64 arithmetic on the same f32 data, at distances of 1 to 20: a
+                // few ulps of the coordinates (1e-6 relative) times the conditioning of a
+                // slanted hit stays well inside 1e-4 relative.
+                let tolerance = 1e-4 * c.t.max(1.0);
+                if prim != c.primitive {
+                    // Only where two primitives meet at the same distance: a shared edge.
+                    other_primitive += 1;
+                    assert!(
+                        (f64::from(t) - c.t).abs() <= tolerance,
+                        "ray {i}: {t} {c:?}"
+                    );
+                    continue;
+                }
+                assert!(
+                    (f64::from(t) - c.t).abs() <= tolerance,
+                    "ray {i}: t {t}, cpu {c:?}"
+                );
+                let p = &bvh.primitives[prim as usize];
+                assert_eq!(gpu.material, p.material(), "ray {i}");
+                let expected = (o.as_dvec3() + c.t * d.as_dvec3()).as_vec3();
+                assert!(
+                    (gpu.position - expected).length() <= 1e-4 * c.t.max(1.0) as f32,
+                    "ray {i}: position {} against {expected}",
+                    gpu.position
+                );
+                for n in [gpu.geometric, gpu.shading] {
+                    assert!((n.length() - 1.0).abs() < 1e-5, "ray {i}: normal {n}");
+                }
+                assert!(
+                    gpu.geometric.dot(gpu.shading) > 0.0 || p.kind() == lampa::bvh::PRIM_TRIANGLE
+                );
+            }
+            (c, g) => {
+                // A hit the other side misses can only graze a silhouette or end at t_max.
+                hit_or_miss += 1;
+                let t = c.map(|c| c.t).or(g.map(|g| f64::from(g.0))).unwrap();
+                assert!(
+                    hit_or_miss <= rays.len() / 1000,
+                    "ray {i}: cpu {c:?}, gpu {g:?} (t {t}, t_max {t_max})"
+                );
+            }
+        }
+    }
+    assert!(hits > rays.len() / 3, "the rays meet the scene: {hits}");
+    assert!(
+        other_primitive <= rays.len() / 500,
+        "{other_primitive} rays on other primitives"
+    );
+    // The GPU and the CPU twin visit the same nodes; FMA contraction on the GPU may flip a box
+    // test on its boundary now and then.
+    let ratio = gpu_nodes as f64 / cpu_nodes as f64;
+    assert!(
+        (ratio - 1.0).abs() < 0.01,
+        "node visits: gpu {gpu_nodes}, cpu {cpu_nodes}"
+    );
+}
+
+#[test]
+fn a_closed_mesh_does_not_leak_through_shared_edges_or_vertices() {
+    let ctx = common::context();
+    let mesh = lampa::scene::tessellate::sphere(DVec3::new(0.3, -0.2, 0.1), 1.0, 24);
+    let centre = DVec3::new(0.3, -0.2, 0.1);
+    let prims: Vec<Primitive> = mesh
+        .triangles
+        .iter()
+        .map(|t| Primitive::Triangle {
+            positions: t.map(|i| mesh.positions[i as usize]),
+            normals: t.map(|i| mesh.normals[i as usize]),
+            material: 0,
+        })
+        .collect();
+    let eye = DVec3::new(0.0, 0.0, 4.0);
+    let bvh = lampa::bvh::build(&prims, eye, &[0], Preset::Fast).unwrap();
+    // From the centre towards every vertex and every edge midpoint (the rays most likely to slip
+    // between triangles), and towards random points.
+    let mut targets: Vec<DVec3> = mesh.positions.clone();
+    for t in &mesh.triangles {
+        for k in 0..3 {
+            let (a, b) = (
+                mesh.positions[t[k] as usize],
+                mesh.positions[t[(k + 1) % 3] as usize],
+            );
+            targets.push(0.5 * (a + b));
+        }
+    }
+    let mut rng = Rng(7);
+    for _ in 0..2000 {
+        targets.push(rng.point(DVec3::splat(-2.0), DVec3::splat(2.0)));
+    }
+    let origin = (centre - eye).as_vec3();
+    let rays: Vec<_> = targets
+        .iter()
+        .filter_map(|&p| {
+            let d = (p - eye).as_vec3() - origin;
+            (d.length() > 1e-3).then(|| (origin, d.normalize(), f32::MAX))
+        })
+        .collect();
+    let answers = trace_on_gpu(&ctx, &bvh, &rays);
+    common::assert_no_validation_messages(&ctx);
+    for (i, a) in answers.iter().enumerate() {
+        let (t, _) = a
+            .hit
+            .unwrap_or_else(|| panic!("ray {i} ({:?}) leaked", rays[i].1));
+        // The inscribed polyhedron is between cos(pi/12) and 1 of the radius from the centre.
+        assert!((0.96..=1.0001).contains(&t), "ray {i}: t {t}");
+    }
+}
