@@ -1,0 +1,53 @@
+//! The BVH build, from traced primitives to the GPU layout, for a 1M-triangle mesh (a finely
+//! tessellated sphere, 998,000 triangles): `cargo bench --bench bvh`. The goal is at least 5
+//! million triangles per second on the 2-core reference machine. Before the timed runs it prints,
+//! per obvhs preset, one build's time and the tree's SAH cost (lampa::bvh::sah_cost).
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use glam::DVec3;
+use lampa::bvh::{build, Preset, Primitive, DEFAULT_PRESET};
+use std::time::Instant;
+
+fn mesh() -> Vec<Primitive> {
+    let m = lampa::scene::tessellate::sphere(DVec3::new(0.5, 1.0, -2.0), 3.0, 1000);
+    m.triangles
+        .iter()
+        .map(|t| Primitive::Triangle {
+            positions: t.map(|i| m.positions[i as usize]),
+            normals: t.map(|i| m.normals[i as usize]),
+            material: 0,
+        })
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let prims = mesh();
+    let eye = DVec3::new(0.0, 1.0, 8.0);
+    let n = prims.len() as f64;
+    for preset in Preset::ALL {
+        let start = Instant::now();
+        let bvh = build(&prims, eye, &[0], preset).unwrap();
+        let s = start.elapsed().as_secs_f64();
+        println!(
+            "preset {:>9}: {:7.1} ms, {:5.2} Mtri/s, SAH cost {:7.2}, {} nodes, depth {}",
+            preset.name(),
+            s * 1e3,
+            n / s / 1e6,
+            bvh.sah_cost,
+            bvh.nodes.len(),
+            bvh.depth
+        );
+    }
+    let mut group = c.benchmark_group("bvh");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(prims.len() as u64));
+    for preset in [Preset::Fastest, DEFAULT_PRESET] {
+        group.bench_function(format!("build_1M_{}", preset.name()), |b| {
+            b.iter(|| build(&prims, eye, &[0], preset).unwrap())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
