@@ -513,6 +513,36 @@ pub fn gpu_material(m: &Material, back: u32) -> GpuMaterial {
         specular: v4(m.specular, m.shininess as f32),
         emission: v4(m.emission, 0.0),
         back: glam::UVec4::new(back, 0, 0, 0),
+        ..gpu_traced_terms(m)
+    }
+}
+
+/// The ray-traced terms of a material (SPEC 2) as types.glsl lays them out: flags for which of
+/// reflectance, Fresnel and transparency apply, and their values (n = 1 and kappa = 0 where not
+/// given, as src/reference/trace.rs takes them).
+fn gpu_traced_terms(m: &Material) -> GpuMaterial {
+    use crate::gpu::types::{
+        MATERIAL_EXACT, MATERIAL_FRESNEL, MATERIAL_MIRROR, MATERIAL_TRANSPARENT,
+    };
+    let mut flags = 0;
+    if m.reflectance.is_some() {
+        flags |= MATERIAL_MIRROR;
+    } else if m.ior.is_some() || m.kappa.is_some() {
+        flags |= MATERIAL_FRESNEL;
+    }
+    if m.transparent {
+        flags |= MATERIAL_TRANSPARENT;
+    }
+    if m.fresnel == crate::scene::Fresnel::Exact {
+        flags |= MATERIAL_EXACT;
+    }
+    GpuMaterial {
+        reflectance: v4(m.reflectance.unwrap_or(DVec3::ZERO), 0.0),
+        ior: v4(m.ior.unwrap_or(DVec3::ONE), 0.0),
+        kappa: v4(m.kappa.unwrap_or(DVec3::ZERO), 0.0),
+        transmittance: v4(m.transmittance, 0.0),
+        trace: glam::UVec4::new(flags, 0, 0, 0),
+        ..GpuMaterial::default()
     }
 }
 

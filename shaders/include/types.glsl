@@ -7,6 +7,12 @@
 #define LIGHT_POINT 1u
 #define LIGHT_SPOT 2u
 
+// Material.trace.x: which traced terms a material has (SPEC 2's ray-traced keys).
+#define MATERIAL_MIRROR 1u       // `reflectance` given: kr is that constant
+#define MATERIAL_FRESNEL 2u      // `ior` or `kappa` given (and no `reflectance`): kr = F(theta)
+#define MATERIAL_TRANSPARENT 4u  // refracts with kt = (1 - kr) * transmittance
+#define MATERIAL_EXACT 8u        // fresnel = "exact" (the Fresnel equations), else Schlick
+
 struct Light {
     vec4 position;     // xyz: position relative to the camera eye (point, spot); w: unused
     vec4 direction;    // xyz: unit, the way the light travels / points; w: cos(cutoff)
@@ -23,6 +29,12 @@ struct Material {
     vec4 specular;     // xyz: ks; w: shininess
     vec4 emission;     // xyz: ke
     uvec4 back;        // x: index of the back material (itself when it has none)
+    // The ray-traced terms (no effect in raster mode); see src/reference/trace.rs.
+    vec4 reflectance;  // xyz: constant kr (MATERIAL_MIRROR)
+    vec4 ior;          // xyz: refractive index n per channel (1 where not given)
+    vec4 kappa;        // xyz: extinction coefficient per channel (0 where not given)
+    vec4 transmittance;// xyz
+    uvec4 trace;       // x: MATERIAL_* flags
 };
 
 // Per-frame values that are neither lights nor materials; a push-constant block.

@@ -8,6 +8,12 @@ pub const LIGHT_DIRECTIONAL: u32 = 0;
 pub const LIGHT_POINT: u32 = 1;
 pub const LIGHT_SPOT: u32 = 2;
 
+/// `GpuMaterial::trace.x` flags, as types.glsl's `MATERIAL_*`.
+pub const MATERIAL_MIRROR: u32 = 1;
+pub const MATERIAL_FRESNEL: u32 = 2;
+pub const MATERIAL_TRANSPARENT: u32 = 4;
+pub const MATERIAL_EXACT: u32 = 8;
+
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuLight {
@@ -35,6 +41,15 @@ pub struct GpuMaterial {
     pub emission: Vec4,
     /// x: the back material's index (its own when it has none).
     pub back: UVec4,
+    /// xyz: constant kr (`MATERIAL_MIRROR`).
+    pub reflectance: Vec4,
+    /// xyz: refractive index per channel (1 where not given).
+    pub ior: Vec4,
+    /// xyz: extinction coefficient per channel (0 where not given).
+    pub kappa: Vec4,
+    pub transmittance: Vec4,
+    /// x: `MATERIAL_*` flags.
+    pub trace: UVec4,
 }
 
 /// The push-constant block `Frame`.
@@ -81,7 +96,12 @@ mod tests {
         assert_eq!(offset_of!(GpuMaterial, specular), 32);
         assert_eq!(offset_of!(GpuMaterial, emission), 48);
         assert_eq!(offset_of!(GpuMaterial, back), 64);
-        assert_eq!(size_of::<GpuMaterial>(), 80);
+        assert_eq!(offset_of!(GpuMaterial, reflectance), 80);
+        assert_eq!(offset_of!(GpuMaterial, ior), 96);
+        assert_eq!(offset_of!(GpuMaterial, kappa), 112);
+        assert_eq!(offset_of!(GpuMaterial, transmittance), 128);
+        assert_eq!(offset_of!(GpuMaterial, trace), 144);
+        assert_eq!(size_of::<GpuMaterial>(), 160);
     }
 
     #[test]

@@ -1,0 +1,244 @@
+// The seed's Trace (SPEC 3's traced rays) without recursion, in single precision. Its
+// double-precision twin is src/reference/trace.rs, whose module notes state every choice made
+// here; tests hold the two to each other, so change both together.
+//
+// Include it after a provider of SurfaceHit, scene_closest and scene_any (bvh.glsl in the trace
+// kernel, a brute-force loop in shaders/test/trace_cases.comp). Positions are camera-relative,
+// directions unit length.
+//
+// A kernel may define TRACE_COUNT_SECONDARY() and TRACE_COUNT_SHADOW() before including this file
+// to count the rays it casts (bench's `rays`); they are called once per ray cast.
+#ifndef LAMPA_TRACE_GLSL
+#define LAMPA_TRACE_GLSL
+
+#include "lighting.glsl"
+#include "fresnel.glsl"
+
+// Ids 16 and up: lighting.glsl owns 0..15.
+layout(constant_id = 16) const uint MAX_DEPTH = 5u;      // render.max_depth
+layout(constant_id = 17) const float MIN_WEIGHT = 0.001; // render.min_weight
+layout(constant_id = 18) const bool SHADOWS = false;     // render.shadows
+layout(constant_id = 19) const float BACKGROUND_R = 0.0; // output.background
+layout(constant_id = 20) const float BACKGROUND_G = 0.0;
+layout(constant_id = 21) const float BACKGROUND_B = 0.0;
+
+#ifndef TRACE_COUNT_SECONDARY
+#define TRACE_COUNT_SECONDARY()
+#endif
+#ifndef TRACE_COUNT_SHADOW
+#define TRACE_COUNT_SHADOW()
+#endif
+
+// Spawned rays start this fraction of the hit point's largest coordinate off the surface: 2^-16,
+// 128 ulps of that coordinate in f32. The hit point's own rounding error is a few ulps of it (the
+// coordinates are camera-relative, so it scales with the hit's distance from the eye, whatever the
+// scene's size or place), and the offset must exceed it with room for the re-intersection's own
+// error; at 1.5e-5 relative it is still far below anything an image shows.
+// (Wächter and Binder, "A Fast and Robust Method for Avoiding Self-Intersection", Ray Tracing
+// Gems ch. 6, offset by integer ulps per component; this is the same idea with one bound for all
+// three, so a coordinate near 0 gets the offset the others need too, and no fixed epsilon at all.)
+const float SPAWN_OFFSET = 1.0 / 65536.0;
+
+const float TRACE_INFINITY = uintBitsToFloat(0x7f800000u);
+
+vec3 trace_background() {
+    return vec3(BACKGROUND_R, BACKGROUND_G, BACKGROUND_B);
+}
+
+// The spawn point for a ray leaving the surface at p (geometric normal g) along dir: p pushed
+// along g, to the side dir goes, by SPAWN_OFFSET of p's largest coordinate.
+vec3 offset_ray_origin(vec3 p, vec3 g, vec3 dir) {
+    vec3 a = abs(p);
+    float d = max(max(a.x, a.y), a.z) * SPAWN_OFFSET;
+    return p + g * (dot(g, dir) < 0.0 ? -d : d);
+}
+
+// SPEC 3's local colour at x (normal n, viewer v, geometric normal g for the shadow rays' spawn):
+// with SHADOWS, a light whose diffuse and specular terms can be non-zero is tested with a shadow
+// ray, and where anything lies between x and the light, the light keeps only its ambient term.
+vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
+    vec3 colour = m.emission.xyz + m.ambient.xyz * frame.global_ambient.xyz;
+    for (uint i = 0u; i < LIGHT_COUNT; ++i) {
+        Light light = lights[i];
+        vec3 full = light_contribution(light, m, x, n, v);
+        if (SHADOWS && any(greaterThan(full, vec3(0.0)))) {
+            bool directional = HAS_DIRECTIONAL && light.kind.x == LIGHT_DIRECTIONAL;
+            vec3 l = directional ? -light.direction.xyz : light.position.xyz - x;
+            // A light at x (l = 0) has nothing between it and x.
+            if (dot(n, l) > 0.0) {
+                vec3 o = offset_ray_origin(x, g, l);
+                vec3 dir;
+                float t_max;
+                if (directional) {
+                    dir = l;
+                    t_max = TRACE_INFINITY;
+                } else {
+                    vec3 to_light = light.position.xyz - o;
+                    t_max = length(to_light);
+                    dir = to_light / t_max;
+                }
+                TRACE_COUNT_SHADOW();
+                if (t_max > 0.0 && scene_any(o, dir, t_max)) {
+                    Material ambient_only = m;
+                    ambient_only.diffuse = vec4(0.0);
+                    ambient_only.specular.xyz = vec3(0.0);
+                    full = light_contribution(light, ambient_only, x, n, v);
+                }
+            }
+        }
+        colour += full;
+    }
+    return colour;
+}
+
+// What a hit passes on: its local colour and up to two rays with their factors (kr, kt).
+struct TraceHitResult {
+    vec3 local;
+    vec3 kr;
+    vec3 reflected_origin;
+    vec3 reflected;
+    vec3 kt;
+    vec3 refracted_origin;
+    vec3 refracted;
+};
+
+TraceHitResult trace_hit(SurfaceHit hit, vec3 dir) {
+    TraceHitResult r;
+    vec3 g = hit.geometric_normal;
+    bool front = dot(g, dir) < 0.0;
+    // Lighting as the raster pass: a back face takes the back material and the negated normal
+    // with two-sided lighting, the front material and the unflipped normal without.
+    bool back_lit = TWO_SIDE && !front;
+    uint mi = back_lit ? materials[hit.material].back.x : hit.material;
+    Material m = materials[mi];
+    vec3 n_light = back_lit ? -hit.shading_normal : hit.shading_normal;
+    r.local = trace_local(m, hit.position, n_light, -dir, g);
+    r.kr = vec3(0.0);
+    r.kt = vec3(0.0);
+    r.reflected_origin = vec3(0.0);
+    r.reflected = vec3(0.0);
+    r.refracted_origin = vec3(0.0);
+    r.refracted = vec3(0.0);
+
+    uint flags = m.trace.x;
+    if ((flags & (MATERIAL_MIRROR | MATERIAL_FRESNEL | MATERIAL_TRANSPARENT)) == 0u) {
+        return r;
+    }
+    // The normal the ray meets: the shading normal turned to the ray's side of the surface,
+    // or the geometric one where the shading normal faces away from the ray.
+    vec3 g_facing = front ? g : -g;
+    vec3 n = front ? hit.shading_normal : -hit.shading_normal;
+    if (!(dot(n, dir) < 0.0)) {
+        n = g_facing;
+    }
+    float cos_i = clamp(-dot(n, dir), 0.0, 1.0);
+    r.reflected = safe_normalize(dir + (2.0 * cos_i) * n);
+
+    bool transparent = (flags & MATERIAL_TRANSPARENT) != 0u;
+    bool leaving = transparent && !front;
+    // Relative index n2 / n1: 1 / n for a ray leaving a transparent object.
+    float eta = leaving ? 1.0 / m.ior.x : m.ior.x;
+    float sin2_t = (1.0 - cos_i * cos_i) / (eta * eta);
+    bool tir = transparent && sin2_t >= 1.0;
+    float cos_t = sqrt(max(1.0 - sin2_t, 0.0));
+
+    vec3 f = vec3(0.0);
+    if ((flags & MATERIAL_MIRROR) != 0u) {
+        f = m.reflectance.xyz;
+    } else if ((flags & MATERIAL_FRESNEL) != 0u) {
+        if ((flags & MATERIAL_EXACT) != 0u) {
+            f = fresnel_exact3(cos_i, m.ior.xyz, m.kappa.xyz, leaving);
+        } else if (tir) {
+            f = vec3(1.0);
+        } else {
+            // Into a less dense medium the cosine of the larger (transmitted) angle.
+            float c = transparent && eta < 1.0 ? cos_t : cos_i;
+            f = fresnel_schlick(fresnel_f0(m.ior.xyz, m.kappa.xyz), c);
+        }
+    }
+    r.kr = f;
+    if (transparent) {
+        r.kt = (1.0 - f) * m.transmittance.xyz;
+        if (tir) {
+            // Total internal reflection: the refraction's weight goes to the reflection.
+            r.kr += r.kt;
+            r.kt = vec3(0.0);
+        } else {
+            r.refracted = safe_normalize(dir / eta + n * (cos_i / eta - cos_t));
+            r.refracted_origin = offset_ray_origin(hit.position, g, r.refracted);
+        }
+    }
+    r.reflected_origin = offset_ray_origin(hit.position, g, r.reflected);
+    return r;
+}
+
+struct TracePending {
+    vec3 origin;
+    vec3 dir;
+    vec3 weight;
+    uint depth;
+};
+
+// Depth-first, each hit pushes at most two rays one level deeper and the loop always continues
+// with the newest, so at most one sibling per level waits: MAX_DEPTH + 1 entries suffice.
+const uint TRACE_STACK_SIZE = MAX_DEPTH + 1u;
+
+// The colour seen along dir from the hit it has already found (hybrid mode's primary hit).
+vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
+    TracePending stack[TRACE_STACK_SIZE];
+    uint top = 0u;
+    vec3 colour = vec3(0.0);
+    SurfaceHit hit = primary;
+    vec3 weight = vec3(1.0);
+    uint depth = 0u;
+    for (;;) {
+        TraceHitResult r = trace_hit(hit, dir);
+        colour += weight * r.local;
+        // The refracted ray, then the reflected one (taken first). A ray of weight w is dropped
+        // (it adds nothing) when its largest channel is zero or below MIN_WEIGHT, returns the
+        // background past MAX_DEPTH (the primary ray is depth 0), and is traced otherwise.
+        for (int child = 0; child < 2; ++child) {
+            vec3 w = weight * (child == 0 ? r.kt : r.kr);
+            float largest = max(max(w.x, w.y), w.z);
+            if (!(largest > 0.0) || largest < MIN_WEIGHT) {
+                continue;
+            }
+            if (depth + 1u > MAX_DEPTH || top >= TRACE_STACK_SIZE) {
+                colour += w * trace_background();
+                continue;
+            }
+            stack[top] = child == 0
+                ? TracePending(r.refracted_origin, r.refracted, w, depth + 1u)
+                : TracePending(r.reflected_origin, r.reflected, w, depth + 1u);
+            top += 1u;
+        }
+        bool found = false;
+        while (top > 0u && !found) {
+            top -= 1u;
+            TracePending p = stack[top];
+            TRACE_COUNT_SECONDARY();
+            if (scene_closest(p.origin, p.dir, TRACE_INFINITY, hit)) {
+                found = true;
+                dir = p.dir;
+                weight = p.weight;
+                depth = p.depth;
+            } else {
+                colour += p.weight * trace_background();
+            }
+        }
+        if (!found) {
+            return colour;
+        }
+    }
+}
+
+// The seed's Trace for a primary ray from origin along the unit dir.
+vec3 trace_ray(vec3 origin, vec3 dir) {
+    SurfaceHit hit;
+    if (!scene_closest(origin, dir, TRACE_INFINITY, hit)) {
+        return trace_background();
+    }
+    return trace_secondary(hit, dir);
+}
+
+#endif
