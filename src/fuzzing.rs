@@ -95,7 +95,7 @@ pub fn fuzz_obj(data: &[u8]) {
     }
 }
 
-/// The invariants of an accepted scene (format.rs's module documentation) and of its world mesh.
+/// The invariants of an accepted scene (`scene::format`'s documentation) and of its world mesh.
 fn check_scene(scene: &Scene) {
     let mut triangles: u64 = 0;
     for object in &scene.objects {
