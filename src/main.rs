@@ -445,14 +445,27 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         .chain(arrivals.windows(2).map(|w| w[1] - w[0]))
         .collect();
     let timings = renderer.take_timings();
-    let raster: Vec<f64> = timings.iter().map(|t| t.raster_ms).collect();
-    let copy: Vec<f64> = timings.iter().map(|t| t.copy_ms).collect();
-    let gpu: Vec<f64> = timings.iter().map(|t| t.raster_ms + t.copy_ms).collect();
+    let gpu: Vec<f64> = timings.iter().map(|t| t.total_ms()).collect();
+    // One entry per planned pass, in the plan's order.
+    let passes: Vec<serde_json::Value> = renderer
+        .plan()
+        .passes
+        .iter()
+        .enumerate()
+        .map(|(i, pass)| {
+            let ms: Vec<f64> = timings
+                .iter()
+                .filter_map(|t| t.passes.get(i))
+                .map(|p| p.gpu_ms)
+                .collect();
+            serde_json::json!({ "name": pass.name, "gpu_ms": stats(&ms), "rays_per_second": null })
+        })
+        .collect();
     let median = |v: &[f64]| stats(v)["median"].as_f64().unwrap_or(f64::NAN);
     let passes_per_frame = renderer.plan().sampling.jitter_passes as f64;
     let budget = median(&gpu) * passes_per_frame + median(&encode_ms);
     let report = serde_json::json!({
-        "device": ctx.info.name,
+        "device": ctx.info().name,
         "scene": args.scene.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "(built-in room)".into()),
         "width": width,
         "height": height,
@@ -461,10 +474,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         "triangles": renderer.plan().triangles,
         "setup_ms": setup_ms,
         "wall_ms": stats(&wall),
-        "passes": [
-            { "name": "raster", "gpu_ms": stats(&raster), "rays_per_second": null },
-            { "name": "readback copy", "gpu_ms": stats(&copy), "rays_per_second": null },
-        ],
+        "passes": passes,
         "gpu_ms_per_frame": stats(&gpu.iter().map(|g| g * passes_per_frame).collect::<Vec<_>>()),
         "encode_ms": stats(&encode_ms),
         "wall_over_gpu_plus_encode": median(&wall) / budget,
@@ -476,7 +486,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         println!(
             "{} on {}: {}x{}, {} frames, {} triangles",
             report["scene"].as_str().unwrap_or(""),
-            ctx.info.name,
+            ctx.info().name,
             width,
             height,
             args.frames,
@@ -492,6 +502,14 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 "  {name:<16} median {:8.3} ms, p90 {:8.3} ms",
                 report[key]["median"].as_f64().unwrap_or(f64::NAN),
                 report[key]["p90"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
+        for pass in report["passes"].as_array().into_iter().flatten() {
+            println!(
+                "    pass {:<10} median {:8.3} ms, p90 {:8.3} ms",
+                pass["name"].as_str().unwrap_or(""),
+                pass["gpu_ms"]["median"].as_f64().unwrap_or(f64::NAN),
+                pass["gpu_ms"]["p90"].as_f64().unwrap_or(f64::NAN)
             );
         }
         println!(

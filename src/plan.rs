@@ -2,6 +2,7 @@
 //! buffers of what size, and what was left out and why. Knows nothing of Vulkan: the device's
 //! capabilities come in as plain numbers, so plans are tested without a device.
 
+use crate::gpu::types::{GpuLight, GpuMaterial, GpuVertex};
 use crate::scene::tessellate::WorldMesh;
 use crate::scene::{LightKind, Mode, Scene, Shading};
 use serde::Serialize;
@@ -42,17 +43,127 @@ pub struct SpecConstant {
     pub value: u32,
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct PassPlan {
-    pub name: String,
-    pub pipeline: String,
-    pub specialisation: Vec<SpecConstant>,
+/// Every resource a plan can allocate. Passes name what they use by these ids, never by display
+/// names; a new buffer is a new variant here and one entry in [`plan`]'s list.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum ResourceId {
+    Vertices,
+    Indices,
+    Materials,
+    Lights,
+    Readback,
+    Timestamps,
+    Colour,
+    Resolve,
+    Depth,
+}
+
+/// How a pass, the upload or the host touches a resource. `passes::access` maps each one to its
+/// Vulkan pipeline stage, access mask, image layout and the usage flag it needs, in one table; the
+/// renderer derives every barrier and every usage from these.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq, Hash)]
+#[serde(rename_all = "snake_case")]
+pub enum Access {
+    VertexInput,
+    IndexInput,
+    /// Read as a storage buffer by the vertex and fragment shaders.
+    GraphicsStorageRead,
+    ColourAttachmentWrite,
+    DepthAttachmentWrite,
+    ComputeStorageRead,
+    ComputeStorageWrite,
+    ComputeStorageReadWrite,
+    ComputeSampledRead,
+    TransferRead,
+    TransferWrite,
+    HostRead,
+    HostWrite,
+}
+
+/// One resource a pass uses, and how.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
+pub struct Use {
+    pub resource: ResourceId,
+    pub access: Access,
+}
+
+/// Which implementation under `src/passes` records a pass.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PassKind {
+    Raster,
+    Readback,
 }
 
 #[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct BufferPlan {
+pub struct PassPlan {
     pub name: String,
+    pub kind: PassKind,
+    pub pipeline: String,
+    pub specialisation: Vec<SpecConstant>,
+    /// What the pass reads and writes, in the order it does: the barriers before it follow.
+    pub uses: Vec<Use>,
+}
+
+/// Where a buffer lives.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Memory {
+    /// Filled once by the batched upload, read by the GPU only.
+    DeviceLocal,
+    /// Written by the host every frame.
+    HostToDevice,
+    /// Written by the GPU, read by the host after the frame's fence.
+    DeviceToHost,
+}
+
+/// One buffer (or one per frame slot), as the renderer allocates it.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct BufferPlan {
+    pub id: ResourceId,
+    pub name: String,
+    /// All copies together.
     pub bytes: u64,
+    pub bytes_each: u64,
+    /// 1, or [`FRAME_SLOTS`] for a buffer each frame in flight has its own of.
+    pub copies: u32,
+    pub memory: Memory,
+    /// Every access any pass, the upload or the host makes; the usage flags follow from these.
+    pub accesses: Vec<Access>,
+}
+
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Format {
+    Rgba32Float,
+    D32Float,
+}
+
+impl Format {
+    pub fn texel_bytes(self) -> u64 {
+        match self {
+            Format::Rgba32Float => 16,
+            Format::D32Float => 4,
+        }
+    }
+
+    pub fn is_depth(self) -> bool {
+        matches!(self, Format::D32Float)
+    }
+}
+
+/// One render target, as the renderer allocates it.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ImagePlan {
+    pub id: ResourceId,
+    pub name: String,
+    pub format: Format,
+    pub width: u32,
+    pub height: u32,
+    pub samples: u32,
+    pub bytes: u64,
+    pub accesses: Vec<Access>,
 }
 
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -86,7 +197,10 @@ pub struct Plan {
     pub materials: Vec<usize>,
     pub left_out: Vec<LeftOut>,
     pub buffers: Vec<BufferPlan>,
+    pub images: Vec<ImagePlan>,
     pub triangles: u64,
+    /// Vertices as uploaded: a vertex shared by triangles of different materials counts once per
+    /// material.
     pub vertices: u64,
 }
 
@@ -118,16 +232,8 @@ impl PlanError {
     }
 }
 
-/// Specialisation constant ids, as `shaders/include/lighting.glsl` and the raster shaders declare.
-pub mod spec_id {
-    pub const LIGHT_COUNT: u32 = 0;
-    pub const HAS_DIRECTIONAL: u32 = 1;
-    pub const HAS_POINT: u32 = 2;
-    pub const HAS_SPOT: u32 = 3;
-    pub const LOCAL_VIEWER: u32 = 4;
-    pub const TWO_SIDE: u32 = 5;
-    pub const VERTEX_SHADING: u32 = 6;
-}
+/// Specialisation constant ids, generated by build.rs from the shaders' `constant_id` declarations.
+pub use crate::shaders::spec_id;
 
 /// A light whose ambient, diffuse and specular colours are all zero adds nothing anywhere.
 fn contributes(light: &crate::scene::Light) -> bool {
@@ -136,17 +242,15 @@ fn contributes(light: &crate::scene::Light) -> bool {
         || light.specular.max_element() > 0.0
 }
 
-/// Byte sizes of what the raster pass uploads, per unit.
-pub const VERTEX_BYTES: u64 = 28;
-pub const INDEX_BYTES: u64 = 4;
-pub const LIGHT_BYTES: u64 = 112;
-pub const MATERIAL_BYTES: u64 = 80;
-/// Frames in flight: the light buffer and the readback buffer exist once per slot.
+/// Frames in flight: the light, readback and timestamp buffers exist once per slot.
 pub const FRAME_SLOTS: u64 = 2;
+
+fn bytes_of<T>(count: u64) -> u64 {
+    count * std::mem::size_of::<T>() as u64
+}
 
 pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan, PlanError> {
     let triangles = world.triangles.len() as u64;
-    let vertices = world.positions.len() as u64;
     // Indices are 32-bit, and a vertex shared by triangles of different materials is duplicated
     // (at most three per triangle).
     if triangles.saturating_mul(3) > u64::from(u32::MAX) {
@@ -269,79 +373,137 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         });
     }
 
-    let pixels = u64::from(out.width) * u64::from(out.height);
-    let mut buffers = vec![
-        BufferPlan {
-            name: "vertices".into(),
-            bytes: vertices * VERTEX_BYTES,
-        },
-        BufferPlan {
-            name: "indices".into(),
-            bytes: triangles * 3 * INDEX_BYTES,
-        },
-        BufferPlan {
-            name: "materials".into(),
-            bytes: materials.len().max(1) as u64 * MATERIAL_BYTES,
-        },
-        BufferPlan {
-            name: format!("lights (x{FRAME_SLOTS} frames in flight)"),
-            bytes: FRAME_SLOTS * lights.len().max(1) as u64 * LIGHT_BYTES,
-        },
-        BufferPlan {
-            name: format!("readback (x{FRAME_SLOTS} frames in flight)"),
-            bytes: FRAME_SLOTS * pixels * 16,
-        },
-        BufferPlan {
-            name: "colour target (RGBA32F)".into(),
-            bytes: pixels * 16 * u64::from(sampling.msaa),
-        },
-        BufferPlan {
-            name: "depth target (D32F, reversed Z)".into(),
-            bytes: pixels * 4 * u64::from(sampling.msaa),
-        },
+    let gpu_index = gpu_material_index(scene.materials.len(), &materials);
+    let vertices = split_vertices(world, &gpu_index).0.len() as u64;
+    let passes = raster_passes(spec, sampling.msaa);
+    let slots = FRAME_SLOTS as u32;
+    let per_slot =
+        |id, name: &str, bytes_each: u64, memory| (id, name.to_string(), bytes_each, slots, memory);
+    let once =
+        |id, name: &str, bytes_each: u64, memory| (id, name.to_string(), bytes_each, 1, memory);
+    // The one list of buffers: what the renderer allocates, `check` prints and the limits below
+    // are checked against. Sizes come from the GPU types and the real readback row pitch.
+    let buffers: Vec<BufferPlan> = [
+        once(
+            ResourceId::Vertices,
+            "vertices",
+            bytes_of::<GpuVertex>(vertices),
+            Memory::DeviceLocal,
+        ),
+        once(
+            ResourceId::Indices,
+            "indices",
+            bytes_of::<u32>(triangles * 3),
+            Memory::DeviceLocal,
+        ),
+        once(
+            ResourceId::Materials,
+            "materials",
+            bytes_of::<GpuMaterial>(materials.len().max(1) as u64),
+            Memory::DeviceLocal,
+        ),
+        per_slot(
+            ResourceId::Lights,
+            "lights",
+            bytes_of::<GpuLight>(lights.len().max(1) as u64),
+            Memory::HostToDevice,
+        ),
+        per_slot(
+            ResourceId::Readback,
+            "readback",
+            crate::gpu::readback::buffer_bytes(out.width, out.height),
+            Memory::DeviceToHost,
+        ),
+        per_slot(
+            ResourceId::Timestamps,
+            "timestamps",
+            bytes_of::<u64>(2 * passes.len() as u64),
+            Memory::DeviceToHost,
+        ),
+    ]
+    .into_iter()
+    .map(|(id, name, bytes_each, copies, memory)| BufferPlan {
+        accesses: accesses_of(id, memory, &passes),
+        id,
+        name,
+        bytes: bytes_each * u64::from(copies),
+        bytes_each,
+        copies,
+        memory,
+    })
+    .collect();
+    let image = |id, name: &str, format: Format, samples: u32| ImagePlan {
+        id,
+        name: name.to_string(),
+        format,
+        width: out.width,
+        height: out.height,
+        samples,
+        bytes: u64::from(out.width)
+            * u64::from(out.height)
+            * format.texel_bytes()
+            * u64::from(samples),
+        accesses: accesses_of(id, Memory::DeviceLocal, &passes),
+    };
+    let mut images = vec![
+        image(
+            ResourceId::Colour,
+            "colour target",
+            Format::Rgba32Float,
+            sampling.msaa,
+        ),
+        image(
+            ResourceId::Depth,
+            "depth target (reversed Z)",
+            Format::D32Float,
+            sampling.msaa,
+        ),
     ];
     if sampling.msaa > 1 {
-        buffers.push(BufferPlan {
-            name: "resolved colour (RGBA32F)".into(),
-            bytes: pixels * 16,
-        });
+        images.push(image(
+            ResourceId::Resolve,
+            "resolved colour",
+            Format::Rgba32Float,
+            1,
+        ));
     }
     // Storage buffers must fit the device's range for the shaders to see them whole.
-    for b in buffers
-        .iter()
-        .filter(|b| b.name.starts_with("lights") || b.name == "materials")
-    {
-        let per_copy = if b.name.starts_with("lights") {
-            b.bytes / FRAME_SLOTS
-        } else {
-            b.bytes
-        };
-        if per_copy > caps.max_storage_buffer_range {
+    let storage = |a: &Access| {
+        matches!(
+            a,
+            Access::GraphicsStorageRead
+                | Access::ComputeStorageRead
+                | Access::ComputeStorageWrite
+                | Access::ComputeStorageReadWrite
+        )
+    };
+    for b in buffers.iter().filter(|b| b.accesses.iter().any(storage)) {
+        if b.bytes_each > caps.max_storage_buffer_range {
             return Err(PlanError::Unsupported(format!(
-                "{} need {per_copy} bytes; this device's storage buffers hold at most {}",
-                b.name, caps.max_storage_buffer_range
+                "{} need {} bytes; this device's storage buffers hold at most {}",
+                b.name, b.bytes_each, caps.max_storage_buffer_range
             )));
         }
     }
     // Checked before allocating anything: one resource past the device's largest allocation, or
     // all together past its memory, would fail half-way through the upload.
     let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
-    for b in &buffers {
-        let one = if b.name.contains("frames in flight") {
-            b.bytes / FRAME_SLOTS
-        } else {
-            b.bytes
-        };
+    let each = buffers
+        .iter()
+        .map(|b| (&b.name, b.bytes_each))
+        .chain(images.iter().map(|i| (&i.name, i.bytes)));
+    for (name, one) in each {
         if one > caps.max_allocation_bytes {
             return Err(PlanError::OutOfMemory {
-                what: format!("one {}", b.name),
+                what: format!("one {name}"),
                 needed_mib: mib(one),
                 available_mib: mib(caps.max_allocation_bytes),
                 device: format!("{} as its largest single allocation", caps.name),
             });
         }
     }
-    let total: u64 = buffers.iter().map(|b| b.bytes).sum();
+    let total: u64 =
+        buffers.iter().map(|b| b.bytes).sum::<u64>() + images.iter().map(|i| i.bytes).sum::<u64>();
     if total > caps.device_memory_bytes {
         return Err(PlanError::OutOfMemory {
             what: "the scene's buffers and targets together".into(),
@@ -358,18 +520,124 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         width: out.width,
         height: out.height,
         sampling,
-        passes: vec![PassPlan {
-            name: "raster".into(),
-            pipeline: "raster/mesh.vert + raster/mesh.frag".into(),
-            specialisation: spec,
-        }],
+        passes,
         lights,
         materials,
         left_out,
         buffers,
+        images,
         triangles,
         vertices,
     })
+}
+
+/// Raster mode's pass list: the forward pass, then the copy of the finished image to the host.
+fn raster_passes(specialisation: Vec<SpecConstant>, msaa: u32) -> Vec<PassPlan> {
+    use Access::*;
+    use ResourceId::*;
+    let output = if msaa > 1 { Resolve } else { Colour };
+    let u = |resource, access| Use { resource, access };
+    let mut raster = vec![
+        u(Vertices, VertexInput),
+        u(Indices, IndexInput),
+        u(Lights, GraphicsStorageRead),
+        u(Materials, GraphicsStorageRead),
+        u(Colour, ColourAttachmentWrite),
+        u(Depth, DepthAttachmentWrite),
+    ];
+    if msaa > 1 {
+        raster.push(u(Resolve, ColourAttachmentWrite));
+    }
+    vec![
+        PassPlan {
+            name: "raster".into(),
+            kind: PassKind::Raster,
+            pipeline: "raster/mesh.vert + raster/mesh.frag".into(),
+            specialisation,
+            uses: raster,
+        },
+        PassPlan {
+            name: "readback".into(),
+            kind: PassKind::Readback,
+            pipeline: "copy image to buffer".into(),
+            specialisation: Vec::new(),
+            uses: vec![u(output, TransferRead), u(Readback, TransferWrite)],
+        },
+    ]
+}
+
+/// Every access to `id`: the passes', in pass order, then the upload's or the host's as its
+/// memory implies. Timestamps are written by the renderer around every pass.
+fn accesses_of(id: ResourceId, memory: Memory, passes: &[PassPlan]) -> Vec<Access> {
+    let mut out: Vec<Access> = Vec::new();
+    let mut add = |a: Access| {
+        if !out.contains(&a) {
+            out.push(a);
+        }
+    };
+    if id == ResourceId::Timestamps {
+        add(Access::TransferWrite);
+    }
+    if memory == Memory::HostToDevice {
+        add(Access::HostWrite);
+    }
+    if memory == Memory::DeviceLocal
+        && !matches!(
+            id,
+            ResourceId::Colour | ResourceId::Resolve | ResourceId::Depth
+        )
+    {
+        add(Access::TransferWrite);
+    }
+    for u in passes
+        .iter()
+        .flat_map(|p| &p.uses)
+        .filter(|u| u.resource == id)
+    {
+        add(u.access);
+    }
+    if memory == Memory::DeviceToHost {
+        add(Access::HostRead);
+    }
+    out
+}
+
+/// Scene material index -> GPU material index, for the uploaded `materials`.
+pub fn gpu_material_index(scene_materials: usize, materials: &[usize]) -> Vec<u32> {
+    let mut gpu_index = vec![0u32; scene_materials];
+    for (g, &m) in materials.iter().enumerate() {
+        gpu_index[m] = g as u32;
+    }
+    gpu_index
+}
+
+/// The vertices as uploaded, each a world vertex and its GPU material, and the indices into them:
+/// a vertex shared by triangles of different materials is duplicated so that each keeps its own.
+pub fn split_vertices(world: &WorldMesh, gpu_index: &[u32]) -> (Vec<(u32, u32)>, Vec<u32>) {
+    let mut vertices: Vec<(u32, u32)> = (0..world.positions.len() as u32).map(|v| (v, 0)).collect();
+    let mut owner: Vec<Option<u32>> = vec![None; vertices.len()];
+    let mut indices = Vec::with_capacity(world.triangles.len() * 3);
+    for (tri, &material) in world.triangles.iter().zip(&world.triangle_material) {
+        let material = gpu_index.get(material as usize).copied().unwrap_or(0);
+        for &v in tri {
+            let v = v as usize;
+            let index = match owner[v] {
+                None => {
+                    owner[v] = Some(material);
+                    vertices[v].1 = material;
+                    v as u32
+                }
+                Some(m) if m == material => v as u32,
+                Some(_) => {
+                    vertices.push((v as u32, material));
+                    owner.push(Some(material));
+                    (vertices.len() - 1) as u32
+                }
+            };
+            indices.push(index);
+        }
+    }
+    (vertices, indices)
 }
 
 /// The materials some triangle uses, and with two-sided lighting their back materials, in
@@ -409,7 +677,13 @@ fn sampling(requested: u32, supported: &[u32]) -> Sampling {
 impl Plan {
     /// The bytes of device memory the plan needs.
     pub fn memory_bytes(&self) -> u64 {
-        self.buffers.iter().map(|b| b.bytes).sum()
+        self.buffers.iter().map(|b| b.bytes).sum::<u64>()
+            + self.images.iter().map(|i| i.bytes).sum::<u64>()
+    }
+
+    /// The buffer planned as `id`, if this plan has one.
+    pub fn buffer(&self, id: ResourceId) -> Option<&BufferPlan> {
+        self.buffers.iter().find(|b| b.id == id)
     }
 
     /// The plan as `render --explain` and `check` print it.
@@ -451,7 +725,24 @@ impl Plan {
         let _ = writeln!(s, "lights kept: {:?}", self.lights);
         let _ = writeln!(s, "buffers:");
         for b in &self.buffers {
-            let _ = writeln!(s, "  {}: {} bytes", b.name, b.bytes);
+            let copies = if b.copies > 1 {
+                format!(" (x{} frames in flight)", b.copies)
+            } else {
+                String::new()
+            };
+            let _ = writeln!(
+                s,
+                "  {}{copies}: {} bytes, {:?}, {:?}",
+                b.name, b.bytes, b.memory, b.accesses
+            );
+        }
+        let _ = writeln!(s, "images:");
+        for i in &self.images {
+            let _ = writeln!(
+                s,
+                "  {} ({:?}, {}x{}, {} sample(s)): {} bytes, {:?}",
+                i.name, i.format, i.width, i.height, i.samples, i.bytes, i.accesses
+            );
         }
         let _ = writeln!(s, "  total: {} bytes", self.memory_bytes());
         let _ = writeln!(s, "left out:");
@@ -502,7 +793,8 @@ mod tests {
         let s = scene(SCENE);
         let world = crate::scene::tessellate::build_world(&s);
         let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
-        assert_eq!(p.passes.len(), 1);
+        let names: Vec<&str> = p.passes.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["raster", "readback"]);
         assert_eq!(p.passes[0].name, "raster");
         assert_eq!(p.lights, vec![0], "the all-black spot is dropped");
         let spec: std::collections::HashMap<_, _> = p.passes[0]

@@ -4,14 +4,13 @@
 
 use crate::frame::Frame;
 use crate::gpu::commands::Commands;
-use crate::gpu::pipeline::SpecConstants;
 use crate::gpu::timing::Timestamps;
 use crate::gpu::types::{
     GpuFrame, GpuLight, GpuMaterial, GpuVertex, LIGHT_DIRECTIONAL, LIGHT_POINT, LIGHT_SPOT,
 };
-use crate::gpu::{readback, Buffer, Context, GpuError};
-use crate::passes::raster::{RasterPass, Targets};
-use crate::plan::{self, DeviceCaps, Plan};
+use crate::gpu::{readback, upload, Buffer, Context, GpuError, Image};
+use crate::passes::{self, access, FrameInput, Pass, Resources, Tracker};
+use crate::plan::{self, DeviceCaps, Memory, Plan, ResourceId};
 use crate::reference::light::cos_cutoff;
 use crate::scene::tessellate::{build_world, WorldMesh};
 use crate::scene::{animation, camera, LightKind, Material, PosedLight, Scene};
@@ -23,13 +22,14 @@ use std::sync::Arc;
 
 /// The device capabilities the planner needs, read off an open context.
 pub fn device_caps(ctx: &Context) -> DeviceCaps {
+    let info = ctx.info();
     DeviceCaps {
-        name: ctx.info.name.clone(),
-        max_image_dimension: ctx.info.max_image_dimension_2d,
-        sample_counts: ctx.info.max_color_samples.clone(),
-        max_storage_buffer_range: u64::from(ctx.info.max_storage_buffer_range),
-        device_memory_bytes: ctx.info.device_local_memory_bytes,
-        max_allocation_bytes: ctx.info.max_allocation_bytes,
+        name: info.name.clone(),
+        max_image_dimension: info.max_image_dimension_2d,
+        sample_counts: info.max_color_samples.clone(),
+        max_storage_buffer_range: u64::from(info.max_storage_buffer_range),
+        device_memory_bytes: info.device_local_memory_bytes,
+        max_allocation_bytes: info.max_allocation_bytes,
     }
 }
 
@@ -64,41 +64,40 @@ fn jitter_offsets(passes: u32, msaa: u32) -> Vec<(f64, f64)> {
         .collect()
 }
 
-struct Slot {
-    lights: Buffer,
-    readback: Buffer,
-    /// The job (frame and jittered pass) in flight in this slot, if any.
-    pending: Option<usize>,
+/// What the GPU spent on one pass of one frame, from its timestamp pair.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct PassTiming {
+    pub name: String,
+    pub gpu_ms: f64,
 }
 
-/// What the GPU spent on one frame, from timestamp queries.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// What the GPU spent on one frame: one entry per pass of the plan, in order.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct FrameTiming {
-    /// The raster pass: target transitions, the draw and the MSAA resolve.
-    pub raster_ms: f64,
-    /// The copy of the finished image into the readback buffer.
-    pub copy_ms: f64,
+    pub passes: Vec<PassTiming>,
 }
 
-/// Timestamps per frame slot: before the raster pass, after it, after the readback copy.
-const TIMESTAMPS: u32 = 3;
+impl FrameTiming {
+    /// All passes together.
+    pub fn total_ms(&self) -> f64 {
+        self.passes.iter().map(|p| p.gpu_ms).sum()
+    }
+}
 
-/// Field order is drop order: the command buffers (whose drop waits for the GPU) go first.
+/// Field order is drop order: the command buffers (whose drop waits for the GPU) go first, then
+/// the passes (pipelines and descriptor sets), then the resources they point at.
 pub struct Renderer {
     commands: Commands,
+    passes: Vec<Box<dyn Pass>>,
+    timestamps: Timestamps,
+    resources: Resources,
+    tracker: Tracker,
     ctx: Arc<Context>,
     scene: Scene,
     plan: Plan,
-    raster: RasterPass,
-    targets: Targets,
-    vertices: Buffer,
-    indices: Buffer,
-    index_count: u32,
-    /// Read by the GPU only, through the descriptor sets; held so it lives as long as they do.
-    _materials: Buffer,
-    slots: Vec<Slot>,
+    /// Per frame slot, the job (frame and jittered pass) in flight in it, if any.
+    pending: Vec<Option<usize>>,
     jitter: Vec<(f64, f64)>,
-    timestamps: Timestamps,
     /// One entry per frame rendered (per jittered pass, for jittered anti-aliasing), in order.
     timings: Vec<FrameTiming>,
 }
@@ -112,86 +111,100 @@ impl Renderer {
         Renderer::with_plan(ctx, scene, plan, &world)
     }
 
+    /// Allocates exactly what `plan` lists, uploads the initial buffers in one submission and
+    /// builds the plan's passes.
     fn with_plan(
         ctx: Arc<Context>,
         scene: Scene,
         plan: Plan,
         world: &WorldMesh,
     ) -> Result<Renderer, Error> {
-        let extent = vk::Extent2D {
-            width: scene.output.width,
-            height: scene.output.height,
-        };
         let slot_count = plan::FRAME_SLOTS as usize;
-        let spec = plan.passes[0]
-            .specialisation
+        let gpu_index = plan::gpu_material_index(scene.materials.len(), &plan.materials);
+        let (split, index_data) = plan::split_vertices(world, &gpu_index);
+        let eye = scene.camera.eye;
+        let vertex_data: Vec<GpuVertex> = split
             .iter()
-            .fold(SpecConstants::default(), |spec, c| {
-                spec.u32(c.id, &c.name, c.value)
-            });
-
-        // Scene material index -> GPU material index, for the materials the plan uploads.
-        let mut gpu_index = vec![0u32; scene.materials.len()];
-        for (g, &m) in plan.materials.iter().enumerate() {
-            gpu_index[m] = g as u32;
-        }
-        let (vertex_data, index_data) = gpu_geometry(world, scene.camera.eye, &gpu_index);
-        let vertices = upload(
-            &ctx,
-            "vertices",
-            bytemuck::cast_slice(&vertex_data),
-            vk::BufferUsageFlags::VERTEX_BUFFER,
-        )?;
-        let indices = upload(
-            &ctx,
-            "indices",
-            bytemuck::cast_slice(&index_data),
-            vk::BufferUsageFlags::INDEX_BUFFER,
-        )?;
-        let materials = upload(
-            &ctx,
-            "materials",
-            bytemuck::cast_slice(&gpu_materials(&scene, &plan.materials, &gpu_index)),
-            vk::BufferUsageFlags::STORAGE_BUFFER,
-        )?;
-        let light_bytes = plan.lights.len().max(1) as u64 * plan::LIGHT_BYTES;
-        let slots = (0..slot_count)
-            .map(|_| {
-                Ok(Slot {
-                    lights: Buffer::new(
-                        &ctx,
-                        "lights",
-                        light_bytes,
-                        vk::BufferUsageFlags::STORAGE_BUFFER,
-                        MemoryLocation::CpuToGpu,
-                    )?,
-                    readback: readback::buffer(&ctx, extent)?,
-                    pending: None,
-                })
+            .map(|&(v, material)| GpuVertex {
+                position: (world.positions[v as usize] - eye).as_vec3().to_array(),
+                normal: world.normals[v as usize].as_vec3().to_array(),
+                material,
             })
-            .collect::<Result<Vec<_>, GpuError>>()?;
-        let targets = Targets::new(&ctx, extent, plan.sampling.msaa)?;
-        let raster = RasterPass::new(&ctx, &spec, plan.sampling.msaa, slot_count)?;
-        for (i, slot) in slots.iter().enumerate() {
-            raster.bind_buffers(i, &slot.lights, &materials);
+            .collect();
+        let material_data = gpu_materials(&scene, &plan.materials, &gpu_index);
+        let initial = |id: ResourceId| -> Option<&[u8]> {
+            match id {
+                ResourceId::Vertices => Some(bytemuck::cast_slice(&vertex_data)),
+                ResourceId::Indices => Some(bytemuck::cast_slice(&index_data)),
+                ResourceId::Materials => Some(bytemuck::cast_slice(&material_data)),
+                _ => None,
+            }
+        };
+
+        let mut resources = Resources::default();
+        let mut uploads = Vec::new();
+        for b in &plan.buffers {
+            let usage = access::buffer_usage(&b.accesses);
+            let location = match b.memory {
+                Memory::DeviceLocal => MemoryLocation::GpuOnly,
+                Memory::HostToDevice => MemoryLocation::CpuToGpu,
+                Memory::DeviceToHost => MemoryLocation::GpuToCpu,
+            };
+            let copies = (0..b.copies)
+                .map(|_| Buffer::new(&ctx, &b.name, b.bytes_each, usage, location))
+                .collect::<Result<Vec<_>, GpuError>>()?;
+            if let Some(data) = initial(b.id) {
+                // The plan sized the buffer from the same data: a mismatch is a bug in one of them.
+                assert_eq!(
+                    data.len() as u64,
+                    b.bytes_each,
+                    "planned size of {}",
+                    b.name
+                );
+                uploads.push((b.id, data));
+            }
+            resources.insert_buffers(b.id, copies);
         }
+        let targets: Vec<(&Buffer, &[u8])> = uploads
+            .iter()
+            .map(|&(id, data)| (resources.buffer(id, 0), data))
+            .collect();
+        upload::upload_all(&ctx, &targets)?;
+        let extent = vk::Extent2D {
+            width: plan.width,
+            height: plan.height,
+        };
+        for i in &plan.images {
+            let image = Image::new(
+                &ctx,
+                &i.name,
+                extent,
+                access::vk_format(i.format),
+                vk::SampleCountFlags::from_raw(i.samples),
+                access::image_usage(&i.accesses),
+                access::aspect(i.format),
+            )?;
+            resources.insert_image(i.id, image, i.format);
+        }
+        let passes = plan
+            .passes
+            .iter()
+            .map(|p| passes::build(&ctx, &plan, p, &resources, index_data.len() as u32))
+            .collect::<Result<Vec<_>, GpuError>>()?;
         let commands = Commands::new(&ctx, slot_count)?;
-        let timestamps = Timestamps::new(&ctx, slot_count, TIMESTAMPS)?;
+        let timestamps = Timestamps::new(&ctx, slot_count, 2 * passes.len() as u32)?;
         let jitter = jitter_offsets(plan.sampling.jitter_passes, plan.sampling.msaa);
         Ok(Renderer {
-            index_count: index_data.len() as u32,
             ctx,
             scene,
             plan,
             commands,
-            raster,
-            targets,
-            vertices,
-            indices,
-            _materials: materials,
-            slots,
-            jitter,
+            passes,
             timestamps,
+            resources,
+            tracker: Tracker::default(),
+            pending: vec![None; slot_count],
+            jitter,
             timings: Vec::new(),
         })
     }
@@ -206,6 +219,17 @@ impl Renderer {
 
     pub fn context(&self) -> &Arc<Context> {
         &self.ctx
+    }
+
+    /// What was created for each planned resource, in bytes (all copies of a per-slot buffer; an
+    /// image's texels): `check`'s numbers are held to these.
+    pub fn allocated(&self) -> Vec<(ResourceId, u64)> {
+        self.resources.allocated()
+    }
+
+    /// The device memory each image got, the driver's tile padding included.
+    pub fn image_memory(&self) -> Vec<(ResourceId, u64)> {
+        self.resources.image_memory()
     }
 
     /// GPU timings of every frame rendered so far (one per jittered pass when the plan averages
@@ -240,9 +264,7 @@ impl Renderer {
         if result.is_err() {
             // Leave no submission pending on resources the caller may drop.
             let _ = self.commands.drain();
-            for slot in &mut self.slots {
-                slot.pending = None;
-            }
+            self.pending.iter_mut().for_each(|p| *p = None);
         }
         result
     }
@@ -255,7 +277,7 @@ impl Renderer {
         times: &[f64],
         sink: &mut impl FnMut(usize, Frame) -> Result<(), Error>,
     ) -> Result<(), Error> {
-        let slots = self.slots.len();
+        let slots = self.pending.len();
         let passes = self.jitter.len();
         let jobs = times.len() * passes;
         let (width, height) = (self.scene.output.width, self.scene.output.height);
@@ -290,73 +312,87 @@ impl Renderer {
         };
         for job in 0..jobs {
             let slot = job % slots;
-            if let Some(previous) = self.slots[slot].pending {
+            if let Some(previous) = self.pending[slot] {
                 finish(self, previous, &mut sum, &mut pass)?;
             }
             self.submit(slot, times[job / passes], self.jitter[job % passes])?;
-            self.slots[slot].pending = Some(job);
+            self.pending[slot] = Some(job);
         }
         // The last jobs, in submission order.
         for job in jobs.saturating_sub(slots)..jobs {
-            if self.slots[job % slots].pending == Some(job) {
+            if self.pending[job % slots] == Some(job) {
                 finish(self, job, &mut sum, &mut pass)?;
             }
         }
         Ok(())
     }
 
-    /// Writes the lights at time `t` into slot `slot` and submits the frame.
+    /// Writes the lights at time `t` into slot `slot` and records the plan's passes: before each,
+    /// the barriers its declared uses need, a debug label and a timestamp pair around it.
     fn submit(&mut self, slot: usize, t: f64, jitter: (f64, f64)) -> Result<(), Error> {
         // Waiting for the slot's fence first: its light buffer may still be read by the GPU.
-        let cmd = self.commands.begin(slot)?;
+        let mut rec = self.commands.begin(slot)?;
         let lights = gpu_lights(&self.scene, &self.plan.lights, t);
-        self.slots[slot]
-            .lights
+        self.resources
+            .buffer_mut(ResourceId::Lights, slot)
             .write(0, bytemuck::cast_slice(&lights))?;
         let frame = gpu_frame(&self.scene, jitter);
-        let bg = self.scene.output.background.as_vec3().to_array();
-        self.timestamps.reset(cmd, slot);
-        self.timestamps
-            .write(cmd, slot, 0, vk::PipelineStageFlags2::TOP_OF_PIPE);
-        self.raster.record(
-            cmd,
-            slot,
-            &self.targets,
-            &self.vertices,
-            &self.indices,
-            self.index_count,
-            &frame,
-            bg,
+        let input = FrameInput {
+            frame: &frame,
+            background: self.scene.output.background.as_vec3().to_array(),
+        };
+        self.timestamps.reset(&mut rec);
+        self.tracker.begin_frame(&self.resources);
+        for (i, (pass, planned)) in self.passes.iter().zip(&self.plan.passes).enumerate() {
+            let i = i as u32;
+            rec.begin_label(&planned.name);
+            // ALL_COMMANDS: each stamp waits for the work before it, so a pair brackets one pass.
+            let stage = vk::PipelineStageFlags2::ALL_COMMANDS;
+            self.timestamps.write(&mut rec, 2 * i, stage);
+            self.tracker
+                .before(&mut rec, &self.resources, &planned.uses);
+            pass.record(&mut rec, &self.resources, &input);
+            self.timestamps.write(&mut rec, 2 * i + 1, stage);
+            rec.end_label();
+        }
+        self.tracker
+            .end_frame(&mut rec, &self.resources, &self.plan);
+        self.timestamps.copy(
+            &mut rec,
+            self.resources.buffer(ResourceId::Timestamps, slot),
         );
-        self.timestamps.write(
-            cmd,
-            slot,
-            1,
-            vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT,
-        );
-        readback::record_copy(
-            &self.ctx,
-            cmd,
-            self.targets.output(),
-            &self.slots[slot].readback,
-        );
-        self.timestamps
-            .write(cmd, slot, 2, vk::PipelineStageFlags2::COPY);
-        self.commands.submit(slot)?;
+        self.commands.submit(rec)?;
         Ok(())
     }
 
     /// Waits for slot `slot` and reads its frame into `frame`.
     fn collect(&mut self, slot: usize, frame: &mut Frame) -> Result<(), Error> {
         self.commands.wait(slot, "a frame")?;
-        self.slots[slot].pending = None;
-        let t = self.timestamps.read_ms(slot)?;
+        self.pending[slot] = None;
+        let t = self
+            .timestamps
+            .read_ms(self.resources.buffer(ResourceId::Timestamps, slot))?;
         self.timings.push(FrameTiming {
-            raster_ms: t[1] - t[0],
-            copy_ms: t[2] - t[1],
+            passes: self
+                .plan
+                .passes
+                .iter()
+                .enumerate()
+                .map(|(i, p)| PassTiming {
+                    name: p.name.clone(),
+                    gpu_ms: t[2 * i + 1] - t[2 * i],
+                })
+                .collect(),
         });
-        let extent = self.targets.output().extent;
-        readback::read_rgb(&self.slots[slot].readback, extent, &mut frame.pixels)?;
+        let extent = vk::Extent2D {
+            width: self.plan.width,
+            height: self.plan.height,
+        };
+        readback::read_rgb(
+            self.resources.buffer(ResourceId::Readback, slot),
+            extent,
+            &mut frame.pixels,
+        )?;
         Ok(())
     }
 }
@@ -366,87 +402,6 @@ impl Drop for Renderer {
         // Nothing may be freed while the GPU still uses it; the fields then drop themselves.
         let _ = self.commands.drain();
     }
-}
-
-/// Vertices relative to the camera eye, each carrying its material; a vertex shared by triangles
-/// of different materials is duplicated so that each keeps its own.
-fn gpu_geometry(world: &WorldMesh, eye: DVec3, gpu_index: &[u32]) -> (Vec<GpuVertex>, Vec<u32>) {
-    let mut vertices: Vec<GpuVertex> = world
-        .positions
-        .iter()
-        .zip(&world.normals)
-        .map(|(p, n)| GpuVertex {
-            position: (*p - eye).as_vec3().to_array(),
-            normal: n.as_vec3().to_array(),
-            material: 0,
-        })
-        .collect();
-    let mut owner: Vec<Option<u32>> = vec![None; vertices.len()];
-    let mut indices = Vec::with_capacity(world.triangles.len() * 3);
-    for (tri, &material) in world.triangles.iter().zip(&world.triangle_material) {
-        let material = gpu_index.get(material as usize).copied().unwrap_or(0);
-        for &v in tri {
-            let v = v as usize;
-            let index = match owner[v] {
-                None => {
-                    owner[v] = Some(material);
-                    vertices[v].material = material;
-                    v as u32
-                }
-                Some(m) if m == material => v as u32,
-                Some(_) => {
-                    let mut copy = vertices[v];
-                    copy.material = material;
-                    vertices.push(copy);
-                    owner.push(Some(material));
-                    (vertices.len() - 1) as u32
-                }
-            };
-            indices.push(index);
-        }
-    }
-    (vertices, indices)
-}
-
-/// Uploads `data` into a new device-local buffer through a staging buffer.
-fn upload(
-    ctx: &Arc<Context>,
-    name: &str,
-    data: &[u8],
-    usage: vk::BufferUsageFlags,
-) -> Result<Buffer, GpuError> {
-    let staging = Buffer::with_data(ctx, "staging", data, vk::BufferUsageFlags::TRANSFER_SRC)?;
-    let buffer = Buffer::new(
-        ctx,
-        name,
-        data.len() as u64,
-        usage | vk::BufferUsageFlags::TRANSFER_DST,
-        MemoryLocation::GpuOnly,
-    )?;
-    let commands = Commands::new(ctx, 1)?;
-    let cmd = commands.begin(0)?;
-    let region = vk::BufferCopy {
-        src_offset: 0,
-        dst_offset: 0,
-        size: staging.size.min(buffer.size).max(4),
-    };
-    // Later work on the queue reads vertices, indices and storage buffers: make the copy visible
-    // to every stage.
-    let barrier = [vk::MemoryBarrier2::default()
-        .src_stage_mask(vk::PipelineStageFlags2::COPY)
-        .src_access_mask(vk::AccessFlags2::TRANSFER_WRITE)
-        .dst_stage_mask(vk::PipelineStageFlags2::ALL_COMMANDS)
-        .dst_access_mask(vk::AccessFlags2::MEMORY_READ)];
-    let dependency = vk::DependencyInfo::default().memory_barriers(&barrier);
-    // SAFETY: `cmd` is recording; both buffers are alive and at least `size` bytes long.
-    unsafe {
-        ctx.device
-            .cmd_copy_buffer(cmd, staging.raw, buffer.raw, &[region]);
-        ctx.device.cmd_pipeline_barrier2(cmd, &dependency);
-    }
-    commands.submit(0)?;
-    commands.wait(0, "an upload")?;
-    Ok(buffer)
 }
 
 fn v4(v: DVec3, w: f32) -> Vec4 {

@@ -188,7 +188,7 @@ pub fn run(
         let mut gpu: Vec<f64> = renderer
             .take_timings()
             .iter()
-            .map(|t| t.raster_ms + t.copy_ms)
+            .map(|t| t.total_ms())
             .collect();
         gpu.sort_by(f64::total_cmp);
         let frame = last.expect("at least one frame");
@@ -211,7 +211,7 @@ pub fn run(
             .source
             .as_ref()
             .map_or_else(|| "(built-in room)".into(), |p| p.display().to_string()),
-        device: ctx.info.name.clone(),
+        device: ctx.info().name.clone(),
         width: scene.output.width,
         height: scene.output.height,
         time: options.time,

@@ -70,21 +70,25 @@ impl ValidationLog {
 /// One open device. Dropping it tears everything down in the order the layer expects: the
 /// allocator before the device, the device before the messenger and instance.
 pub struct Context {
-    pub entry: ash::Entry,
-    pub instance: ash::Instance,
+    // Private: a caller reaches the queue only through `submit`, which takes its lock, and the
+    // allocator only through `Buffer` and `Image`.
+    _entry: ash::Entry,
+    instance: ash::Instance,
     debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    /// Object names and command labels, present when validation is on.
+    debug_device: Option<ash::ext::debug_utils::Device>,
     /// Shared so the messenger's user-data pointer stays valid for the messenger's life, and so a
     /// test can still read what the layer said while the device and instance were destroyed.
     validation_log: Option<Arc<ValidationLog>>,
-    pub physical_device: vk::PhysicalDevice,
-    pub device: ash::Device,
-    pub queue: vk::Queue,
+    physical_device: vk::PhysicalDevice,
+    device: ash::Device,
+    queue: vk::Queue,
     /// Vulkan requires host synchronisation of a queue: every submission takes this lock.
-    pub queue_lock: Mutex<()>,
-    pub queue_family: u32,
-    pub info: DeviceInfo,
-    pub limits: vk::PhysicalDeviceLimits,
-    pub allocator: ManuallyDrop<Mutex<Allocator>>,
+    queue_lock: Mutex<()>,
+    queue_family: u32,
+    info: DeviceInfo,
+    limits: vk::PhysicalDeviceLimits,
+    allocator: ManuallyDrop<Mutex<Allocator>>,
 }
 
 unsafe extern "system" fn debug_callback(
@@ -164,10 +168,11 @@ fn sample_counts(flags: vk::SampleCountFlags) -> Vec<u32> {
 pub const LOADER_VAR: &str = "LAMPA_VULKAN_LOADER";
 
 fn load_entry() -> Result<ash::Entry> {
-    // SAFETY: loading a Vulkan loader runs its initialisers; nothing else is touched.
     let entry = match std::env::var_os(LOADER_VAR) {
+        // SAFETY: loading a Vulkan loader runs its initialisers; nothing else is touched.
         Some(path) => unsafe { ash::Entry::load_from(&path) }
             .map_err(|e| GpuError::Loader(format!("{e} (named by {LOADER_VAR})"))),
+        // SAFETY: as above, for the system's loader.
         None => unsafe { ash::Entry::load() }
             .map_err(|e| GpuError::Loader(format!("libvulkan.so.1: {e}"))),
     }?;
@@ -424,10 +429,14 @@ impl Context {
         };
         let instance = partial.instance.take().expect("set above");
         let debug = partial.debug.take();
+        let debug_device = debug
+            .as_ref()
+            .map(|_| ash::ext::debug_utils::Device::new(&instance, &device));
         Ok(Context {
-            entry,
+            _entry: entry,
             instance,
             debug,
+            debug_device,
             validation_log,
             physical_device,
             device,
@@ -438,6 +447,66 @@ impl Context {
             limits,
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
         })
+    }
+
+    pub fn instance(&self) -> &ash::Instance {
+        &self.instance
+    }
+
+    pub fn physical_device(&self) -> vk::PhysicalDevice {
+        self.physical_device
+    }
+
+    /// The logical device, for creating objects and recording commands; submissions go through
+    /// [`Context::submit`].
+    pub fn device(&self) -> &ash::Device {
+        &self.device
+    }
+
+    pub fn queue_family(&self) -> u32 {
+        self.queue_family
+    }
+
+    pub fn info(&self) -> &DeviceInfo {
+        &self.info
+    }
+
+    pub fn limits(&self) -> &vk::PhysicalDeviceLimits {
+        &self.limits
+    }
+
+    pub(crate) fn allocator(&self) -> &Mutex<Allocator> {
+        &self.allocator
+    }
+
+    /// The debug-utils device functions, when validation is on.
+    pub fn debug_utils(&self) -> Option<&ash::ext::debug_utils::Device> {
+        self.debug_device.as_ref()
+    }
+
+    /// Submits to the one queue, holding its lock (Vulkan requires queue access to be externally
+    /// synchronised).
+    pub fn submit(&self, submits: &[vk::SubmitInfo2<'_>], fence: vk::Fence) -> Result<()> {
+        let _queue = self.queue_lock.lock().unwrap_or_else(|p| p.into_inner());
+        // SAFETY: the queue belongs to this device and is held exclusively under the lock; the
+        // caller hands over command buffers that are executable and a fence that is unsignalled.
+        unsafe { self.device.queue_submit2(self.queue, submits, fence) }
+            .map_err(vk_err("vkQueueSubmit2"))
+    }
+
+    /// Names `handle` for validation messages (a no-op without validation).
+    pub fn name_object<H: vk::Handle>(&self, handle: H, name: &str) {
+        if let Some(utils) = &self.debug_device {
+            let Ok(name) = std::ffi::CString::new(name) else {
+                return;
+            };
+            let info = vk::DebugUtilsObjectNameInfoEXT::default()
+                .object_handle(handle)
+                .object_name(&name);
+            // SAFETY: `handle` is a live object of this device; the name lives through the call.
+            // Naming only affects messages, so a failure is not worth an error.
+            let _ = unsafe { utils.set_debug_utils_object_name(&info) };
+        }
     }
 
     /// Every validation warning and error so far (empty without validation).

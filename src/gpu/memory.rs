@@ -14,7 +14,7 @@ fn allocate(
     location: MemoryLocation,
     linear: bool,
 ) -> Result<Allocation> {
-    let mut allocator = ctx.allocator.lock().map_err(|_| GpuError::Allocation {
+    let mut allocator = ctx.allocator().lock().map_err(|_| GpuError::Allocation {
         what: name.to_string(),
         message: "the allocator lock was poisoned by an earlier panic".into(),
     })?;
@@ -39,7 +39,7 @@ fn allocate(
 }
 
 fn free(ctx: &Context, allocation: Allocation) {
-    if let Ok(mut allocator) = ctx.allocator.lock() {
+    if let Ok(mut allocator) = ctx.allocator().lock() {
         // Freeing only fails for an allocation this allocator did not make, which cannot happen.
         let _ = allocator.free(allocation);
     }
@@ -66,20 +66,20 @@ impl Buffer {
             .sharing_mode(vk::SharingMode::EXCLUSIVE);
         // SAFETY: a valid device and create-info.
         let raw =
-            unsafe { ctx.device.create_buffer(&info, None) }.map_err(vk_err("vkCreateBuffer"))?;
+            unsafe { ctx.device().create_buffer(&info, None) }.map_err(vk_err("vkCreateBuffer"))?;
         // SAFETY: `raw` was just created on this device.
-        let requirements = unsafe { ctx.device.get_buffer_memory_requirements(raw) };
+        let requirements = unsafe { ctx.device().get_buffer_memory_requirements(raw) };
         let allocation = match allocate(ctx, name, requirements, location, true) {
             Ok(a) => a,
             Err(e) => {
                 // SAFETY: unused, unbound buffer.
-                unsafe { ctx.device.destroy_buffer(raw, None) };
+                unsafe { ctx.device().destroy_buffer(raw, None) };
                 return Err(e);
             }
         };
         // SAFETY: the allocation satisfies the buffer's requirements.
         let bound = unsafe {
-            ctx.device
+            ctx.device()
                 .bind_buffer_memory(raw, allocation.memory(), allocation.offset())
         };
         let buffer = Buffer {
@@ -91,7 +91,13 @@ impl Buffer {
         if let Err(e) = bound {
             return Err(GpuError::from_vk("vkBindBufferMemory", e));
         }
+        ctx.name_object(raw, name);
         Ok(buffer)
+    }
+
+    /// The context the buffer belongs to.
+    pub fn context(&self) -> &Arc<Context> {
+        &self.ctx
     }
 
     /// A host-visible buffer filled with `data`.
@@ -127,7 +133,7 @@ impl Buffer {
         if !coherent {
             let range = self.mapped_range(offset, data.len() as u64);
             // SAFETY: the range lies inside this buffer's mapped allocation.
-            unsafe { ctx.device.flush_mapped_memory_ranges(&[range]) }
+            unsafe { ctx.device().flush_mapped_memory_ranges(&[range]) }
                 .map_err(vk_err("vkFlushMappedMemoryRanges"))?;
         }
         Ok(())
@@ -144,7 +150,7 @@ impl Buffer {
         {
             let range = self.mapped_range(0, self.size);
             // SAFETY: the range lies inside this buffer's mapped allocation.
-            unsafe { ctx.device.invalidate_mapped_memory_ranges(&[range]) }
+            unsafe { ctx.device().invalidate_mapped_memory_ranges(&[range]) }
                 .map_err(vk_err("vkInvalidateMappedMemoryRanges"))?;
         }
         let slice = allocation
@@ -157,7 +163,7 @@ impl Buffer {
     /// (VUID-VkMappedMemoryRange-offset-00687, -size-01390).
     fn mapped_range(&self, offset: u64, size: u64) -> vk::MappedMemoryRange<'static> {
         let allocation = self.allocation.as_ref().expect("live buffer");
-        let atom = self.ctx.limits.non_coherent_atom_size.max(1);
+        let atom = self.ctx.limits().non_coherent_atom_size.max(1);
         let start = allocation.offset() + offset;
         let aligned_start = start / atom * atom;
         // gpu-allocator's blocks are whole mebibytes, so rounding the end up stays inside one.
@@ -174,7 +180,7 @@ impl Buffer {
 impl Drop for Buffer {
     fn drop(&mut self) {
         // SAFETY: the owner guarantees the GPU no longer uses the buffer.
-        unsafe { self.ctx.device.destroy_buffer(self.raw, None) };
+        unsafe { self.ctx.device().destroy_buffer(self.raw, None) };
         if let Some(allocation) = self.allocation.take() {
             free(&self.ctx, allocation);
         }
@@ -188,6 +194,8 @@ pub struct Image {
     pub format: vk::Format,
     pub extent: vk::Extent2D,
     pub samples: vk::SampleCountFlags,
+    /// The bytes the device asked for (vkGetImageMemoryRequirements), alignment padding included.
+    pub memory_bytes: u64,
     allocation: Option<Allocation>,
 }
 
@@ -219,14 +227,14 @@ impl Image {
             .initial_layout(vk::ImageLayout::UNDEFINED);
         // SAFETY: a valid device and create-info.
         let raw =
-            unsafe { ctx.device.create_image(&info, None) }.map_err(vk_err("vkCreateImage"))?;
+            unsafe { ctx.device().create_image(&info, None) }.map_err(vk_err("vkCreateImage"))?;
         // SAFETY: `raw` was just created on this device.
-        let requirements = unsafe { ctx.device.get_image_memory_requirements(raw) };
+        let requirements = unsafe { ctx.device().get_image_memory_requirements(raw) };
         let allocation = match allocate(ctx, name, requirements, MemoryLocation::GpuOnly, false) {
             Ok(a) => a,
             Err(e) => {
                 // SAFETY: unused, unbound image.
-                unsafe { ctx.device.destroy_image(raw, None) };
+                unsafe { ctx.device().destroy_image(raw, None) };
                 return Err(e);
             }
         };
@@ -237,12 +245,13 @@ impl Image {
             format,
             extent,
             samples,
+            memory_bytes: requirements.size,
             allocation: Some(allocation),
         };
         let allocation = image.allocation.as_ref().expect("just set");
         // SAFETY: the allocation satisfies the image's requirements.
         if let Err(e) = unsafe {
-            ctx.device
+            ctx.device()
                 .bind_image_memory(raw, allocation.memory(), allocation.offset())
         } {
             return Err(GpuError::from_vk("vkBindImageMemory", e));
@@ -261,8 +270,12 @@ impl Image {
                 .format(format)
                 .subresource_range(subresource_range(aspect));
             // SAFETY: a bound image of this device.
-            image.view = unsafe { ctx.device.create_image_view(&view_info, None) }
+            image.view = unsafe { ctx.device().create_image_view(&view_info, None) }
                 .map_err(vk_err("vkCreateImageView"))?;
+        }
+        ctx.name_object(raw, name);
+        if image.view != vk::ImageView::null() {
+            ctx.name_object(image.view, &format!("{name} view"));
         }
         Ok(image)
     }
@@ -272,8 +285,8 @@ impl Drop for Image {
     fn drop(&mut self) {
         // SAFETY: the owner guarantees the GPU no longer uses the image; a null view is ignored.
         unsafe {
-            self.ctx.device.destroy_image_view(self.view, None);
-            self.ctx.device.destroy_image(self.raw, None);
+            self.ctx.device().destroy_image_view(self.view, None);
+            self.ctx.device().destroy_image(self.raw, None);
         }
         if let Some(allocation) = self.allocation.take() {
             free(&self.ctx, allocation);

@@ -3,13 +3,16 @@
 //! renderer join it to the scene side.
 
 pub mod commands;
+pub mod compute;
 pub mod context;
 pub mod memory;
 pub mod pipeline;
 pub mod readback;
 pub mod timing;
 pub mod types;
+pub mod upload;
 
+pub use commands::Recording;
 pub use context::{Context, ContextOptions, DeviceInfo};
 pub use memory::{Buffer, Image};
 

@@ -6,7 +6,8 @@ use ash::vk;
 pub fn shader_module(ctx: &Context, code: &[u32]) -> Result<vk::ShaderModule> {
     let info = vk::ShaderModuleCreateInfo::default().code(code);
     // SAFETY: `code` is SPIR-V produced by build.rs.
-    unsafe { ctx.device.create_shader_module(&info, None) }.map_err(vk_err("vkCreateShaderModule"))
+    unsafe { ctx.device().create_shader_module(&info, None) }
+        .map_err(vk_err("vkCreateShaderModule"))
 }
 
 /// Specialisation constants, kept with their names so the render plan can print them.
@@ -61,7 +62,7 @@ pub fn graphics_pipeline(ctx: &Context, desc: &GraphicsDesc<'_>) -> Result<vk::P
         Ok(m) => m,
         Err(e) => {
             // SAFETY: unused module.
-            unsafe { ctx.device.destroy_shader_module(vert, None) };
+            unsafe { ctx.device().destroy_shader_module(vert, None) };
             return Err(e);
         }
     };
@@ -125,13 +126,13 @@ pub fn graphics_pipeline(ctx: &Context, desc: &GraphicsDesc<'_>) -> Result<vk::P
         .push_next(&mut rendering);
     // SAFETY: every referenced object is alive; the modules may go once the pipeline exists.
     let result = unsafe {
-        ctx.device
+        ctx.device()
             .create_graphics_pipelines(vk::PipelineCache::null(), &[info], None)
     };
     // SAFETY: modules are no longer needed after pipeline creation.
     unsafe {
-        ctx.device.destroy_shader_module(vert, None);
-        ctx.device.destroy_shader_module(frag, None);
+        ctx.device().destroy_shader_module(vert, None);
+        ctx.device().destroy_shader_module(frag, None);
     }
     match result {
         Ok(pipelines) => Ok(pipelines[0]),
@@ -158,11 +159,11 @@ pub fn compute_pipeline(
         .layout(layout);
     // SAFETY: every referenced object is alive.
     let result = unsafe {
-        ctx.device
+        ctx.device()
             .create_compute_pipelines(vk::PipelineCache::null(), &[info], None)
     };
     // SAFETY: the module is no longer needed after pipeline creation.
-    unsafe { ctx.device.destroy_shader_module(module, None) };
+    unsafe { ctx.device().destroy_shader_module(module, None) };
     match result {
         Ok(pipelines) => Ok(pipelines[0]),
         Err((_, e)) => Err(GpuError::from_vk("vkCreateComputePipelines", e)),
@@ -186,7 +187,7 @@ pub fn storage_buffer_layout(
         .collect();
     let info = vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings);
     // SAFETY: a valid device and create-info.
-    unsafe { ctx.device.create_descriptor_set_layout(&info, None) }
+    unsafe { ctx.device().create_descriptor_set_layout(&info, None) }
         .map_err(vk_err("vkCreateDescriptorSetLayout"))
 }
 
@@ -214,5 +215,5 @@ pub fn write_storage_buffers(ctx: &Context, set: vk::DescriptorSet, buffers: &[v
         })
         .collect();
     // SAFETY: the set and buffers are alive and not in use by the GPU.
-    unsafe { ctx.device.update_descriptor_sets(&writes, &[]) };
+    unsafe { ctx.device().update_descriptor_sets(&writes, &[]) };
 }

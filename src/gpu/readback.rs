@@ -1,11 +1,11 @@
 //! Reading an image back to the host, as a headless renderer must: a copy of the OPTIMAL image
-//! into a host buffer with an explicit row pitch, a TRANSFER->HOST barrier, an invalidate, then
-//! rows read by that pitch.
+//! into a host buffer with an explicit row pitch, a TRANSFER->HOST barrier (the caller's), an
+//! invalidate, then rows read by that pitch.
 
+use super::commands::Recording;
 use super::memory::Buffer;
-use super::{Context, Image, Result};
+use super::{Image, Result};
 use ash::vk;
-use gpu_allocator::MemoryLocation;
 
 /// Bytes per RGBA32F texel.
 pub const TEXEL_BYTES: u64 = 16;
@@ -16,21 +16,27 @@ pub fn row_texels(width: u32) -> u32 {
     width.div_ceil(16) * 16
 }
 
-/// A host-visible buffer big enough for one RGBA32F image of `extent` with padded rows.
-pub fn buffer(ctx: &std::sync::Arc<Context>, extent: vk::Extent2D) -> Result<Buffer> {
-    let bytes = u64::from(row_texels(extent.width)) * u64::from(extent.height) * TEXEL_BYTES;
+/// Bytes of a readback buffer for an image `width` x `height`: rows padded to [`row_texels`].
+pub fn buffer_bytes(width: u32, height: u32) -> u64 {
+    u64::from(row_texels(width)) * u64::from(height) * TEXEL_BYTES
+}
+
+/// A host-visible buffer of [`buffer_bytes`] for `extent`, for copies outside the renderer (whose
+/// readback buffers come from the plan).
+pub fn buffer(ctx: &std::sync::Arc<super::Context>, extent: vk::Extent2D) -> Result<Buffer> {
     Buffer::new(
         ctx,
         "readback",
-        bytes,
+        buffer_bytes(extent.width, extent.height),
         vk::BufferUsageFlags::TRANSFER_DST,
-        MemoryLocation::GpuToCpu,
+        gpu_allocator::MemoryLocation::GpuToCpu,
     )
 }
 
-/// Records the copy of `image` (in TRANSFER_SRC_OPTIMAL) into `buffer` and makes it visible to
-/// the host once the submission's fence has signalled.
-pub fn record_copy(ctx: &Context, cmd: vk::CommandBuffer, image: &Image, buffer: &Buffer) {
+/// Records the copy of `image` (in TRANSFER_SRC_OPTIMAL) into `buffer` (TRANSFER_DST, at least
+/// [`buffer_bytes`]). The caller makes the copy visible to the host before reading.
+pub fn record_copy(rec: &mut Recording, image: &Image, buffer: &Buffer) {
+    assert!(buffer.size >= buffer_bytes(image.extent.width, image.extent.height));
     let region = vk::BufferImageCopy {
         buffer_offset: 0,
         buffer_row_length: row_texels(image.extent.width),
@@ -48,26 +54,16 @@ pub fn record_copy(ctx: &Context, cmd: vk::CommandBuffer, image: &Image, buffer:
             depth: 1,
         },
     };
-    let to_host = [vk::BufferMemoryBarrier2::default()
-        .src_stage_mask(vk::PipelineStageFlags2::COPY)
-        .src_access_mask(vk::AccessFlags2::TRANSFER_WRITE)
-        .dst_stage_mask(vk::PipelineStageFlags2::HOST)
-        .dst_access_mask(vk::AccessFlags2::HOST_READ)
-        .buffer(buffer.raw)
-        .offset(0)
-        .size(vk::WHOLE_SIZE)];
-    let dependency = vk::DependencyInfo::default().buffer_memory_barriers(&to_host);
-    // SAFETY: `cmd` is recording, the image is in TRANSFER_SRC_OPTIMAL and the buffer is large
-    // enough for the padded rows (see `buffer`).
+    // SAFETY: the buffer is recording, the image is in TRANSFER_SRC_OPTIMAL (the caller's
+    // barrier) and the buffer is large enough for the padded rows (asserted above).
     unsafe {
-        ctx.device.cmd_copy_image_to_buffer(
-            cmd,
+        buffer.context().device().cmd_copy_image_to_buffer(
+            rec.raw(),
             image.raw,
             vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
             buffer.raw,
             &[region],
         );
-        ctx.device.cmd_pipeline_barrier2(cmd, &dependency);
     }
 }
 

@@ -2,81 +2,21 @@
 //! resolved when asked) with reversed-Z depth, shaded per vertex or per pixel.
 //!
 //! Reads: vertices, indices, the lights and materials storage buffers, the frame push constants.
-//! Writes: the colour target (and its resolve), depth. Leaves the single-sample colour image in
-//! TRANSFER_SRC_OPTIMAL for the readback.
+//! Writes: the colour target (and its resolve), depth. The barriers around it follow from the
+//! plan's declared uses; this file records only the draw.
 
-use crate::gpu::memory::subresource_range;
+use crate::gpu::commands::Recording;
 use crate::gpu::pipeline::{self, GraphicsDesc, SpecConstants};
 use crate::gpu::types::{GpuFrame, GpuVertex};
-use crate::gpu::{vk_err, Buffer, Context, Image, Result};
+use crate::gpu::{vk_err, Buffer, Context, Result};
+use crate::passes::{access, FrameInput, Pass, Resources};
+use crate::plan::{Format, PassPlan, Plan, ResourceId};
 use ash::vk;
 use std::mem::{offset_of, size_of};
 use std::sync::Arc;
 
-pub const COLOUR_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
-pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
-
-/// The render targets of one resolution and sample count.
-pub struct Targets {
-    pub colour: Image,
-    /// The single-sample image MSAA resolves into; `None` without MSAA.
-    pub resolve: Option<Image>,
-    pub depth: Image,
-}
-
-impl Targets {
-    pub fn new(ctx: &Arc<Context>, extent: vk::Extent2D, samples: u32) -> Result<Targets> {
-        let sample_flags = vk::SampleCountFlags::from_raw(samples);
-        let single_usage =
-            vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::TRANSFER_SRC;
-        let colour_usage = if samples > 1 {
-            vk::ImageUsageFlags::COLOR_ATTACHMENT
-        } else {
-            single_usage
-        };
-        let colour = Image::new(
-            ctx,
-            "colour target",
-            extent,
-            COLOUR_FORMAT,
-            sample_flags,
-            colour_usage,
-            vk::ImageAspectFlags::COLOR,
-        )?;
-        let resolve = if samples > 1 {
-            Some(Image::new(
-                ctx,
-                "resolved colour",
-                extent,
-                COLOUR_FORMAT,
-                vk::SampleCountFlags::TYPE_1,
-                single_usage,
-                vk::ImageAspectFlags::COLOR,
-            )?)
-        } else {
-            None
-        };
-        let depth = Image::new(
-            ctx,
-            "depth target",
-            extent,
-            DEPTH_FORMAT,
-            sample_flags,
-            vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT,
-            vk::ImageAspectFlags::DEPTH,
-        )?;
-        Ok(Targets {
-            colour,
-            resolve,
-            depth,
-        })
-    }
-
-    /// The single-sample image that holds the finished frame.
-    pub fn output(&self) -> &Image {
-        self.resolve.as_ref().unwrap_or(&self.colour)
-    }
-}
+pub const COLOUR_FORMAT: Format = Format::Rgba32Float;
+pub const DEPTH_FORMAT: Format = Format::D32Float;
 
 pub struct RasterPass {
     ctx: Arc<Context>,
@@ -86,15 +26,27 @@ pub struct RasterPass {
     pool: vk::DescriptorPool,
     /// One descriptor set per frame slot (each slot has its own light buffer).
     sets: Vec<vk::DescriptorSet>,
+    index_count: u32,
+    /// The single-sample image MSAA resolves into, when the plan has one.
+    resolve: bool,
 }
 
 impl RasterPass {
     pub fn new(
         ctx: &Arc<Context>,
-        spec: &SpecConstants,
-        samples: u32,
-        slots: usize,
+        plan: &Plan,
+        pass: &PassPlan,
+        resources: &Resources,
+        index_count: u32,
     ) -> Result<RasterPass> {
+        let spec = pass
+            .specialisation
+            .iter()
+            .fold(SpecConstants::default(), |spec, c| {
+                spec.u32(c.id, &c.name, c.value)
+            });
+        let samples = plan.sampling.msaa;
+        let slots = crate::plan::FRAME_SLOTS as usize;
         let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
         let set_layout = pipeline::storage_buffer_layout(ctx, 2, stages)?;
         let mut pass = RasterPass {
@@ -104,9 +56,18 @@ impl RasterPass {
             pipeline: vk::Pipeline::null(),
             pool: vk::DescriptorPool::null(),
             sets: Vec::new(),
+            index_count,
+            resolve: samples > 1,
         };
         // On failure, dropping `pass` frees whatever `build` made.
-        pass.build(ctx, spec, samples, slots)?;
+        pass.build(ctx, &spec, samples, slots)?;
+        for slot in 0..slots {
+            pass.bind_buffers(
+                slot,
+                resources.buffer(ResourceId::Lights, slot),
+                resources.buffer(ResourceId::Materials, slot),
+            );
+        }
         Ok(pass)
     }
 
@@ -127,7 +88,7 @@ impl RasterPass {
             .set_layouts(&set_layouts)
             .push_constant_ranges(&ranges);
         // SAFETY: valid device and set layout.
-        self.layout = unsafe { ctx.device.create_pipeline_layout(&info, None) }
+        self.layout = unsafe { ctx.device().create_pipeline_layout(&info, None) }
             .map_err(vk_err("vkCreatePipelineLayout"))?;
 
         let attributes = [
@@ -157,8 +118,8 @@ impl RasterPass {
                 fragment: crate::shaders::RASTER_MESH_FRAG,
                 spec,
                 layout: self.layout,
-                colour_format: COLOUR_FORMAT,
-                depth_format: DEPTH_FORMAT,
+                colour_format: access::vk_format(COLOUR_FORMAT),
+                depth_format: access::vk_format(DEPTH_FORMAT),
                 samples: vk::SampleCountFlags::from_raw(samples),
                 vertex_stride: size_of::<GpuVertex>() as u32,
                 vertex_attributes: &attributes,
@@ -173,86 +134,43 @@ impl RasterPass {
             .max_sets(slots as u32)
             .pool_sizes(&sizes);
         // SAFETY: valid device and create-info.
-        self.pool = unsafe { ctx.device.create_descriptor_pool(&info, None) }
+        self.pool = unsafe { ctx.device().create_descriptor_pool(&info, None) }
             .map_err(vk_err("vkCreateDescriptorPool"))?;
         let layouts = vec![self.set_layout; slots];
         let info = vk::DescriptorSetAllocateInfo::default()
             .descriptor_pool(self.pool)
             .set_layouts(&layouts);
         // SAFETY: the pool was sized for exactly these sets.
-        self.sets = unsafe { ctx.device.allocate_descriptor_sets(&info) }
+        self.sets = unsafe { ctx.device().allocate_descriptor_sets(&info) }
             .map_err(vk_err("vkAllocateDescriptorSets"))?;
         Ok(())
     }
 
     /// Points slot `slot`'s descriptor set at its light buffer and the shared materials.
-    pub fn bind_buffers(&self, slot: usize, lights: &Buffer, materials: &Buffer) {
-        pipeline::write_storage_buffers(&self.ctx, self.sets[slot], &[lights.raw, materials.raw]);
+    fn bind_buffers(&self, slot: usize, lights: &Buffer, materials: &Buffer) {
+        let mut by_binding = [vk::Buffer::null(); 2];
+        by_binding[crate::shaders::binding::LIGHTS as usize] = lights.raw;
+        by_binding[crate::shaders::binding::MATERIALS as usize] = materials.raw;
+        pipeline::write_storage_buffers(&self.ctx, self.sets[slot], &by_binding);
     }
+}
 
-    /// Records the whole pass: target transitions, the draw, and the hand-over of the output image
-    /// to the transfer stage.
-    #[allow(clippy::too_many_arguments)] // each is a distinct resource the pass reads
-    pub fn record(
-        &self,
-        cmd: vk::CommandBuffer,
-        slot: usize,
-        targets: &Targets,
-        vertices: &Buffer,
-        indices: &Buffer,
-        index_count: u32,
-        frame: &GpuFrame,
-        background: [f32; 3],
-    ) {
-        let d = &self.ctx.device;
-        let extent = targets.colour.extent;
-        let colour_range = subresource_range(vk::ImageAspectFlags::COLOR);
-        let depth_range = subresource_range(vk::ImageAspectFlags::DEPTH);
-        // The previous frame's copy read the output image and its draw wrote depth: wait for both
-        // (write-after-read and write-after-write) before discarding them with UNDEFINED.
-        let to_attachment = |image: vk::Image| {
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(
-                    vk::PipelineStageFlags2::COPY
-                        | vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT,
-                )
-                .src_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
-                .dst_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
-                .dst_access_mask(
-                    vk::AccessFlags2::COLOR_ATTACHMENT_WRITE
-                        | vk::AccessFlags2::COLOR_ATTACHMENT_READ,
-                )
-                .old_layout(vk::ImageLayout::UNDEFINED)
-                .new_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-                .image(image)
-                .subresource_range(colour_range)
-        };
-        let tests = vk::PipelineStageFlags2::EARLY_FRAGMENT_TESTS
-            | vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS;
-        let mut barriers = vec![
-            to_attachment(targets.colour.raw),
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(tests)
-                .src_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE)
-                .dst_stage_mask(tests)
-                .dst_access_mask(
-                    vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_READ
-                        | vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE,
-                )
-                .old_layout(vk::ImageLayout::UNDEFINED)
-                .new_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
-                .image(targets.depth.raw)
-                .subresource_range(depth_range),
-        ];
-        if let Some(resolve) = &targets.resolve {
-            barriers.push(to_attachment(resolve.raw));
-        }
-        let dependency = vk::DependencyInfo::default().image_memory_barriers(&barriers);
-        // SAFETY: `cmd` is recording; the images are alive.
-        unsafe { d.cmd_pipeline_barrier2(cmd, &dependency) };
-
+impl Pass for RasterPass {
+    fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>) {
+        let d = self.ctx.device();
+        let cmd = rec.raw();
+        let slot = rec.slot();
+        let colour_target = resources.image(ResourceId::Colour);
+        let depth_target = resources.image(ResourceId::Depth);
+        let resolve = self.resolve.then(|| resources.image(ResourceId::Resolve));
+        let (vertices, indices) = (
+            resources.buffer(ResourceId::Vertices, slot),
+            resources.buffer(ResourceId::Indices, slot),
+        );
+        let background = input.background;
+        let extent = colour_target.extent;
         let mut colour = vk::RenderingAttachmentInfo::default()
-            .image_view(targets.colour.view)
+            .image_view(colour_target.view)
             .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
             .load_op(vk::AttachmentLoadOp::CLEAR)
             .store_op(vk::AttachmentStoreOp::STORE)
@@ -261,7 +179,7 @@ impl RasterPass {
                     float32: [background[0], background[1], background[2], 1.0],
                 },
             });
-        if let Some(resolve) = &targets.resolve {
+        if let Some(resolve) = resolve {
             colour = colour
                 .store_op(vk::AttachmentStoreOp::DONT_CARE)
                 .resolve_mode(vk::ResolveModeFlags::AVERAGE)
@@ -270,7 +188,7 @@ impl RasterPass {
         }
         let colours = [colour];
         let depth = vk::RenderingAttachmentInfo::default()
-            .image_view(targets.depth.view)
+            .image_view(depth_target.view)
             .image_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
             .load_op(vk::AttachmentLoadOp::CLEAR)
             .store_op(vk::AttachmentStoreOp::DONT_CARE)
@@ -317,28 +235,15 @@ impl RasterPass {
                 self.layout,
                 vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT,
                 0,
-                bytemuck::bytes_of(frame),
+                bytemuck::bytes_of(input.frame),
             );
             d.cmd_bind_vertex_buffers(cmd, 0, &[vertices.raw], &[0]);
             d.cmd_bind_index_buffer(cmd, indices.raw, 0, vk::IndexType::UINT32);
-            if index_count > 0 {
-                d.cmd_draw_indexed(cmd, index_count, 1, 0, 0, 0);
+            if self.index_count > 0 {
+                d.cmd_draw_indexed(cmd, self.index_count, 1, 0, 0, 0);
             }
             d.cmd_end_rendering(cmd);
         }
-
-        let to_transfer = [vk::ImageMemoryBarrier2::default()
-            .src_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
-            .src_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
-            .dst_stage_mask(vk::PipelineStageFlags2::COPY)
-            .dst_access_mask(vk::AccessFlags2::TRANSFER_READ)
-            .old_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-            .new_layout(vk::ImageLayout::TRANSFER_SRC_OPTIMAL)
-            .image(targets.output().raw)
-            .subresource_range(colour_range)];
-        let dependency = vk::DependencyInfo::default().image_memory_barriers(&to_transfer);
-        // SAFETY: `cmd` is recording.
-        unsafe { d.cmd_pipeline_barrier2(cmd, &dependency) };
     }
 }
 
@@ -347,10 +252,10 @@ impl Drop for RasterPass {
         let ctx = &self.ctx;
         // SAFETY: the owner has waited for the GPU; null handles are ignored by Vulkan.
         unsafe {
-            ctx.device.destroy_descriptor_pool(self.pool, None);
-            ctx.device.destroy_pipeline(self.pipeline, None);
-            ctx.device.destroy_pipeline_layout(self.layout, None);
-            ctx.device
+            ctx.device().destroy_descriptor_pool(self.pool, None);
+            ctx.device().destroy_pipeline(self.pipeline, None);
+            ctx.device().destroy_pipeline_layout(self.layout, None);
+            ctx.device()
                 .destroy_descriptor_set_layout(self.set_layout, None);
         }
     }

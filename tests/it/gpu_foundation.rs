@@ -37,8 +37,9 @@ fn readback_round_trip(ctx: &Arc<Context>, width: u32, height: u32) {
     )
     .unwrap();
     let target = readback::buffer(ctx, extent).unwrap();
-    let commands = Commands::new(ctx, 1).unwrap();
-    let cmd = commands.begin(0).unwrap();
+    let mut commands = Commands::new(ctx, 1).unwrap();
+    let mut rec = commands.begin(0).unwrap();
+    let cmd = rec.raw();
     let range = subresource_range(vk::ImageAspectFlags::COLOR);
     let to_dst = [vk::ImageMemoryBarrier2::default()
         .dst_stage_mask(vk::PipelineStageFlags2::COPY)
@@ -73,25 +74,32 @@ fn readback_round_trip(ctx: &Arc<Context>, width: u32, height: u32) {
             depth: 1,
         },
     };
+    // SAFETY: `cmd` is recording; the image and buffers live until the wait below.
     unsafe {
-        ctx.device.cmd_pipeline_barrier2(
+        ctx.device().cmd_pipeline_barrier2(
             cmd,
             &vk::DependencyInfo::default().image_memory_barriers(&to_dst),
         );
-        ctx.device.cmd_copy_buffer_to_image(
+        ctx.device().cmd_copy_buffer_to_image(
             cmd,
             upload.raw,
             image.raw,
             vk::ImageLayout::TRANSFER_DST_OPTIMAL,
             &[region],
         );
-        ctx.device.cmd_pipeline_barrier2(
+        ctx.device().cmd_pipeline_barrier2(
             cmd,
             &vk::DependencyInfo::default().image_memory_barriers(&to_src),
         );
     }
-    readback::record_copy(ctx, cmd, &image, &target);
-    commands.submit(0).unwrap();
+    readback::record_copy(&mut rec, &image, &target);
+    let to_host = [vk::MemoryBarrier2::default()
+        .src_stage_mask(vk::PipelineStageFlags2::COPY)
+        .src_access_mask(vk::AccessFlags2::TRANSFER_WRITE)
+        .dst_stage_mask(vk::PipelineStageFlags2::HOST)
+        .dst_access_mask(vk::AccessFlags2::HOST_READ)];
+    rec.barrier(&vk::DependencyInfo::default().memory_barriers(&to_host));
+    commands.submit(rec).unwrap();
     commands.wait(0, "the readback test").unwrap();
     let mut out = vec![Vec3::ZERO; (width * height) as usize];
     readback::read_rgb(&target, extent, &mut out).unwrap();

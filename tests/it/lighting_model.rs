@@ -8,8 +8,9 @@ use ash::vk;
 use glam::{DVec3, Vec4};
 use gpu_allocator::MemoryLocation;
 use lampa::gpu::commands::Commands;
-use lampa::gpu::pipeline::{self, SpecConstants};
-use lampa::gpu::types::{GpuLight, GpuMaterial};
+use lampa::gpu::compute::{Binding, ComputeDesc, ComputePipeline};
+use lampa::gpu::pipeline::SpecConstants;
+use lampa::gpu::types::{GpuFrame, GpuLight, GpuMaterial};
 use lampa::gpu::{Buffer, Context};
 use lampa::reference::light::light_contribution;
 use lampa::scene::{LightKind, Material, PosedLight};
@@ -111,81 +112,50 @@ fn run_on_gpu(ctx: &Arc<Context>, cases: &[Case]) -> Vec<DVec3> {
         )
         .unwrap(),
     ];
-    let set_layout =
-        pipeline::storage_buffer_layout(ctx, 4, vk::ShaderStageFlags::COMPUTE).unwrap();
-    let ranges = [vk::PushConstantRange {
-        stage_flags: vk::ShaderStageFlags::COMPUTE,
-        offset: 0,
-        size: std::mem::size_of::<lampa::gpu::types::GpuFrame>() as u32,
-    }];
-    let layouts = [set_layout];
-    let d = &ctx.device;
-    let layout = unsafe {
-        d.create_pipeline_layout(
-            &vk::PipelineLayoutCreateInfo::default()
-                .set_layouts(&layouts)
-                .push_constant_ranges(&ranges),
-            None,
-        )
-    }
-    .unwrap();
+    use lampa::shaders::{binding, spec_id};
     let spec = SpecConstants::default()
-        .u32(0, "LIGHT_COUNT", 1)
-        .bool(1, "HAS_DIRECTIONAL", true)
-        .bool(2, "HAS_POINT", true)
-        .bool(3, "HAS_SPOT", true);
-    let compute =
-        pipeline::compute_pipeline(ctx, lampa::shaders::TEST_LIGHTING_CASES_COMP, &spec, layout)
-            .unwrap();
-    let sizes = [vk::DescriptorPoolSize {
-        ty: vk::DescriptorType::STORAGE_BUFFER,
-        descriptor_count: 4,
-    }];
-    let pool = unsafe {
-        d.create_descriptor_pool(
-            &vk::DescriptorPoolCreateInfo::default()
-                .max_sets(1)
-                .pool_sizes(&sizes),
-            None,
-        )
-    }
+        .u32(spec_id::LIGHT_COUNT, "LIGHT_COUNT", 1)
+        .bool(spec_id::HAS_DIRECTIONAL, "HAS_DIRECTIONAL", true)
+        .bool(spec_id::HAS_POINT, "HAS_POINT", true)
+        .bool(spec_id::HAS_SPOT, "HAS_SPOT", true);
+    let mut compute = ComputePipeline::new(
+        ctx,
+        &ComputeDesc {
+            name: "light-model cases",
+            code: lampa::shaders::TEST_LIGHTING_CASES_COMP,
+            spec: &spec,
+            bindings: &[Binding::StorageBuffer; 4],
+            push_constant_bytes: std::mem::size_of::<GpuFrame>() as u32,
+            sets: 1,
+        },
+    )
     .unwrap();
-    let set = unsafe {
-        d.allocate_descriptor_sets(
-            &vk::DescriptorSetAllocateInfo::default()
-                .descriptor_pool(pool)
-                .set_layouts(&layouts),
-        )
+    for (b, buffer) in [
+        binding::LIGHTS,
+        binding::MATERIALS,
+        binding::CASES,
+        binding::RESULTS,
+    ]
+    .into_iter()
+    .zip(&buffers)
+    {
+        compute.bind_buffer(0, b, buffer);
     }
-    .unwrap()[0];
-    let raw: Vec<vk::Buffer> = buffers.iter().map(|b| b.raw).collect();
-    pipeline::write_storage_buffers(ctx, set, &raw);
 
-    let commands = Commands::new(ctx, 1).unwrap();
-    let cmd = commands.begin(0).unwrap();
+    let mut commands = Commands::new(ctx, 1).unwrap();
+    let mut rec = commands.begin(0).unwrap();
+    let groups = (cases.len() as u32).div_ceil(64);
+    let frame = GpuFrame::default();
+    compute.dispatch(&mut rec, 0, bytemuck::bytes_of(&frame), [groups, 1, 1]);
     let to_host = [vk::MemoryBarrier2::default()
         .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
         .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_WRITE)
         .dst_stage_mask(vk::PipelineStageFlags2::HOST)
         .dst_access_mask(vk::AccessFlags2::HOST_READ)];
-    unsafe {
-        d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, compute);
-        d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, layout, 0, &[set], &[]);
-        d.cmd_dispatch(cmd, (cases.len() as u32).div_ceil(64), 1, 1);
-        d.cmd_pipeline_barrier2(
-            cmd,
-            &vk::DependencyInfo::default().memory_barriers(&to_host),
-        );
-    }
-    commands.submit(0).unwrap();
+    rec.barrier(&vk::DependencyInfo::default().memory_barriers(&to_host));
+    commands.submit(rec).unwrap();
     commands.wait(0, "the light-model cases").unwrap();
     let results: Vec<Vec4> = bytemuck::cast_slice(buffers[3].read().unwrap()).to_vec();
-    unsafe {
-        d.destroy_descriptor_pool(pool, None);
-        d.destroy_pipeline(compute, None);
-        d.destroy_pipeline_layout(layout, None);
-        d.destroy_descriptor_set_layout(set_layout, None);
-    }
     results
         .iter()
         .take(cases.len())

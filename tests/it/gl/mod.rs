@@ -93,6 +93,8 @@ macro_rules! entry_points {
             /// `lookup` must return null or the address of the function of that name, with the
             /// signature declared here.
             unsafe fn load(lookup: impl Fn(&CStr) -> *const c_void) -> Result<Self, String> {
+                // SAFETY: the caller's contract: `lookup` returns each named entry point of the loaded library or null (checked), so each transmute gives the pointer its C signature
+                unsafe {
                 Ok($table {
                     $($name: {
                         let name = CString::new(stringify!($name)).unwrap();
@@ -106,6 +108,7 @@ macro_rules! entry_points {
                         >(address)
                     },)*
                 })
+                }
             }
         }
     };
@@ -391,75 +394,78 @@ impl Gl {
     /// # Safety
     /// The context is current and an FBO of `frame`'s size is bound.
     unsafe fn draw(&self, frame: &GlFrame) {
-        let gl = &self.gl;
-        (gl.glViewport)(0, 0, frame.width as i32, frame.height as i32);
-        // Dithering (on by default) may add noise below one step at the framebuffer write; Mesa's
-        // gallium drivers ignore it for 8-bit targets, but off it is, so the write is a plain
-        // rounding as in lampa's encoder.
-        (gl.glDisable)(GL_DITHER);
-        (gl.glDisable)(GL_CULL_FACE);
-        (gl.glEnable)(GL_DEPTH_TEST);
-        (gl.glDepthFunc)(GL_LESS);
-        let [r, g, b] = frame.background;
-        (gl.glClearColor)(r, g, b, 1.0);
-        (gl.glClearDepth)(1.0);
-        (gl.glClear)(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+        // SAFETY: the caller's contract: this context is current on this thread and its entry points were loaded from it
+        unsafe {
+            let gl = &self.gl;
+            (gl.glViewport)(0, 0, frame.width as i32, frame.height as i32);
+            // Dithering (on by default) may add noise below one step at the framebuffer write; Mesa's
+            // gallium drivers ignore it for 8-bit targets, but off it is, so the write is a plain
+            // rounding as in lampa's encoder.
+            (gl.glDisable)(GL_DITHER);
+            (gl.glDisable)(GL_CULL_FACE);
+            (gl.glEnable)(GL_DEPTH_TEST);
+            (gl.glDepthFunc)(GL_LESS);
+            let [r, g, b] = frame.background;
+            (gl.glClearColor)(r, g, b, 1.0);
+            (gl.glClearDepth)(1.0);
+            (gl.glClear)(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
 
-        (gl.glMatrixMode)(GL_PROJECTION);
-        (gl.glLoadMatrixf)(frame.projection.as_ptr());
-        // Light positions and spot directions are transformed by the modelview current at
-        // glLightfv: the identity, so the eye-space values given are stored as they are.
-        (gl.glMatrixMode)(GL_MODELVIEW);
-        (gl.glLoadIdentity)();
+            (gl.glMatrixMode)(GL_PROJECTION);
+            (gl.glLoadMatrixf)(frame.projection.as_ptr());
+            // Light positions and spot directions are transformed by the modelview current at
+            // glLightfv: the identity, so the eye-space values given are stored as they are.
+            (gl.glMatrixMode)(GL_MODELVIEW);
+            (gl.glLoadIdentity)();
 
-        (gl.glEnable)(GL_LIGHTING);
-        (gl.glShadeModel)(GL_SMOOTH);
-        // The view is a rotation, so unit normals stay unit; GL_NORMALIZE only removes the
-        // rounding, as lampa's vertex shader normalises too.
-        (gl.glEnable)(GL_NORMALIZE);
-        (gl.glLightModelfv)(GL_LIGHT_MODEL_AMBIENT, frame.global_ambient.as_ptr());
-        (gl.glLightModeli)(GL_LIGHT_MODEL_LOCAL_VIEWER, i32::from(frame.local_viewer));
-        (gl.glLightModeli)(GL_LIGHT_MODEL_TWO_SIDE, i32::from(frame.two_side));
-        // The context outlives a frame: lights a previous frame enabled must not stay on.
-        let mut max_lights = 0;
-        (gl.glGetIntegerv)(GL_MAX_LIGHTS, &mut max_lights);
-        for i in 0..max_lights as u32 {
-            (gl.glDisable)(GL_LIGHT0 + i);
-        }
-        for (i, light) in frame.lights.iter().enumerate() {
-            let id = GL_LIGHT0 + i as u32;
-            (gl.glEnable)(id);
-            (gl.glLightfv)(id, GL_AMBIENT, light.ambient.as_ptr());
-            (gl.glLightfv)(id, GL_DIFFUSE, light.diffuse.as_ptr());
-            (gl.glLightfv)(id, GL_SPECULAR, light.specular.as_ptr());
-            (gl.glLightfv)(id, GL_POSITION, light.position.as_ptr());
-            (gl.glLightfv)(id, GL_SPOT_DIRECTION, light.spot_direction.as_ptr());
-            (gl.glLightf)(id, GL_SPOT_CUTOFF, light.spot_cutoff);
-            (gl.glLightf)(id, GL_SPOT_EXPONENT, light.spot_exponent);
-            (gl.glLightf)(id, GL_CONSTANT_ATTENUATION, light.attenuation[0]);
-            (gl.glLightf)(id, GL_LINEAR_ATTENUATION, light.attenuation[1]);
-            (gl.glLightf)(id, GL_QUADRATIC_ATTENUATION, light.attenuation[2]);
-        }
-        (gl.glLoadMatrixf)(frame.modelview.as_ptr());
-
-        (gl.glEnableClientState)(GL_VERTEX_ARRAY);
-        (gl.glEnableClientState)(GL_NORMAL_ARRAY);
-        (gl.glVertexPointer)(3, GL_FLOAT, 0, frame.positions.as_ptr().cast());
-        (gl.glNormalPointer)(GL_FLOAT, 0, frame.normals.as_ptr().cast());
-        for batch in &frame.batches {
-            for (face, m) in [(GL_FRONT, &batch.front), (GL_BACK, &batch.back)] {
-                (gl.glMaterialfv)(face, GL_AMBIENT, m.ambient.as_ptr());
-                (gl.glMaterialfv)(face, GL_DIFFUSE, m.diffuse.as_ptr());
-                (gl.glMaterialfv)(face, GL_SPECULAR, m.specular.as_ptr());
-                (gl.glMaterialfv)(face, GL_EMISSION, m.emission.as_ptr());
-                (gl.glMaterialf)(face, GL_SHININESS, m.shininess);
+            (gl.glEnable)(GL_LIGHTING);
+            (gl.glShadeModel)(GL_SMOOTH);
+            // The view is a rotation, so unit normals stay unit; GL_NORMALIZE only removes the
+            // rounding, as lampa's vertex shader normalises too.
+            (gl.glEnable)(GL_NORMALIZE);
+            (gl.glLightModelfv)(GL_LIGHT_MODEL_AMBIENT, frame.global_ambient.as_ptr());
+            (gl.glLightModeli)(GL_LIGHT_MODEL_LOCAL_VIEWER, i32::from(frame.local_viewer));
+            (gl.glLightModeli)(GL_LIGHT_MODEL_TWO_SIDE, i32::from(frame.two_side));
+            // The context outlives a frame: lights a previous frame enabled must not stay on.
+            let mut max_lights = 0;
+            (gl.glGetIntegerv)(GL_MAX_LIGHTS, &mut max_lights);
+            for i in 0..max_lights as u32 {
+                (gl.glDisable)(GL_LIGHT0 + i);
             }
-            (gl.glDrawElements)(
-                GL_TRIANGLES,
-                batch.indices.len() as i32,
-                GL_UNSIGNED_INT,
-                batch.indices.as_ptr().cast(),
-            );
+            for (i, light) in frame.lights.iter().enumerate() {
+                let id = GL_LIGHT0 + i as u32;
+                (gl.glEnable)(id);
+                (gl.glLightfv)(id, GL_AMBIENT, light.ambient.as_ptr());
+                (gl.glLightfv)(id, GL_DIFFUSE, light.diffuse.as_ptr());
+                (gl.glLightfv)(id, GL_SPECULAR, light.specular.as_ptr());
+                (gl.glLightfv)(id, GL_POSITION, light.position.as_ptr());
+                (gl.glLightfv)(id, GL_SPOT_DIRECTION, light.spot_direction.as_ptr());
+                (gl.glLightf)(id, GL_SPOT_CUTOFF, light.spot_cutoff);
+                (gl.glLightf)(id, GL_SPOT_EXPONENT, light.spot_exponent);
+                (gl.glLightf)(id, GL_CONSTANT_ATTENUATION, light.attenuation[0]);
+                (gl.glLightf)(id, GL_LINEAR_ATTENUATION, light.attenuation[1]);
+                (gl.glLightf)(id, GL_QUADRATIC_ATTENUATION, light.attenuation[2]);
+            }
+            (gl.glLoadMatrixf)(frame.modelview.as_ptr());
+
+            (gl.glEnableClientState)(GL_VERTEX_ARRAY);
+            (gl.glEnableClientState)(GL_NORMAL_ARRAY);
+            (gl.glVertexPointer)(3, GL_FLOAT, 0, frame.positions.as_ptr().cast());
+            (gl.glNormalPointer)(GL_FLOAT, 0, frame.normals.as_ptr().cast());
+            for batch in &frame.batches {
+                for (face, m) in [(GL_FRONT, &batch.front), (GL_BACK, &batch.back)] {
+                    (gl.glMaterialfv)(face, GL_AMBIENT, m.ambient.as_ptr());
+                    (gl.glMaterialfv)(face, GL_DIFFUSE, m.diffuse.as_ptr());
+                    (gl.glMaterialfv)(face, GL_SPECULAR, m.specular.as_ptr());
+                    (gl.glMaterialfv)(face, GL_EMISSION, m.emission.as_ptr());
+                    (gl.glMaterialf)(face, GL_SHININESS, m.shininess);
+                }
+                (gl.glDrawElements)(
+                    GL_TRIANGLES,
+                    batch.indices.len() as i32,
+                    GL_UNSIGNED_INT,
+                    batch.indices.as_ptr().cast(),
+                );
+            }
         }
     }
 }
@@ -488,70 +494,73 @@ impl Drop for Gl {
 /// # Safety
 /// `display` is an initialised EGL display of `egl`.
 unsafe fn make_context(egl: &Egl, display: EglDisplay) -> Result<(EglContext, GlFns), String> {
-    if (egl.eglBindAPI)(EGL_OPENGL_API) == 0 {
-        return Err("eglBindAPI(EGL_OPENGL_API) failed: no desktop OpenGL".into());
-    }
-    let config_attributes = [
-        EGL_SURFACE_TYPE,
-        EGL_PBUFFER_BIT,
-        EGL_RENDERABLE_TYPE,
-        EGL_OPENGL_BIT,
-        EGL_RED_SIZE,
-        8,
-        EGL_GREEN_SIZE,
-        8,
-        EGL_BLUE_SIZE,
-        8,
-        EGL_NONE,
-    ];
-    let mut config: EglConfig = std::ptr::null_mut();
-    let mut count = 0;
-    if (egl.eglChooseConfig)(
-        display,
-        config_attributes.as_ptr(),
-        &mut config,
-        1,
-        &mut count,
-    ) == 0
-        || count < 1
-    {
-        return Err("no EGL config for desktop OpenGL".into());
-    }
-    // No profile attribute: a compatibility context, with the fixed-function pipeline.
-    let context_attributes = [EGL_NONE];
-    let context = (egl.eglCreateContext)(
-        display,
-        config,
-        std::ptr::null_mut(),
-        context_attributes.as_ptr(),
-    );
-    if context.is_null() {
-        return Err(format!(
-            "eglCreateContext failed (EGL error {:#x})",
-            (egl.eglGetError)()
-        ));
-    }
-    // EGL_KHR_surfaceless_context: current without a surface; the drawing goes into an FBO.
-    if (egl.eglMakeCurrent)(display, std::ptr::null_mut(), std::ptr::null_mut(), context) == 0 {
-        let error = (egl.eglGetError)();
-        (egl.eglDestroyContext)(display, context);
-        return Err(format!(
-            "eglMakeCurrent without a surface failed (EGL error {error:#x})"
-        ));
-    }
-    // Mesa's eglGetProcAddress answers for core and legacy GL functions alike.
-    let get = egl.eglGetProcAddress;
-    match GlFns::load(|name| get(name.as_ptr())) {
-        Ok(gl) => Ok((context, gl)),
-        Err(e) => {
-            (egl.eglMakeCurrent)(
-                display,
-                std::ptr::null_mut(),
-                std::ptr::null_mut(),
-                std::ptr::null_mut(),
-            );
+    // SAFETY: the caller's contract: `egl` was loaded from a live library and `display` was initialised by it
+    unsafe {
+        if (egl.eglBindAPI)(EGL_OPENGL_API) == 0 {
+            return Err("eglBindAPI(EGL_OPENGL_API) failed: no desktop OpenGL".into());
+        }
+        let config_attributes = [
+            EGL_SURFACE_TYPE,
+            EGL_PBUFFER_BIT,
+            EGL_RENDERABLE_TYPE,
+            EGL_OPENGL_BIT,
+            EGL_RED_SIZE,
+            8,
+            EGL_GREEN_SIZE,
+            8,
+            EGL_BLUE_SIZE,
+            8,
+            EGL_NONE,
+        ];
+        let mut config: EglConfig = std::ptr::null_mut();
+        let mut count = 0;
+        if (egl.eglChooseConfig)(
+            display,
+            config_attributes.as_ptr(),
+            &mut config,
+            1,
+            &mut count,
+        ) == 0
+            || count < 1
+        {
+            return Err("no EGL config for desktop OpenGL".into());
+        }
+        // No profile attribute: a compatibility context, with the fixed-function pipeline.
+        let context_attributes = [EGL_NONE];
+        let context = (egl.eglCreateContext)(
+            display,
+            config,
+            std::ptr::null_mut(),
+            context_attributes.as_ptr(),
+        );
+        if context.is_null() {
+            return Err(format!(
+                "eglCreateContext failed (EGL error {:#x})",
+                (egl.eglGetError)()
+            ));
+        }
+        // EGL_KHR_surfaceless_context: current without a surface; the drawing goes into an FBO.
+        if (egl.eglMakeCurrent)(display, std::ptr::null_mut(), std::ptr::null_mut(), context) == 0 {
+            let error = (egl.eglGetError)();
             (egl.eglDestroyContext)(display, context);
-            Err(e)
+            return Err(format!(
+                "eglMakeCurrent without a surface failed (EGL error {error:#x})"
+            ));
+        }
+        // Mesa's eglGetProcAddress answers for core and legacy GL functions alike.
+        let get = egl.eglGetProcAddress;
+        match GlFns::load(|name| get(name.as_ptr())) {
+            Ok(gl) => Ok((context, gl)),
+            Err(e) => {
+                (egl.eglMakeCurrent)(
+                    display,
+                    std::ptr::null_mut(),
+                    std::ptr::null_mut(),
+                    std::ptr::null_mut(),
+                );
+                (egl.eglDestroyContext)(display, context);
+                Err(e)
+            }
         }
     }
 }

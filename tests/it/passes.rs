@@ -1,0 +1,151 @@
+//! The pass list and the typed plan: what `check --json` says is allocated is what the renderer
+//! allocates, per-pass timings follow the plan's passes, and resources retired on a frame slot
+//! live until that slot's fence.
+
+use crate::common;
+use lampa::gpu::commands::Commands;
+use lampa::renderer::Renderer;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `check --json`'s bytes per resource id, buffers and images together.
+fn checked_bytes(scene: &Path) -> BTreeMap<String, u64> {
+    let out = Command::new(env!("CARGO_BIN_EXE_lampa"))
+        .args(["check", "--json"])
+        .arg(scene)
+        .output()
+        .expect("the lampa binary runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut bytes = BTreeMap::new();
+    for entry in ["buffers", "images"]
+        .iter()
+        .flat_map(|key| plan[key].as_array().unwrap())
+    {
+        bytes.insert(
+            entry["id"].as_str().unwrap().to_string(),
+            entry["bytes"].as_u64().unwrap(),
+        );
+    }
+    bytes
+}
+
+fn allocated_bytes(renderer: &Renderer) -> BTreeMap<String, u64> {
+    renderer
+        .allocated()
+        .into_iter()
+        .map(|(id, bytes)| {
+            let id = serde_json::to_value(id).unwrap();
+            (id.as_str().unwrap().to_string(), bytes)
+        })
+        .collect()
+}
+
+#[test]
+fn check_json_bytes_equal_what_the_renderer_allocates() {
+    let ctx = common::context();
+    let dir = tempfile::tempdir().unwrap();
+    let room = repo().join("assets/scenes/room.toml");
+    // An odd size (rows padded for the readback) without MSAA, and the room as shipped (4x MSAA,
+    // so a resolve image; materials shared across vertices, so duplicated vertices).
+    let odd = dir.path().join("odd.toml");
+    let text = std::fs::read_to_string(&room).unwrap();
+    let text = text
+        .replace("width = 800", "width = 37")
+        .replace("height = 600", "height = 23")
+        .replace("samples = 4", "samples = 1")
+        .replace(
+            "\"../models/",
+            &format!("\"{}/assets/models/", repo().display()),
+        );
+    std::fs::write(&odd, text).unwrap();
+    for scene_path in [room, odd] {
+        let scene = lampa::scene::load_scene(&scene_path).unwrap();
+        let renderer = Renderer::new(ctx.clone(), scene).unwrap();
+        let checked = checked_bytes(&scene_path);
+        assert_eq!(
+            checked,
+            allocated_bytes(&renderer),
+            "{}",
+            scene_path.display()
+        );
+        assert_eq!(
+            checked.values().sum::<u64>(),
+            renderer.plan().memory_bytes()
+        );
+        // The driver may pad an image to its tiles, never give it less.
+        let allocated = allocated_bytes(&renderer);
+        for (id, memory) in renderer.image_memory() {
+            let id = serde_json::to_value(id).unwrap();
+            assert!(
+                memory >= allocated[id.as_str().unwrap()],
+                "{id}: {memory} bytes"
+            );
+        }
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn timings_follow_the_plan_pass_list() {
+    let ctx = common::context();
+    let mut scene = lampa::scene::builtin::default_scene().unwrap();
+    scene.output.width = 48;
+    scene.output.height = 32;
+    let mut renderer = Renderer::new(ctx.clone(), scene).unwrap();
+    renderer
+        .render_sequence(&[0.0, 0.1, 0.2], |_, _| Ok(()))
+        .unwrap();
+    let names: Vec<String> = renderer
+        .plan()
+        .passes
+        .iter()
+        .map(|p| p.name.clone())
+        .collect();
+    assert_eq!(names, ["raster", "readback"]);
+    let timings = renderer.take_timings();
+    assert_eq!(timings.len(), 3);
+    for t in &timings {
+        let got: Vec<&str> = t.passes.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(got, names);
+        // Each pair brackets its pass: a positive, finite time (well under the fence time-out).
+        assert!(
+            t.passes
+                .iter()
+                .all(|p| p.gpu_ms > 0.0 && p.gpu_ms < 60_000.0),
+            "{t:?}"
+        );
+    }
+    drop(renderer);
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn retired_resources_live_until_their_slot_fence() {
+    let ctx = common::context();
+    let mut commands = Commands::new(&ctx, 2).unwrap();
+    let token = Arc::new(());
+    let rec = commands.begin(0).unwrap();
+    commands.submit(rec).unwrap();
+    commands.retire(0, Box::new(token.clone()));
+    // Another slot's work does not free it.
+    let rec = commands.begin(1).unwrap();
+    commands.submit(rec).unwrap();
+    assert_eq!(Arc::strong_count(&token), 2);
+    // The next begin on slot 0 waits for its fence, then frees what was retired there.
+    let rec = commands.begin(0).unwrap();
+    assert_eq!(Arc::strong_count(&token), 1);
+    commands.submit(rec).unwrap();
+    commands.wait_all().unwrap();
+    common::assert_no_validation_messages(&ctx);
+}
