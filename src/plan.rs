@@ -57,6 +57,14 @@ pub enum ResourceId {
     Colour,
     Resolve,
     Depth,
+    /// The traced world's BVH (src/bvh): CWBVH8 nodes, primitives in leaf order, their normals.
+    BvhNodes,
+    BvhPrimitives,
+    BvhNormals,
+    /// The trace kernel's camera: basis, image size and sub-pixel sample offsets.
+    TraceCamera,
+    /// Per frame slot, the rays the trace pass cast, by kind.
+    RayCounts,
 }
 
 /// How a pass, the upload or the host touches a resource. `passes::access` maps each one to its
@@ -93,6 +101,7 @@ pub struct Use {
 #[serde(rename_all = "snake_case")]
 pub enum PassKind {
     Raster,
+    Trace,
     Readback,
 }
 
@@ -202,6 +211,12 @@ pub struct Plan {
     /// Vertices as uploaded: a vertex shared by triangles of different materials counts once per
     /// material.
     pub vertices: u64,
+    /// The BVH the trace pass uploads, built while planning (its sizes are the plan's); `None`
+    /// when nothing is traced.
+    #[serde(skip)]
+    pub bvh: Option<std::sync::Arc<crate::bvh::Bvh>>,
+    /// Wall time of that build, from primitives to GPU layout.
+    pub bvh_build_ms: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -267,28 +282,36 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         )));
     }
     let traced = scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows;
+    // SPEC 4's auto picks hybrid for a scene that traces; until hybrid mode exists it picks
+    // raytrace, which traces the same secondary rays (and the primary ones too).
     let mode = match scene.render.mode {
-        Mode::Auto | Mode::Raster => Mode::Raster,
+        Mode::Raster => Mode::Raster,
+        Mode::Auto if traced => Mode::Raytrace,
+        Mode::Auto => Mode::Raster,
         other => other,
     };
-    if mode != Mode::Raster {
-        return Err(PlanError::Unsupported(format!(
-            "mode `{}` needs the ray-tracing compute pass, which this version of lampa does not \
-             have yet; use mode = \"raster\" (or \"auto\")",
-            if mode == Mode::Hybrid {
-                "hybrid"
-            } else {
-                "raytrace"
-            }
-        )));
+    if mode == Mode::Hybrid {
+        return Err(PlanError::Unsupported(
+            "mode `hybrid` needs the G-buffer pass, which this version of lampa does not have \
+             yet; use mode = \"raytrace\" (or \"raster\", or \"auto\")"
+                .into(),
+        ));
     }
-    let mut left_out = vec![LeftOut {
-        what: "trace pass, BVH, G-buffer".into(),
-        reason: if traced {
-            "mode is raster: mirrors, refraction and shadows are not traced".into()
-        } else {
-            "nothing in the scene reflects, refracts or casts shadow rays".into()
-        },
+    let raytrace = mode == Mode::Raytrace;
+    let mut left_out = vec![if raytrace {
+        LeftOut {
+            what: "raster pass, depth target, G-buffer, vertex and index buffers".into(),
+            reason: "mode is raytrace: the compute pass casts the primary rays".into(),
+        }
+    } else {
+        LeftOut {
+            what: "trace pass, BVH, G-buffer".into(),
+            reason: if traced {
+                "mode is raster: mirrors, refraction and shadows are not traced".into()
+            } else {
+                "nothing in the scene reflects, refracts or casts shadow rays".into()
+            },
+        }
     }];
 
     let mut lights = Vec::new();
@@ -362,7 +385,16 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         }
     }
 
-    let sampling = sampling(out.samples, &caps.sample_counts);
+    // The trace kernel averages all of a pixel's samples itself, at the same sub-pixel positions.
+    let sampling = if raytrace {
+        Sampling {
+            requested: out.samples,
+            msaa: 1,
+            jitter_passes: 1,
+        }
+    } else {
+        sampling(out.samples, &caps.sample_counts)
+    };
     if sampling.jitter_passes > 1 {
         left_out.push(LeftOut {
             what: format!("{}x hardware MSAA", out.samples),
@@ -375,7 +407,23 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
 
     let gpu_index = gpu_material_index(scene.materials.len(), &materials);
     let vertices = split_vertices(world, &gpu_index).0.len() as u64;
-    let passes = raster_passes(spec, sampling.msaa);
+    let bvh = if raytrace {
+        let prims = crate::bvh::primitives(scene, world);
+        let bvh = crate::bvh::build(
+            &prims,
+            scene.camera.eye,
+            &gpu_index,
+            crate::bvh::DEFAULT_PRESET,
+        )
+        .map_err(|e| PlanError::Unsupported(e.to_string()))?;
+        Some(std::sync::Arc::new(bvh))
+    } else {
+        None
+    };
+    let passes = match &bvh {
+        Some(bvh) => trace_passes(scene, spec, bvh),
+        None => raster_passes(spec, sampling.msaa),
+    };
     let slots = FRAME_SLOTS as u32;
     let per_slot =
         |id, name: &str, bytes_each: u64, memory| (id, name.to_string(), bytes_each, slots, memory);
@@ -383,55 +431,92 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         |id, name: &str, bytes_each: u64, memory| (id, name.to_string(), bytes_each, 1, memory);
     // The one list of buffers: what the renderer allocates, `check` prints and the limits below
     // are checked against. Sizes come from the GPU types and the real readback row pitch.
-    let buffers: Vec<BufferPlan> = [
-        once(
+    let mut list = Vec::new();
+    if !raytrace {
+        list.push(once(
             ResourceId::Vertices,
             "vertices",
             bytes_of::<GpuVertex>(vertices),
             Memory::DeviceLocal,
-        ),
-        once(
+        ));
+        list.push(once(
             ResourceId::Indices,
             "indices",
             bytes_of::<u32>(triangles * 3),
             Memory::DeviceLocal,
-        ),
-        once(
-            ResourceId::Materials,
-            "materials",
-            bytes_of::<GpuMaterial>(materials.len().max(1) as u64),
+        ));
+    }
+    if let Some(bvh) = &bvh {
+        let bytes = |b: usize| b as u64;
+        list.push(once(
+            ResourceId::BvhNodes,
+            "BVH nodes (CWBVH8)",
+            bytes(std::mem::size_of_val(bvh.nodes.as_slice())),
             Memory::DeviceLocal,
-        ),
-        per_slot(
-            ResourceId::Lights,
-            "lights",
-            bytes_of::<GpuLight>(lights.len().max(1) as u64),
-            Memory::HostToDevice,
-        ),
-        per_slot(
-            ResourceId::Readback,
-            "readback",
-            crate::gpu::readback::buffer_bytes(out.width, out.height),
+        ));
+        list.push(once(
+            ResourceId::BvhPrimitives,
+            "BVH primitives",
+            bytes(std::mem::size_of_val(bvh.primitives.as_slice())),
+            Memory::DeviceLocal,
+        ));
+        list.push(once(
+            ResourceId::BvhNormals,
+            "BVH shading normals",
+            bytes(std::mem::size_of_val(bvh.normals.as_slice())),
+            Memory::DeviceLocal,
+        ));
+        list.push(once(
+            ResourceId::TraceCamera,
+            "trace camera",
+            bytes_of::<crate::gpu::types::GpuTraceCamera>(1),
+            Memory::DeviceLocal,
+        ));
+        list.push(per_slot(
+            ResourceId::RayCounts,
+            "ray counts",
+            bytes_of::<[u32; 4]>(1),
             Memory::DeviceToHost,
-        ),
-        per_slot(
-            ResourceId::Timestamps,
-            "timestamps",
-            bytes_of::<u64>(2 * passes.len() as u64),
-            Memory::DeviceToHost,
-        ),
-    ]
-    .into_iter()
-    .map(|(id, name, bytes_each, copies, memory)| BufferPlan {
-        accesses: accesses_of(id, memory, &passes),
-        id,
-        name,
-        bytes: bytes_each * u64::from(copies),
-        bytes_each,
-        copies,
-        memory,
-    })
-    .collect();
+        ));
+    }
+    let buffers: Vec<BufferPlan> = list
+        .into_iter()
+        .chain([
+            once(
+                ResourceId::Materials,
+                "materials",
+                bytes_of::<GpuMaterial>(materials.len().max(1) as u64),
+                Memory::DeviceLocal,
+            ),
+            per_slot(
+                ResourceId::Lights,
+                "lights",
+                bytes_of::<GpuLight>(lights.len().max(1) as u64),
+                Memory::HostToDevice,
+            ),
+            per_slot(
+                ResourceId::Readback,
+                "readback",
+                crate::gpu::readback::buffer_bytes(out.width, out.height),
+                Memory::DeviceToHost,
+            ),
+            per_slot(
+                ResourceId::Timestamps,
+                "timestamps",
+                bytes_of::<u64>(2 * passes.len() as u64),
+                Memory::DeviceToHost,
+            ),
+        ])
+        .map(|(id, name, bytes_each, copies, memory)| BufferPlan {
+            accesses: accesses_of(id, memory, &passes),
+            id,
+            name,
+            bytes: bytes_each * u64::from(copies),
+            bytes_each,
+            copies,
+            memory,
+        })
+        .collect();
     let image = |id, name: &str, format: Format, samples: u32| ImagePlan {
         id,
         name: name.to_string(),
@@ -445,20 +530,20 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             * u64::from(samples),
         accesses: accesses_of(id, Memory::DeviceLocal, &passes),
     };
-    let mut images = vec![
-        image(
-            ResourceId::Colour,
-            "colour target",
-            Format::Rgba32Float,
-            sampling.msaa,
-        ),
-        image(
+    let mut images = vec![image(
+        ResourceId::Colour,
+        "colour target",
+        Format::Rgba32Float,
+        sampling.msaa,
+    )];
+    if !raytrace {
+        images.push(image(
             ResourceId::Depth,
             "depth target (reversed Z)",
             Format::D32Float,
             sampling.msaa,
-        ),
-    ];
+        ));
+    }
     if sampling.msaa > 1 {
         images.push(image(
             ResourceId::Resolve,
@@ -515,7 +600,7 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
 
     Ok(Plan {
         device: caps.name.clone(),
-        mode: "raster".into(),
+        mode: if raytrace { "raytrace" } else { "raster" }.into(),
         shading: if vertex_shading { "vertex" } else { "pixel" }.into(),
         width: out.width,
         height: out.height,
@@ -527,8 +612,83 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         buffers,
         images,
         triangles,
-        vertices,
+        vertices: if raytrace { 0 } else { vertices },
+        bvh_build_ms: bvh.as_ref().map(|b| b.build_ms),
+        bvh,
     })
+}
+
+/// Raytrace mode's pass list: the trace kernel writes the colour target as a storage image, then
+/// the copy to the host. The lighting constants are the raster pass's; the trace constants are
+/// trace.glsl's and the kernel's.
+fn trace_passes(
+    scene: &Scene,
+    lighting: Vec<SpecConstant>,
+    bvh: &crate::bvh::Bvh,
+) -> Vec<PassPlan> {
+    use Access::*;
+    use ResourceId::*;
+    let r = &scene.render;
+    let bg = scene.output.background.as_vec3();
+    let mut specialisation: Vec<SpecConstant> = lighting
+        .into_iter()
+        .filter(|c| c.id != spec_id::VERTEX_SHADING)
+        .collect();
+    specialisation.extend(
+        [
+            ("MAX_DEPTH", spec_id::MAX_DEPTH, r.max_depth),
+            // Floats travel as their bits (specialisation data is raw 32-bit words).
+            (
+                "MIN_WEIGHT",
+                spec_id::MIN_WEIGHT,
+                (r.min_weight as f32).to_bits(),
+            ),
+            ("SHADOWS", spec_id::SHADOWS, r.shadows as u32),
+            ("BACKGROUND_R", spec_id::BACKGROUND_R, bg.x.to_bits()),
+            ("BACKGROUND_G", spec_id::BACKGROUND_G, bg.y.to_bits()),
+            ("BACKGROUND_B", spec_id::BACKGROUND_B, bg.z.to_bits()),
+            ("BVH_STACK_SIZE", spec_id::BVH_STACK_SIZE, bvh.depth),
+            (
+                "SAMPLES",
+                spec_id::SAMPLES,
+                scene.output.samples.clamp(1, 8),
+            ),
+        ]
+        .into_iter()
+        .map(|(name, id, value)| SpecConstant {
+            name: name.to_string(),
+            id,
+            value,
+        }),
+    );
+    let u = |resource, access| Use { resource, access };
+    vec![
+        PassPlan {
+            name: "trace".into(),
+            kind: PassKind::Trace,
+            pipeline: "trace/trace.comp".into(),
+            specialisation,
+            uses: vec![
+                u(Lights, ComputeStorageRead),
+                u(Materials, ComputeStorageRead),
+                u(BvhNodes, ComputeStorageRead),
+                u(BvhPrimitives, ComputeStorageRead),
+                u(BvhNormals, ComputeStorageRead),
+                u(TraceCamera, ComputeStorageRead),
+                // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
+                u(RayCounts, TransferWrite),
+                u(RayCounts, ComputeStorageReadWrite),
+                u(Colour, ComputeStorageWrite),
+            ],
+        },
+        PassPlan {
+            name: "readback".into(),
+            kind: PassKind::Readback,
+            pipeline: "copy image to buffer".into(),
+            specialisation: Vec::new(),
+            uses: vec![u(Colour, TransferRead), u(Readback, TransferWrite)],
+        },
+    ]
 }
 
 /// Raster mode's pass list: the forward pass, then the copy of the finished image to the host.

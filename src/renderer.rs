@@ -36,7 +36,7 @@ pub fn device_caps(ctx: &Context) -> DeviceCaps {
 /// Sub-pixel offsets of the jittered passes: the standard Vulkan sample positions for `passes`
 /// samples, relative to the pixel centre, shrunk to the cell of one MSAA sample so the passes
 /// interleave with the hardware pattern.
-fn jitter_offsets(passes: u32, msaa: u32) -> Vec<(f64, f64)> {
+pub(crate) fn jitter_offsets(passes: u32, msaa: u32) -> Vec<(f64, f64)> {
     let standard: &[(f64, f64)] = match passes {
         2 => &[(0.75, 0.75), (0.25, 0.25)],
         4 => &[
@@ -75,6 +75,8 @@ pub struct PassTiming {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FrameTiming {
     pub passes: Vec<PassTiming>,
+    /// The rays the frame's trace pass cast; `None` without one.
+    pub rays: Option<passes::trace::RayCounts>,
 }
 
 impl FrameTiming {
@@ -132,11 +134,17 @@ impl Renderer {
             })
             .collect();
         let material_data = gpu_materials(&scene, &plan.materials, &gpu_index);
+        let camera_data = passes::trace::camera(&scene, &jitter_offsets(scene.output.samples, 1));
+        let bvh = plan.bvh.clone();
         let initial = |id: ResourceId| -> Option<&[u8]> {
             match id {
                 ResourceId::Vertices => Some(bytemuck::cast_slice(&vertex_data)),
                 ResourceId::Indices => Some(bytemuck::cast_slice(&index_data)),
                 ResourceId::Materials => Some(bytemuck::cast_slice(&material_data)),
+                ResourceId::TraceCamera => Some(bytemuck::bytes_of(&camera_data)),
+                ResourceId::BvhNodes => Some(bytemuck::cast_slice(&bvh.as_ref()?.nodes)),
+                ResourceId::BvhPrimitives => Some(bytemuck::cast_slice(&bvh.as_ref()?.primitives)),
+                ResourceId::BvhNormals => Some(bytemuck::cast_slice(&bvh.as_ref()?.normals)),
                 _ => None,
             }
         };
@@ -383,6 +391,7 @@ impl Renderer {
                     gpu_ms: t[2 * i + 1] - t[2 * i],
                 })
                 .collect(),
+            rays: self.ray_counts(slot)?,
         });
         let extent = vk::Extent2D {
             width: self.plan.width,
@@ -394,6 +403,22 @@ impl Renderer {
             &mut frame.pixels,
         )?;
         Ok(())
+    }
+}
+
+impl Renderer {
+    /// The rays slot `slot`'s trace pass counted, after its fence; `None` without a trace pass.
+    fn ray_counts(&self, slot: usize) -> Result<Option<passes::trace::RayCounts>, Error> {
+        if self.plan.bvh.is_none() {
+            return Ok(None);
+        }
+        let bytes = self.resources.buffer(ResourceId::RayCounts, slot).read()?;
+        let c: [u32; 4] = bytemuck::pod_read_unaligned(&bytes[..16]);
+        Ok(Some(passes::trace::RayCounts {
+            primary: u64::from(c[0]),
+            secondary: u64::from(c[1]),
+            shadow: u64::from(c[2]),
+        }))
     }
 }
 

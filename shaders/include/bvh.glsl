@@ -10,9 +10,8 @@
 #ifndef LAMPA_BVH_GLSL
 #define LAMPA_BVH_GLSL
 
-#ifndef BVH_SET
-#define BVH_SET 1
-#endif
+// The BVH's three storage buffers are bindings 2..4 of set 0, right after bindings.glsl's lights
+// (0) and materials (1); build.rs makes them `shaders::binding::BVH_*`.
 
 #define PRIM_TRIANGLE 0u
 #define PRIM_SPHERE 1u
@@ -24,12 +23,12 @@
 layout(constant_id = 40) const uint BVH_STACK_SIZE = 32u;
 
 // 5 uvec4 per node: obvhs's CwBvhNode, 80 bytes, little-endian bytes.
-layout(std430, set = BVH_SET, binding = 0) readonly buffer BvhNodes { uvec4 bvh_nodes[]; };
+layout(std430, set = 0, binding = 2) readonly buffer BvhNodes { uvec4 bvh_nodes[]; };
 // 4 uvec4 per primitive (float bits): see GpuPrimitive in src/bvh/mod.rs; the last word is
 // kind << 30 | material.
-layout(std430, set = BVH_SET, binding = 1) readonly buffer BvhPrimitives { uvec4 bvh_prims[]; };
+layout(std430, set = 0, binding = 3) readonly buffer BvhPrimitives { uvec4 bvh_prims[]; };
 // 3 vec4 per primitive: a triangle's corner shading normals.
-layout(std430, set = BVH_SET, binding = 2) readonly buffer BvhNormals { vec4 bvh_normals[]; };
+layout(std430, set = 0, binding = 4) readonly buffer BvhNormals { vec4 bvh_normals[]; };
 
 struct SurfaceHit {
     float t;               // distance along the unit ray direction

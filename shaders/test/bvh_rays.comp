@@ -19,8 +19,8 @@ struct Result {
     vec4 shading;    // xyz
 };
 
-layout(std430, set = 0, binding = 0) readonly buffer Rays { Ray rays[]; };
-layout(std430, set = 0, binding = 1) writeonly buffer Results { Result results[]; };
+layout(std430, set = 0, binding = 0) readonly buffer BvhTestRays { Ray rays[]; };
+layout(std430, set = 0, binding = 1) writeonly buffer BvhTestResults { Result results[]; };
 
 void main() {
     uint i = gl_GlobalInvocationID.x;

@@ -26,7 +26,7 @@ struct TestRay {
 
 layout(std430, set = 0, binding = 2) readonly buffer Primitives { TestPrimitive primitives[]; };
 layout(std430, set = 0, binding = 3) readonly buffer Rays { TestRay rays[]; };
-layout(std430, set = 0, binding = 4) writeonly buffer Results { vec4 results[]; };
+layout(std430, set = 0, binding = 4) writeonly buffer TraceCaseResults { vec4 results[]; };
 
 // 0: results[i].xyz = trace_ray(ray i).
 // 1: re-intersection: the first hit of ray i, then a ray spawned there with offset_ray_origin

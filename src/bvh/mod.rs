@@ -137,7 +137,7 @@ pub enum BvhError {
 }
 
 /// The flattened BVH: what the trace pass uploads.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Bvh {
     /// CWBVH8 nodes, root first; at least one (an empty scene has a node with no children).
     pub nodes: Vec<CwBvhNode>,

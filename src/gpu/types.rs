@@ -70,6 +70,23 @@ pub struct GpuVertex {
     pub material: u32,
 }
 
+/// The trace kernel's `TraceCamera` block (shaders/trace/trace.comp): the primary rays' basis as
+/// src/reference/render.rs's `CameraBasis::ray` uses it, the image size and the sample offsets.
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct GpuTraceCamera {
+    /// xyz: unit, eye to target.
+    pub forward: Vec4,
+    /// xyz: unit right times tan(fov_y / 2) times width / height.
+    pub right: Vec4,
+    /// xyz: unit up times tan(fov_y / 2).
+    pub up: Vec4,
+    /// xy: width and height in pixels.
+    pub size: Vec4,
+    /// xy: each sample's offset from the pixel centre, in pixels.
+    pub sample_offsets: [Vec4; 8],
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -119,5 +136,15 @@ mod tests {
         assert_eq!(offset_of!(GpuVertex, normal), 12);
         assert_eq!(offset_of!(GpuVertex, material), 24);
         assert_eq!(size_of::<GpuVertex>(), 28);
+    }
+
+    #[test]
+    fn trace_camera_layout_matches_trace_comp() {
+        assert_eq!(offset_of!(GpuTraceCamera, forward), 0);
+        assert_eq!(offset_of!(GpuTraceCamera, right), 16);
+        assert_eq!(offset_of!(GpuTraceCamera, up), 32);
+        assert_eq!(offset_of!(GpuTraceCamera, size), 48);
+        assert_eq!(offset_of!(GpuTraceCamera, sample_offsets), 64);
+        assert_eq!(size_of::<GpuTraceCamera>(), 64 + 8 * 16);
     }
 }

@@ -7,6 +7,7 @@
 pub mod access;
 pub mod raster;
 pub mod readback;
+pub mod trace;
 
 use crate::gpu::commands::Recording;
 use crate::gpu::types::GpuFrame;
@@ -45,6 +46,7 @@ pub fn build(
             resources,
             index_count,
         )?),
+        PassKind::Trace => Box::new(trace::TracePass::new(ctx, plan, pass, resources)?),
         PassKind::Readback => Box::new(readback::ReadbackPass::new(pass)),
     })
 }

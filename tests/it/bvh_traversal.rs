@@ -11,7 +11,8 @@ use gpu_allocator::MemoryLocation;
 use lampa::bvh::traverse::{self, Work};
 use lampa::bvh::{Bvh, Preset, Primitive};
 use lampa::gpu::commands::Commands;
-use lampa::gpu::pipeline::{self, SpecConstants};
+use lampa::gpu::compute::{Binding, ComputeDesc, ComputePipeline};
+use lampa::gpu::pipeline::SpecConstants;
 use lampa::gpu::{Buffer, Context};
 use std::sync::Arc;
 
@@ -76,74 +77,44 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
         )
         .unwrap(),
     ];
-    let stage = vk::ShaderStageFlags::COMPUTE;
-    let set_layouts = [
-        pipeline::storage_buffer_layout(ctx, 2, stage).unwrap(),
-        pipeline::storage_buffer_layout(ctx, 3, stage).unwrap(),
-    ];
-    let d = &ctx.device;
-    let layout = unsafe {
-        d.create_pipeline_layout(
-            &vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts),
-            None,
-        )
-    }
+    use lampa::shaders::{binding, spec_id};
+    let spec = SpecConstants::default().u32(spec_id::BVH_STACK_SIZE, "BVH_STACK_SIZE", bvh.depth);
+    let mut compute = ComputePipeline::new(
+        ctx,
+        &ComputeDesc {
+            name: "bvh rays",
+            code: lampa::shaders::TEST_BVH_RAYS_COMP,
+            spec: &spec,
+            bindings: &[Binding::StorageBuffer; 5],
+            push_constant_bytes: 0,
+            sets: 1,
+        },
+    )
     .unwrap();
-    let spec = SpecConstants::default().u32(40, "BVH_STACK_SIZE", bvh.depth);
-    let compute =
-        pipeline::compute_pipeline(ctx, lampa::shaders::TEST_BVH_RAYS_COMP, &spec, layout).unwrap();
-    let sizes = [vk::DescriptorPoolSize {
-        ty: vk::DescriptorType::STORAGE_BUFFER,
-        descriptor_count: 5,
-    }];
-    let pool = unsafe {
-        d.create_descriptor_pool(
-            &vk::DescriptorPoolCreateInfo::default()
-                .max_sets(2)
-                .pool_sizes(&sizes),
-            None,
-        )
+    for (b, buffer) in [
+        binding::BVH_TEST_RAYS,
+        binding::BVH_TEST_RESULTS,
+        binding::BVH_NODES,
+        binding::BVH_PRIMITIVES,
+        binding::BVH_NORMALS,
+    ]
+    .into_iter()
+    .zip(&buffers)
+    {
+        compute.bind_buffer(0, b, buffer);
     }
-    .unwrap();
-    let sets = unsafe {
-        d.allocate_descriptor_sets(
-            &vk::DescriptorSetAllocateInfo::default()
-                .descriptor_pool(pool)
-                .set_layouts(&set_layouts),
-        )
-    }
-    .unwrap();
-    let raw: Vec<vk::Buffer> = buffers.iter().map(|b| b.raw).collect();
-    pipeline::write_storage_buffers(ctx, sets[0], &raw[..2]);
-    pipeline::write_storage_buffers(ctx, sets[1], &raw[2..]);
-
-    let commands = Commands::new(ctx, 1).unwrap();
-    let cmd = commands.begin(0).unwrap();
+    let mut commands = Commands::new(ctx, 1).unwrap();
+    let mut rec = commands.begin(0).unwrap();
+    compute.dispatch(&mut rec, 0, &[], [(rays.len() as u32).div_ceil(64), 1, 1]);
     let to_host = [vk::MemoryBarrier2::default()
         .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
         .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_WRITE)
         .dst_stage_mask(vk::PipelineStageFlags2::HOST)
         .dst_access_mask(vk::AccessFlags2::HOST_READ)];
-    unsafe {
-        d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, compute);
-        d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, layout, 0, &sets, &[]);
-        d.cmd_dispatch(cmd, (rays.len() as u32).div_ceil(64), 1, 1);
-        d.cmd_pipeline_barrier2(
-            cmd,
-            &vk::DependencyInfo::default().memory_barriers(&to_host),
-        );
-    }
-    commands.submit(0).unwrap();
+    rec.barrier(&vk::DependencyInfo::default().memory_barriers(&to_host));
+    commands.submit(rec).unwrap();
     commands.wait(0, "the BVH rays").unwrap();
     let results: Vec<GpuResult> = bytemuck::cast_slice(buffers[1].read().unwrap()).to_vec();
-    unsafe {
-        d.destroy_descriptor_pool(pool, None);
-        d.destroy_pipeline(compute, None);
-        d.destroy_pipeline_layout(layout, None);
-        for l in set_layouts {
-            d.destroy_descriptor_set_layout(l, None);
-        }
-    }
     results
         .iter()
         .take(rays.len())

@@ -1,0 +1,62 @@
+#version 460
+#extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+// raytrace mode: the primary rays from the camera through each pixel's samples, the seed's Trace
+// (trace.glsl) over the BVH (bvh.glsl), the samples' mean written to the colour target. Rays are
+// counted by kind (bench's `rays`): summed over the subgroup, then one atomic per subgroup.
+
+uint trace_secondary_rays = 0u;
+uint trace_shadow_rays = 0u;
+#define TRACE_COUNT_SECONDARY() trace_secondary_rays += 1u
+#define TRACE_COUNT_SHADOW() trace_shadow_rays += 1u
+
+#include "bvh.glsl"
+#include "trace.glsl"
+
+layout(local_size_x = 8, local_size_y = 8) in;
+
+// Samples per pixel (output.samples): this many of TraceCamera's offsets are averaged.
+layout(constant_id = 41) const uint SAMPLES = 1u;
+
+// Primary rays as src/reference/render.rs's CameraBasis::ray: through pixel coordinates
+// (px, py), top-left (0, 0), dir = forward + right * sx + up * sy with
+// sx = (2 px / w - 1) tan(fov_y / 2) w / h and sy = (1 - 2 py / h) tan(fov_y / 2).
+layout(std430, set = 0, binding = 5) readonly buffer TraceCamera {
+    vec4 camera_forward;     // xyz: unit
+    vec4 camera_right;       // xyz: unit right * tan(fov_y / 2) * w / h
+    vec4 camera_up;          // xyz: unit up * tan(fov_y / 2)
+    vec4 camera_size;        // xy: width, height
+    vec4 sample_offsets[8];  // xy: sub-pixel offsets from the pixel centre
+};
+
+// Per frame: x primary, y secondary (reflected and refracted), z shadow rays.
+layout(std430, set = 0, binding = 6) buffer TraceRays { uvec4 ray_counts; };
+
+layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
+
+void main() {
+    uvec2 pixel = gl_GlobalInvocationID.xy;
+    vec2 size = camera_size.xy;
+    bool inside = pixel.x < uint(size.x) && pixel.y < uint(size.y);
+    uint primary = 0u;
+    if (inside) {
+        vec3 sum = vec3(0.0);
+        for (uint s = 0u; s < SAMPLES; ++s) {
+            vec2 p = vec2(pixel) + 0.5 + sample_offsets[s].xy;
+            float sx = 2.0 * p.x / size.x - 1.0;
+            float sy = 1.0 - 2.0 * p.y / size.y;
+            vec3 dir = camera_forward.xyz + camera_right.xyz * sx + camera_up.xyz * sy;
+            float len = length(dir);
+            dir = len > 0.0 ? dir / len : camera_forward.xyz;
+            sum += trace_ray(vec3(0.0), dir);
+            primary += 1u;
+        }
+        imageStore(colour_target, ivec2(pixel), vec4(sum / float(SAMPLES), 1.0));
+    }
+    uvec3 counts = subgroupAdd(uvec3(primary, trace_secondary_rays, trace_shadow_rays));
+    if (subgroupElect() && any(notEqual(counts, uvec3(0u)))) {
+        atomicAdd(ray_counts.x, counts.x);
+        atomicAdd(ray_counts.y, counts.y);
+        atomicAdd(ray_counts.z, counts.z);
+    }
+}

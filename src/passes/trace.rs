@@ -1,0 +1,153 @@
+//! The trace pass of raytrace mode: `shaders/trace/trace.comp` casts each pixel's primary rays
+//! (the output's samples, at the raster pass's sub-pixel positions), runs the seed's Trace over
+//! the BVH and writes the mean into the colour target as a storage image. It counts the rays it
+//! casts by kind into the slot's ray-count buffer, which it zeroes first.
+//!
+//! Reads: lights, materials, the BVH's three buffers, the trace camera, the frame push constants.
+//! Writes: the colour target (GENERAL layout), the ray counts. The barriers around it follow from
+//! the plan's declared uses; inside, it orders its own fill of the counters before the dispatch.
+
+use crate::gpu::commands::Recording;
+use crate::gpu::compute::{Binding, ComputeDesc, ComputePipeline};
+use crate::gpu::pipeline::SpecConstants;
+use crate::gpu::types::{GpuFrame, GpuTraceCamera};
+use crate::gpu::{Context, Result};
+use crate::passes::{FrameInput, Pass, Resources};
+use crate::plan::{PassPlan, Plan, ResourceId};
+use crate::shaders::binding;
+use ash::vk;
+use glam::{DVec3, Vec4};
+use std::sync::Arc;
+
+/// The kernel's workgroup: 8 x 8 pixels (trace.comp's local size).
+const TILE: u32 = 8;
+
+pub struct TracePass {
+    ctx: Arc<Context>,
+    compute: ComputePipeline,
+    extent: (u32, u32),
+}
+
+impl TracePass {
+    pub fn new(
+        ctx: &Arc<Context>,
+        plan: &Plan,
+        pass: &PassPlan,
+        resources: &Resources,
+    ) -> Result<TracePass> {
+        let spec = pass
+            .specialisation
+            .iter()
+            .fold(SpecConstants::default(), |spec, c| {
+                spec.u32(c.id, &c.name, c.value)
+            });
+        let slots = crate::plan::FRAME_SLOTS as usize;
+        let mut bindings = [Binding::StorageBuffer; 8];
+        bindings[binding::COLOUR_TARGET as usize] = Binding::StorageImage;
+        let mut compute = ComputePipeline::new(
+            ctx,
+            &ComputeDesc {
+                name: "trace",
+                code: crate::shaders::TRACE_TRACE_COMP,
+                spec: &spec,
+                bindings: &bindings,
+                push_constant_bytes: std::mem::size_of::<GpuFrame>() as u32,
+                sets: slots,
+            },
+        )?;
+        for slot in 0..slots {
+            for (b, id) in [
+                (binding::LIGHTS, ResourceId::Lights),
+                (binding::MATERIALS, ResourceId::Materials),
+                (binding::BVH_NODES, ResourceId::BvhNodes),
+                (binding::BVH_PRIMITIVES, ResourceId::BvhPrimitives),
+                (binding::BVH_NORMALS, ResourceId::BvhNormals),
+                (binding::TRACE_CAMERA, ResourceId::TraceCamera),
+                (binding::TRACE_RAYS, ResourceId::RayCounts),
+            ] {
+                compute.bind_buffer(slot, b, resources.buffer(id, slot));
+            }
+            compute.bind_storage_image(
+                slot,
+                binding::COLOUR_TARGET,
+                resources.image(ResourceId::Colour),
+            );
+        }
+        Ok(TracePass {
+            ctx: ctx.clone(),
+            compute,
+            extent: (plan.width, plan.height),
+        })
+    }
+}
+
+impl Pass for TracePass {
+    fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>) {
+        let counts = resources.buffer(ResourceId::RayCounts, rec.slot());
+        // SAFETY: the command buffer is recording; the buffer lives in `resources`, which the
+        // renderer keeps until the slot's fence, and was created with TRANSFER_DST (the plan
+        // declares the fill as a transfer write).
+        unsafe {
+            self.ctx
+                .device()
+                .cmd_fill_buffer(rec.raw(), counts.raw, 0, vk::WHOLE_SIZE, 0);
+        }
+        let zeroed = [vk::BufferMemoryBarrier2::default()
+            // vkCmdFillBuffer runs in the COPY stage (synchronisation validation reports it there).
+            .src_stage_mask(vk::PipelineStageFlags2::ALL_TRANSFER)
+            .src_access_mask(vk::AccessFlags2::TRANSFER_WRITE)
+            .dst_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
+            .dst_access_mask(
+                vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
+            )
+            .buffer(counts.raw)
+            .offset(0)
+            .size(vk::WHOLE_SIZE)];
+        rec.barrier(&vk::DependencyInfo::default().buffer_memory_barriers(&zeroed));
+        let groups = [
+            self.extent.0.div_ceil(TILE),
+            self.extent.1.div_ceil(TILE),
+            1,
+        ];
+        let slot = rec.slot();
+        self.compute
+            .dispatch(rec, slot, bytemuck::bytes_of(input.frame), groups);
+    }
+}
+
+/// The kernel's camera for `scene`: the basis of `CameraBasis::ray` with the field of view and
+/// aspect folded in, and the sub-pixel offsets of its `samples`.
+pub fn camera(scene: &crate::Scene, offsets: &[(f64, f64)]) -> GpuTraceCamera {
+    let basis = crate::reference::render::camera_basis(&scene.camera);
+    let (w, h) = (
+        f64::from(scene.output.width.max(1)),
+        f64::from(scene.output.height.max(1)),
+    );
+    let v4 = |v: DVec3| v.as_vec3().extend(0.0);
+    let mut sample_offsets = [Vec4::ZERO; 8];
+    for (o, &(x, y)) in sample_offsets.iter_mut().zip(offsets) {
+        *o = Vec4::new(x as f32, y as f32, 0.0, 0.0);
+    }
+    GpuTraceCamera {
+        forward: v4(basis.forward),
+        right: v4(basis.right * basis.tan_half_fov_y * (w / h)),
+        up: v4(basis.up * basis.tan_half_fov_y),
+        size: Vec4::new(w as f32, h as f32, 0.0, 0.0),
+        sample_offsets,
+    }
+}
+
+/// Rays one frame cast, by kind (SPEC 5's `rays`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RayCounts {
+    pub primary: u64,
+    /// Reflected and refracted.
+    pub secondary: u64,
+    pub shadow: u64,
+}
+
+impl RayCounts {
+    pub fn total(&self) -> u64 {
+        self.primary + self.secondary + self.shadow
+    }
+}
