@@ -16,3 +16,4 @@ mod gpu_foundation;
 mod lighting_model;
 mod opengl_fixed_function;
 mod passes;
+mod raytrace;
