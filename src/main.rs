@@ -445,6 +445,18 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         .chain(arrivals.windows(2).map(|w| w[1] - w[0]))
         .collect();
     let timings = renderer.take_timings();
+    let median = |v: &[f64]| stats(v)["median"].as_f64().unwrap_or(f64::NAN);
+    // Rays per frame by kind (the median frame's, per kind), for a plan that traces.
+    let rays = timings.iter().any(|t| t.rays.is_some()).then(|| {
+        let kind = |f: fn(&lampa::passes::trace::RayCounts) -> u64| {
+            median(&timings.iter().filter_map(|t| t.rays.as_ref()).map(|r| f(r) as f64).collect::<Vec<_>>())
+        };
+        serde_json::json!({
+            "primary": kind(|r| r.primary),
+            "secondary": kind(|r| r.secondary),
+            "shadow": kind(|r| r.shadow),
+        })
+    });
     let gpu: Vec<f64> = timings.iter().map(|t| t.total_ms()).collect();
     // One entry per planned pass, in the plan's order.
     let passes: Vec<serde_json::Value> = renderer
@@ -458,10 +470,16 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 .filter_map(|t| t.passes.get(i))
                 .map(|p| p.gpu_ms)
                 .collect();
-            serde_json::json!({ "name": pass.name, "gpu_ms": stats(&ms), "rays_per_second": null })
+            // Every ray a trace pass cast, per second of that pass's GPU time, frame by frame.
+            let rays_per_second: Vec<f64> = timings
+                .iter()
+                .filter(|_| pass.kind == lampa::plan::PassKind::Trace)
+                .filter_map(|t| Some(t.rays?.total() as f64 / (t.passes.get(i)?.gpu_ms * 1e-3)))
+                .collect();
+            let rays_per_second = (!rays_per_second.is_empty()).then(|| median(&rays_per_second));
+            serde_json::json!({ "name": pass.name, "gpu_ms": stats(&ms), "rays_per_second": rays_per_second })
         })
         .collect();
-    let median = |v: &[f64]| stats(v)["median"].as_f64().unwrap_or(f64::NAN);
     let passes_per_frame = renderer.plan().sampling.jitter_passes as f64;
     let budget = median(&gpu) * passes_per_frame + median(&encode_ms);
     let report = serde_json::json!({
@@ -478,7 +496,8 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         "gpu_ms_per_frame": stats(&gpu.iter().map(|g| g * passes_per_frame).collect::<Vec<_>>()),
         "encode_ms": stats(&encode_ms),
         "wall_over_gpu_plus_encode": median(&wall) / budget,
-        "bvh_build_ms": null,
+        "rays": rays,
+        "bvh_build_ms": renderer.plan().bvh_build_ms,
     });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -511,6 +530,9 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 pass["gpu_ms"]["median"].as_f64().unwrap_or(f64::NAN),
                 pass["gpu_ms"]["p90"].as_f64().unwrap_or(f64::NAN)
             );
+            if let Some(r) = pass["rays_per_second"].as_f64() {
+                println!("         {:.2} Mrays/s, rays per frame {}", r / 1e6, report["rays"]);
+            }
         }
         println!(
             "  wall / (GPU + encoding) = {:.3} (frames overlap: 1 or less means no per-frame setup cost)",
