@@ -36,11 +36,12 @@ vec3 fresnel_f0(vec3 n, vec3 kappa) {
     return ((n - 1.0) * (n - 1.0) + k2) / ((n + 1.0) * (n + 1.0) + k2);
 }
 
-// Schlick: F0 + (1 - F0)(1 - cos)^5, cos clamped to [0, 1].
+// Schlick: F0 + (1 - F0)(1 - cos)^5, cos clamped to [0, 1]; 0 where F0 is 0 (n = 1, kappa = 0:
+// no interface, so nothing reflects, as the exact equations give, and ior = 1 is invisible).
 vec3 fresnel_schlick(vec3 f0, float cos_theta) {
     float m = 1.0 - clamp(cos_theta, 0.0, 1.0);
     float m2 = m * m;
-    return f0 + (1.0 - f0) * (m2 * m2 * m);
+    return mix(f0 + (1.0 - f0) * (m2 * m2 * m), vec3(0.0), equal(f0, vec3(0.0)));
 }
 
 // The Fresnel equations for unpolarised light meeting an interface of complex relative index eta

@@ -39,7 +39,7 @@ use super::render::{
     camera_basis, coverage, nonzero_unit, Bvh, CameraBasis, CentreHit, HitShader, Ray,
     ReferenceImage,
 };
-use crate::scene::tessellate::build_world;
+use crate::scene::tessellate::{build_world, WorldMesh};
 use crate::scene::{Geometry, Material, Object, PosedLight, Scene, Shading};
 use glam::{DMat3, DVec3};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -83,26 +83,7 @@ pub fn render_exact(
     let n = options.samples_per_axis.clamp(1, MAX_SAMPLES_PER_AXIS);
     let basis = camera_basis(&scene.camera);
 
-    // The triangle world without the exact spheres. Their objects stay in the list as empty meshes
-    // so that `WorldMesh::object` keeps indexing `scene.objects`.
-    let mut spheres = Vec::new();
-    let mut triangle_scene = Scene {
-        objects: Vec::with_capacity(scene.objects.len()),
-        ..scene.clone()
-    };
-    for (index, object) in scene.objects.iter().enumerate() {
-        match ExactSphere::new(index, object) {
-            Some(sphere) => {
-                spheres.push(sphere);
-                triangle_scene.objects.push(Object {
-                    geometry: Geometry::Triangles(Arc::default()),
-                    ..object.clone()
-                });
-            }
-            None => triangle_scene.objects.push(object.clone()),
-        }
-    }
-    let world = build_world(&triangle_scene);
+    let (spheres, world) = split_exact_spheres(scene);
     let bvh = Bvh::build(&world);
     let fallback_material = Material::opengl_default("default");
     let tracer = Tracer {
@@ -141,6 +122,30 @@ pub fn render_exact(
         radiance,
         coverage,
     }
+}
+
+/// The scene's exact spheres, and the triangle world of everything else. The spheres' objects
+/// stay in the world's object list as empty meshes, so that `WorldMesh::object` keeps indexing
+/// `scene.objects`.
+pub(super) fn split_exact_spheres(scene: &Scene) -> (Vec<ExactSphere>, WorldMesh) {
+    let mut spheres = Vec::new();
+    let mut triangle_scene = Scene {
+        objects: Vec::with_capacity(scene.objects.len()),
+        ..scene.clone()
+    };
+    for (index, object) in scene.objects.iter().enumerate() {
+        match ExactSphere::new(index, object) {
+            Some(sphere) => {
+                spheres.push(sphere);
+                triangle_scene.objects.push(Object {
+                    geometry: Geometry::Triangles(Arc::default()),
+                    ..object.clone()
+                });
+            }
+            None => triangle_scene.objects.push(object.clone()),
+        }
+    }
+    (spheres, build_world(&triangle_scene))
 }
 
 /// One finished pixel.
@@ -341,14 +346,14 @@ impl Tracer<'_> {
 /// A sphere object prepared for exact intersection: the world ray is taken to object space as
 /// `inverse * (origin - world_center)`, where the sphere is centred at the origin with `radius`.
 #[derive(Clone, Debug)]
-struct ExactSphere {
+pub(super) struct ExactSphere {
     /// Index into `Scene::objects`.
-    object: u32,
+    pub(super) object: u32,
     /// Index into `Scene::materials` (as `build_world` gives the tessellation's triangles).
-    material: usize,
+    pub(super) material: usize,
     /// The sphere's centre in world space. Subtracting it before the inverse (rather than applying
     /// a 4x4 inverse with its translation) keeps a scene far from the origin as exact as one at it.
-    world_center: DVec3,
+    pub(super) world_center: DVec3,
     /// Inverse of the object's linear part (scale, then rotation).
     inverse: DMat3,
     /// `inverse^T`, which carries object-space normals to world space.
@@ -358,13 +363,13 @@ struct ExactSphere {
 
 /// An exact sphere's hit along a world ray.
 #[derive(Clone, Copy, Debug)]
-struct SphereHit {
+pub(super) struct SphereHit {
     /// World ray length (for a unit direction, the distance).
-    t: f64,
+    pub(super) t: f64,
     /// The ray met the outward side.
-    front: bool,
+    pub(super) front: bool,
     /// Unit outward normal in world space.
-    normal: DVec3,
+    pub(super) normal: DVec3,
 }
 
 impl ExactSphere {
@@ -393,7 +398,13 @@ impl ExactSphere {
     }
 
     /// The nearest hit with `t` in [`t_min`, `t_max`] along the world ray `origin + t dir`.
-    fn intersect(&self, origin: DVec3, dir: DVec3, t_min: f64, t_max: f64) -> Option<SphereHit> {
+    pub(super) fn intersect(
+        &self,
+        origin: DVec3,
+        dir: DVec3,
+        t_min: f64,
+        t_max: f64,
+    ) -> Option<SphereHit> {
         // In object space the ray is f + s u, u unit; world t = s / scale since the map is affine.
         let f = self.inverse * (origin - self.world_center);
         let d = self.inverse * dir;

@@ -9,12 +9,18 @@
 //! the SPEC leaves open for degenerate inputs is made once, here, and documented for the shader
 //! to mirror.
 //!
+//! For the traced modes, [`mod@trace`] is the seed's `Trace` over exact spheres and the world
+//! triangles (reflections, refractions with [`mod@fresnel`], shadows), with the same semantics as
+//! `shaders/include/trace.glsl`.
+//!
 //! It knows nothing of Vulkan and is tested without a device. Speed matters only so far as tests
 //! stay quick: a bounding-volume hierarchy keeps a small image of a large mesh well under a second.
 
 pub mod exact;
+pub mod fresnel;
 pub mod light;
 pub mod render;
+pub mod trace;
 
 pub use exact::{render_exact, ExactOptions, EXACT_SPHERE_TRIANGLE, MAX_SAMPLES_PER_AXIS};
 pub use light::{
@@ -23,6 +29,10 @@ pub use light::{
 };
 pub use render::{
     camera_basis, camera_ray, render, CameraBasis, PixelInfo, ReferenceImage, SurfaceHit,
+};
+pub use trace::{
+    offset_ray_origin, sample_offsets, scatter, trace_image, RayCounts, RayTracer, TraceHit,
+    TraceOptions, TracedImage,
 };
 
 /// A small deterministic generator for the property tests, so failures reproduce.

@@ -558,7 +558,7 @@ pub(super) struct Hit {
     pub(super) front: bool,
     pub(super) t: f64,
     pub(super) point: DVec3,
-    barycentrics: [f64; 3],
+    pub(super) barycentrics: [f64; 3],
 }
 
 /// A bounding-volume hierarchy over the world triangles, split at the centroid median of the
