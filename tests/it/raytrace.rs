@@ -221,3 +221,88 @@ fn moved_and_scaled_scenes_render_the_same_without_acne_or_nan() {
         );
     }
 }
+
+/// The GPU's image of a shipped traced scene at `width` x `height`, one sample, against the f64
+/// reference tracer's, with the rays each cast: (per-pixel largest channel differences, sorted;
+/// GPU rays; reference rays).
+fn against_reference(name: &str, width: u32, height: u32) -> (Vec<f32>, [u64; 3], [u64; 3]) {
+    let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+    scene.output.width = width;
+    scene.output.height = height;
+    scene.output.samples = 1;
+    scene.render.mode = Mode::Raytrace;
+    let expected = lampa::reference::trace::RayTracer::new(&scene, 0.0).image(&Default::default());
+    let ctx = common::context();
+    let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+    let frame = renderer.render(0.0).unwrap();
+    common::assert_no_validation_messages(&ctx);
+    let rays = renderer.timings()[0].rays.unwrap();
+    let mut diffs: Vec<f32> = frame
+        .pixels
+        .iter()
+        .zip(&expected.radiance)
+        .map(|(g, r)| {
+            assert!(g.is_finite());
+            (g.as_dvec3() - *r).abs().max_element() as f32
+        })
+        .collect();
+    diffs.sort_by(f32::total_cmp);
+    let r = expected.rays;
+    (
+        diffs,
+        [rays.primary, rays.secondary, rays.shadow],
+        [r.primary, r.secondary, r.shadow],
+    )
+}
+
+fn check_against_reference(name: &str) {
+    let (diffs, gpu, cpu) = against_reference(name, 128, 80);
+    let n = diffs.len();
+    let mean = diffs.iter().map(|&d| f64::from(d)).sum::<f64>() / n as f64;
+    let p99 = diffs[n * 99 / 100];
+    let max = diffs[n - 1];
+    // Both trace the same exact spheres and flat planes along the same rays, so they differ by
+    // f32 rounding carried through the bounces (measured: 99th percentile below 1e-6, at most
+    // 2.5e-5, mean below 1e-7). A wrong reflection, refraction, Fresnel or shadow term would
+    // move whole regions by 1e-2 or more. The bounds leave a decade for other drivers; the
+    // maximum allows a rare ray that grazes an edge and takes the other side in f32.
+    assert!(p99 < 1e-5, "{name}: 99th percentile difference {p99}");
+    assert!(mean < 1e-6, "{name}: mean difference {mean}");
+    assert!(max < 0.1, "{name}: largest difference {max}");
+    assert_eq!(gpu[0], cpu[0], "{name}: primary rays");
+    // The same reflected and refracted rays are cast, but a ray's fate at a grazing edge or the
+    // critical angle can differ in f32: 1%.
+    let (g, c) = (gpu[1] as f64, cpu[1] as f64);
+    assert!(
+        (g - c).abs() <= 0.01 * c.max(100.0),
+        "{name}: rays {gpu:?} against {cpu:?}"
+    );
+    // A light's shadow ray is cast only where its term is non-zero; a highlight of shininess
+    // 300 far from its peak underflows to 0 in f32 (0.7^300 = 1e-47) and not in f64, so the GPU
+    // casts fewer, never more, shadow rays; the skipped ones add nothing to the image.
+    let (g, c) = (gpu[2] as f64, cpu[2] as f64);
+    assert!(
+        g <= c * 1.01 && g >= 0.9 * c,
+        "{name}: rays {gpu:?} against {cpu:?}"
+    );
+    assert!(
+        gpu[1] > 0 && gpu[2] > 0,
+        "{name} traces secondary and shadow rays"
+    );
+}
+
+#[test]
+fn two_facing_mirrors_match_the_reference_tracer() {
+    check_against_reference("mirrors");
+}
+
+#[test]
+fn glass_metal_and_mirror_match_the_reference_tracer() {
+    check_against_reference("glass");
+}
+
+#[test]
+fn the_whitted_spheres_match_the_reference_tracer() {
+    check_against_reference("whitted");
+}
