@@ -977,6 +977,73 @@ mod tests {
     }
 
     #[test]
+    fn raytrace_plans_the_trace_pass_and_its_bvh_and_no_raster_resources() {
+        let mut s = scene(SCENE);
+        s.render.mode = Mode::Raytrace;
+        s.render.max_depth = 7;
+        s.render.shadows = true;
+        s.output.samples = 4;
+        let world = crate::scene::tessellate::build_world(&s);
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        assert_eq!(p.mode, "raytrace");
+        let names: Vec<&str> = p.passes.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["trace", "readback"]);
+        // The kernel averages the samples itself: no MSAA, no jittered passes.
+        assert_eq!((p.sampling.msaa, p.sampling.jitter_passes), (1, 1));
+        let spec: std::collections::HashMap<_, _> = p.passes[0]
+            .specialisation
+            .iter()
+            .map(|c| (c.name.as_str(), c.value))
+            .collect();
+        assert_eq!(spec["MAX_DEPTH"], 7);
+        assert_eq!(spec["SHADOWS"], 1);
+        assert_eq!(spec["SAMPLES"], 4);
+        assert_eq!(
+            f32::from_bits(spec["MIN_WEIGHT"]),
+            s.render.min_weight as f32
+        );
+        let bvh = p.bvh.as_ref().expect("a BVH for the trace pass");
+        assert_eq!(spec["BVH_STACK_SIZE"], bvh.depth);
+        let ids: Vec<ResourceId> = p.buffers.iter().map(|b| b.id).collect();
+        for id in [
+            ResourceId::BvhNodes,
+            ResourceId::BvhPrimitives,
+            ResourceId::BvhNormals,
+            ResourceId::TraceCamera,
+            ResourceId::RayCounts,
+        ] {
+            assert!(ids.contains(&id), "{id:?}");
+        }
+        assert!(!ids.contains(&ResourceId::Vertices) && !ids.contains(&ResourceId::Indices));
+        let nodes = p
+            .buffers
+            .iter()
+            .find(|b| b.id == ResourceId::BvhNodes)
+            .unwrap();
+        assert_eq!(nodes.bytes, 80 * bvh.nodes.len() as u64);
+        let images: Vec<ResourceId> = p.images.iter().map(|i| i.id).collect();
+        assert_eq!(images, [ResourceId::Colour]);
+        assert!(p.images[0].accesses.contains(&Access::ComputeStorageWrite));
+        assert!(p.bvh_build_ms.is_some());
+    }
+
+    #[test]
+    fn auto_traces_a_scene_with_a_mirror_and_hybrid_is_refused() {
+        let mut s = scene(SCENE);
+        s.materials[0].reflectance = Some(glam::DVec3::splat(0.5));
+        let world = crate::scene::tessellate::build_world(&s);
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        assert_eq!(p.mode, "raytrace");
+        s.materials[0].reflectance = None;
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        assert_eq!((p.mode.as_str(), p.bvh.is_none()), ("raster", true));
+        s.render.mode = Mode::Hybrid;
+        let e = plan(&s, &DeviceCaps::unlimited(), &world).unwrap_err();
+        assert_eq!(e.exit_code(), 2);
+        assert!(e.to_string().contains("hybrid"), "{e}");
+    }
+
+    #[test]
     fn two_sided_lighting_uploads_the_back_material() {
         let mut s = scene(SCENE);
         s.lighting.two_side = true;
