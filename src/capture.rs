@@ -5,10 +5,18 @@
 //! then renamed over the target. A rename within one folder is atomic, so a reader (or a crash)
 //! sees either the old file or the complete new one, never a truncated image, and a run that fails
 //! part-way leaves the previous good file untouched.
+//!
+//! A temporary file is named `.NAME.XXXXXX.tmp` for a target named NAME (six random letters and
+//! digits): hidden, and ending in `.tmp`, so that no glob or frame pattern such as
+//! `frames/room_*.png` or ffmpeg's `room_%04d.png` mistakes one for a frame. It is deleted when its
+//! write fails or is dropped; one left by a killed process (SIGKILL, a power cut) is found again by
+//! [`temporary_target`] and removed by [`remove_stale_temporaries`]. An output that is a symbolic
+//! link is written through to the file it points at, as editors do, and stays a link.
 
 use std::fmt::Write as _;
 use std::io::{self, BufWriter, Cursor, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard, PoisonError};
 
 use image::ImageEncoder;
 use tempfile::NamedTempFile;
@@ -59,6 +67,14 @@ pub enum CaptureError {
 
     #[error("output path {template:?}: {reason}; write {{frame}} or {{frame:0N}} (N digits, zero-padded), e.g. frames/room_{{frame:04}}.png")]
     BadTemplate { template: String, reason: String },
+
+    #[error("cannot write {}: {what} is {bytes} bytes long; allowed are {max} (file systems allow {NAME_MAX} bytes a name, and lampa writes through a temporary file whose name is {TEMP_NAME_EXTRA} bytes longer than the file's); choose a shorter name", .path.display())]
+    NameTooLong {
+        path: PathBuf,
+        what: &'static str,
+        bytes: usize,
+        max: usize,
+    },
 }
 
 impl CaptureError {
@@ -72,6 +88,7 @@ impl CaptureError {
             CaptureError::UnsupportedFormat { .. }
                 | CaptureError::BadTemplate { .. }
                 | CaptureError::GifSize { .. }
+                | CaptureError::NameTooLong { .. }
         )
     }
 }
@@ -275,8 +292,8 @@ pub fn gif_delay_centiseconds(fps: f64) -> u16 {
 
 /// Streams frames into an animated GIF (looping forever). The file appears at `path` only when
 /// [`GifWriter::finish`] succeeds; until then the frames go to a temporary file beside it, and
-/// dropping the writer without finishing (an error, a panic, Ctrl-C unwinding) deletes that file and
-/// leaves any existing file at `path` untouched.
+/// dropping the writer without finishing (an error, a panic, an interrupted render) deletes that
+/// file and leaves any existing file at `path` untouched.
 ///
 /// Each frame is encoded to sRGB or linear 8-bit per the given [`Encoding`] and quantised to its
 /// own 256-colour palette with NeuQuant (the `gif` crate's, at speed 10: a good compromise between
@@ -287,7 +304,7 @@ pub struct GifWriter {
     height: u16,
     delay: u16,
     frames: u32,
-    encoder: gif::Encoder<BufWriter<NamedTempFile>>,
+    encoder: gif::Encoder<BufWriter<Temporary>>,
 }
 
 /// NeuQuant sampling factor for [`gif::Frame::from_rgb_speed`] (1 = best, 30 = fastest). At 10 a
@@ -311,6 +328,7 @@ impl GifWriter {
                 height,
             });
         };
+        let path = &resolve_links(path)?;
         let file = create_temp(path)?;
         let encoder = gif::Encoder::new(BufWriter::new(file), w, h, &[])
             .and_then(|mut e| e.set_repeat(gif::Repeat::Infinite).map(|()| e))
@@ -523,10 +541,28 @@ fn target_folder(path: &Path) -> &Path {
     }
 }
 
-/// Checks that `path` could be written: its folder exists and is a folder, and `path` itself is
-/// not a folder. The renderer calls it before a long render, so a typo in the output path fails
-/// at once; every write checks again.
+/// The longest file name (one path component, in bytes) that the file systems lampa writes to
+/// allow: ext4, XFS, Btrfs, tmpfs, NTFS and APFS all stop at 255.
+pub const NAME_MAX: usize = 255;
+
+/// Random letters and digits in a temporary file's name.
+const TEMP_RANDOM_LEN: usize = 6;
+
+/// How much longer a temporary file's name is than its target's: `.`, `.`, the random part and
+/// `.tmp`.
+pub const TEMP_NAME_EXTRA: usize = 1 + 1 + TEMP_RANDOM_LEN + 4;
+
+/// How many symbolic links an output may go through before lampa gives up (Linux's own limit).
+const MAX_LINKS: usize = 40;
+
+/// Checks that `path` could be written: its name is short enough for its temporary file, its
+/// folder exists and is a folder, and `path` itself is not a folder. The renderer calls it before
+/// a long render, so a typo in the output path fails at once; every write checks again. A link is
+/// checked at the file it points to.
 pub fn check_target(path: &Path) -> Result<(), CaptureError> {
+    check_name_length(path)?;
+    let path = &resolve_links(path)?;
+    check_name_length(path)?;
     let folder = target_folder(path);
     match std::fs::metadata(folder) {
         Ok(meta) if !meta.is_dir() => {
@@ -569,9 +605,141 @@ pub fn check_target(path: &Path) -> Result<(), CaptureError> {
     Ok(())
 }
 
+/// Refuses a name the temporary file could not be created for, before anything is rendered
+/// (otherwise the failure would come after the render, as "File name too long").
+fn check_name_length(path: &Path) -> Result<(), CaptureError> {
+    let too_long = |what, bytes, max| CaptureError::NameTooLong {
+        path: path.to_path_buf(),
+        what,
+        bytes,
+        max,
+    };
+    for part in path.components() {
+        let bytes = part.as_os_str().as_encoded_bytes().len();
+        if bytes > NAME_MAX {
+            return Err(too_long("a folder name", bytes, NAME_MAX));
+        }
+    }
+    let bytes = path.file_name().map_or(0, |n| n.as_encoded_bytes().len());
+    if bytes > NAME_MAX - TEMP_NAME_EXTRA {
+        return Err(too_long("the file name", bytes, NAME_MAX - TEMP_NAME_EXTRA));
+    }
+    Ok(())
+}
+
+/// The file a write to `path` lands in: `path` itself, or, where `path` is a symbolic link, the
+/// file at the end of its chain of links (which need not exist yet). Replacing the link itself by
+/// the renamed temporary file would silently turn it into a plain file.
+pub fn resolve_links(path: &Path) -> Result<PathBuf, CaptureError> {
+    let mut current = path.to_path_buf();
+    for _ in 0..MAX_LINKS {
+        match std::fs::symlink_metadata(&current) {
+            Ok(meta) if meta.file_type().is_symlink() => {
+                let link = std::fs::read_link(&current).map_err(|e| io_error(path, e))?;
+                // A relative link is relative to the folder the link is in.
+                current = target_folder(&current).join(link);
+            }
+            _ => return Ok(current),
+        }
+    }
+    Err(CaptureError::Io {
+        path: path.to_path_buf(),
+        source: io::Error::other(format!(
+            "more than {MAX_LINKS} symbolic links in a row (a loop?)"
+        )),
+    })
+}
+
+/// The temporary files being written now, so that a process that must exit without unwinding (a
+/// second Ctrl-C) can remove them first: [`remove_temporaries_before_exit`].
+static LIVE_TEMPORARIES: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+fn live_temporaries() -> MutexGuard<'static, Vec<PathBuf>> {
+    // A panic elsewhere while holding the lock leaves a list that is still right.
+    LIVE_TEMPORARIES
+        .lock()
+        .unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Deletes every temporary file this process is writing now, and keeps every other write from
+/// creating one: a later write blocks for ever. For a process about to end at once, with no
+/// unwinding to drop the files (a second Ctrl-C): it leaves only whole files behind. A rename in
+/// progress either completed (the file is whole) or finds its temporary gone and fails.
+/// Returns how many were deleted.
+pub fn remove_temporaries_before_exit() -> usize {
+    let live = live_temporaries();
+    let removed = live
+        .iter()
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .count();
+    // Holding the lock until the process exits is the point: no new temporary file appears.
+    std::mem::forget(live);
+    removed
+}
+
+/// A temporary file beside its target, listed in [`LIVE_TEMPORARIES`] for as long as it exists.
+struct Temporary {
+    // Field order is drop order: the file is deleted, then taken off the list.
+    file: NamedTempFile,
+    registration: Registration,
+}
+
+struct Registration(PathBuf);
+
+impl Drop for Registration {
+    fn drop(&mut self) {
+        let mut live = live_temporaries();
+        if let Some(i) = live.iter().position(|p| *p == self.0) {
+            live.swap_remove(i);
+        }
+    }
+}
+
+impl Write for Temporary {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.file.write(buf)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.file.flush()
+    }
+}
+
+/// The name of the target that `entry` (a file name) is one of lampa's temporary files for, or
+/// `None` where it is not one: `.room_0007.png.a8Zk3Q.tmp` gives `room_0007.png`.
+pub fn temporary_target(entry: &str) -> Option<&str> {
+    let inner = entry.strip_prefix('.')?.strip_suffix(".tmp")?;
+    let (name, random) = inner.rsplit_once('.')?;
+    let random_part =
+        random.len() == TEMP_RANDOM_LEN && random.bytes().all(|b| b.is_ascii_alphanumeric());
+    (random_part && !name.is_empty()).then_some(name)
+}
+
+/// Removes the temporary files in `folder` left by an earlier lampa that was killed while writing
+/// (SIGKILL, a crash, a power cut), for the targets `ours` accepts (their file names): only those,
+/// so that a run beside others writing into the same folder (other frame ranges) leaves theirs.
+/// Returns the files removed. A folder that cannot be listed has nothing to remove.
+pub fn remove_stale_temporaries(folder: &Path, mut ours: impl FnMut(&str) -> bool) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(folder) else {
+        return Vec::new();
+    };
+    let mut removed = Vec::new();
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(target) = name.to_str().and_then(temporary_target) else {
+            continue;
+        };
+        let is_file = entry.file_type().is_ok_and(|t| t.is_file());
+        if is_file && ours(target) && std::fs::remove_file(entry.path()).is_ok() {
+            removed.push(entry.path());
+        }
+    }
+    removed
+}
+
 /// Creates the temporary file a write goes into, after checking the target's folder so that the
 /// common mistakes get their own message rather than a bare "No such file or directory".
-fn create_temp(path: &Path) -> Result<NamedTempFile, CaptureError> {
+fn create_temp(path: &Path) -> Result<Temporary, CaptureError> {
     check_target(path)?;
     let folder = target_folder(path);
     // A dot-prefixed name keeps the half-written file out of casual listings and globs such as
@@ -582,7 +750,10 @@ fn create_temp(path: &Path) -> Result<NamedTempFile, CaptureError> {
         .unwrap_or_default();
     let prefix = format!(".{name}.");
     let mut builder = tempfile::Builder::new();
-    builder.prefix(&prefix).suffix(".tmp");
+    builder
+        .prefix(&prefix)
+        .suffix(".tmp")
+        .rand_bytes(TEMP_RANDOM_LEN);
     // NamedTempFile defaults to mode 0600, which would make every renamed image private to its
     // owner. 0666 filtered by the umask is what `File::create` gives, so the image gets the
     // permissions a user expects.
@@ -593,15 +764,32 @@ fn create_temp(path: &Path) -> Result<NamedTempFile, CaptureError> {
     };
     #[cfg(unix)]
     builder.permissions(permissions);
-    builder.tempfile_in(folder).map_err(|e| io_error(path, e))
+    // Created and listed under one lock, so that no temporary file exists unlisted.
+    let mut live = live_temporaries();
+    let file = builder.tempfile_in(folder).map_err(|e| io_error(path, e))?;
+    live.push(file.path().to_path_buf());
+    drop(live);
+    let registration = Registration(file.path().to_path_buf());
+    Ok(Temporary { file, registration })
 }
 
 /// Flushes the temporary file to disk and renames it over the target.
-fn commit(file: NamedTempFile, path: &Path) -> Result<(), CaptureError> {
+fn commit(temp: Temporary, path: &Path) -> Result<(), CaptureError> {
     // Syncing before the rename is what makes the rename safe: otherwise a crash could leave the
     // new name pointing at blocks that were never written.
-    file.as_file().sync_all().map_err(|e| io_error(path, e))?;
-    file.persist(path).map_err(|e| io_error(path, e.error))?;
+    temp.file
+        .as_file()
+        .sync_all()
+        .map_err(|e| io_error(path, e))?;
+    let Temporary { file, registration } = temp;
+    if let Err(failed) = file.persist(path) {
+        let error = io_error(path, failed.error);
+        // The file goes before its listing, as when a Temporary drops.
+        drop(failed.file);
+        drop(registration);
+        return Err(error);
+    }
+    drop(registration);
     sync_folder(target_folder(path));
     Ok(())
 }
@@ -617,7 +805,6 @@ fn sync_folder(folder: &Path) {
     let _ = folder;
 }
 
-/// Writes already-encoded bytes to `path` through a temporary file and a rename.
 /// Writes `bytes` to `path` whole or not at all (a temporary file in the same folder, then a
 /// rename), as every image lampa writes is.
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), CaptureError> {
@@ -625,6 +812,7 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), CaptureError> {
 }
 
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CaptureError> {
+    let path = &resolve_links(path)?;
     let mut file = create_temp(path)?;
     file.write_all(bytes)
         .and_then(|()| file.flush())
@@ -936,6 +1124,138 @@ mod tests {
         }
         let other = io::Error::other("boom");
         assert!(matches!(io_error(path, other), CaptureError::Io { .. }));
+    }
+
+    #[test]
+    fn temporary_names_are_told_from_frames() {
+        assert_eq!(
+            temporary_target(".room_0007.png.a8Zk3Q.tmp"),
+            Some("room_0007.png")
+        );
+        assert_eq!(temporary_target(".a.b.c.gif.000000.tmp"), Some("a.b.c.gif"));
+        for not_ours in [
+            "room_0007.png",
+            ".room_0007.png.tmp",
+            ".room_0007.png.a8Zk3.tmp",
+            ".room_0007.png.a8Z-3Q.tmp",
+            "room_0007.png.a8Zk3Q.tmp",
+            "..a8Zk3Q.tmp",
+        ] {
+            assert_eq!(temporary_target(not_ours), None, "{not_ours}");
+        }
+        // What create_temp makes is what temporary_target recognises.
+        let dir = tempfile::tempdir().unwrap();
+        let temp = create_temp(&dir.path().join("x_01.exr")).unwrap();
+        let name = temp.file.path().file_name().unwrap().to_str().unwrap();
+        assert_eq!(temporary_target(name), Some("x_01.exr"));
+        assert_eq!(name.len(), "x_01.exr".len() + TEMP_NAME_EXTRA);
+    }
+
+    #[test]
+    fn only_the_stale_temporaries_asked_for_are_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in [
+            ".a.png.Qw3rT5.tmp",
+            ".b.png.Qw3rT5.tmp",
+            "a.png",
+            ".a.png.tmp",
+        ] {
+            std::fs::write(dir.path().join(name), b"x").unwrap();
+        }
+        std::fs::create_dir(dir.path().join(".a.png.Dir123.tmp")).unwrap();
+        let removed = remove_stale_temporaries(dir.path(), |target| target == "a.png");
+        assert_eq!(removed, [dir.path().join(".a.png.Qw3rT5.tmp")]);
+        assert_eq!(
+            entries(dir.path()),
+            [
+                ".a.png.Dir123.tmp",
+                ".a.png.tmp",
+                ".b.png.Qw3rT5.tmp",
+                "a.png"
+            ]
+        );
+        assert!(remove_stale_temporaries(&dir.path().join("missing"), |_| true).is_empty());
+    }
+
+    #[test]
+    fn temporaries_are_listed_while_they_exist() {
+        let dir = tempfile::tempdir().unwrap();
+        let writer = GifWriter::create(&dir.path().join("a.gif"), 4, 4, 4).unwrap();
+        let live: Vec<PathBuf> = live_temporaries()
+            .iter()
+            .filter(|p| p.starts_with(dir.path()))
+            .cloned()
+            .collect();
+        assert_eq!(live.len(), 1);
+        assert!(live[0].exists());
+        drop(writer);
+        assert!(!live[0].exists());
+        assert!(!live_temporaries().contains(&live[0]));
+        write_png(&dir.path().join("b.png"), &gradient(4, 4), Encoding::Srgb).unwrap();
+        assert!(!live_temporaries().iter().any(|p| p.starts_with(dir.path())));
+    }
+
+    #[test]
+    fn a_name_too_long_for_its_temporary_file_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let longest = dir.path().join(format!("{}.png", "a".repeat(239)));
+        write_png(&longest, &gradient(4, 4), Encoding::Srgb).unwrap();
+        let too_long = dir.path().join(format!("{}.png", "a".repeat(240)));
+        let err = check_target(&too_long).unwrap_err();
+        assert!(matches!(
+            err,
+            CaptureError::NameTooLong {
+                bytes: 244,
+                max: 243,
+                ..
+            }
+        ));
+        assert!(err.is_usage());
+        let folder = dir.path().join("f".repeat(256)).join("x.png");
+        assert!(matches!(
+            write_png(&folder, &gradient(4, 4), Encoding::Srgb),
+            Err(CaptureError::NameTooLong { .. })
+        ));
+        assert_eq!(entries(dir.path()).len(), 1);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_link_is_written_through_and_stays_a_link() {
+        use std::os::unix::fs::symlink;
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("sub")).unwrap();
+        // A relative link is relative to its own folder; a chain of two is followed to the end.
+        symlink("sub/one.png", dir.path().join("link.png")).unwrap();
+        symlink("two.png", dir.path().join("sub/one.png")).unwrap();
+        write_png(
+            &dir.path().join("link.png"),
+            &gradient(5, 5),
+            Encoding::Srgb,
+        )
+        .unwrap();
+        assert!(std::fs::symlink_metadata(dir.path().join("link.png"))
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert_eq!(
+            image::open(dir.path().join("sub/two.png")).unwrap().width(),
+            5
+        );
+        assert_eq!(
+            resolve_links(&dir.path().join("link.png")).unwrap(),
+            dir.path().join("sub/two.png")
+        );
+        // A loop of links is an error, not a hang.
+        symlink("loop_b.png", dir.path().join("loop_a.png")).unwrap();
+        symlink("loop_a.png", dir.path().join("loop_b.png")).unwrap();
+        let err = write_png(
+            &dir.path().join("loop_a.png"),
+            &gradient(2, 2),
+            Encoding::Srgb,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("symbolic links"), "{err}");
     }
 
     #[test]
