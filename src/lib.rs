@@ -44,7 +44,8 @@ pub use renderer::Renderer;
 pub use scene::Scene;
 
 /// Everything that can stop lampa, sorted by whose fault it is: [`Error::exit_code`] is 2 for bad
-/// input or usage, 1 for runtime failures (device, memory, I/O).
+/// input or usage, 1 for runtime failures (device, memory, I/O), 128 + the signal when the user
+/// interrupted it.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error(transparent)]
@@ -58,11 +59,18 @@ pub enum Error {
     /// A command-line value that is not allowed.
     #[error("{0}")]
     Usage(String),
+    /// The user asked lampa to stop (SIGINT, SIGTERM or SIGHUP, numbered `signal`): a frame sink
+    /// returns it to end [`Renderer::render_sequence`] early, which then drains the GPU.
+    #[error("interrupted by {name}")]
+    Interrupted { signal: i32, name: &'static str },
 }
 
 impl Error {
     pub fn exit_code(&self) -> i32 {
         match self {
+            // The shell's convention for a process ended by a signal: 130 for SIGINT, 143 for
+            // SIGTERM, 129 for SIGHUP.
+            Error::Interrupted { signal, .. } => 128 + signal,
             Error::Plan(e) => e.exit_code(),
             Error::Scene(_) | Error::Usage(_) => 2,
             Error::Capture(e) if e.is_usage() => 2,

@@ -1,5 +1,8 @@
 //! The `lampa` command line (SPEC section 1). Errors are printed as one paragraph and mapped to
-//! exit statuses: 0 success, 1 runtime failure, 2 usage or input error. No panic reaches a user.
+//! exit statuses: 0 success, 1 runtime failure, 2 usage or input error, 128 + the signal when
+//! interrupted. No panic reaches a user.
+
+mod cli;
 
 use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -10,6 +13,8 @@ use lampa::{Error, Renderer};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
+
+use cli::output::{errln, outln};
 
 #[derive(Parser)]
 #[command(
@@ -112,6 +117,10 @@ struct RenderArgs {
     /// No progress output.
     #[arg(long)]
     quiet: bool,
+    /// Frames whose output file exists are not rendered again (outputs are written whole, so an
+    /// existing one is complete): resumes an interrupted sequence.
+    #[arg(long)]
+    skip_existing: bool,
 }
 
 #[derive(Args)]
@@ -151,17 +160,37 @@ struct BenchArgs {
 }
 
 fn main() -> ExitCode {
+    cli::interrupt::install();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return argument_error(e),
+    };
     let outcome = std::panic::catch_unwind(|| run(cli));
     match outcome {
         Ok(Ok(code)) => code,
         Ok(Err(e)) => {
-            eprintln!("lampa: {e:#}");
+            errln!("lampa: {}", cli::error_text(&e));
             ExitCode::from(exit_code(&e))
         }
         Err(_) => {
-            eprintln!("lampa: internal error (a bug in lampa; please report it with the scene)");
+            errln!("lampa: internal error (a bug in lampa; please report it with the scene)");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// clap's errors go to stderr (exit 2) as clap prints them; `--help` and `--version` go to
+/// stdout, which may be full or closed: written as any output is, so `> /dev/full` exits 1.
+fn argument_error(e: clap::Error) -> ExitCode {
+    use std::io::IsTerminal as _;
+    if e.use_stderr() || std::io::stdout().is_terminal() {
+        e.exit()
+    }
+    match cli::output::print(&e.render().to_string()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(out) => {
+            errln!("lampa: {out}");
             ExitCode::from(1)
         }
     }
@@ -171,7 +200,7 @@ fn main() -> ExitCode {
 fn exit_code(e: &anyhow::Error) -> u8 {
     e.chain()
         .find_map(|c| c.downcast_ref::<Error>())
-        .map(|e| e.exit_code() as u8)
+        .map(|e| u8::try_from(e.exit_code()).unwrap_or(1))
         .or_else(|| {
             e.chain()
                 .find_map(|c| c.downcast_ref::<scene::SceneError>())
@@ -256,44 +285,8 @@ fn apply_overrides(scene: &mut Scene, args: &Overrides) -> Result<(), Error> {
     Ok(())
 }
 
-/// The frame indices (and times) the arguments ask for.
-fn requested_frames(
-    scene: &Scene,
-    args: &RenderArgs,
-    kind: OutputKind,
-) -> Result<Vec<(u32, f64)>, Error> {
-    let anim = &scene.animation;
-    let count = anim.frame_count();
-    if let Some(t) = args.time {
-        if !t.is_finite() {
-            return Err(Error::Usage(format!(
-                "--time {t}: must be a finite number of seconds"
-            )));
-        }
-        return Ok(vec![((t * anim.fps).round().max(0.0) as u32, t)]);
-    }
-    let range = if let Some(spec) = &args.frames {
-        let parsed = spec.split_once("..").and_then(|(a, b)| {
-            Some((a.trim().parse::<u32>().ok()?, b.trim().parse::<u32>().ok()?))
-        });
-        match parsed {
-            Some((a, b)) if a < b => a..b,
-            _ => {
-                return Err(Error::Usage(format!(
-                    "--frames {spec}: expected A..B with A < B, frame numbers from 0 (end \
-                     exclusive; the animation has {count} frames, 0..{count})"
-                )))
-            }
-        }
-    } else if args.all_frames || kind == OutputKind::Gif {
-        0..count
-    } else {
-        0..1
-    };
-    Ok(range.map(|k| (k, anim.frame_time(k))).collect())
-}
-
 fn open_context(device: Option<String>) -> Result<Arc<Context>, Error> {
+    cli::check_environment()?;
     let mut options = ContextOptions::from_env();
     options.device = device;
     Ok(Arc::new(Context::new(&options)?))
@@ -305,7 +298,7 @@ fn validation_verdict(ctx: &Context) -> ExitCode {
     if messages.is_empty() {
         ExitCode::SUCCESS
     } else {
-        eprintln!(
+        errln!(
             "lampa: {} validation message(s); failing the run",
             messages.len()
         );
@@ -313,69 +306,89 @@ fn validation_verdict(ctx: &Context) -> ExitCode {
     }
 }
 
+/// The exit status of a command stopped by a signal, after `line` says what was done: 128 + the
+/// signal, unless validation found something (then 1, as for any run).
+fn interrupted_verdict(ctx: &Context, signal: i32, line: &str) -> ExitCode {
+    errln!("{line}");
+    let verdict = validation_verdict(ctx);
+    if verdict == ExitCode::SUCCESS {
+        ExitCode::from(u8::try_from(128 + signal).unwrap_or(1))
+    } else {
+        verdict
+    }
+}
+
 fn render(args: RenderArgs) -> anyhow::Result<ExitCode> {
     let mut scene = load(args.scene.as_deref())?;
     apply_overrides(&mut scene, &args.overrides)?;
     let kind = capture::output_kind(Path::new(&args.output)).map_err(Error::from)?;
-    let frames = requested_frames(&scene, &args, kind)?;
-    let several = frames.len() > 1;
-    if several && kind != OutputKind::Gif && !capture::has_frame_placeholder(&args.output) {
+    let frames = cli::frames::Selection::new(
+        &scene.animation,
+        args.time,
+        args.frames.as_deref(),
+        args.all_frames,
+        kind,
+        &args.output,
+    )?;
+    if args.skip_existing && kind == OutputKind::Gif {
         return Err(Error::Usage(format!(
-            "{} frames asked for, but OUT `{}` has no `{{frame}}` placeholder to number them \
-             (e.g. frames/room_{{frame:04}}.png), and is not a .gif",
-            frames.len(),
+            "--skip-existing: {} is one file holding every frame, so there are no frames to skip; \
+             write numbered frames (frames/room_{{frame:04}}.png) to render a sequence that can \
+             resume",
             args.output
         ))
         .into());
     }
     // A typo in the output folder fails now, not after a long render.
-    let first_out = match frames.first() {
-        Some((k, _)) if several || capture::has_frame_placeholder(&args.output) => {
-            capture::frame_path(&args.output, *k).map_err(Error::from)?
-        }
-        _ => PathBuf::from(&args.output),
-    };
-    capture::check_target(&first_out).map_err(Error::from)?;
+    frames.check_targets()?;
     let ctx = open_context(args.overrides.device.clone())?;
     let fps = scene.animation.fps;
     let encoding = scene.output.encoding;
     let mut renderer = Renderer::new(ctx.clone(), scene)?;
     if args.explain {
-        eprint!("{}", renderer.plan().describe());
+        cli::output::eprint(&renderer.plan().describe());
     }
-    let times: Vec<f64> = frames.iter().map(|f| f.1).collect();
-    let progress = progress_bar(times.len(), "frames", args.quiet);
-    match kind {
-        OutputKind::Gif => {
-            let (w, h) = (
-                renderer.scene().output.width,
-                renderer.scene().output.height,
-            );
-            let mut gif = capture::GifWriter::create_with_fps(Path::new(&args.output), w, h, fps)
-                .map_err(Error::from)?;
-            renderer.render_sequence(&times, |_, frame| {
-                gif.add_frame(&frame, encoding)?;
-                progress.inc(1);
-                Ok(())
-            })?;
-            gif.finish().map_err(Error::from)?;
-        }
-        _ => {
-            renderer.render_sequence(&times, |i, frame| {
-                let path = if several || capture::has_frame_placeholder(&args.output) {
-                    capture::frame_path(&args.output, frames[i].0)?
-                } else {
-                    PathBuf::from(&args.output)
-                };
-                capture::write_image(&path, &frame, encoding)?;
-                progress.inc(1);
-                Ok(())
-            })?;
-        }
-    }
+    let progress = progress_bar(frames.len() as usize, "frames", args.quiet);
+    log::info!("rendering {} frame(s) to {}", frames.len(), args.output);
+    let mut tally = cli::sequence::Tally::default();
+    let gif = (kind == OutputKind::Gif).then(|| Path::new(&args.output));
+    cli::interrupt::graceful(true);
+    let result = match gif {
+        Some(path) => cli::sequence::render_gif(
+            &mut renderer,
+            &frames,
+            path,
+            fps,
+            encoding,
+            &progress,
+            &mut tally,
+        ),
+        None => cli::sequence::render_files(
+            &mut renderer,
+            &frames,
+            encoding,
+            args.skip_existing,
+            &progress,
+            &mut tally,
+        ),
+    };
     progress.finish_and_clear();
     drop(renderer);
-    Ok(validation_verdict(&ctx))
+    // A signal during the last frame or the teardown still counts: the user asked to stop.
+    match result.and_then(|()| cli::interrupt::check()) {
+        Ok(()) => Ok(validation_verdict(&ctx)),
+        Err(Error::Interrupted { signal, name }) => {
+            let line = cli::sequence::interrupted_line(
+                name,
+                gif,
+                &tally,
+                frames.len(),
+                args.skip_existing,
+            );
+            Ok(interrupted_verdict(&ctx, signal, &line))
+        }
+        Err(e) => Err(e.into()),
+    }
 }
 
 /// A bar on stderr for long work (`count` frames or settings); hidden for one, with `--quiet`, or
@@ -425,20 +438,34 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     renderer.take_timings();
 
     let count = anim.frame_count();
-    let times: Vec<f64> = (0..args.frames)
-        .map(|k| anim.frame_time(k % count))
-        .collect();
-    let mut arrivals = Vec::with_capacity(times.len());
-    let mut encode_ms = Vec::with_capacity(times.len());
+    // Grown as frames arrive, never sized up front: `--frames 4294967295` would ask for 34 GB.
+    let mut arrivals = Vec::new();
+    let mut encode_ms = Vec::new();
+    cli::interrupt::graceful(true);
+    log::info!("timing {} frame(s)", args.frames);
     let start = std::time::Instant::now();
-    renderer.render_sequence(&times, |_, frame| {
-        let t = std::time::Instant::now();
-        let png = capture::encode_png(&frame, encoding)?;
-        std::hint::black_box(png);
-        encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        arrivals.push(start.elapsed().as_secs_f64() * 1e3);
-        Ok(())
-    })?;
+    let timed = cli::sequence::in_batches(0..args.frames, |batch| {
+        let times: Vec<f64> = batch.map(|k| anim.frame_time(k % count)).collect();
+        renderer.render_sequence(&times, |_, frame| {
+            cli::interrupt::check()?;
+            let t = std::time::Instant::now();
+            let png = capture::encode_png(&frame, encoding)?;
+            std::hint::black_box(png);
+            encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            arrivals.push(start.elapsed().as_secs_f64() * 1e3);
+            Ok(())
+        })
+    });
+    if let Err(Error::Interrupted { signal, name }) = timed {
+        drop(renderer);
+        let line = format!(
+            "lampa: interrupted by {name} after {} of {} timed frames; no timings printed",
+            arrivals.len(),
+            args.frames
+        );
+        return Ok(interrupted_verdict(&ctx, signal, &line));
+    }
+    timed?;
     // Steady-state wall time per frame: the gaps between consecutive finished frames (the first
     // frame's gap includes the pipeline filling up).
     let wall: Vec<f64> = std::iter::once(arrivals[0])
@@ -471,9 +498,9 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         "bvh_build_ms": null,
     });
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        println!(
+        outln!(
             "{} on {}: {}x{}, {} frames, {} triangles",
             report["scene"].as_str().unwrap_or(""),
             ctx.info.name,
@@ -481,23 +508,23 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             height,
             args.frames,
             renderer.plan().triangles
-        );
-        println!("  setup (upload, pipelines): {setup_ms:.1} ms");
+        )?;
+        outln!("  setup (upload, pipelines): {setup_ms:.1} ms")?;
         for (name, key) in [
             ("wall per frame", "wall_ms"),
             ("GPU per frame", "gpu_ms_per_frame"),
             ("PNG encoding", "encode_ms"),
         ] {
-            println!(
+            outln!(
                 "  {name:<16} median {:8.3} ms, p90 {:8.3} ms",
                 report[key]["median"].as_f64().unwrap_or(f64::NAN),
                 report[key]["p90"].as_f64().unwrap_or(f64::NAN)
-            );
+            )?;
         }
-        println!(
+        outln!(
             "  wall / (GPU + encoding) = {:.3} (frames overlap: 1 or less means no per-frame setup cost)",
             median(&wall) / budget
-        );
+        )?;
     }
     drop(renderer);
     Ok(validation_verdict(&ctx))
@@ -523,13 +550,32 @@ fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
     };
     let total = lampa::report::ladder(&scene).len();
     let progress = progress_bar(total, "settings", args.quiet);
-    let report = lampa::report::run(&ctx, &scene, &options, |done, _| {
-        progress.set_position(done as u64)
-    })?;
+    let ours = |name: &str| matches!(name, "report.csv" | "report.md" | "report.png");
+    capture::remove_stale_temporaries(&args.output, ours);
+    let mut settled = 0;
+    let result = lampa::report::run(&ctx, &scene, &options, |done, _| {
+        // From the first setting on, a device is at work: an interrupt waits for it.
+        if done == 0 {
+            cli::interrupt::graceful(true);
+            log::info!("measuring {total} settings");
+        }
+        settled = done;
+        progress.set_position(done as u64);
+        cli::interrupt::check()
+    });
     progress.finish_and_clear();
+    let report = match result {
+        Err(Error::Interrupted { signal, name }) => {
+            let line = format!(
+                "lampa: interrupted by {name} after {settled} of {total} settings; no report written"
+            );
+            return Ok(interrupted_verdict(&ctx, signal, &line));
+        }
+        result => result?,
+    };
     report.write(&args.output)?;
     if !args.quiet {
-        print!("{}", report.markdown());
+        cli::output::print(&report.markdown())?;
     }
     Ok(validation_verdict(&ctx))
 }
@@ -540,40 +586,43 @@ fn check(path: &Path, json: bool) -> anyhow::Result<ExitCode> {
     let plan = lampa::plan::plan(&scene, &lampa::plan::DeviceCaps::unlimited(), &world)
         .map_err(Error::from)?;
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&plan).context("serialising the plan")?
-        );
+        )?;
     } else {
-        print!("{}", plan.describe());
-        println!(
+        cli::output::print(&plan.describe())?;
+        outln!(
             "memory estimate: {:.1} MiB",
             plan.memory_bytes() as f64 / (1 << 20) as f64
-        );
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
 fn info(json: bool) -> anyhow::Result<ExitCode> {
+    cli::check_environment()?;
     let devices = gpu::context::list_devices().map_err(Error::from)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&devices)?);
+        outln!("{}", serde_json::to_string_pretty(&devices)?)?;
         return Ok(ExitCode::SUCCESS);
     }
     if devices.is_empty() {
         return Err(Error::from(gpu::GpuError::NoDevice).into());
     }
     for d in &devices {
-        println!("device {}: {} ({})", d.index, d.name, d.kind);
-        println!(
+        outln!("device {}: {} ({})", d.index, d.name, d.kind)?;
+        outln!(
             "  Vulkan {}, driver {} {}",
-            d.api_version, d.driver, d.driver_info
-        );
-        println!(
+            d.api_version,
+            d.driver,
+            d.driver_info
+        )?;
+        outln!(
             "  max image {0}x{0}, samples {1:?}, storage buffer range {2} bytes, push constants {3} bytes",
             d.max_image_dimension_2d, d.max_color_samples, d.max_storage_buffer_range, d.max_push_constants_size
-        );
-        println!(
+        )?;
+        outln!(
             "  device-local memory {:.1} GiB, timestamp period {} ns{}",
             d.device_local_memory_bytes as f64 / (1u64 << 30) as f64,
             d.timestamp_period_ns,
@@ -582,7 +631,7 @@ fn info(json: bool) -> anyhow::Result<ExitCode> {
             } else {
                 " (unsuitable: lacks Vulkan 1.3 features lampa needs)"
             }
-        );
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }

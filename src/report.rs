@@ -163,16 +163,18 @@ pub fn errors(frame: &Frame, truth: &Frame, scene: &Scene) -> (f64, f64, f64, f6
     (rmse, max_abs, psnr, flip)
 }
 
-/// Runs the ladder. `progress` is told (done, total) after each setting.
+/// Runs the ladder. `progress` is told (done, total) once the truth is computed and after each
+/// setting; an error it returns (such as [`Error::Interrupted`]) stops the ladder there.
 pub fn run(
     ctx: &Arc<Context>,
     scene: &Scene,
     options: &ReportOptions,
-    mut progress: impl FnMut(usize, usize),
+    mut progress: impl FnMut(usize, usize) -> Result<(), Error>,
 ) -> Result<Report, Error> {
     let truth_frame = truth(scene, options);
     let rungs = ladder(scene);
     let mut rows = Vec::with_capacity(rungs.len());
+    progress(0, rungs.len())?;
     for (i, rung) in rungs.iter().enumerate() {
         let mut renderer = Renderer::new(ctx.clone(), rung.scene.clone())?;
         let passes = f64::from(renderer.plan().sampling.jitter_passes);
@@ -203,7 +205,7 @@ pub fn run(
             flip_mean,
             pareto: false,
         });
-        progress(i + 1, rungs.len());
+        progress(i + 1, rungs.len())?;
     }
     mark_pareto(&mut rows);
     Ok(Report {

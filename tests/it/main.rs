@@ -12,5 +12,7 @@ mod exercise_scenes;
 mod faults;
 mod fuzz_replay;
 mod gpu_foundation;
+mod interrupted;
 mod lighting_model;
 mod opengl_fixed_function;
+mod output_faults;

@@ -1,0 +1,214 @@
+//! The frame loops of `lampa render`: numbered files (resumable with `--skip-existing`) or one
+//! GIF, rendered in batches so that memory does not grow with the number of frames, and
+//! stopped cleanly by an interrupt between frames.
+
+use super::frames::{folder_of, Selection};
+use super::interrupt;
+use lampa::capture::{self, GifWriter};
+use lampa::scene::Encoding;
+use lampa::{Error, Renderer};
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+/// Frames handed to the renderer at once. Its two frame slots overlap within a batch; between
+/// batches they drain once, which costs one frame's overlap in 256.
+const BATCH: usize = 256;
+
+/// Calls `work` on consecutive batches of `range` (at most [`BATCH`] frames each), stopping at
+/// its first error: the frames of a range are never listed at once.
+pub fn in_batches(
+    range: Range<u32>,
+    mut work: impl FnMut(Range<u32>) -> Result<(), Error>,
+) -> Result<(), Error> {
+    let mut start = range.start;
+    while start < range.end {
+        let end = start.saturating_add(BATCH as u32).min(range.end);
+        work(start..end)?;
+        start = end;
+    }
+    Ok(())
+}
+
+/// What a render did, for the message an interrupt prints.
+#[derive(Default)]
+pub struct Tally {
+    pub written: u64,
+    pub skipped: u64,
+}
+
+/// Renders the selection into numbered files (or the one file a single frame goes to). With
+/// `skip_existing`, a frame whose file exists is counted as done and not rendered. Stale
+/// temporary files of these outputs are removed from each folder before its first frame.
+pub fn render_files(
+    renderer: &mut Renderer,
+    selection: &Selection,
+    encoding: Encoding,
+    skip_existing: bool,
+    progress: &indicatif::ProgressBar,
+    tally: &mut Tally,
+) -> Result<(), Error> {
+    interrupt::set_stop_note(
+        true,
+        "; to resume, run the same command with --skip-existing".into(),
+    );
+    let mut frames = selection.iter();
+    let mut cleaned: Option<PathBuf> = None;
+    loop {
+        let mut batch: Vec<(f64, PathBuf)> = Vec::with_capacity(BATCH);
+        for (k, t) in frames.by_ref() {
+            let path = selection.path(k)?;
+            let folder = folder_of(&path);
+            if cleaned.as_deref() != Some(folder) {
+                selection.remove_stale_temporaries(folder);
+                cleaned = Some(folder.to_path_buf());
+            }
+            // Outputs are written whole or not at all, so a file that exists is complete.
+            if skip_existing && path.exists() {
+                tally.skipped += 1;
+                progress.inc(1);
+                continue;
+            }
+            batch.push((t, path));
+            if batch.len() == BATCH {
+                break;
+            }
+        }
+        if batch.is_empty() {
+            return Ok(());
+        }
+        interrupt::check()?;
+        let times: Vec<f64> = batch.iter().map(|(t, _)| *t).collect();
+        renderer.render_sequence(&times, |i, frame| {
+            // A frame that arrives after the signal is discarded, not written.
+            interrupt::check()?;
+            capture::write_image(&batch[i].1, &frame, encoding)?;
+            tally.written += 1;
+            interrupt::note_written();
+            progress.inc(1);
+            Ok(())
+        })?;
+        // Timings are kept per frame for `bench`; a long render has no use for them.
+        renderer.take_timings();
+    }
+}
+
+/// Renders the selection into one GIF at `path`, which appears only when every frame is in.
+pub fn render_gif(
+    renderer: &mut Renderer,
+    selection: &Selection,
+    path: &Path,
+    fps: f64,
+    encoding: Encoding,
+    progress: &indicatif::ProgressBar,
+    tally: &mut Tally,
+) -> Result<(), Error> {
+    interrupt::set_stop_note(
+        false,
+        format!(
+            "; {} was not written (a GIF is written only when complete)",
+            path.display()
+        ),
+    );
+    selection.remove_stale_temporaries(folder_of(path));
+    let (w, h) = (
+        renderer.scene().output.width,
+        renderer.scene().output.height,
+    );
+    let mut gif = GifWriter::create_with_fps(path, w, h, fps)?;
+    let mut frames = selection.iter().map(|(_, t)| t);
+    loop {
+        let times: Vec<f64> = frames.by_ref().take(BATCH).collect();
+        if times.is_empty() {
+            break;
+        }
+        interrupt::check()?;
+        renderer.render_sequence(&times, |_, frame| {
+            interrupt::check()?;
+            gif.add_frame(&frame, encoding)?;
+            progress.inc(1);
+            Ok(())
+        })?;
+        renderer.take_timings();
+    }
+    interrupt::check()?;
+    gif.finish()?;
+    tally.written = 1;
+    interrupt::note_written();
+    Ok(())
+}
+
+/// The line an interrupted render ends with: what was written, and how to resume.
+pub fn interrupted_line(
+    signal: &str,
+    gif: Option<&Path>,
+    tally: &Tally,
+    total: u64,
+    skip_existing: bool,
+) -> String {
+    if let Some(gif) = gif {
+        return format!(
+            "lampa: interrupted by {signal}: {} was not written (a GIF is written only when \
+             complete); run the command again to render it",
+            gif.display()
+        );
+    }
+    let frames = |n: u64| if n == 1 { "frame" } else { "frames" };
+    let done = tally.written + tally.skipped;
+    let there = if tally.skipped > 0 {
+        format!(
+            " ({} more {} already there)",
+            tally.skipped,
+            if tally.skipped == 1 { "was" } else { "were" }
+        )
+    } else {
+        String::new()
+    };
+    let rest = if done >= total {
+        "; every frame asked for is written".to_string()
+    } else {
+        let flag = if skip_existing {
+            ""
+        } else {
+            " with --skip-existing"
+        };
+        format!(
+            "; {} {} not rendered: to resume, run the same command{flag}",
+            total - done,
+            frames(total - done)
+        )
+    };
+    format!(
+        "lampa: interrupted by {signal}: {} {} written, each whole{there}{rest}",
+        tally.written,
+        frames(tally.written)
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_interrupt_line_says_what_was_written_and_how_to_resume() {
+        let t = Tally {
+            written: 7,
+            skipped: 0,
+        };
+        let line = interrupted_line("SIGINT", None, &t, 100, false);
+        assert_eq!(
+            line,
+            "lampa: interrupted by SIGINT: 7 frames written, each whole; 93 frames not \
+             rendered: to resume, run the same command with --skip-existing"
+        );
+        let t = Tally {
+            written: 1,
+            skipped: 3,
+        };
+        let line = interrupted_line("SIGTERM", None, &t, 5, true);
+        assert!(line.contains("1 frame written"), "{line}");
+        assert!(line.contains("3 more were already there"), "{line}");
+        assert!(line.ends_with("run the same command"), "{line}");
+        let gif = interrupted_line("SIGHUP", Some(Path::new("a.gif")), &t, 5, false);
+        assert!(gif.contains("a.gif was not written"), "{gif}");
+    }
+}
