@@ -160,8 +160,8 @@ struct BenchArgs {
 }
 
 fn main() -> ExitCode {
-    cli::interrupt::install();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    cli::interrupt::install();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => return argument_error(e),
