@@ -44,7 +44,25 @@ struct Run {
 }
 
 fn start(args: &[&str], dir: &Path) -> Run {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_lampa"))
+    start_with(args, dir, libc::SIG_DFL)
+}
+
+/// Starts lampa with SIGHUP's disposition set to `sighup` (SIG_IGN: as under `nohup`), and
+/// SIGINT's to the default a terminal gives, whatever this test process inherited (a shell
+/// ignores SIGINT in a script's background jobs, and exec keeps an ignored signal ignored).
+fn start_with(args: &[&str], dir: &Path, sighup: libc::sighandler_t) -> Run {
+    use std::os::unix::process::CommandExt as _;
+    let mut command = Command::new(env!("CARGO_BIN_EXE_lampa"));
+    // SAFETY: between fork and exec the closure only calls signal(2), which is
+    // async-signal-safe, and allocates nothing.
+    unsafe {
+        command.pre_exec(move || {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            libc::signal(libc::SIGHUP, sighup);
+            Ok(())
+        });
+    }
+    let mut child = command
         .args(args)
         .current_dir(dir)
         .env("LAMPA_VALIDATION", "1")
@@ -347,6 +365,25 @@ fn sigkill_leaves_whole_frames_and_the_next_run_removes_its_stale_temporaries() 
     );
     let left = temporaries(dir.path());
     assert_eq!(left, theirs, "only this run's stale temporaries go");
+}
+
+/// Under `nohup` (SIGHUP ignored when lampa starts) a hang-up does not stop the render.
+#[test]
+fn an_ignored_sighup_stays_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = long_scene(dir.path());
+    let output = "f_{frame:04}.png";
+    let mut run = start_with(&args(&scene, output, &[]), dir.path(), libc::SIG_IGN);
+    run.wait_until("wrote 3 frames", || {
+        frame_names(dir.path(), "png").len() >= 3
+    });
+    run.signal(libc::SIGHUP);
+    let (exit, err) = run.finish();
+    assert_eq!(exit.code(), Some(0), "{err}");
+    assert_eq!(
+        assert_frames_match_reference(dir.path(), "png"),
+        FRAMES as usize
+    );
 }
 
 /// Without --skip-existing too, a run removes the stale temporaries of its own frames.
