@@ -54,25 +54,14 @@ pub fn render_files(
     let mut frames = selection.iter();
     let mut cleaned: Option<PathBuf> = None;
     loop {
-        let mut batch: Vec<(f64, PathBuf)> = Vec::with_capacity(BATCH);
-        for (k, t) in frames.by_ref() {
-            let path = selection.path(k)?;
-            let folder = folder_of(&path);
-            if cleaned.as_deref() != Some(folder) {
-                selection.remove_stale_temporaries(folder);
-                cleaned = Some(folder.to_path_buf());
-            }
-            // Outputs are written whole or not at all, so a file that exists is complete.
-            if skip_existing && path.exists() {
-                tally.skipped += 1;
-                progress.inc(1);
-                continue;
-            }
-            batch.push((t, path));
-            if batch.len() == BATCH {
-                break;
-            }
-        }
+        let batch = next_batch(
+            selection,
+            &mut frames,
+            &mut cleaned,
+            skip_existing,
+            progress,
+            tally,
+        )?;
         if batch.is_empty() {
             return Ok(());
         }
@@ -90,6 +79,39 @@ pub fn render_files(
         // Timings are kept per frame for `bench`; a long render has no use for them.
         renderer.take_timings();
     }
+}
+
+/// The next frames to render (time and file), at most [`BATCH`]. With `skip_existing` a frame
+/// whose file exists is counted as skipped and as done on the progress bar. Before the first
+/// frame of each folder (`cleaned` remembers the last), its stale temporaries are removed.
+fn next_batch(
+    selection: &Selection,
+    frames: &mut impl Iterator<Item = (u32, f64)>,
+    cleaned: &mut Option<PathBuf>,
+    skip_existing: bool,
+    progress: &indicatif::ProgressBar,
+    tally: &mut Tally,
+) -> Result<Vec<(f64, PathBuf)>, Error> {
+    let mut batch = Vec::with_capacity(BATCH);
+    for (k, t) in frames.by_ref() {
+        let path = selection.path(k)?;
+        let folder = folder_of(&path);
+        if cleaned.as_deref() != Some(folder) {
+            selection.remove_stale_temporaries(folder);
+            *cleaned = Some(folder.to_path_buf());
+        }
+        // Outputs are written whole or not at all, so a file that exists is complete.
+        if skip_existing && path.exists() {
+            tally.skipped += 1;
+            progress.inc(1);
+            continue;
+        }
+        batch.push((t, path));
+        if batch.len() == BATCH {
+            break;
+        }
+    }
+    Ok(batch)
 }
 
 /// Renders the selection into one GIF at `path`, which appears only when every frame is in.
@@ -187,6 +209,108 @@ pub fn interrupted_line(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use lampa::capture::OutputKind;
+    use lampa::scene::Animation;
+
+    /// Frames 0..600 into `dir`, with frames 1, 2 and 300 there already and a stale temporary
+    /// of frame 5.
+    fn partly_done(dir: &Path) -> Selection {
+        for k in [1, 2, 300] {
+            std::fs::write(dir.join(format!("f_{k:04}.png")), b"done").unwrap();
+        }
+        std::fs::write(dir.join(".f_0005.png.Ab3dE4.tmp"), b"half").unwrap();
+        let anim = Animation {
+            duration: 24.0,
+            fps: 25.0,
+        };
+        let template = dir.join("f_{frame:04}.png").display().to_string();
+        Selection::new(
+            &anim,
+            None,
+            Some("0..600"),
+            false,
+            OutputKind::Png,
+            &template,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn skipped_frames_count_as_done_and_batches_hold_only_the_rest() {
+        let dir = tempfile::tempdir().unwrap();
+        let selection = partly_done(dir.path());
+        let progress = indicatif::ProgressBar::hidden();
+        let mut tally = Tally::default();
+        let (mut frames, mut cleaned) = (selection.iter(), None);
+        let mut batches = Vec::new();
+        loop {
+            let batch = next_batch(
+                &selection,
+                &mut frames,
+                &mut cleaned,
+                true,
+                &progress,
+                &mut tally,
+            )
+            .unwrap();
+            if batch.is_empty() {
+                break;
+            }
+            batches.push(batch);
+        }
+        assert_eq!(
+            batches.iter().map(Vec::len).collect::<Vec<_>>(),
+            [BATCH, BATCH, 600 - 3 - 2 * BATCH]
+        );
+        assert_eq!(tally.skipped, 3);
+        assert_eq!(progress.position(), 3);
+        let first = &batches[0];
+        assert_eq!(first[0].1, dir.path().join("f_0000.png"));
+        assert_eq!(first[1].1, dir.path().join("f_0003.png"));
+        assert_eq!(first[1].0, 3.0 / 25.0);
+        assert!(!dir.path().join(".f_0005.png.Ab3dE4.tmp").exists());
+    }
+
+    #[test]
+    fn without_skip_existing_every_frame_is_rendered() {
+        let dir = tempfile::tempdir().unwrap();
+        let selection = partly_done(dir.path());
+        let progress = indicatif::ProgressBar::hidden();
+        let mut tally = Tally::default();
+        let (mut frames, mut cleaned) = (selection.iter(), None);
+        let batch = next_batch(
+            &selection,
+            &mut frames,
+            &mut cleaned,
+            false,
+            &progress,
+            &mut tally,
+        )
+        .unwrap();
+        assert_eq!(batch.len(), BATCH);
+        assert_eq!(batch[1].1, dir.path().join("f_0001.png"));
+        assert_eq!((tally.skipped, progress.position()), (0, 0));
+        assert!(!dir.path().join(".f_0005.png.Ab3dE4.tmp").exists());
+    }
+
+    #[test]
+    fn batches_cover_a_range_in_order() {
+        let mut seen = Vec::new();
+        in_batches(10..600, |b| {
+            seen.push(b);
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(seen, [10..266, 266..522, 522..600]);
+        let mut top = Vec::new();
+        in_batches(u32::MAX - 3..u32::MAX, |b| {
+            top.push(b);
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(top.len(), 1);
+        assert_eq!(top[0], u32::MAX - 3..u32::MAX);
+    }
 
     #[test]
     fn the_interrupt_line_says_what_was_written_and_how_to_resume() {
