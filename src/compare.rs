@@ -7,6 +7,9 @@
 //!   what ꟻLIP is defined on. It measures how visible a difference is, so it forgives the 1-LSB
 //!   rounding differences between GPU drivers (lavapipe included) and the CPU reference while it
 //!   catches a moved highlight or a missing shadow. 0 means identical, 1 the largest error.
+//! - [`Metric::FlipPercentile`]: a percentile of the same per-pixel ꟻLIP map (the 99th, say), so
+//!   that a small region with a large error (a missing highlight, a lost shadow edge) fails even
+//!   where the mean over a large image forgives it; the mean is reported beside it.
 //! - [`Metric::Rmse`]: the root-mean-square error over all channels, in linear radiance (the
 //!   frames' own units), as lampa's `report` measures error; when one side is an 8-bit golden PNG,
 //!   both sides are first quantised through the same encoding, so the numbers do not depend on
@@ -76,6 +79,9 @@ pub const BLESS_VAR: &str = "LAMPA_BLESS";
 pub enum Metric {
     /// Mean ꟻLIP error of the sRGB-encoded 8-bit images, in [0, 1], at most `max_mean`.
     Flip { max_mean: f32 },
+    /// The `percentile`-th percentile (in (0, 100]; nearest rank) of the per-pixel ꟻLIP map, at
+    /// most `max`. A percentile outside (0, 100] measures NaN, which never passes.
+    FlipPercentile { percentile: f32, max: f32 },
     /// Root-mean-square error over all channels in linear radiance, at most `max`.
     Rmse { max: f32 },
 }
@@ -85,6 +91,7 @@ impl Metric {
     fn value(&self, comparison: &Comparison) -> f32 {
         match self {
             Metric::Flip { .. } => comparison.flip_mean.unwrap_or(f32::NAN),
+            Metric::FlipPercentile { .. } => comparison.flip_percentile.unwrap_or(f32::NAN),
             Metric::Rmse { .. } => comparison.rmse,
         }
     }
@@ -92,15 +99,21 @@ impl Metric {
     fn threshold(&self) -> f32 {
         match *self {
             Metric::Flip { max_mean } => max_mean,
+            Metric::FlipPercentile { max, .. } => max,
             Metric::Rmse { max } => max,
         }
     }
 
-    fn name(&self) -> &'static str {
+    fn name(&self) -> String {
         match self {
-            Metric::Flip { .. } => "mean FLIP",
-            Metric::Rmse { .. } => "RMSE (linear radiance)",
+            Metric::Flip { .. } => "mean FLIP".into(),
+            Metric::FlipPercentile { percentile, .. } => format!("{percentile}th-percentile FLIP"),
+            Metric::Rmse { .. } => "RMSE (linear radiance)".into(),
         }
+    }
+
+    fn uses_flip(&self) -> bool {
+        matches!(self, Metric::Flip { .. } | Metric::FlipPercentile { .. })
     }
 }
 
@@ -115,8 +128,10 @@ impl fmt::Display for Metric {
 pub struct Comparison {
     /// The metric and threshold it was judged by.
     pub metric: Metric,
-    /// Mean ꟻLIP error in [0, 1]; computed only when the metric is [`Metric::Flip`].
+    /// Mean ꟻLIP error in [0, 1]; computed only when the metric is a ꟻLIP metric.
     pub flip_mean: Option<f32>,
+    /// The metric's percentile of the ꟻLIP map; only when it is [`Metric::FlipPercentile`].
+    pub flip_percentile: Option<f32>,
     /// Root-mean-square difference over all channels of the finite pixels, in linear radiance.
     pub rmse: f32,
     /// Largest absolute difference of any channel of the finite pixels, in linear radiance.
@@ -137,7 +152,8 @@ impl Comparison {
     fn blessed_new(metric: Metric) -> Comparison {
         Comparison {
             metric,
-            flip_mean: matches!(metric, Metric::Flip { .. }).then_some(0.0),
+            flip_mean: metric.uses_flip().then_some(0.0),
+            flip_percentile: matches!(metric, Metric::FlipPercentile { .. }).then_some(0.0),
             rmse: 0.0,
             max_abs: 0.0,
             non_finite: 0,
@@ -147,7 +163,7 @@ impl Comparison {
         }
     }
 
-    /// The ꟻLIP error map, when the metric was [`Metric::Flip`].
+    /// The ꟻLIP error map, when the metric was a ꟻLIP metric.
     pub fn flip_error_map(&self) -> Option<&FlipErrorMap> {
         self.flip_map.as_ref()
     }
@@ -172,8 +188,11 @@ impl Comparison {
         );
         match (self.metric, self.flip_mean) {
             (Metric::Flip { .. }, _) => text.push_str(&format!("RMSE {}, ", self.rmse)),
-            (Metric::Rmse { .. }, Some(flip)) => text.push_str(&format!("mean FLIP {flip}, ")),
-            (Metric::Rmse { .. }, None) => {}
+            (Metric::FlipPercentile { .. }, Some(mean)) => {
+                text.push_str(&format!("mean FLIP {mean}, RMSE {}, ", self.rmse))
+            }
+            (_, Some(flip)) => text.push_str(&format!("mean FLIP {flip}, ")),
+            (_, None) => {}
         }
         text.push_str(&format!("max abs {} in linear radiance", self.max_abs));
         text.push(')');
@@ -200,6 +219,23 @@ impl FlipErrorMap {
     /// The mean error, as ꟻLIP's own tool reports it.
     pub fn mean(&self) -> f32 {
         self.mean
+    }
+
+    /// The `percentile`-th percentile (in (0, 100]) of the per-pixel errors by nearest rank: the
+    /// smallest error at least that share of the pixels do not exceed. NaN outside (0, 100]; 0
+    /// for an empty map.
+    pub fn percentile(&self, percentile: f32) -> f32 {
+        if !(percentile > 0.0 && percentile <= 100.0) {
+            return f32::NAN;
+        }
+        if self.values.is_empty() {
+            return 0.0;
+        }
+        let mut sorted = self.values.clone();
+        // NaN sorts last, so a NaN error counts as the largest.
+        sorted.sort_by(f32::total_cmp);
+        let rank = (f64::from(percentile) / 100.0 * sorted.len() as f64).ceil() as usize;
+        sorted[rank.clamp(1, sorted.len()) - 1]
     }
 
     /// The map in ꟻLIP's magma colour map as tightly packed 8-bit sRGB, the way ꟻLIP's tool
@@ -303,7 +339,7 @@ pub fn compare_frames(
     };
 
     let flip_map = match metric {
-        Metric::Flip { .. } => Some(flip_error_map_unchecked(
+        Metric::Flip { .. } | Metric::FlipPercentile { .. } => Some(flip_error_map_unchecked(
             &encode_rgb8(actual, Encoding::Srgb),
             &encode_rgb8(reference, Encoding::Srgb),
             actual.width,
@@ -315,6 +351,12 @@ pub fn compare_frames(
     let mut comparison = Comparison {
         metric,
         flip_mean: flip_map.as_ref().map(FlipErrorMap::mean),
+        flip_percentile: match (metric, &flip_map) {
+            (Metric::FlipPercentile { percentile, .. }, Some(map)) => {
+                Some(map.percentile(percentile))
+            }
+            _ => None,
+        },
         rmse,
         max_abs,
         non_finite,
@@ -740,6 +782,72 @@ mod tests {
         let mean = flip_mean(&nudged, &bytes, 96, 64);
         eprintln!("1-LSB FLIP mean: {mean}");
         assert!(mean > 0.0 && mean < 0.01, "{mean}");
+    }
+
+    /// The sphere with its specular highlight painted out: a small region (about 0.5% of the
+    /// pixels) with a large error.
+    fn without_highlight(frame: &Frame) -> Frame {
+        let mut out = frame.clone();
+        for p in &mut out.pixels {
+            if p.min_element() > 0.9 {
+                *p = Vec3::new(0.5, 0.2, 0.1);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_missing_highlight_passes_the_mean_but_fails_the_percentile() {
+        let a = sphere(192, 128, 0.0);
+        let b = without_highlight(&a);
+        let changed = a
+            .pixels
+            .iter()
+            .zip(&b.pixels)
+            .filter(|(x, y)| x != y)
+            .count();
+        assert!(
+            changed > 0 && changed * 100 < a.pixels.len(),
+            "{changed} of {} pixels changed",
+            a.pixels.len()
+        );
+        // The mean over the whole frame stays under the usual golden threshold...
+        let mean = compare_frames(&b, &a, FLIP).unwrap();
+        assert!(mean.passed, "{}", mean.summary());
+        // ...while the 99th percentile sees the highlight's pixels (about 0.6% of the frame, 1%
+        // with the error ꟻLIP spreads around them): 0.28 here, far above the 1-LSB rounding
+        // level (about 0.004, see one_lsb_of_rounding_noise_passes_flip), so 0.1 separates them.
+        let p = Metric::FlipPercentile {
+            percentile: 99.0,
+            max: 0.1,
+        };
+        let c = compare_frames(&b, &a, p).unwrap();
+        assert!(!c.passed, "{}", c.summary());
+        assert!(c.flip_percentile.unwrap() > 0.1 && c.flip_mean == mean.flip_mean);
+        assert!(
+            c.summary().contains("99th-percentile FLIP"),
+            "{}",
+            c.summary()
+        );
+        // Identical frames pass it with zero.
+        let same = compare_frames(&a, &a, p).unwrap();
+        assert!(same.passed && same.flip_percentile == Some(0.0));
+    }
+
+    #[test]
+    fn percentiles_are_nearest_rank() {
+        let map = FlipErrorMap {
+            width: 10,
+            height: 1,
+            values: (1..=10).rev().map(|v| v as f32 / 10.0).collect(),
+            mean: 0.55,
+        };
+        assert_eq!(map.percentile(100.0), 1.0);
+        assert_eq!(map.percentile(50.0), 0.5);
+        assert_eq!(map.percentile(91.0), 1.0);
+        assert_eq!(map.percentile(0.1), 0.1);
+        assert!(map.percentile(0.0).is_nan() && map.percentile(101.0).is_nan());
+        assert!(map.percentile(f32::NAN).is_nan());
     }
 
     #[test]
