@@ -123,7 +123,12 @@ impl Commands {
             .command_buffer_count(slots as u32);
         // SAFETY: the pool belongs to this device.
         match unsafe { ctx.device().allocate_command_buffers(&alloc) } {
-            Ok(buffers) => commands.buffers = buffers,
+            Ok(buffers) => {
+                for (slot, &buffer) in buffers.iter().enumerate() {
+                    ctx.name_object(buffer, &format!("command buffer of frame slot {slot}"));
+                }
+                commands.buffers = buffers
+            }
             Err(e) => return Err(GpuError::from_vk("vkAllocateCommandBuffers", e)),
         }
         for _ in 0..slots {

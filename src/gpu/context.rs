@@ -113,6 +113,42 @@ unsafe extern "system" fn debug_callback(
                 .to_string_lossy()
                 .into_owned()
         };
+        // The names of the objects involved and the labels open in the command buffer, so a
+        // message says which buffer and which pass, not only hex handles.
+        let mut context = Vec::new();
+        let name_of = |p: *const std::ffi::c_char| {
+            // SAFETY: a non-null name in callback data is a NUL-terminated string for the call.
+            (!p.is_null()).then(|| unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned())
+        };
+        if !data.p_objects.is_null() {
+            // SAFETY: the layer passes `object_count` valid entries at `p_objects`.
+            let objects =
+                unsafe { std::slice::from_raw_parts(data.p_objects, data.object_count as usize) };
+            context.extend(
+                objects
+                    .iter()
+                    .filter_map(|o| name_of(o.p_object_name))
+                    .map(|n| format!("object `{n}`")),
+            );
+        }
+        if !data.p_cmd_buf_labels.is_null() {
+            // SAFETY: the layer passes `cmd_buf_label_count` valid labels at `p_cmd_buf_labels`.
+            let labels = unsafe {
+                std::slice::from_raw_parts(data.p_cmd_buf_labels, data.cmd_buf_label_count as usize)
+            };
+            context.extend(
+                labels
+                    .iter()
+                    .filter_map(|l| name_of(l.p_label_name))
+                    .map(|n| format!("pass `{n}`")),
+            );
+        }
+        context.dedup();
+        let message = if context.is_empty() {
+            message
+        } else {
+            format!("{message} [{}]", context.join(", "))
+        };
         let level = if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) {
             "error"
         } else {

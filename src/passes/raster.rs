@@ -126,6 +126,7 @@ impl RasterPass {
             },
         )?;
 
+        ctx.name_object(self.pipeline, "raster pipeline");
         let sizes = [vk::DescriptorPoolSize {
             ty: vk::DescriptorType::STORAGE_BUFFER,
             descriptor_count: 2 * slots as u32,

@@ -149,3 +149,44 @@ fn retired_resources_live_until_their_slot_fence() {
     commands.wait_all().unwrap();
     common::assert_no_validation_messages(&ctx);
 }
+
+/// A context of its own, since this test provokes validation messages on purpose: they must name
+/// the object (and the pass label it was recorded under), not only hex handles.
+#[test]
+fn validation_messages_name_objects_and_passes() {
+    use ash::vk;
+    let options = lampa::gpu::ContextOptions {
+        validation: true,
+        device: None,
+    };
+    let ctx = Arc::new(lampa::gpu::Context::new(&options).unwrap());
+    let log = ctx.validation_log().expect("validation is on");
+    let buffer = lampa::gpu::Buffer::new(
+        &ctx,
+        "deliberately misused buffer",
+        64,
+        vk::BufferUsageFlags::STORAGE_BUFFER,
+        gpu_allocator::MemoryLocation::GpuOnly,
+    )
+    .unwrap();
+    let mut commands = Commands::new(&ctx, 1).unwrap();
+    let mut rec = commands.begin(0).unwrap();
+    rec.begin_label("deliberate pass");
+    // SAFETY: a misuse the layer reports at record time (VUID-vkCmdFillBuffer-dstBuffer-00029:
+    // the buffer lacks TRANSFER_DST); nothing is submitted, so the device never executes it.
+    unsafe { ctx.device().cmd_fill_buffer(rec.raw(), buffer.raw, 0, 4, 0) };
+    rec.end_label();
+    drop(rec);
+    drop(commands);
+    drop(buffer);
+    let messages = log.messages();
+    assert!(!messages.is_empty(), "the misuse was reported");
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("deliberately misused buffer")
+                && m.contains("pass `deliberate pass`")),
+        "{}",
+        messages.join("\n")
+    );
+}
