@@ -103,9 +103,12 @@ fn declared_ids(root: &Path, files: &[PathBuf]) -> Result<String, String> {
                     .iter()
                     .position(|w| *w == "buffer" || *w == "uniform")
                     .and_then(|i| {
-                        let after = words.get(i + 1)?;
-                        let name = if after.starts_with("image") || after.starts_with("sampler") {
-                            words.get(i + 2)?
+                        let memory = ["readonly", "writeonly", "coherent", "volatile", "restrict"];
+                        let mut rest = words[i + 1..].iter().filter(|w| !memory.contains(w));
+                        let after = rest.next()?;
+                        let opaque = ["image", "uimage", "iimage", "sampler", "texture"];
+                        let name = if opaque.iter().any(|p| after.starts_with(p)) {
+                            rest.next()?
                         } else {
                             after
                         };
@@ -136,7 +139,11 @@ fn declared_ids(root: &Path, files: &[PathBuf]) -> Result<String, String> {
     let mut out = String::new();
     for (module, table, what) in [
         ("spec_id", &spec, "Specialisation constant ids"),
-        ("binding", &bindings, "Descriptor binding numbers in set 0"),
+        (
+            "binding",
+            &bindings,
+            "Descriptor binding numbers (every lampa shader uses set 0 only)",
+        ),
     ] {
         writeln!(
             out,

@@ -313,42 +313,25 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
     }
     let has = |kind: LightKind| lights.iter().any(|&i| scene.lights[i].kind == kind);
     let vertex_shading = scene.render.shading == Shading::Vertex;
-    let spec = [
-        ("LIGHT_COUNT", spec_id::LIGHT_COUNT, lights.len() as u32),
-        (
-            "HAS_DIRECTIONAL",
-            spec_id::HAS_DIRECTIONAL,
-            has(LightKind::Directional) as u32,
-        ),
-        (
-            "HAS_POINT",
-            spec_id::HAS_POINT,
-            has(LightKind::Point) as u32,
-        ),
-        ("HAS_SPOT", spec_id::HAS_SPOT, has(LightKind::Spot) as u32),
-        (
-            "LOCAL_VIEWER",
-            spec_id::LOCAL_VIEWER,
-            scene.lighting.local_viewer as u32,
-        ),
-        (
-            "TWO_SIDE",
-            spec_id::TWO_SIDE,
-            scene.lighting.two_side as u32,
-        ),
-        (
-            "VERTEX_SHADING",
-            spec_id::VERTEX_SHADING,
-            vertex_shading as u32,
-        ),
-    ]
-    .into_iter()
-    .map(|(name, id, value)| SpecConstant {
-        name: name.to_string(),
-        id,
-        value,
-    })
-    .collect();
+    // Each constant named once: the GLSL declaration gives build.rs its id, this its value.
+    macro_rules! spec {
+        ($name:ident = $value:expr) => {
+            SpecConstant {
+                name: stringify!($name).to_string(),
+                id: spec_id::$name,
+                value: $value as u32,
+            }
+        };
+    }
+    let spec = vec![
+        spec!(LIGHT_COUNT = lights.len()),
+        spec!(HAS_DIRECTIONAL = has(LightKind::Directional)),
+        spec!(HAS_POINT = has(LightKind::Point)),
+        spec!(HAS_SPOT = has(LightKind::Spot)),
+        spec!(LOCAL_VIEWER = scene.lighting.local_viewer),
+        spec!(TWO_SIDE = scene.lighting.two_side),
+        spec!(VERTEX_SHADING = vertex_shading),
+    ];
     for (kind, name) in [
         (LightKind::Directional, "directional"),
         (LightKind::Point, "point"),

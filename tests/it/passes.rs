@@ -190,3 +190,62 @@ fn validation_messages_name_objects_and_passes() {
         messages.join("\n")
     );
 }
+
+/// Runs build.rs over a shader folder of `files` (path under shaders/, text); returns whether it
+/// succeeded, its stderr and the generated shaders.rs (empty on failure).
+fn build_shaders(files: &[(&str, &str)]) -> (bool, String, String) {
+    let root = tempfile::tempdir().unwrap();
+    let shaders = root.path().join("shaders");
+    std::fs::create_dir_all(shaders.join("include")).unwrap();
+    for (path, text) in files {
+        std::fs::write(shaders.join(path), text).unwrap();
+    }
+    let out_dir = root.path().join("out");
+    std::fs::create_dir_all(&out_dir).unwrap();
+    let out = Command::new(common::build_script())
+        .env("CARGO_MANIFEST_DIR", root.path())
+        .env("OUT_DIR", &out_dir)
+        .output()
+        .unwrap();
+    let generated = std::fs::read_to_string(out_dir.join("shaders.rs")).unwrap_or_default();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        generated,
+    )
+}
+
+const COMPUTE: &str = "#version 460\nlayout(local_size_x = 1) in;\n";
+
+#[test]
+fn build_rs_generates_ids_from_the_glsl_and_refuses_two_numbers_for_one_name() {
+    let a = format!(
+        "{COMPUTE}layout(constant_id = 7) const uint RAY_DEPTH = 2u;\n\
+         layout(std430, set = 0, binding = 3) buffer BvhNodes {{ vec4 nodes[]; }};\n\
+         layout(set = 0, binding = 4, rgba32f) uniform writeonly image2D colour;\n\
+         void main() {{ nodes[0] = vec4(RAY_DEPTH); imageStore(colour, ivec2(0), vec4(0)); }}\n"
+    );
+    let (ok, err, generated) = build_shaders(&[("a.comp", &a)]);
+    assert!(ok, "{err}");
+    assert!(
+        generated.contains("pub const RAY_DEPTH: u32 = 7;"),
+        "{generated}"
+    );
+    assert!(
+        generated.contains("pub const BVH_NODES: u32 = 3;"),
+        "{generated}"
+    );
+    assert!(
+        generated.contains("pub const COLOUR: u32 = 4;"),
+        "{generated}"
+    );
+
+    let b =
+        format!("{COMPUTE}layout(constant_id = 8) const uint RAY_DEPTH = 2u;\nvoid main() {{}}\n");
+    let (ok, err, _) = build_shaders(&[("a.comp", &a), ("b.comp", &b)]);
+    assert!(!ok);
+    assert!(
+        err.contains("shaders/b.comp:3") && err.contains("RAY_DEPTH") && err.contains("a.comp:3"),
+        "{err}"
+    );
+}

@@ -77,3 +77,29 @@ pub fn interior_pixels<'a>(
             ))
         })
 }
+
+/// lampa's compiled build script (build.rs) from this very build, to run over other shader
+/// folders.
+pub fn build_script() -> std::path::PathBuf {
+    let profile_dir = std::env::current_exe()
+        .unwrap()
+        .parent()
+        .and_then(std::path::Path::parent)
+        .unwrap()
+        .to_path_buf();
+    std::fs::read_dir(profile_dir.join("build"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path().join("build-script-build"))
+        .filter(|p| {
+            p.exists()
+                && p.parent()
+                    .unwrap()
+                    .file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .starts_with("lampa-")
+        })
+        .max_by_key(|p| p.metadata().and_then(|m| m.modified()).ok())
+        .expect("lampa's compiled build script")
+}
