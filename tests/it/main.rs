@@ -16,3 +16,4 @@ mod interrupted;
 mod lighting_model;
 mod opengl_fixed_function;
 mod output_faults;
+mod passes;
