@@ -149,3 +149,103 @@ fn retired_resources_live_until_their_slot_fence() {
     commands.wait_all().unwrap();
     common::assert_no_validation_messages(&ctx);
 }
+
+/// A context of its own, since this test provokes validation messages on purpose: they must name
+/// the object (and the pass label it was recorded under), not only hex handles.
+#[test]
+fn validation_messages_name_objects_and_passes() {
+    use ash::vk;
+    let options = lampa::gpu::ContextOptions {
+        validation: true,
+        device: None,
+    };
+    let ctx = Arc::new(lampa::gpu::Context::new(&options).unwrap());
+    let log = ctx.validation_log().expect("validation is on");
+    let buffer = lampa::gpu::Buffer::new(
+        &ctx,
+        "deliberately misused buffer",
+        64,
+        vk::BufferUsageFlags::STORAGE_BUFFER,
+        gpu_allocator::MemoryLocation::GpuOnly,
+    )
+    .unwrap();
+    let mut commands = Commands::new(&ctx, 1).unwrap();
+    let mut rec = commands.begin(0).unwrap();
+    rec.begin_label("deliberate pass");
+    // SAFETY: a misuse the layer reports at record time (VUID-vkCmdFillBuffer-dstBuffer-00029:
+    // the buffer lacks TRANSFER_DST); nothing is submitted, so the device never executes it.
+    unsafe { ctx.device().cmd_fill_buffer(rec.raw(), buffer.raw, 0, 4, 0) };
+    rec.end_label();
+    drop(rec);
+    drop(commands);
+    drop(buffer);
+    let messages = log.messages();
+    assert!(!messages.is_empty(), "the misuse was reported");
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("deliberately misused buffer")
+                && m.contains("pass `deliberate pass`")),
+        "{}",
+        messages.join("\n")
+    );
+}
+
+/// Runs build.rs over a shader folder of `files` (path under shaders/, text); returns whether it
+/// succeeded, its stderr and the generated shaders.rs (empty on failure).
+fn build_shaders(files: &[(&str, &str)]) -> (bool, String, String) {
+    let root = tempfile::tempdir().unwrap();
+    let shaders = root.path().join("shaders");
+    std::fs::create_dir_all(shaders.join("include")).unwrap();
+    for (path, text) in files {
+        std::fs::write(shaders.join(path), text).unwrap();
+    }
+    let out_dir = root.path().join("out");
+    std::fs::create_dir_all(&out_dir).unwrap();
+    let out = Command::new(common::build_script())
+        .env("CARGO_MANIFEST_DIR", root.path())
+        .env("OUT_DIR", &out_dir)
+        .output()
+        .unwrap();
+    let generated = std::fs::read_to_string(out_dir.join("shaders.rs")).unwrap_or_default();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        generated,
+    )
+}
+
+const COMPUTE: &str = "#version 460\nlayout(local_size_x = 1) in;\n";
+
+#[test]
+fn build_rs_generates_ids_from_the_glsl_and_refuses_two_numbers_for_one_name() {
+    let a = format!(
+        "{COMPUTE}layout(constant_id = 7) const uint RAY_DEPTH = 2u;\n\
+         layout(std430, set = 0, binding = 3) buffer BvhNodes {{ vec4 nodes[]; }};\n\
+         layout(set = 0, binding = 4, rgba32f) uniform writeonly image2D colour;\n\
+         void main() {{ nodes[0] = vec4(RAY_DEPTH); imageStore(colour, ivec2(0), vec4(0)); }}\n"
+    );
+    let (ok, err, generated) = build_shaders(&[("a.comp", &a)]);
+    assert!(ok, "{err}");
+    assert!(
+        generated.contains("pub const RAY_DEPTH: u32 = 7;"),
+        "{generated}"
+    );
+    assert!(
+        generated.contains("pub const BVH_NODES: u32 = 3;"),
+        "{generated}"
+    );
+    assert!(
+        generated.contains("pub const COLOUR: u32 = 4;"),
+        "{generated}"
+    );
+
+    let b =
+        format!("{COMPUTE}layout(constant_id = 8) const uint RAY_DEPTH = 2u;\nvoid main() {{}}\n");
+    let (ok, err, _) = build_shaders(&[("a.comp", &a), ("b.comp", &b)]);
+    assert!(!ok);
+    assert!(
+        err.contains("shaders/b.comp:3") && err.contains("RAY_DEPTH") && err.contains("a.comp:3"),
+        "{err}"
+    );
+}
