@@ -50,8 +50,12 @@ vec3 fresnel_schlick(vec3 f0, float cos_theta) {
 // reflection).
 float fresnel_exact(float cos_i, vec2 eta) {
     cos_i = clamp(cos_i, 0.0, 1.0);
-    vec2 sin2_t = c_div(vec2(1.0 - cos_i * cos_i, 0.0), c_mul(eta, eta));
-    vec2 cos_t = c_sqrt(vec2(1.0, 0.0) - sin2_t);
+    // cos_t^2 = 1 - (1 - cos_i^2) / eta^2, as ((eta - 1)(eta + 1) + cos_i^2) / eta^2: near eta = 1
+    // and grazing incidence the first form rounds 1 - cos_i^2 to 1 in f32 and reflects everything.
+    vec2 eta2 = c_mul(eta, eta);
+    vec2 cos2_t = c_div(c_mul(eta - vec2(1.0, 0.0), eta + vec2(1.0, 0.0)) + vec2(cos_i * cos_i, 0.0),
+                        eta2);
+    vec2 cos_t = c_sqrt(cos2_t);
     vec2 eta_cos_i = eta * cos_i;
     vec2 eta_cos_t = c_mul(eta, cos_t);
     vec2 r_parallel = c_div(eta_cos_i - cos_t, eta_cos_i + cos_t);

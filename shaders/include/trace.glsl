@@ -138,9 +138,11 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir) {
     bool leaving = transparent && !front;
     // Relative index n2 / n1: 1 / n for a ray leaving a transparent object.
     float eta = leaving ? 1.0 / m.ior.x : m.ior.x;
-    float sin2_t = (1.0 - cos_i * cos_i) / (eta * eta);
-    bool tir = transparent && sin2_t >= 1.0;
-    float cos_t = sqrt(max(1.0 - sin2_t, 0.0));
+    // cos_t^2 = 1 - sin_t^2 = 1 - (1 - cos_i^2) / eta^2, written so that it does not cancel near
+    // eta = 1 at grazing incidence (where 1 - cos_i^2 rounds to 1 and ior = 1 would reflect).
+    float cos2_t = ((eta - 1.0) * (eta + 1.0) + cos_i * cos_i) / (eta * eta);
+    bool tir = transparent && cos2_t < 0.0;
+    float cos_t = sqrt(max(cos2_t, 0.0));
 
     vec3 f = vec3(0.0);
     if ((flags & MATERIAL_MIRROR) != 0u) {

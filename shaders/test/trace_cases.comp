@@ -32,6 +32,8 @@ layout(std430, set = 0, binding = 4) writeonly buffer Results { vec4 results[]; 
 // 1: re-intersection: the first hit of ray i, then a ray spawned there with offset_ray_origin
 //    along `second`; results[i] = (first primitive or -1, second primitive or -1, second t,
 //    dot(geometric normal, second)).
+// 2: Fresnel: results[i].xyz = fresnel_exact3(origin.x, dir.xyz, second.xyz, origin.y > 0.5).
+// 3: Fresnel: results[i].xyz = fresnel_schlick(fresnel_f0(dir.xyz, second.xyz), origin.x).
 layout(constant_id = 30) const uint TEST_MODE = 0u;
 
 struct SurfaceHit {
@@ -170,6 +172,16 @@ void main() {
     TestRay ray = rays[i];
     if (TEST_MODE == 0u) {
         results[i] = vec4(trace_ray(ray.origin.xyz, ray.dir.xyz), 0.0);
+        return;
+    }
+    if (TEST_MODE == 2u) {
+        results[i] = vec4(fresnel_exact3(ray.origin.x, ray.dir.xyz, ray.second.xyz,
+                                         ray.origin.y > 0.5), 0.0);
+        return;
+    }
+    if (TEST_MODE == 3u) {
+        results[i] = vec4(fresnel_schlick(fresnel_f0(ray.dir.xyz, ray.second.xyz), ray.origin.x),
+                          0.0);
         return;
     }
     SurfaceHit first;

@@ -32,8 +32,10 @@ pub fn schlick(f0: DVec3, cos_theta: f64) -> DVec3 {
 /// The 0 / 0 of `eta = 1` at grazing incidence (no interface at all) is 0.
 pub fn exact(cos_i: f64, eta: Complex64) -> f64 {
     let cos_i = cos_i.clamp(0.0, 1.0);
-    let sin2_t = div(Complex64::new(1.0 - cos_i * cos_i, 0.0), eta * eta);
-    let cos_t = (Complex64::new(1.0, 0.0) - sin2_t).sqrt();
+    // cos_t^2 = 1 - (1 - cos_i^2) / eta^2, as ((eta - 1)(eta + 1) + cos_i^2) / eta^2, which does
+    // not cancel near eta = 1 at grazing incidence (the shader needs that in f32; same form here).
+    let one = Complex64::new(1.0, 0.0);
+    let cos_t = div((eta - one) * (eta + one) + cos_i * cos_i, eta * eta).sqrt();
     let eta_cos_i = eta * cos_i;
     let eta_cos_t = eta * cos_t;
     let r_parallel = div(eta_cos_i - cos_t, eta_cos_i + cos_t);

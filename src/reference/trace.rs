@@ -197,9 +197,11 @@ pub fn scatter(material: &Material, dir: DVec3, n: DVec3, front: bool) -> Scatte
     let ior = material.ior.unwrap_or(DVec3::ONE);
     let kappa = material.kappa.unwrap_or(DVec3::ZERO);
     let eta = if leaving { 1.0 / ior.x } else { ior.x };
-    let sin2_t = (1.0 - cos_i * cos_i) / (eta * eta);
-    let tir = transparent && sin2_t >= 1.0;
-    let cos_t = (1.0 - sin2_t).max(0.0).sqrt();
+    // cos_t^2 = 1 - (1 - cos_i^2) / eta^2, in the form that does not cancel near eta = 1 at
+    // grazing incidence (the shader's f32 needs it; the same form here).
+    let cos2_t = ((eta - 1.0) * (eta + 1.0) + cos_i * cos_i) / (eta * eta);
+    let tir = transparent && cos2_t < 0.0;
+    let cos_t = cos2_t.max(0.0).sqrt();
 
     let f = if let Some(r) = material.reflectance {
         r
@@ -780,6 +782,13 @@ mod tests {
                 Fresnel::Schlick
             } else {
                 Fresnel::Exact
+            };
+            // Grazing incidence too, where 1 - cos_i^2 rounds to 1.
+            let dir = if rng.unit() < 0.2 {
+                let cos = rng.pick(&[0.0, 1e-9, 1e-7], 0.0, 1e-3);
+                (-n * cos + n.any_orthonormal_vector() * (1.0 - cos * cos).sqrt()).normalize()
+            } else {
+                dir
             };
             let straight = scatter(&glass(1.0, fresnel), dir, n, rng.unit() < 0.5);
             let t = straight.refracted.expect("ior 1 refracts");

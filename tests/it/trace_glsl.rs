@@ -683,7 +683,16 @@ fn inside_glass_tir_and_extreme_indices() {
             // Rays that leave carry their path weight to the background: it must show.
             t.scene.output.background = DVec3::new(0.3, 0.5, 0.7);
             let mut rng = Rng(3);
-            let rays = rays_between(&mut rng, 2048, eye, (eye, 0.2), (DVec3::ZERO, 4.0));
+            let mut rays = rays_between(&mut rng, 2048, eye, (eye, 0.2), (DVec3::ZERO, 4.0));
+            // From outside, grazing the outer sphere: cos_i from 1e-2 down to ~1e-5.
+            for k in 0..256 {
+                let miss = 2.0 * (1.0 - 1e-4 * f64::from(k) / 256.0);
+                rays.push(Ray {
+                    origin: r32(DVec3::new(-5.0, 0.0, miss)),
+                    dir: DVec3::X,
+                    second: DVec3::ZERO,
+                });
+            }
             // Inside glass, most rays meet the critical angle's discontinuity at least once and
             // some branch through dozens of paths, each of which can flip: a looser count.
             compare(&format!("inside glass n={n} {fresnel:?}"), &t, &rays, 0.03);
@@ -839,6 +848,92 @@ fn spawned_rays_never_hit_their_own_surface_on_the_gpu() {
     assert!(
         checked > rays.len() / 2,
         "only {checked} rays reached their own primitive"
+    );
+    common::assert_no_validation_messages(&ctx);
+}
+
+/// fresnel.glsl against src/reference/fresnel.rs over random and extreme cases: cosines from
+/// grazing to normal, indices 0.05 to 10 (and 1, 1.0001, 10, 0.5), kappa 0 to 8, both ways.
+///
+/// Threshold: 1e-5 absolute (F is in [0, 1]) where the f32 complex arithmetic is well
+/// conditioned; near the critical angle cos_t = sqrt(1 - sin2_t) turns the f32 rounding of
+/// sin2_t (~6e-8) into ~sqrt(6e-8) = 2.4e-4 in cos_t, and F follows it there, so a case
+/// within 1e-3 of the critical angle's cos_t = 0 gets 1e-3.
+#[test]
+fn fresnel_agrees_with_the_reference() {
+    use lampa::reference::fresnel;
+    let ctx = common::context();
+    let mut rng = Rng(6);
+    let pick = |rng: &mut Rng, specials: &[f64], lo: f64, hi: f64| {
+        let k = (rng.next() * (specials.len() + 2) as f64) as usize;
+        specials
+            .get(k)
+            .copied()
+            .unwrap_or_else(|| rng.range(lo, hi))
+    };
+    let mut rays = Vec::new();
+    for _ in 0..8192 {
+        let cos = r32(DVec3::splat(pick(&mut rng, &[0.0, 1e-6, 1.0], 0.0, 1.0))).x;
+        let inverse = rng.next() < 0.5;
+        let n = r32(DVec3::new(
+            pick(&mut rng, &[1.0, 1.0001, 10.0, 0.5], 0.05, 10.0),
+            pick(&mut rng, &[1.5], 0.05, 10.0),
+            pick(&mut rng, &[0.17], 0.05, 10.0),
+        ));
+        let kappa = r32(DVec3::new(
+            pick(&mut rng, &[0.0], 0.0, 8.0),
+            pick(&mut rng, &[0.0, 3.1], 0.0, 8.0),
+            0.0,
+        ));
+        rays.push(Ray {
+            origin: DVec3::new(cos, if inverse { 1.0 } else { 0.0 }, 0.0),
+            dir: n,
+            second: kappa,
+        });
+    }
+    let t = TestScene::new(DVec3::ZERO, vec![lit(0.5)]);
+    let exact = run_on_gpu(&ctx, &t, &rays, 2);
+    let schlick = run_on_gpu(&ctx, &t, &rays, 3);
+    let mut worst = [0.0f64; 2];
+    for (i, ray) in rays.iter().enumerate() {
+        let (cos, inverse) = (ray.origin.x, ray.origin.y > 0.5);
+        let want_exact = fresnel::exact3(cos, ray.dir, ray.second, inverse);
+        let want_schlick = fresnel::schlick(fresnel::f0(ray.dir, ray.second), cos);
+        for c in 0..3 {
+            // Distance from the critical angle: 1 - sin2_t for a real index.
+            let eta = if inverse {
+                1.0 / ray.dir[c]
+            } else {
+                ray.dir[c]
+            };
+            let near_critical =
+                ray.second[c] == 0.0 && ((1.0 - (1.0 - cos * cos) / (eta * eta)).abs() < 1e-3);
+            let tolerance = if near_critical { 1e-3 } else { 1e-5 };
+            let got = [exact[i][c], schlick[i][c]];
+            let want = [want_exact[c], want_schlick[c]];
+            for k in 0..2 {
+                let err = (got[k] - want[k]).abs();
+                assert!(
+                    err <= tolerance,
+                    "case {i} channel {c} ({}): GPU {} reference {} (cos {cos}, n {}, kappa {}, \
+                     inverse {inverse})",
+                    ["exact", "schlick"][k],
+                    got[k],
+                    want[k],
+                    ray.dir[c],
+                    ray.second[c]
+                );
+                if !near_critical {
+                    worst[k] = worst[k].max(err);
+                }
+            }
+        }
+    }
+    eprintln!(
+        "fresnel: {} cases, worst error exact {:.2e}, schlick {:.2e}",
+        rays.len(),
+        worst[0],
+        worst[1]
     );
     common::assert_no_validation_messages(&ctx);
 }
