@@ -1068,6 +1068,46 @@ mod tests {
         }
     }
 
+    /// A pixel of a 4-sample image is the mean of the four rays through Vulkan's standard
+    /// positions, and the 1-sample image is the pixel-centre ray.
+    #[test]
+    fn pixels_average_the_standard_sample_positions() {
+        let mut s = scene(
+            vec![mirror(0.7), lambert(0.8)],
+            vec![
+                sphere(DVec3::ZERO, 1.0, 0),
+                sphere(DVec3::new(1.0, 1.0, -2.0), 1.0, 1),
+            ],
+        );
+        s.lights = vec![light(&point(DVec3::new(2.0, 3.0, 4.0)))];
+        s.output.samples = 4;
+        let tracer = RayTracer::new(&s, 0.0);
+        let four = tracer.image(&TraceOptions::default());
+        let one = tracer.image(&TraceOptions { samples: Some(1) });
+        assert_eq!(four.rays.primary, 4 * 16 * 12);
+        let basis = camera_basis(&s.camera);
+        let ray = |x: f64, y: f64| {
+            let (o, d) = basis.ray(16, 12, x, y);
+            tracer.trace(o, d)
+        };
+        for (px, py) in [(3u32, 4u32), (8, 6), (12, 2)] {
+            let (x, y) = (f64::from(px) + 0.5, f64::from(py) + 0.5);
+            let i = (py * 16 + px) as usize;
+            let mean = [
+                (-0.125, -0.375),
+                (0.375, -0.125),
+                (-0.375, 0.125),
+                (0.125, 0.375),
+            ]
+            .iter()
+            .map(|&(dx, dy)| ray(x + dx, y + dy))
+            .sum::<DVec3>()
+                / 4.0;
+            assert!((four.radiance[i] - mean).abs().max_element() < 1e-15);
+            assert!((one.radiance[i] - ray(x, y)).abs().max_element() < 1e-15);
+        }
+    }
+
     /// A floor-and-spheres scene moved 1e5 from the origin, or scaled by 1e-3 or 1e3 (camera and
     /// lights with it), traces the same image.
     #[test]
