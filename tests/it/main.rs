@@ -14,4 +14,5 @@ mod fuzz_replay;
 mod gpu_foundation;
 mod lighting_model;
 mod opengl_fixed_function;
+mod passes;
 mod trace_glsl;

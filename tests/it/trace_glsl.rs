@@ -10,7 +10,8 @@ use ash::vk;
 use glam::{DVec3, UVec4, Vec4};
 use gpu_allocator::MemoryLocation;
 use lampa::gpu::commands::Commands;
-use lampa::gpu::pipeline::{self, SpecConstants};
+use lampa::gpu::compute::{Binding, ComputeDesc, ComputePipeline};
+use lampa::gpu::pipeline::SpecConstants;
 use lampa::gpu::types::{GpuFrame, GpuLight, GpuMaterial};
 use lampa::gpu::{Buffer, Context};
 use lampa::reference::RayTracer;
@@ -261,100 +262,70 @@ fn run_on_gpu(ctx: &Arc<Context>, t: &TestScene, rays: &[Ray], mode: u32) -> Vec
         )
         .unwrap(),
     ];
-    let set_layout =
-        pipeline::storage_buffer_layout(ctx, 5, vk::ShaderStageFlags::COMPUTE).unwrap();
-    let ranges = [vk::PushConstantRange {
-        stage_flags: vk::ShaderStageFlags::COMPUTE,
-        offset: 0,
-        size: std::mem::size_of::<GpuFrame>() as u32,
-    }];
-    let layouts = [set_layout];
-    let d = &ctx.device;
-    let layout = unsafe {
-        d.create_pipeline_layout(
-            &vk::PipelineLayoutCreateInfo::default()
-                .set_layouts(&layouts)
-                .push_constant_ranges(&ranges),
-            None,
-        )
-    }
-    .unwrap();
+    use lampa::shaders::{binding, spec_id};
     let has = |k: LightKind| s.lights.iter().any(|l| l.kind == k);
     let bg = s.output.background.as_vec3();
     // Float constants travel as their bits (a specialisation constant is 4 bytes either way).
     let spec = SpecConstants::default()
-        .u32(0, "LIGHT_COUNT", s.lights.len() as u32)
-        .bool(1, "HAS_DIRECTIONAL", has(LightKind::Directional))
-        .bool(2, "HAS_POINT", has(LightKind::Point))
-        .bool(3, "HAS_SPOT", has(LightKind::Spot))
-        .bool(4, "LOCAL_VIEWER", false)
-        .bool(5, "TWO_SIDE", s.lighting.two_side)
-        .u32(16, "MAX_DEPTH", s.render.max_depth)
-        .u32(17, "MIN_WEIGHT", (s.render.min_weight as f32).to_bits())
-        .bool(18, "SHADOWS", s.render.shadows)
-        .u32(19, "BACKGROUND_R", bg.x.to_bits())
-        .u32(20, "BACKGROUND_G", bg.y.to_bits())
-        .u32(21, "BACKGROUND_B", bg.z.to_bits())
-        .u32(30, "TEST_MODE", mode);
-    let compute =
-        pipeline::compute_pipeline(ctx, lampa::shaders::TEST_TRACE_CASES_COMP, &spec, layout)
-            .unwrap();
-    let sizes = [vk::DescriptorPoolSize {
-        ty: vk::DescriptorType::STORAGE_BUFFER,
-        descriptor_count: 5,
-    }];
-    let pool = unsafe {
-        d.create_descriptor_pool(
-            &vk::DescriptorPoolCreateInfo::default()
-                .max_sets(1)
-                .pool_sizes(&sizes),
-            None,
+        .u32(spec_id::LIGHT_COUNT, "LIGHT_COUNT", s.lights.len() as u32)
+        .bool(
+            spec_id::HAS_DIRECTIONAL,
+            "HAS_DIRECTIONAL",
+            has(LightKind::Directional),
         )
-    }
+        .bool(spec_id::HAS_POINT, "HAS_POINT", has(LightKind::Point))
+        .bool(spec_id::HAS_SPOT, "HAS_SPOT", has(LightKind::Spot))
+        .bool(spec_id::LOCAL_VIEWER, "LOCAL_VIEWER", false)
+        .bool(spec_id::TWO_SIDE, "TWO_SIDE", s.lighting.two_side)
+        .u32(spec_id::MAX_DEPTH, "MAX_DEPTH", s.render.max_depth)
+        .u32(
+            spec_id::MIN_WEIGHT,
+            "MIN_WEIGHT",
+            (s.render.min_weight as f32).to_bits(),
+        )
+        .bool(spec_id::SHADOWS, "SHADOWS", s.render.shadows)
+        .u32(spec_id::BACKGROUND_R, "BACKGROUND_R", bg.x.to_bits())
+        .u32(spec_id::BACKGROUND_G, "BACKGROUND_G", bg.y.to_bits())
+        .u32(spec_id::BACKGROUND_B, "BACKGROUND_B", bg.z.to_bits())
+        .u32(spec_id::TRACE_TEST_MODE, "TRACE_TEST_MODE", mode);
+    let mut compute = ComputePipeline::new(
+        ctx,
+        &ComputeDesc {
+            name: "trace cases",
+            code: lampa::shaders::TEST_TRACE_CASES_COMP,
+            spec: &spec,
+            bindings: &[Binding::StorageBuffer; 5],
+            push_constant_bytes: std::mem::size_of::<GpuFrame>() as u32,
+            sets: 1,
+        },
+    )
     .unwrap();
-    let set = unsafe {
-        d.allocate_descriptor_sets(
-            &vk::DescriptorSetAllocateInfo::default()
-                .descriptor_pool(pool)
-                .set_layouts(&layouts),
-        )
+    for (b, buffer) in [
+        binding::LIGHTS,
+        binding::MATERIALS,
+        binding::TEST_PRIMITIVES,
+        binding::TEST_RAYS,
+        binding::TEST_RESULTS,
+    ]
+    .into_iter()
+    .zip(&buffers)
+    {
+        compute.bind_buffer(0, b, buffer);
     }
-    .unwrap()[0];
-    let raw: Vec<vk::Buffer> = buffers.iter().map(|b| b.raw).collect();
-    pipeline::write_storage_buffers(ctx, set, &raw);
 
-    let commands = Commands::new(ctx, 1).unwrap();
-    let cmd = commands.begin(0).unwrap();
+    let mut commands = Commands::new(ctx, 1).unwrap();
+    let mut rec = commands.begin(0).unwrap();
+    let groups = (rays.len() as u32).div_ceil(64);
+    compute.dispatch(&mut rec, 0, bytemuck::bytes_of(&frame), [groups, 1, 1]);
     let to_host = [vk::MemoryBarrier2::default()
         .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
         .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_WRITE)
         .dst_stage_mask(vk::PipelineStageFlags2::HOST)
         .dst_access_mask(vk::AccessFlags2::HOST_READ)];
-    unsafe {
-        d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, compute);
-        d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, layout, 0, &[set], &[]);
-        d.cmd_push_constants(
-            cmd,
-            layout,
-            vk::ShaderStageFlags::COMPUTE,
-            0,
-            bytemuck::bytes_of(&frame),
-        );
-        d.cmd_dispatch(cmd, (rays.len() as u32).div_ceil(64), 1, 1);
-        d.cmd_pipeline_barrier2(
-            cmd,
-            &vk::DependencyInfo::default().memory_barriers(&to_host),
-        );
-    }
-    commands.submit(0).unwrap();
+    rec.barrier(&vk::DependencyInfo::default().memory_barriers(&to_host));
+    commands.submit(rec).unwrap();
     commands.wait(0, "the trace cases").unwrap();
     let results: Vec<Vec4> = bytemuck::cast_slice(buffers[4].read().unwrap()).to_vec();
-    unsafe {
-        d.destroy_descriptor_pool(pool, None);
-        d.destroy_pipeline(compute, None);
-        d.destroy_pipeline_layout(layout, None);
-        d.destroy_descriptor_set_layout(set_layout, None);
-    }
     results
         .iter()
         .take(rays.len())
