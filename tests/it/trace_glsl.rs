@@ -908,3 +908,51 @@ fn fresnel_agrees_with_the_reference() {
     );
     common::assert_no_validation_messages(&ctx);
 }
+
+/// Glass without pruning (min_weight 0): every hit inside branches in two down to max_depth, the
+/// deepest tree the loop's stack (MAX_DEPTH + 1 entries) must hold. Were it too small, the rays
+/// it could not hold would return the background and differ from the reference.
+#[test]
+fn unpruned_glass_trees_fit_the_stack() {
+    let eye = DVec3::new(0.0, 0.0, 4.0);
+    let mut t = TestScene::new(
+        eye,
+        vec![
+            lit(0.7),
+            // A constant kr = kt = 0.5: the deep paths of the tree keep their weight.
+            Material {
+                reflectance: Some(DVec3::splat(0.5)),
+                transmittance: DVec3::ONE,
+                ..glass(1.5, Fresnel::Exact)
+            },
+            Material {
+                reflectance: Some(DVec3::splat(0.5)),
+                transmittance: DVec3::ONE,
+                ..glass(1.8, Fresnel::Schlick)
+            },
+        ],
+    );
+    t.quad(
+        [
+            DVec3::new(-6.0, -2.0, -6.0),
+            DVec3::new(-6.0, -2.0, 6.0),
+            DVec3::new(6.0, -2.0, 6.0),
+            DVec3::new(6.0, -2.0, -6.0),
+        ],
+        0,
+    );
+    t.sphere(DVec3::ZERO, 1.2, 1);
+    t.sphere(DVec3::new(0.2, 0.1, 0.0), 0.5, 2);
+    t.light(
+        LightKind::Point,
+        DVec3::new(1.0, 4.0, 1.0),
+        DVec3::NEG_Y,
+        1.0,
+    );
+    t.scene.output.background = DVec3::new(0.3, 0.5, 0.7);
+    t.scene.render.min_weight = 0.0;
+    t.scene.render.max_depth = 10;
+    let mut rng = Rng(7);
+    let rays = rays_between(&mut rng, 512, eye, (eye, 0.1), (DVec3::ZERO, 1.0));
+    compare("unpruned glass", &t, &rays, 0.02);
+}
