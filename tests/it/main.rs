@@ -19,3 +19,4 @@ mod opengl_fixed_function;
 mod output_faults;
 mod passes;
 mod raytrace;
+mod trace_glsl;
