@@ -11,13 +11,43 @@ pub struct Frame {
     pub pixels: Vec<Vec3>,
 }
 
+/// A frame-sized buffer the host could not allocate (issue 15: a 4000x4000 frame under
+/// `ulimit -v` aborted the process instead of failing).
+#[derive(Debug, thiserror::Error)]
+#[error("out of host memory: cannot allocate a {width}x{height} frame ({bytes} bytes)")]
+pub struct HostMemoryError {
+    pub width: u32,
+    pub height: u32,
+    pub bytes: u64,
+}
+
 impl Frame {
+    /// A black frame. Aborts if the host has no memory for it, like any `Vec`: frame-sized
+    /// buffers in the renderer use [`Frame::try_new`].
     pub fn new(width: u32, height: u32) -> Self {
         Frame {
             width,
             height,
             pixels: vec![Vec3::ZERO; width as usize * height as usize],
         }
+    }
+
+    /// A black frame, or an error naming its size where the host cannot allocate it.
+    pub fn try_new(width: u32, height: u32) -> Result<Self, HostMemoryError> {
+        let count = width as usize * height as usize;
+        let error = || HostMemoryError {
+            width,
+            height,
+            bytes: count as u64 * std::mem::size_of::<Vec3>() as u64,
+        };
+        let mut pixels = Vec::new();
+        pixels.try_reserve_exact(count).map_err(|_| error())?;
+        pixels.resize(count, Vec3::ZERO);
+        Ok(Frame {
+            width,
+            height,
+            pixels,
+        })
     }
 
     pub fn get(&self, x: u32, y: u32) -> Vec3 {

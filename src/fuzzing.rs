@@ -119,6 +119,7 @@ fn check_scene(scene: &Scene) {
             assert!(back < scene.materials.len(), "back material in range");
         }
     }
+    check_light_model_is_finite(scene);
     if triangles > WORLD_TRIANGLE_BUDGET {
         return;
     }
@@ -138,5 +139,42 @@ fn check_scene(scene: &Scene) {
             (m as usize) < scene.materials.len(),
             "world material in range"
         );
+    }
+}
+
+/// Finite output from any accepted scene (issue 15: huge colours shaded to NaN, far lights to
+/// nothing, huge times hung): every light posed at a few times, including far ones, in bounded
+/// time and at a finite place, and the reference light model finite for every material at a few
+/// points and normals.
+fn check_light_model_is_finite(scene: &Scene) {
+    use crate::reference::shade;
+    use crate::scene::animation::{check_time, pose};
+    use glam::DVec3;
+    let times = [0.0, 0.37, scene.animation.duration, 1e300];
+    let mut posed = Vec::new();
+    for &t in &times {
+        if check_time(&scene.lights, t).is_err() {
+            continue;
+        }
+        for light in &scene.lights {
+            let p = pose(light, t);
+            assert!(p.position.is_finite(), "finite light position at t = {t}");
+            assert!(p.direction.is_finite(), "finite light direction at t = {t}");
+            posed.push(p);
+        }
+    }
+    // Far from everything, at the eye, and at the first light: each a degenerate case somewhere.
+    let mut points = vec![DVec3::ZERO, scene.camera.eye, DVec3::splat(1e30)];
+    points.extend(posed.first().map(|l| l.position));
+    let normals = [DVec3::Y, DVec3::new(0.6, -0.8, 0.0), DVec3::ZERO];
+    for m in scene.materials.iter().take(8) {
+        for &x in &points {
+            for &n in &normals {
+                let v = (scene.camera.eye - x).try_normalize().unwrap_or(DVec3::Z);
+                let lights = &posed[..posed.len().min(64)];
+                let c = shade(&scene.lighting, m, lights, x, n, v);
+                assert!(c.is_finite(), "finite colour {c} at {x} with normal {n}");
+            }
+        }
     }
 }

@@ -58,6 +58,8 @@ pub enum Error {
     /// A command-line value that is not allowed.
     #[error("{0}")]
     Usage(String),
+    #[error(transparent)]
+    HostMemory(#[from] frame::HostMemoryError),
 }
 
 impl Error {
@@ -66,7 +68,7 @@ impl Error {
             Error::Plan(e) => e.exit_code(),
             Error::Scene(_) | Error::Usage(_) => 2,
             Error::Capture(e) if e.is_usage() => 2,
-            Error::Gpu(_) | Error::Capture(_) => 1,
+            Error::Gpu(_) | Error::Capture(_) | Error::HostMemory(_) => 1,
         }
     }
 }

@@ -236,6 +236,13 @@ impl Renderer {
         times: &[f64],
         mut sink: impl FnMut(usize, Frame) -> Result<(), Error>,
     ) -> Result<(), Error> {
+        // Refused before any work: a damped pendulum cannot be simulated without bound (issue 15).
+        // The latest time is the one to check: each pendulum reaches every time up to its horizon.
+        let latest = times.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        crate::scene::animation::check_time(&self.scene.lights, latest).map_err(|e| {
+            let file = self.scene.source.as_deref().unwrap_or("scene".as_ref());
+            Error::Usage(format!("{}: {e}", file.display()))
+        })?;
         let result = self.render_sequence_inner(times, &mut sink);
         if result.is_err() {
             // Leave no submission pending on resources the caller may drop.
@@ -259,8 +266,9 @@ impl Renderer {
         let passes = self.jitter.len();
         let jobs = times.len() * passes;
         let (width, height) = (self.scene.output.width, self.scene.output.height);
-        let mut sum = Frame::new(width, height);
-        let mut pass = Frame::new(width, height);
+        let mut sum = Frame::try_new(width, height)?;
+        // Only jittered anti-aliasing needs a second frame to average into.
+        let mut pass = Frame::try_new(width, if passes > 1 { height } else { 0 })?;
         // Reads back job `job` (in slot `job % slots`), adds it to the frame being averaged, and
         // hands the frame on after its last pass.
         let mut finish = |this: &mut Self, job: usize, sum: &mut Frame, pass: &mut Frame| {
@@ -283,7 +291,7 @@ impl Renderer {
                 }
                 sink(
                     job / passes,
-                    std::mem::replace(sum, Frame::new(width, height)),
+                    std::mem::replace(sum, Frame::try_new(width, height)?),
                 )?;
             }
             Ok::<(), Error>(())

@@ -28,8 +28,12 @@
 //!   -4.4e-8, which would let a sliver of the back hemisphere through).
 //! - `n` and `v` are used as given: the caller normalises them (and flips `n` on back faces).
 //!   Shininess 10000 needs nothing special: `pow` underflows to 0.
+//! - **Huge colours saturate** at [`MAX_COLOUR`]: each product of two colours (`ka A`, `kd D`,
+//!   `ks S`, `ka A_global`), each light's bracket and its attenuated term, and the running sum are
+//!   clamped to it, in this order, so that the shader's single precision never meets infinity
+//!   (which a zero cosine would turn into NaN). Below 1e30 nothing changes.
 
-use crate::scene::{LightKind, LightModel, Material, PosedLight};
+use crate::scene::{LightKind, LightModel, Material, PosedLight, MAX_COLOUR};
 use glam::DVec3;
 
 /// The smallest denominator the attenuation divides by, so a light at the surface with `k0 = 0`
@@ -49,11 +53,16 @@ pub fn shade(
     n: DVec3,
     v: DVec3,
 ) -> DVec3 {
-    let mut colour = material.emission + material.ambient * model.ambient;
+    let mut colour = saturate(material.emission + saturate(material.ambient * model.ambient));
     for light in lights {
-        colour += light_contribution(material, light, x, n, v);
+        colour = saturate(colour + light_contribution(material, light, x, n, v));
     }
     colour
+}
+
+/// Each channel clamped to [`MAX_COLOUR`] (see the module notes).
+pub fn saturate(c: DVec3) -> DVec3 {
+    c.min(DVec3::splat(MAX_COLOUR))
 }
 
 /// One light's term of the sum: `att * spot * (ka A + kd D max(N.L, 0) + ks S f max(N.H, 0)^s)`.
@@ -81,13 +90,14 @@ pub fn light_contribution(
     }
 
     let n_dot_l = n.dot(l);
-    let diffuse = material.diffuse * light.diffuse * n_dot_l.max(0.0);
+    let diffuse = saturate(material.diffuse * light.diffuse) * n_dot_l.max(0.0);
     let specular = if n_dot_l > 0.0 {
-        material.specular * light.specular * power(half_vector_cosine(n, l, v), material.shininess)
+        saturate(material.specular * light.specular)
+            * power(half_vector_cosine(n, l, v), material.shininess)
     } else {
         DVec3::ZERO
     };
-    (material.ambient * light.ambient + diffuse + specular) * scale
+    saturate(saturate(saturate(material.ambient * light.ambient) + diffuse + specular) * scale)
 }
 
 /// The unit vector from `x` to the light and the distance to it.

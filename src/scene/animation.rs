@@ -8,6 +8,15 @@
 //! before. The checkpoint cache that keeps long times fast stores states of that same grid, so
 //! resuming from one replays exactly the same floating-point operations as starting from 0.
 //!
+//! The work of any query is bounded (issue 15: `--time 1e300` ran forever). An undamped pendulum
+//! is periodic with the exact period `4 K(sin(theta0 / 2)) / w`, so its time is first reduced
+//! modulo that period (exactly, by `rem_euclid`) and at most one period is integrated: the swing
+//! repeats exactly instead of accumulating the integrator's phase error. A damped one is not
+//! periodic; it is integrated for at most [`MAX_PENDULUM_STEPS`] grid steps, and a damped pendulum
+//! that has come to rest (an exact fixed point of the step) stays there at every later time.
+//! Beyond that horizon [`check_time`] reports the time as out of reach; the parser already rejects
+//! a damped pendulum that cannot reach the end of its scene's animation.
+//!
 //! Choices the SPEC leaves open, made here:
 //! - Times before 0: a looped path and an orbit wrap (they are periodic); a path without loop holds
 //!   its first point; a pendulum has not been released yet and hangs at its release angle.
@@ -116,6 +125,16 @@ fn orbit_reference(axis: DVec3) -> DVec3 {
     }
 }
 
+/// `t / period` reduced to one turn, `[0, 1]`, for any finite `t` and positive `period`: the
+/// exact remainder first, so that a huge `t` (or a tiny period) cannot overflow the quotient.
+fn turns(t: f64, period: f64) -> f64 {
+    if period.is_finite() && period > 0.0 && t.is_finite() {
+        t.rem_euclid(period) / period
+    } else {
+        0.0
+    }
+}
+
 fn orbit_position(
     center: DVec3,
     axis: DVec3,
@@ -128,12 +147,7 @@ fn orbit_position(
     let e = orbit_reference(axis);
     // Reducing t / period to one turn before scaling by 2 pi keeps the angle accurate at large t
     // (phi itself would lose digits as it grows); it is the SPEC's phi modulo 360 degrees.
-    let turns = if period.is_finite() && period != 0.0 {
-        (t / period).rem_euclid(1.0)
-    } else {
-        0.0
-    };
-    let phi = phase.to_radians() + TAU * turns;
+    let phi = phase.to_radians() + TAU * turns(t, period);
     let (s, c) = phi.sin_cos();
     center + radius * (c * e + s * axis.cross(e))
 }
@@ -187,7 +201,7 @@ fn path_position(
         return first;
     }
     let (i, s) = if looped {
-        let (i, s) = segment_of((t / period).rem_euclid(1.0) * k as f64);
+        let (i, s) = segment_of(turns(t, period) * k as f64);
         // rem_euclid may round a tiny negative t up to a whole turn: that is knot 0 again.
         if i >= k {
             (0, 0.0)
@@ -295,6 +309,13 @@ const CHECKPOINT_STEPS: u64 = 1024;
 const MAX_CHECKPOINTS: usize = 1 << 22;
 /// Distinct pendulums kept in the cache; past this the cache starts over (results do not change).
 const MAX_CACHED_PENDULUMS: usize = 64;
+/// The most grid steps a damped pendulum is integrated for (2^22: 0.2 to 0.8 s of one core at the
+/// 50 to 200 ns per Suzuki step measured on the 2-core CI machine). Past it [`Pendulum::try_state`] refuses the time, unless the
+/// pendulum has come to rest by then.
+pub const MAX_PENDULUM_STEPS: u64 = 1 << 22;
+/// The shortest small-angle period the parser accepts: below it the swing is finer than any frame
+/// rate lampa allows (at most 1000 fps) can show, and `g / L` heads for overflow.
+pub const MIN_PENDULUM_PERIOD: f64 = 1e-6;
 
 /// The angle from the rest direction (radians) and its rate (radians per second).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -371,6 +392,9 @@ pub struct Pendulum {
     full: StepPlan,
     /// No force or no displacement: the light stays where it was released.
     at_rest: bool,
+    /// The exact period when undamped (a finite, positive number), else infinity: undamped times
+    /// are reduced modulo it.
+    period: f64,
 }
 
 impl Pendulum {
@@ -468,6 +492,11 @@ impl Pendulum {
             0.0
         };
         let at_rest = theta0 == 0.0 || w2 == 0.0 || !w2.is_finite();
+        let period = if damping == 0.0 && !at_rest {
+            exact_period(w2, theta0.abs())
+        } else {
+            f64::INFINITY
+        };
         let mut p = Pendulum {
             pivot,
             length,
@@ -480,6 +509,11 @@ impl Pendulum {
             scheme,
             full: StepPlan::new(scheme, damping, 1.0),
             at_rest,
+            period: if period.is_finite() && period > 0.0 {
+                period
+            } else {
+                f64::INFINITY
+            },
         };
         p.set_step(h, scheme);
         p
@@ -551,23 +585,86 @@ impl Pendulum {
         self.state_impl(t, false)
     }
 
-    fn state_impl(&self, t: f64, cached: bool) -> PendulumState {
+    /// The state at time `t`, or `Err(horizon)` when `t` lies beyond the last time this pendulum
+    /// can be simulated to (a damped pendulum still swinging after [`MAX_PENDULUM_STEPS`] steps).
+    pub fn try_state(&self, t: f64) -> Result<PendulumState, f64> {
+        match self.grid_time(t) {
+            GridTime::Initial => Ok(self.initial()),
+            GridTime::Grid { n, tau } if n <= MAX_PENDULUM_STEPS => {
+                Ok(self.finish(self.grid_state_cached(n), tau))
+            }
+            GridTime::Grid { .. } => {
+                let last = self.grid_state_cached(MAX_PENDULUM_STEPS);
+                if last == REST {
+                    Ok(REST)
+                } else {
+                    Err(self.horizon_of(last))
+                }
+            }
+        }
+    }
+
+    /// The latest time [`Self::try_state`] accepts: infinite for an undamped pendulum (its time is
+    /// reduced modulo the period) and for one that comes to rest within the step cap.
+    pub fn horizon(&self) -> f64 {
+        if self.at_rest || self.period.is_finite() {
+            return f64::INFINITY;
+        }
+        self.horizon_of(self.grid_state_cached(MAX_PENDULUM_STEPS))
+    }
+
+    fn horizon_of(&self, last: PendulumState) -> f64 {
+        if last == REST {
+            f64::INFINITY
+        } else {
+            MAX_PENDULUM_STEPS as f64 * self.h
+        }
+    }
+
+    /// Where `t` falls on the step grid, after the reductions that bound the work.
+    fn grid_time(&self, t: f64) -> GridTime {
         // Before release (and for a meaningless time) it hangs at the release angle.
         if self.at_rest || t <= 0.0 || !t.is_finite() {
-            return self.initial();
+            return GridTime::Initial;
+        }
+        // Exact: rem_euclid of floats is computed without rounding.
+        let t = if self.period.is_finite() {
+            t.rem_euclid(self.period)
+        } else {
+            t
+        };
+        if t <= 0.0 {
+            return GridTime::Initial;
         }
         let n = (t / self.h).floor();
         let tau = t - n * self.h;
-        let n = n as u64;
-        let grid = if cached {
-            self.grid_state_cached(n)
-        } else {
-            self.advance(self.initial(), n)
-        };
+        // Saturates for huge t; such a time is past the step cap, which refuses it.
+        GridTime::Grid { n: n as u64, tau }
+    }
+
+    fn finish(&self, grid: PendulumState, tau: f64) -> PendulumState {
         if tau == 0.0 {
             grid
         } else {
             self.partial_step(grid, tau)
+        }
+    }
+
+    fn state_impl(&self, t: f64, cached: bool) -> PendulumState {
+        match self.grid_time(t) {
+            GridTime::Initial => self.initial(),
+            GridTime::Grid { n, tau } => {
+                // Past the cap the state is the last one simulated (or rest): total and bounded.
+                // Callers that must not show it check the time with [`check_time`] first.
+                let capped = n.min(MAX_PENDULUM_STEPS);
+                let tau = if capped < n { 0.0 } else { tau };
+                let grid = if cached {
+                    self.grid_state_cached(capped)
+                } else {
+                    self.advance(self.initial(), capped)
+                };
+                self.finish(grid, tau)
+            }
         }
     }
 
@@ -587,10 +684,7 @@ impl Pendulum {
             // magnitude slower and can settle into a limit cycle of a few ulps instead of zero.
             // An angle of 1e-200 radians is rest; (0, 0) is an exact fixed point of the step.
             if theta.abs() < 1e-200 && omega.abs() < 1e-200 {
-                return PendulumState {
-                    theta: 0.0,
-                    omega: 0.0,
-                };
+                return REST;
             }
         }
         PendulumState { theta, omega }
@@ -636,6 +730,10 @@ impl Pendulum {
         // Integrate outside the lock so that other lights (and threads) are not held up.
         let mut fresh = Vec::new();
         for j in start..block {
+            if s == REST {
+                // (0, 0) is a fixed point of every step: nothing later can differ.
+                break;
+            }
             s = self.advance(s, CHECKPOINT_STEPS);
             if (j as usize + 2) <= MAX_CHECKPOINTS {
                 fresh.push(s);
@@ -650,9 +748,86 @@ impl Pendulum {
                 }
             }
         }
+        if s == REST {
+            return REST;
+        }
         self.advance(s, n - block * CHECKPOINT_STEPS)
     }
 }
+
+/// The bottom of the swing, at rest: an exact fixed point of the step.
+const REST: PendulumState = PendulumState {
+    theta: 0.0,
+    omega: 0.0,
+};
+
+enum GridTime {
+    /// The release state: before release, or a time that reduces to 0.
+    Initial,
+    /// `n` whole steps, then a partial step of `tau` seconds.
+    Grid { n: u64, tau: f64 },
+}
+
+/// Whether every motion in `lights` can be posed at time `t`: `Err` names the first light (by its
+/// index in `lights`) whose damped pendulum cannot be simulated that far, and how far it can be.
+pub fn check_time(lights: &[Light], t: f64) -> Result<(), TimeOutOfReach> {
+    for (index, light) in lights.iter().enumerate() {
+        if light.kind == LightKind::Directional {
+            continue;
+        }
+        let Some(p) = light.motion.as_ref().and_then(Pendulum::from_motion) else {
+            continue;
+        };
+        if let Err(horizon) = p.try_state(t) {
+            return Err(TimeOutOfReach {
+                light: index,
+                time: t,
+                horizon,
+                step: p.step(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// A time beyond what a damped pendulum light can be simulated to (see [`check_time`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TimeOutOfReach {
+    /// Index of the light in the scene's light list.
+    pub light: usize,
+    pub time: f64,
+    /// The latest time it can be posed at.
+    pub horizon: f64,
+    /// Its integration step in seconds.
+    pub step: f64,
+}
+
+impl std::fmt::Display for TimeOutOfReach {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "time {} s is beyond what light[{}].motion can be simulated to: a damped pendulum is \
+             integrated step by step ({:.3e} s a step, at most {MAX_PENDULUM_STEPS} steps), which \
+             reaches {} s while it is still swinging; ask for a time up to that, or give it more \
+             damping or a longer period",
+            seconds(self.time),
+            self.light,
+            self.step,
+            seconds(self.horizon)
+        )
+    }
+}
+
+/// A time for messages: plain when it reads well, else in exponent form (1e300, not 301 digits).
+fn seconds(t: f64) -> String {
+    if t == 0.0 || (1e-3..1e7).contains(&t.abs()) {
+        format!("{}", (t * 1e6).round() / 1e6)
+    } else {
+        format!("{t:e}")
+    }
+}
+
+impl std::error::Error for TimeOutOfReach {}
 
 type CacheKey = (u64, u64, u64, u64, Scheme);
 type Cache = HashMap<CacheKey, Vec<PendulumState>>;

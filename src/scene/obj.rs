@@ -728,7 +728,9 @@ fn match_triangles(
             .map(move |(t, chunk)| (mesh, t, chunk))
     });
 
-    let mut triangles = Vec::new();
+    // Sized exactly up front: growing by doubling asked for twice the list at once (issue 15).
+    let count: usize = models.iter().map(|m| m.mesh.indices.len() / 3).sum();
+    let mut triangles = Vec::with_capacity(count);
     let mut fans = fans.fuse();
     for (mesh, t, chunk) in corners {
         let (face_index, face, fan) = fans.next().ok_or_else(mismatch)?;

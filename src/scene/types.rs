@@ -5,6 +5,16 @@
 use glam::DVec3;
 use std::path::PathBuf;
 
+/// The largest colour component a scene may hold (linear radiance or reflectance), and the value
+/// at which the light model saturates its products and sums, in the shader and the reference
+/// alike. The renderer sums in single precision over lights, samples, jittered passes and traced
+/// bounces (at most a few thousand terms): 1e30 leaves all of that far below `f32::MAX` (3.4e38),
+/// so no finite input can shade to infinity or NaN (issue 15: `diffuse = 1e39` gave NaN pixels).
+pub const MAX_COLOUR: f64 = 1e30;
+/// Why [`MAX_COLOUR`] bounds colours, for error messages.
+pub const MAX_COLOUR_REASON: &str =
+    "a colour component; larger ones would overflow the renderer's single precision";
+
 /// A whole scene, as parsed from a TOML file (or built in code, or the built-in default).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {

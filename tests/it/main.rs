@@ -14,3 +14,4 @@ mod fuzz_replay;
 mod gpu_foundation;
 mod lighting_model;
 mod opengl_fixed_function;
+mod valid_input_limits;

@@ -31,17 +31,56 @@ impl Bound {
     }
 }
 
+/// A bound for messages: plain digits where they read well, else the exponent form (`1e30`, not
+/// 31 digits).
+struct Shown(f64);
+
+impl std::fmt::Display for Shown {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let x = self.0;
+        if x == 0.0 || (1e-4..1e9).contains(&x.abs()) {
+            write!(f, "{x}")
+        } else {
+            write!(f, "{x:e}")
+        }
+    }
+}
+
+/// The largest coordinate a light position, a light's motion or the camera may have (1e37). The
+/// renderer works in single precision relative to the camera: positions, their differences from
+/// the eye and the differences of those must all stay below `f32::MAX` (3.4e38) with room to
+/// spare (issue 15: light positions were not range-checked at all).
+pub const MAX_COORDINATE: f64 = 1e37;
+
+/// Checks that each coordinate of a point is within [`MAX_COORDINATE`].
+pub(super) fn coordinates_in_range(cx: &Ctx, v: &Val, p: DVec3, what: &str) -> Result<()> {
+    components_in(
+        cx,
+        v,
+        p,
+        Bound::Incl(-MAX_COORDINATE),
+        Bound::Incl(MAX_COORDINATE),
+        &format!("{what}: the renderer works in single precision"),
+    )
+}
+
 /// "allowed 0 to 90 (degrees)" and the like.
 pub(super) fn describe_range(lo: Bound, hi: Bound, unit: &str) -> String {
     let text = match (lo, hi) {
-        (Bound::Incl(a), Bound::Incl(b)) => format!("allowed {a} to {b}"),
-        (Bound::Excl(a), Bound::Excl(b)) => format!("allowed more than {a} and less than {b}"),
-        (Bound::Excl(a), Bound::Incl(b)) => format!("allowed more than {a}, up to {b}"),
-        (Bound::Incl(a), Bound::Excl(b)) => format!("allowed {a} or more, less than {b}"),
-        (Bound::Excl(a), Bound::Open) => format!("allowed more than {a}"),
-        (Bound::Incl(a), Bound::Open) => format!("allowed {a} or more"),
-        (Bound::Open, Bound::Excl(b)) => format!("allowed less than {b}"),
-        (Bound::Open, Bound::Incl(b)) => format!("allowed up to {b}"),
+        (Bound::Incl(a), Bound::Incl(b)) => format!("allowed {} to {}", Shown(a), Shown(b)),
+        (Bound::Excl(a), Bound::Excl(b)) => {
+            format!("allowed more than {} and less than {}", Shown(a), Shown(b))
+        }
+        (Bound::Excl(a), Bound::Incl(b)) => {
+            format!("allowed more than {}, up to {}", Shown(a), Shown(b))
+        }
+        (Bound::Incl(a), Bound::Excl(b)) => {
+            format!("allowed {} or more, less than {}", Shown(a), Shown(b))
+        }
+        (Bound::Excl(a), Bound::Open) => format!("allowed more than {}", Shown(a)),
+        (Bound::Incl(a), Bound::Open) => format!("allowed {} or more", Shown(a)),
+        (Bound::Open, Bound::Excl(b)) => format!("allowed less than {}", Shown(b)),
+        (Bound::Open, Bound::Incl(b)) => format!("allowed up to {}", Shown(b)),
         (Bound::Open, Bound::Open) => "allowed any finite number".to_string(),
     };
     if unit.is_empty() {

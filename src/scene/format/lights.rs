@@ -2,9 +2,12 @@
 
 use glam::DVec3;
 
-use crate::scene::types::{Interpolation, Light, LightKind, Motion};
+use crate::scene::animation::{Pendulum, MAX_PENDULUM_STEPS, MIN_PENDULUM_PERIOD};
+use crate::scene::types::{Animation, Interpolation, Light, LightKind, Motion};
 
-use super::bounds::{nonzero, unit_along, Bound};
+use super::bounds::{
+    components_in, coordinates_in_range, nonzero, unit_along, Bound, MAX_COORDINATE,
+};
 use super::walk::{Ctx, Node, Tbl, Val};
 use super::{Result, SceneErrorKind};
 
@@ -21,6 +24,8 @@ const LIGHT_KEYS: &[&str] = &[
     "aim_at",
     "motion",
 ];
+/// Why orbit radii and rod lengths are bounded, for messages.
+const REACH: &str = "the renderer works in single precision";
 const ORBIT_KEYS: &[&str] = &["type", "center", "axis", "radius", "period", "phase"];
 const PATH_KEYS: &[&str] = &["type", "points", "period", "interpolation", "loop"];
 const PENDULUM_KEYS: &[&str] = &[
@@ -33,7 +38,8 @@ const PENDULUM_KEYS: &[&str] = &[
     "gravity",
 ];
 
-pub(super) fn parse_light(cx: &Ctx, t: &Tbl) -> Result<Light> {
+/// `animation` is the scene's, already parsed: a damped pendulum must reach its end.
+pub(super) fn parse_light(cx: &Ctx, t: &Tbl, animation: &Animation) -> Result<Light> {
     t.check_keys(cx, LIGHT_KEYS)?;
     let kind = match t.val_opt(cx, "type")? {
         Some(v) => v.choice(
@@ -54,6 +60,9 @@ pub(super) fn parse_light(cx: &Ctx, t: &Tbl) -> Result<Light> {
         }
     };
     let position = t.vec3_opt(cx, "position")?;
+    if let Some((p, v)) = &position {
+        coordinates_in_range(cx, v, *p, "a light position")?;
+    }
     let direction = match t.vec3_opt(cx, "direction")? {
         Some((d, v)) => Some(nonzero(cx, &v, d)?),
         None => None,
@@ -82,8 +91,11 @@ pub(super) fn parse_light(cx: &Ctx, t: &Tbl) -> Result<Light> {
         "",
     )?;
     let aim_at = t.vec3_opt(cx, "aim_at")?;
+    if let Some((p, v)) = &aim_at {
+        coordinates_in_range(cx, v, *p, "a point to aim at")?;
+    }
     let motion = match t.node("motion") {
-        Some(node) => Some((parse_motion(cx, &node)?, node)),
+        Some(node) => Some((parse_motion(cx, &node, animation)?, node)),
         None => None,
     };
 
@@ -192,6 +204,16 @@ fn attenuation(cx: &Ctx, v: &Val, k: DVec3) -> Result<DVec3> {
             ),
         ));
     }
+    // Beyond f32 a coefficient would be infinite on the GPU, and infinity times a zero distance
+    // is NaN.
+    components_in(
+        cx,
+        v,
+        k,
+        Bound::Incl(0.0),
+        Bound::Incl(f64::from(f32::MAX)),
+        "an attenuation coefficient: the renderer works in single precision",
+    )?;
     if k == DVec3::ZERO {
         return Err(v.err(
             cx,
@@ -206,7 +228,7 @@ fn attenuation(cx: &Ctx, v: &Val, k: DVec3) -> Result<DVec3> {
     Ok(k)
 }
 
-fn parse_motion(cx: &Ctx, node: &Node) -> Result<Motion> {
+fn parse_motion(cx: &Ctx, node: &Node, animation: &Animation) -> Result<Motion> {
     let t = node.table(cx)?;
     #[derive(Clone, Copy)]
     enum Type {
@@ -232,6 +254,12 @@ fn parse_motion(cx: &Ctx, node: &Node) -> Result<Motion> {
             ))
         }
     };
+    let point = |t: &Tbl, key: &str, why: &str| -> Result<DVec3> {
+        let v = t.required_val(cx, key, why)?;
+        let p = v.vec3(cx, "[x, y, z]")?;
+        coordinates_in_range(cx, &v, p, "a motion's point")?;
+        Ok(p)
+    };
     let positive = |key: &str, why: &str| -> Result<f64> {
         let v = t.required_val(cx, key, why)?;
         v.in_range(cx, Bound::Excl(0.0), Bound::Open, "")
@@ -239,11 +267,11 @@ fn parse_motion(cx: &Ctx, node: &Node) -> Result<Motion> {
     Ok(match kind {
         Type::Orbit => {
             t.check_keys(cx, ORBIT_KEYS)?;
-            let center = t.required_vec3(cx, "center", "an orbit needs a center [x, y, z]")?;
+            let center = point(&t, "center", "an orbit needs a center [x, y, z]")?;
             let axis = t.unit(cx, "axis", DVec3::Y)?;
             let radius = t
                 .required_val(cx, "radius", "an orbit needs a radius")?
-                .in_range(cx, Bound::Incl(0.0), Bound::Open, "")?;
+                .in_range(cx, Bound::Incl(0.0), Bound::Incl(MAX_COORDINATE), REACH)?;
             Motion::Orbit {
                 center,
                 axis,
@@ -274,7 +302,11 @@ fn parse_motion(cx: &Ctx, node: &Node) -> Result<Motion> {
             }
             let points = items
                 .iter()
-                .map(|p| p.vec3(cx, "[x, y, z]"))
+                .map(|p| {
+                    let xyz = p.vec3(cx, "[x, y, z]")?;
+                    coordinates_in_range(cx, p, xyz, "a path point")?;
+                    Ok(xyz)
+                })
                 .collect::<Result<Vec<_>>>()?;
             Motion::Path {
                 points,
@@ -293,22 +325,80 @@ fn parse_motion(cx: &Ctx, node: &Node) -> Result<Motion> {
         }
         Type::Pendulum => {
             t.check_keys(cx, PENDULUM_KEYS)?;
-            let pivot = t.required_vec3(cx, "pivot", "a pendulum needs a pivot [x, y, z]")?;
-            let length = positive("length", "a pendulum needs a rod length")?;
+            let pivot = point(&t, "pivot", "a pendulum needs a pivot [x, y, z]")?;
+            let length = t
+                .required_val(cx, "length", "a pendulum needs a rod length")?
+                .in_range(cx, Bound::Excl(0.0), Bound::Incl(MAX_COORDINATE), REACH)?;
             let amplitude = t
                 .required_val(cx, "amplitude", "a pendulum needs an amplitude in degrees")?
                 .in_range(cx, Bound::Incl(0.0), Bound::Incl(179.9), "degrees")?;
             let plane_normal = t.unit(cx, "plane_normal", DVec3::Z)?;
-            Motion::Pendulum {
+            let motion = Motion::Pendulum {
                 pivot,
                 length,
                 amplitude,
                 plane_normal,
                 damping: t.num_in(cx, "damping", 0.0, Bound::Incl(0.0), Bound::Open, "")?,
                 gravity: t.num_in(cx, "gravity", 9.81, Bound::Excl(0.0), Bound::Open, "")?,
-            }
+            };
+            check_pendulum(cx, node, &t, &motion, animation)?;
+            motion
         }
     })
+}
+
+/// Bounds the simulation's work (issue 15: `length = 1e-300` hung at any time): the small-angle
+/// period must be at least [`MIN_PENDULUM_PERIOD`], and a damped pendulum, which is integrated
+/// step by step, must reach the end of the animation within [`MAX_PENDULUM_STEPS`] steps.
+fn check_pendulum(
+    cx: &Ctx,
+    node: &Node,
+    t: &Tbl,
+    motion: &Motion,
+    animation: &Animation,
+) -> Result<()> {
+    let Some(p) = Pendulum::from_motion(motion) else {
+        return Ok(());
+    };
+    let period = p.small_angle_period();
+    if !(period >= MIN_PENDULUM_PERIOD) {
+        // Located at the length, as written, since a rod length is the usual slip.
+        let length = t.val_opt(cx, "length")?;
+        let gravity = match t.val_opt(cx, "gravity")? {
+            Some(v) => v.shown(cx),
+            None => "the default gravity = 9.81".to_string(),
+        };
+        let message = format!(
+            "{} with {gravity} gives a small-angle period of {period:.3e} s, shorter than the \
+             {MIN_PENDULUM_PERIOD:e} s allowed (no frame rate can show it, and gravity / length \
+             heads for overflow): use a longer rod or weaker gravity",
+            length.as_ref().map_or(node.path.clone(), |v| v.shown(cx)),
+        );
+        return Err(match length {
+            Some(v) => v.err(cx, SceneErrorKind::OutOfRange, message),
+            None => node.err(cx, SceneErrorKind::OutOfRange, message),
+        });
+    }
+    let end = animation.duration;
+    let steps = end / p.step();
+    if steps > MAX_PENDULUM_STEPS as f64 {
+        let horizon = p.horizon();
+        if horizon < end {
+            return Err(node.err(
+                cx,
+                SceneErrorKind::OutOfRange,
+                format!(
+                    "{}: a damped pendulum is integrated step by step ({:.3e} s a step, from its \
+                     small-angle period of {period:.3e} s), and {MAX_PENDULUM_STEPS} steps \
+                     reach {horizon:.6e} s, before the animation ends at {end} s while it still \
+                     swings: give it more damping, a longer period or a shorter animation",
+                    node.path,
+                    p.step()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

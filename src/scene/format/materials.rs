@@ -5,10 +5,10 @@ use std::collections::HashMap;
 
 use glam::DVec3;
 
-use crate::scene::types::{Fresnel, Material};
+use crate::scene::types::{Fresnel, Material, MAX_COLOUR};
 
 use super::bounds::{components_in, Bound};
-use super::walk::{closest, Ctx, Tbl, Val};
+use super::walk::{closest, for_message, Ctx, Tbl, Val};
 use super::{Result, SceneErrorKind};
 
 const MATERIAL_KEYS: &[&str] = &[
@@ -86,8 +86,19 @@ impl Materials {
         let suggestion = closest(name, candidates.iter().copied());
         let hint = match (&suggestion, candidates.is_empty()) {
             (_, true) => " (the file defines no [[material]])".to_string(),
-            (Some(s), _) => format!(": did you mean \"{s}\"?"),
-            (None, _) => format!(" (defined: {})", candidates.join(", ")),
+            (Some(s), _) => format!(": did you mean \"{}\"?", for_message(s)),
+            (None, _) => {
+                // Names are the file's text: escaped, and not all of 100k of them.
+                let shown: Vec<String> =
+                    candidates.iter().take(8).map(|c| for_message(c)).collect();
+                let more = candidates.len().saturating_sub(shown.len());
+                let more = if more > 0 {
+                    format!(" and {more} more")
+                } else {
+                    String::new()
+                };
+                format!(" (defined: {}{more})", shown.join(", "))
+            }
         };
         Err(v.err(
             cx,
@@ -198,17 +209,17 @@ pub(super) fn check_mtl_material(m: &Material) -> std::result::Result<(), String
         if c.is_finite() && c.min_element() >= 0.0 && c.max_element() <= hi {
             Ok(())
         } else if hi.is_finite() {
-            Err(format!("{what} {c} is out of range: allowed 0 to {hi}"))
+            Err(format!("{what} {c} is out of range: allowed 0 to {hi:e}"))
         } else {
             Err(format!(
                 "{what} {c} is out of range: allowed finite, 0 or more"
             ))
         }
     };
-    colour("ambient (Ka)", m.ambient, f64::INFINITY)?;
-    colour("diffuse (Kd)", m.diffuse, f64::INFINITY)?;
-    colour("specular (Ks)", m.specular, f64::INFINITY)?;
-    colour("emission (Ke)", m.emission, f64::INFINITY)?;
+    colour("ambient (Ka)", m.ambient, MAX_COLOUR)?;
+    colour("diffuse (Kd)", m.diffuse, MAX_COLOUR)?;
+    colour("specular (Ks)", m.specular, MAX_COLOUR)?;
+    colour("emission (Ke)", m.emission, MAX_COLOUR)?;
     colour("transmittance", m.transmittance, 1.0)?;
     if let Some(r) = m.reflectance {
         colour("reflectance", r, 1.0)?;

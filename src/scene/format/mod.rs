@@ -315,7 +315,7 @@ pub fn parse_scene(
     let lights = root
         .array(&cx, "light")?
         .iter()
-        .map(|t| parse_light(&cx, t))
+        .map(|t| parse_light(&cx, t, &animation))
         .collect::<Result<Vec<_>>>()?;
 
     let mut materials = Materials::parse(&cx, &root.array(&cx, "material")?)?;
@@ -329,7 +329,7 @@ pub fn parse_scene(
     let objects = root
         .array(&cx, "object")?
         .iter()
-        .map(|t| parse_object(&cx, t, &mut materials, &mut loader, &mut triangles))
+        .map(|t| parse_object(&cx, t, &mut materials, &mut loader, &mut triangles, &camera))
         .collect::<Result<Vec<_>>>()?;
 
     Ok(Scene {

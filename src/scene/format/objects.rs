@@ -9,7 +9,7 @@ use glam::DVec3;
 
 use crate::scene::mesh::TriangleMesh;
 use crate::scene::obj::ObjError;
-use crate::scene::types::{Geometry, Material, Object, Transform};
+use crate::scene::types::{Camera, Geometry, Material, Object, Transform};
 
 use super::bounds::Bound;
 use super::materials::{check_mtl_material, Materials};
@@ -72,6 +72,7 @@ pub(super) fn parse_object(
     materials: &mut Materials,
     meshes: &mut MeshCache,
     triangles: &mut u64,
+    camera: &Camera,
 ) -> Result<Object> {
     t.check_keys(cx, OBJECT_KEYS)?;
     let mut geometry_nodes = ["mesh", "sphere", "plane"]
@@ -197,13 +198,17 @@ pub(super) fn parse_object(
             (Geometry::Mesh { path, mesh }, material)
         }
     };
-    check_world_extent(cx, &geometry_node, &geometry, &transform)?;
+    check_world_extent(cx, &geometry_node, &geometry, &transform, camera)?;
     Ok(Object {
         geometry,
         material,
         transform,
     })
 }
+
+/// How far geometry may reach from the eye, in units of `camera.near`, and absolutely.
+pub const MAX_CLIP_RATIO: f64 = (1u64 << 20) as f64;
+pub const MAX_CLIP_REACH: f64 = 1e8;
 
 /// The renderer narrows world positions to `f32`: an object whose transformed geometry reaches
 /// beyond `f32::MAX` (or, in double precision, to infinity) is an error at its geometry key. The
@@ -214,6 +219,7 @@ fn check_world_extent(
     node: &Node,
     geometry: &Geometry,
     transform: &Transform,
+    camera: &Camera,
 ) -> Result<()> {
     // Local bounding box as (centre, half extent), computed without overflow for finite inputs.
     let (center, extent) = match geometry {
@@ -246,10 +252,31 @@ fn check_world_extent(
         linear.y_axis.abs(),
         linear.z_axis.abs(),
     );
-    let reach = matrix.transform_point3(center).abs() + abs * extent;
+    let world_center = matrix.transform_point3(center);
+    let reach = world_center.abs() + abs * extent;
     let limit = f64::from(f32::MAX);
     if reach.is_finite() && reach.max_element() <= limit {
-        return Ok(());
+        // The GPU clips and rasterises in single precision. Measured on lavapipe with a floor
+        // plane: reaching 1e9 from the eye it vanished whatever the near plane (issue 15: a floor
+        // at 1e10 rendered black); where the near plane crosses the visible floor, a reach of
+        // 5e4 times camera.near was right and 5e5 times lost 2% of the floor's pixels. The bound
+        // refuses what vanishes or is grossly wrong; it does not promise pixel-exact clipping of
+        // every huge triangle up to it.
+        let from_eye = ((world_center - camera.eye).abs() + abs * extent).max_element();
+        let clip_limit = (MAX_CLIP_RATIO * camera.near).min(MAX_CLIP_REACH);
+        if from_eye <= clip_limit {
+            return Ok(());
+        }
+        return Err(node.err(
+            cx,
+            SceneErrorKind::OutOfRange,
+            format!(
+                "{}: the object reaches {from_eye:.3e} from camera.eye, beyond the {clip_limit:.3e} \
+                 (2^20 times camera.near = {}, at most 1e8) within which the GPU's \
+                 single-precision clipping is right: make it smaller or raise camera.near",
+                node.path, camera.near
+            ),
+        ));
     }
     Err(node.err(
         cx,

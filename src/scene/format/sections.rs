@@ -19,6 +19,10 @@ const ANIMATION_KEYS: &[&str] = &["duration", "fps"];
 
 /// Below this sine of the angle between them two directions count as parallel.
 const PARALLEL_SINE: f64 = 1e-6;
+/// The narrowest `fov_y` (degrees): below it the single-precision rounding of view coordinates
+/// (2^-24 of the distance) reaches a third of a pixel at 1000 pixels' height, and the projection's
+/// focal scale `1 / tan(fov_y / 2)` heads for overflow (issue 15: `fov_y = 1e-300` rendered black).
+pub const MIN_FOV_Y: f64 = 0.01;
 
 pub(super) fn parse_output(cx: &Ctx, t: &Tbl) -> Result<Output> {
     t.check_keys(cx, OUTPUT_KEYS)?;
@@ -58,7 +62,9 @@ pub(super) fn parse_camera(cx: &Ctx, t: &Tbl) -> Result<Camera> {
     let (target, target_val) = t
         .vec3_opt(cx, "target")?
         .ok_or_else(|| t.missing(cx, "target", "the camera needs a target point [x, y, z]"))?;
-    let eye = eye.0;
+    let (eye, eye_val) = eye;
+    super::bounds::coordinates_in_range(cx, &eye_val, eye, "camera.eye")?;
+    super::bounds::coordinates_in_range(cx, &target_val, target, "camera.target")?;
     let view = target - eye;
     if !view.is_finite() {
         return Err(target_val.err(
@@ -71,18 +77,35 @@ pub(super) fn parse_camera(cx: &Ctx, t: &Tbl) -> Result<Camera> {
         ));
     }
     let scale = eye.abs().max_element().max(target.abs().max_element());
+    // Scaled first: the plain length squares the components and underflows to 0 for points
+    // 1e-300 apart, which double precision resolves perfectly well (issue 15).
+    let largest = view.abs().max_element();
+    let distance = if largest > 0.0 {
+        largest * (view / largest).length()
+    } else {
+        0.0
+    };
     let view_dir = match unit_along(view) {
-        Some(d) if view.length() > 1e-12 * scale => d,
+        Some(d) if distance > 1e-12 * scale => d,
         _ => {
+            // Say which it is: the same point, or two points too close for their magnitude.
+            let why = if view == DVec3::ZERO {
+                "is the same point as camera.eye".to_string()
+            } else {
+                format!(
+                    "is only {distance:.3e} from camera.eye, less than 1e-12 of their distance \
+                     from the origin ({scale:.3e}): the view direction between them would be \
+                     mostly rounding error"
+                )
+            };
             return Err(target_val.err(
                 cx,
                 SceneErrorKind::EyeIsTarget,
                 format!(
-                    "{} is the same point as camera.eye: the camera needs a \
-                     view direction",
+                    "{} {why}: the camera needs a clear view direction",
                     target_val.shown(cx)
                 ),
-            ))
+            ));
         }
     };
     let up = match t.vec3_opt(cx, "up")? {
@@ -119,11 +142,22 @@ pub(super) fn parse_camera(cx: &Ctx, t: &Tbl) -> Result<Camera> {
         cx,
         "fov_y",
         45.0,
-        Bound::Excl(0.0),
+        Bound::Incl(MIN_FOV_Y),
         Bound::Excl(180.0),
-        "degrees",
+        "degrees; a narrower view is below single precision's resolution",
     )?;
-    let near = t.num_in(cx, "near", 0.1, Bound::Excl(0.0), Bound::Open, "")?;
+    // The depth of a point at distance z is about near / z in single precision, and the GPU
+    // flushes subnormal numbers to zero: near itself and near / far must be normal f32 numbers
+    // (issue 15: near = 1e-39 rendered black).
+    let min_normal = f64::from(f32::MIN_POSITIVE);
+    let near = t.num_in(
+        cx,
+        "near",
+        0.1,
+        Bound::Incl(min_normal),
+        Bound::Open,
+        "the smallest normal single-precision number; a smaller one is flushed to zero",
+    )?;
     let far = t.num_in(cx, "far", 100.0, Bound::Excl(0.0), Bound::Open, "")?;
     if near >= far {
         let (v, key) = match t.val_opt(cx, "far")? {
@@ -137,6 +171,18 @@ pub(super) fn parse_camera(cx: &Ctx, t: &Tbl) -> Result<Camera> {
         return Err(match v {
             Some(v) => v.err(cx, SceneErrorKind::OutOfRange, message),
             None => cx.error(SceneErrorKind::OutOfRange, None, &t.child(key), message),
+        });
+    }
+    if near / far < min_normal {
+        let message = format!(
+            "camera.near / camera.far = {:e} is below single precision's smallest normal number \
+             ({min_normal:e}): depths near the far plane would be flushed to zero and vanish; \
+             raise near or lower far",
+            near / far
+        );
+        return Err(match t.val_opt(cx, "far")? {
+            Some(v) => v.err(cx, SceneErrorKind::OutOfRange, message),
+            None => cx.error(SceneErrorKind::OutOfRange, None, &t.child("far"), message),
         });
     }
     Ok(Camera {

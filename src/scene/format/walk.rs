@@ -9,6 +9,7 @@ use toml_edit::{Item, TableLike, Value};
 
 use super::bounds::{components_in, describe_range, nonzero, Bound};
 use super::{Result, SceneError, SceneErrorKind};
+use crate::scene::types::{MAX_COLOUR, MAX_COLOUR_REASON};
 
 /// Where the text is: turns byte offsets into 1-based line and column, and builds errors.
 pub(super) struct Ctx<'a> {
@@ -59,12 +60,42 @@ impl<'a> Ctx<'a> {
     /// The value as written, whitespace collapsed and cut short, for messages.
     pub(super) fn snippet(&self, span: Option<&Range<usize>>) -> Option<String> {
         let raw = self.text.get(span?.clone())?;
-        let mut out = raw.split_whitespace().collect::<Vec<_>>().join(" ");
-        if out.chars().count() > 60 {
-            out = out.chars().take(57).collect::<String>() + "...";
-        }
-        Some(out)
+        Some(for_message(
+            &raw.split_whitespace().collect::<Vec<_>>().join(" "),
+        ))
     }
+}
+
+/// Text from the scene file made safe to echo in a one-paragraph message: control characters and
+/// invisible or direction-changing format characters (bidirectional overrides and isolates,
+/// zero-width characters, the byte-order mark) are written as `\u{..}` escapes, so a message
+/// cannot be reordered or hidden on a terminal, and anything past 60 characters is cut short
+/// (issue 15: a 5 MB unknown key was echoed whole).
+pub(super) fn for_message(text: &str) -> String {
+    const MAX_CHARS: usize = 60;
+    let mut out = String::new();
+    for (i, c) in text.chars().enumerate() {
+        if i == MAX_CHARS - 3 && text.chars().nth(MAX_CHARS).is_some() {
+            out.push_str("...");
+            break;
+        }
+        let invisible = matches!(
+            c,
+            '\u{00ad}'
+                | '\u{061c}'
+                | '\u{180e}'
+                | '\u{200b}'..='\u{200f}'
+                | '\u{2028}'..='\u{202e}'
+                | '\u{2060}'..='\u{2069}'
+                | '\u{feff}'
+        );
+        if c.is_control() || invisible {
+            out.push_str(&c.escape_unicode().to_string());
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
 
 /// A table (header, inline or dotted) with its key path.
@@ -181,7 +212,8 @@ impl<'a> Tbl<'a> {
                 None => String::new(),
             };
             let message = format!(
-                "unknown key `{key}` {place}{hint} (allowed: {})",
+                "unknown key `{}` {place}{hint} (allowed: {})",
+                for_message(key),
                 allowed.join(", ")
             );
             return Err(cx.error(
@@ -227,12 +259,6 @@ impl<'a> Tbl<'a> {
         Ok(self.vec3_opt(cx, key)?.map_or(default, |(v, _)| v))
     }
 
-    pub(super) fn required_vec3(&self, cx: &Ctx, key: &str, why: &str) -> Result<DVec3> {
-        self.vec3_opt(cx, key)?
-            .map(|(v, _)| v)
-            .ok_or_else(|| self.missing(cx, key, why))
-    }
-
     /// A direction, normalised after the zero-length check.
     pub(super) fn unit(&self, cx: &Ctx, key: &str, default: DVec3) -> Result<DVec3> {
         match self.vec3_opt(cx, key)? {
@@ -250,8 +276,8 @@ impl<'a> Tbl<'a> {
                     &v,
                     c,
                     Bound::Incl(0.0),
-                    Bound::Open,
-                    "a colour component",
+                    Bound::Incl(MAX_COLOUR),
+                    MAX_COLOUR_REASON,
                 )?;
                 Ok(c)
             }
