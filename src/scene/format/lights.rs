@@ -361,7 +361,8 @@ fn check_pendulum(
         return Ok(());
     };
     let period = p.small_angle_period();
-    if !(period >= MIN_PENDULUM_PERIOD) {
+    // NaN (no period) is refused too.
+    if period.is_nan() || period < MIN_PENDULUM_PERIOD {
         // Located at the length, as written, since a rod length is the usual slip.
         let length = t.val_opt(cx, "length")?;
         let gravity = match t.val_opt(cx, "gravity")? {
