@@ -38,8 +38,11 @@ pub enum GpuError {
     MissingFeature { device: String, feature: String },
     #[error("the Khronos validation layer is not installed: `apt-get install vulkan-validationlayers` (asked for by LAMPA_VALIDATION=1)")]
     NoValidationLayer,
-    #[error("out of device memory while allocating {what} ({bytes} bytes): try a smaller image, fewer samples or a smaller mesh")]
+    /// On a CPU device such as lavapipe, device memory is host memory too: the message says so.
+    #[error("out of device memory while allocating {what} ({bytes} bytes; on a CPU device such as lavapipe this is host memory): try a smaller image, fewer samples or a smaller mesh")]
     OutOfMemory { what: String, bytes: u64 },
+    #[error("out of host memory in {0}: try a smaller image, fewer samples or a smaller mesh")]
+    OutOfHostMemory(String),
     #[error("the GPU did not finish {what} within {seconds} s (fence time-out); the device may be hung or far too slow for this scene: try a smaller image, or raise LAMPA_FENCE_TIMEOUT_MS")]
     Timeout { what: String, seconds: f64 },
     #[error("the Vulkan device was lost during {0} (a driver crash or reset); run again, and report it if it repeats")]
@@ -58,12 +61,12 @@ impl GpuError {
     pub fn from_vk(call: &'static str, result: vk::Result) -> Self {
         match result {
             vk::Result::ERROR_DEVICE_LOST => GpuError::DeviceLost(call.to_string()),
-            vk::Result::ERROR_OUT_OF_DEVICE_MEMORY | vk::Result::ERROR_OUT_OF_HOST_MEMORY => {
-                GpuError::OutOfMemory {
-                    what: call.to_string(),
-                    bytes: 0,
-                }
-            }
+            vk::Result::ERROR_OUT_OF_DEVICE_MEMORY => GpuError::OutOfMemory {
+                what: call.to_string(),
+                bytes: 0,
+            },
+            // Issue 15: host exhaustion was reported as device memory.
+            vk::Result::ERROR_OUT_OF_HOST_MEMORY => GpuError::OutOfHostMemory(call.to_string()),
             result => GpuError::Vulkan { call, result },
         }
     }

@@ -267,6 +267,53 @@ mod tests {
     }
 
     #[test]
+    fn issue15_huge_colours_saturate_and_stay_finite() {
+        let big = DVec3::splat(MAX_COLOUR);
+        let material = Material {
+            ambient: big,
+            diffuse: big,
+            specular: big,
+            emission: big,
+            ..lambert(0.8)
+        };
+        let mut light = point(DVec3::new(0.0, 3.0, 0.0));
+        light.ambient = big;
+        light.diffuse = big;
+        light.specular = big;
+        light.attenuation = DVec3::new(0.0, 0.0, 1e-30);
+        let lights = vec![light; 50];
+        for n in [DVec3::Y, DVec3::NEG_Y, DVec3::ZERO] {
+            let c = shade(&model(1e30), &material, &lights, DVec3::ZERO, n, DVec3::Y);
+            assert_eq!(c, big, "saturated at the colour bound with normal {n}");
+        }
+        // Below the bound nothing changes.
+        let c = shade(
+            &model(0.0),
+            &lambert(0.8),
+            &[point(DVec3::Y * 2.0)],
+            DVec3::ZERO,
+            DVec3::Y,
+            DVec3::Y,
+        );
+        assert_close(c, DVec3::splat(0.8));
+    }
+
+    #[test]
+    fn issue15_a_far_light_lights() {
+        for d in [3.5e18, 3.5e19, 1e37] {
+            let c = shade(
+                &model(0.0),
+                &lambert(0.8),
+                &[point(DVec3::new(0.0, d, 0.0))],
+                DVec3::ZERO,
+                DVec3::Y,
+                DVec3::Y,
+            );
+            assert_close(c, DVec3::splat(0.8));
+        }
+    }
+
+    #[test]
     fn directional_light_is_not_attenuated() {
         let mut light = directional(DVec3::NEG_Y);
         light.attenuation = DVec3::new(0.0, 0.0, 100.0);

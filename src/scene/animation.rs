@@ -1499,6 +1499,88 @@ mod tests {
     }
 
     #[test]
+    fn issue15_undamped_times_reduce_modulo_the_exact_period() {
+        // --time 1e300 ran forever: the pendulum was integrated from 0.
+        let p = pendulum(2.0, 60.0, 0.0);
+        let period = exact_period(p.w2(), 60f64.to_radians());
+        let start = Instant::now();
+        for t in [1e300, 1e9, 1e7, f64::MAX] {
+            let s = p.state(t);
+            assert!(s.theta.is_finite() && s.omega.is_finite(), "t = {t}");
+            assert!(s.theta.abs() <= 60f64.to_radians() + 1e-9);
+            assert_eq!(s, p.state_uncached(t), "cache-independent at {t}");
+            assert_eq!(p.try_state(t), Ok(s));
+        }
+        assert!(start.elapsed().as_secs_f64() < 5.0, "bounded work");
+        assert_eq!(p.horizon(), f64::INFINITY);
+        // Periodic: whole periods later, the same state (up to the rounding of t + k P).
+        for t in [0.3, 1.7] {
+            assert_close(
+                p.position(t + 3.0 * period),
+                p.position(t),
+                1e-9,
+                "three periods on",
+            );
+            assert_close(p.position(t + period), p.position(t), 1e-9, "one period on");
+        }
+        // The integrator's own period matches the exact one, so the wrap is seamless.
+        assert_close(
+            p.position(period - 1e-9),
+            p.position(0.0),
+            1e-6,
+            "just before the wrap",
+        );
+    }
+
+    #[test]
+    fn issue15_damped_pendulums_stop_at_the_step_cap_or_at_rest() {
+        let p = pendulum(2.0, 60.0, 1e-5);
+        let horizon = MAX_PENDULUM_STEPS as f64 * p.step();
+        assert_eq!(p.horizon(), horizon);
+        assert_eq!(p.try_state(1e300), Err(horizon));
+        assert!(p.try_state(0.5 * horizon).is_ok());
+        // Total and bounded even where it refuses: the last state simulated.
+        assert!(p.state(1e300).theta.is_finite());
+        let light = light(LightKind::Point, Some(pendulum_motion(30.0, 1e-5)), None);
+        let e = check_time(std::slice::from_ref(&light), 1e300).expect_err("out of reach");
+        assert_eq!(e.light, 0);
+        assert!(e.to_string().contains("time 1e300 s"), "{e}");
+        assert!(check_time(std::slice::from_ref(&light), 1.0).is_ok());
+        // Damping that brings it to rest within the cap reaches every time.
+        let p = pendulum(1.0, 60.0, 1.0);
+        assert_eq!(p.horizon(), f64::INFINITY);
+        assert_eq!(
+            p.try_state(1e300),
+            Ok(PendulumState {
+                theta: 0.0,
+                omega: 0.0
+            })
+        );
+    }
+
+    #[test]
+    fn issue15_tiny_periods_and_huge_times_keep_orbits_and_paths_finite() {
+        // (t / period) overflowed to infinity, whose remainder is NaN.
+        let orbit = Motion::Orbit {
+            center: DVec3::ZERO,
+            axis: DVec3::Y,
+            radius: 1.0,
+            period: 1e-300,
+            phase: 0.0,
+        };
+        let path = Motion::Path {
+            points: vec![DVec3::ZERO, DVec3::X, DVec3::Y],
+            period: 1e-300,
+            interpolation: Interpolation::CatmullRom,
+            looped: true,
+        };
+        for t in [1e10, 1e300, -1e300, f64::MAX] {
+            assert!(position(&orbit, t).is_finite(), "orbit at {t}");
+            assert!(position(&path, t).is_finite(), "path at {t}");
+        }
+    }
+
+    #[test]
     fn pendulum_results_do_not_depend_on_query_order() {
         // An amplitude no other test uses, so this starts from a cold cache.
         let m = pendulum_motion(37.123_456, 0.01);

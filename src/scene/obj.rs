@@ -136,9 +136,15 @@ fn load_with(text: &str, name: &Path, mtl: &TextSource<'_>) -> Result<ObjMesh, O
     }
 
     let (models, materials) = parse_with_tobj(&scan, name)?;
+    // The canonical text has served its purpose: free it before the triangle lists grow.
+    let scan = Scan {
+        canonical: String::new(),
+        ..scan
+    };
     let materials = map_materials(&scan.libraries, &materials, name)?;
     let triangles = match_triangles(&scan, &models, materials.len(), name)?;
-    let mesh = build_mesh(&triangles, name)?;
+    drop(scan);
+    let mesh = build_mesh(&triangles, &models, name)?;
     Ok(ObjMesh { mesh, materials })
 }
 
@@ -696,9 +702,36 @@ struct Triangle {
     face: usize,
     line: usize,
     group: u64,
-    positions: [DVec3; 3],
-    normals: [Option<DVec3>; 3],
+    /// Its `tobj` model, and its corners' position and normal indices there (`NO_NORMAL` for a
+    /// corner without one): indices rather than values keep the list at 64 bytes a triangle
+    /// rather than 200 (issue 15: a 248 MB OBJ asked for one 6.7 GB allocation here).
+    model: u32,
+    position_index: [u32; 3],
+    normal_index: [u32; 3],
     material: Option<u32>,
+}
+
+const NO_NORMAL: u32 = u32::MAX;
+
+impl Triangle {
+    /// Its corners' positions; `match_triangles` checked every index and value.
+    fn positions(&self, models: &[tobj::Model]) -> [DVec3; 3] {
+        let mesh = models.get(self.model as usize).map(|m| &m.mesh);
+        self.position_index.map(|i| {
+            mesh.and_then(|m| vector(&m.positions, i as usize))
+                .unwrap_or(DVec3::ZERO)
+        })
+    }
+
+    /// Its corners' normals as the file gives them.
+    fn normals(&self, models: &[tobj::Model]) -> [Option<DVec3>; 3] {
+        let mesh = models.get(self.model as usize).map(|m| &m.mesh);
+        self.normal_index.map(|i| {
+            (i != NO_NORMAL)
+                .then(|| mesh.and_then(|m| vector(&m.normals, i as usize)))
+                .flatten()
+        })
+    }
 }
 
 /// Pairs `tobj`'s triangles, model by model in file order, with the scan's faces fanned the way
@@ -720,27 +753,25 @@ fn match_triangles(
         scan.faces.iter().enumerate().flat_map(|(index, face)| {
             (1..face.corners - 1).map(move |i| (index, face, [0, i, i + 1]))
         });
-    let corners = models.iter().flat_map(|model| {
+    let corners = models.iter().enumerate().flat_map(|(m, model)| {
         let mesh = &model.mesh;
         mesh.indices
             .chunks(3)
             .enumerate()
-            .map(move |(t, chunk)| (mesh, t, chunk))
+            .map(move |(t, chunk)| (m, mesh, t, chunk))
     });
 
     // Sized exactly up front: growing by doubling asked for twice the list at once (issue 15).
     let count: usize = models.iter().map(|m| m.mesh.indices.len() / 3).sum();
     let mut triangles = Vec::with_capacity(count);
     let mut fans = fans.fuse();
-    for (mesh, t, chunk) in corners {
+    for (model, mesh, t, chunk) in corners {
         let (face_index, face, fan) = fans.next().ok_or_else(mismatch)?;
-        let mut positions = [DVec3::ZERO; 3];
-        let mut normals = [None; 3];
+        let mut position_index = [0; 3];
+        let mut normal_index = [NO_NORMAL; 3];
         for k in 0..3 {
-            let position = chunk
-                .get(k)
-                .and_then(|&i| vector(&mesh.positions, i as usize))
-                .ok_or_else(mismatch)?;
+            let index = chunk.get(k).copied().ok_or_else(mismatch)?;
+            let position = vector(&mesh.positions, index as usize).ok_or_else(mismatch)?;
             if !position.is_finite() {
                 return Err(ObjError::new(
                     name,
@@ -748,19 +779,20 @@ fn match_triangles(
                     "a vertex of this face has coordinates too large to represent",
                 ));
             }
-            positions[k] = position;
+            position_index[k] = index;
             let has_normal = scan
                 .corner_has_normal
                 .get(face.first_corner + fan[k])
                 .copied()
                 .unwrap_or(false);
             if has_normal {
-                let normal = mesh
+                let index = mesh
                     .normal_indices
                     .get(3 * t + k)
-                    .and_then(|&i| vector(&mesh.normals, i as usize))
+                    .copied()
+                    .filter(|&i| i != NO_NORMAL && vector(&mesh.normals, i as usize).is_some())
                     .ok_or_else(mismatch)?;
-                normals[k] = Some(normal);
+                normal_index[k] = index;
             }
         }
         let material = match mesh.material_id {
@@ -772,8 +804,9 @@ fn match_triangles(
             face: face_index,
             line: face.line,
             group: face.group,
-            positions,
-            normals,
+            model: u32::try_from(model).map_err(|_| mismatch())?,
+            position_index,
+            normal_index,
             material,
         });
     }
@@ -794,12 +827,16 @@ fn key(p: DVec3) -> [u64; 3] {
     (p + DVec3::ZERO).to_array().map(f64::to_bits)
 }
 
-fn build_mesh(triangles: &[Triangle], name: &Path) -> Result<TriangleMesh, ObjError> {
+fn build_mesh(
+    triangles: &[Triangle],
+    models: &[tobj::Model],
+    name: &Path,
+) -> Result<TriangleMesh, ObjError> {
     // Twice the area, along the counter-clockwise normal; None for a zero-area triangle.
     let faces: Vec<Option<(DVec3, DVec3)>> = triangles
         .iter()
         .map(|t| {
-            let [a, b, c] = t.positions;
+            let [a, b, c] = t.positions(models);
             let cross = (b - a).cross(c - a);
             cross.try_normalize().map(|unit| (cross, unit))
         })
@@ -827,7 +864,10 @@ fn build_mesh(triangles: &[Triangle], name: &Path) -> Result<TriangleMesh, ObjEr
             .flatten()
             .map(|(cross, _)| *cross)
             .sum();
-        let mut corners: Vec<[u64; 3]> = run.iter().flat_map(|t| t.positions.map(key)).collect();
+        let mut corners: Vec<[u64; 3]> = run
+            .iter()
+            .flat_map(|t| t.positions(models).map(key))
+            .collect();
         corners.sort_unstable();
         corners.dedup();
         for corner in corners {
@@ -842,7 +882,11 @@ fn build_mesh(triangles: &[Triangle], name: &Path) -> Result<TriangleMesh, ObjEr
             continue;
         };
         let mut triangle = [0; 3];
-        for ((index, p), given) in triangle.iter_mut().zip(t.positions).zip(t.normals) {
+        for ((index, p), given) in triangle
+            .iter_mut()
+            .zip(t.positions(models))
+            .zip(t.normals(models))
+        {
             let normal = match given {
                 Some(n) => n.try_normalize(),
                 None if t.group != 0 => smooth

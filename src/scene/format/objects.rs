@@ -206,9 +206,8 @@ pub(super) fn parse_object(
     })
 }
 
-/// How far geometry may reach from the eye, in units of `camera.near`, and absolutely.
+/// How far geometry may reach from the eye, in units of `camera.near`.
 pub const MAX_CLIP_RATIO: f64 = (1u64 << 20) as f64;
-pub const MAX_CLIP_REACH: f64 = 1e8;
 
 /// The renderer narrows world positions to `f32`: an object whose transformed geometry reaches
 /// beyond `f32::MAX` (or, in double precision, to infinity) is an error at its geometry key. The
@@ -257,13 +256,14 @@ fn check_world_extent(
     let limit = f64::from(f32::MAX);
     if reach.is_finite() && reach.max_element() <= limit {
         // The GPU clips and rasterises in single precision. Measured on lavapipe with a floor
-        // plane: reaching 1e9 from the eye it vanished whatever the near plane (issue 15: a floor
-        // at 1e10 rendered black); where the near plane crosses the visible floor, a reach of
-        // 5e4 times camera.near was right and 5e5 times lost 2% of the floor's pixels. The bound
-        // refuses what vanishes or is grossly wrong; it does not promise pixel-exact clipping of
-        // every huge triangle up to it.
+        // plane: reaching 1e9 times camera.near from the eye it vanished (issue 15: a floor at
+        // 1e10 rendered black); where the near plane crosses the visible floor, a reach of 5e4
+        // times camera.near was right and 5e5 times lost 2% of the floor's pixels; the same scene
+        // scaled by 1e4, near plane included, renders the same. The bound refuses what vanishes
+        // or is grossly wrong; it does not promise pixel-exact clipping of every huge triangle
+        // below it.
         let from_eye = ((world_center - camera.eye).abs() + abs * extent).max_element();
-        let clip_limit = (MAX_CLIP_RATIO * camera.near).min(MAX_CLIP_REACH);
+        let clip_limit = MAX_CLIP_RATIO * camera.near;
         if from_eye <= clip_limit {
             return Ok(());
         }
@@ -272,7 +272,7 @@ fn check_world_extent(
             SceneErrorKind::OutOfRange,
             format!(
                 "{}: the object reaches {from_eye:.3e} from camera.eye, beyond the {clip_limit:.3e} \
-                 (2^20 times camera.near = {}, at most 1e8) within which the GPU's \
+                 (2^20 times camera.near = {}) within which the GPU's \
                  single-precision clipping is right: make it smaller or raise camera.near",
                 node.path, camera.near
             ),
@@ -488,10 +488,13 @@ mod tests {
             "object[0].sphere",
             "single precision",
         );
-        let s = parse(&with_camera(
-            "[[object]]\nsphere = { radius = 1e18 }\nscale = 1e18\n\
+        // Since issue 15 geometry may reach only 2^20 times camera.near from the eye (the GPU
+        // clips in single precision), so the camera's near plane moves out with the scene.
+        let s = parse(
+            "[camera]\neye = [0, 1, 5e36]\ntarget = [0, 0, 0]\nnear = 1e31\nfar = 1e38\n\
+             [[object]]\nsphere = { radius = 1e18 }\nscale = 1e18\n\
              [[object]]\nmesh = \"models/plain.obj\"\nscale = 1e-300\ntranslate = [-1e37, 0, 0]\n",
-        ))
+        )
         .expect("large but representable");
         let world = crate::scene::tessellate::build_world(&s);
         assert!(world.positions.iter().all(|p| p.is_finite()));

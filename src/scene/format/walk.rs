@@ -727,6 +727,19 @@ mod tests {
     }
 
     #[test]
+    fn issue15_echoed_text_is_escaped_and_cut_short() {
+        assert_eq!(for_message("plain"), "plain");
+        assert_eq!(
+            for_message("a\u{202e}b\u{2066}c\u{200b}\u{7}"),
+            "a\\u{202e}b\\u{2066}c\\u{200b}\\u{7}"
+        );
+        let long = for_message(&"x".repeat(5_000_000));
+        assert_eq!(long.chars().count(), 60);
+        assert!(long.ends_with("..."));
+        assert_eq!(for_message(&"y".repeat(60)), "y".repeat(60), "60 fit whole");
+    }
+
+    #[test]
     fn position_counts_lines_and_characters() {
         let cx = Ctx::new(Path::new("a"), "ab\né=1\n\nx");
         assert_eq!(cx.position(0), (1, 1));
