@@ -47,6 +47,10 @@ pub enum CaptureError {
         reason: String,
     },
 
+    /// Issue 15: an encoding buffer the host could not allocate aborted the process.
+    #[error("cannot write {}: out of host memory for its {bytes}-byte encoding buffer; try a smaller image", .path.display())]
+    OutOfMemory { path: PathBuf, bytes: u64 },
+
     #[error("cannot write {}: {what}; use {ALLOWED_OUTPUTS}", .path.display())]
     UnsupportedFormat { path: PathBuf, what: String },
 
@@ -182,12 +186,27 @@ pub fn encode_png(frame: &Frame, encoding: Encoding) -> Result<Vec<u8>, CaptureE
 /// `frame` as PNG bytes; `path` names the target in errors.
 fn frame_png(path: &Path, frame: &Frame, encoding: Encoding) -> Result<Vec<u8>, CaptureError> {
     check_frame(path, "PNG", frame)?;
-    png_bytes(
-        path,
-        frame.width,
-        frame.height,
-        &encode_rgb8(frame, encoding),
-    )
+    let mut rgb = reserve(path, frame.pixels.len() * 3)?;
+    rgb.extend(
+        frame
+            .pixels
+            .iter()
+            .flat_map(|p| p.to_array())
+            .map(|c| encode_channel(c, encoding)),
+    );
+    png_bytes(path, frame.width, frame.height, &rgb)
+}
+
+/// An empty buffer with room for `count` elements, or the error that says the host has none.
+fn reserve<T>(path: &Path, count: usize) -> Result<Vec<T>, CaptureError> {
+    let mut buffer = Vec::new();
+    buffer
+        .try_reserve_exact(count)
+        .map_err(|_| CaptureError::OutOfMemory {
+            path: path.to_path_buf(),
+            bytes: (count * std::mem::size_of::<T>()) as u64,
+        })?;
+    Ok(buffer)
 }
 
 /// Writes already-encoded, tightly packed 8-bit RGB as a PNG, whole or not at all: for images that
@@ -225,12 +244,14 @@ fn png_bytes(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>
 /// are stored as they are), whole or not at all.
 pub fn write_exr(path: &Path, frame: &Frame) -> Result<(), CaptureError> {
     check_frame(path, "EXR", frame)?;
-    let floats: Vec<u8> = frame
-        .pixels
-        .iter()
-        .flat_map(|p| p.to_array())
-        .flat_map(f32::to_ne_bytes)
-        .collect();
+    let mut floats: Vec<u8> = reserve(path, frame.pixels.len() * 12)?;
+    floats.extend(
+        frame
+            .pixels
+            .iter()
+            .flat_map(|p| p.to_array())
+            .flat_map(f32::to_ne_bytes),
+    );
     // Encoding into memory first keeps encoder failures apart from I/O failures, so a full disk is
     // reported as a full disk rather than as whatever the EXR encoder calls it.
     let mut bytes = Cursor::new(Vec::new());

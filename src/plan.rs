@@ -136,6 +136,43 @@ fn contributes(light: &crate::scene::Light) -> bool {
         || light.specular.max_element() > 0.0
 }
 
+/// Why a static point or spot light lights nothing, if it does not: its attenuation at the nearest
+/// point of the scene's bounding box, times its brightest colour and the brightest material
+/// colour, is below single precision's smallest normal number, so every term it adds is flushed
+/// to zero (issue 15: `check` listed such a light as kept). Moving lights are kept.
+fn too_far_to_light(
+    scene: &Scene,
+    materials: &[usize],
+    world: &WorldMesh,
+    light: &crate::scene::Light,
+) -> Option<String> {
+    if light.kind == LightKind::Directional || light.motion.is_some() {
+        return None;
+    }
+    let lo = world.positions.iter().copied().reduce(glam::DVec3::min)?;
+    let hi = world.positions.iter().copied().reduce(glam::DVec3::max)?;
+    let nearest = light.position.clamp(lo, hi);
+    let d = (light.position - nearest).length();
+    let att = crate::reference::attenuation(light.attenuation, d);
+    let light_max = light
+        .ambient
+        .max(light.diffuse)
+        .max(light.specular)
+        .max_element();
+    let material_max = materials
+        .iter()
+        .filter_map(|&m| scene.materials.get(m))
+        .map(|m| m.ambient.max(m.diffuse).max(m.specular).max_element())
+        .fold(0.0, f64::max);
+    let most = att * light_max * material_max;
+    (most < f64::from(f32::MIN_POSITIVE)).then(|| {
+        format!(
+            "it is {d:.3e} from the nearest geometry, where its attenuation ({att:.3e}) times its \
+             colours leaves at most {most:.3e}, below single precision's smallest normal number"
+        )
+    })
+}
+
 /// Byte sizes of what the raster pass uploads, per unit.
 pub const VERTEX_BYTES: u64 = 28;
 pub const INDEX_BYTES: u64 = 4;
@@ -187,18 +224,23 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         },
     }];
 
+    let materials = used_materials(scene, world);
     let mut lights = Vec::new();
     for (i, light) in scene.lights.iter().enumerate() {
-        if contributes(light) {
-            lights.push(i);
-        } else {
+        if !contributes(light) {
             left_out.push(LeftOut {
                 what: format!("light[{i}]"),
                 reason: "its ambient, diffuse and specular colours are all zero".into(),
             });
+        } else if let Some(reason) = too_far_to_light(scene, &materials, world, light) {
+            left_out.push(LeftOut {
+                what: format!("light[{i}]"),
+                reason,
+            });
+        } else {
+            lights.push(i);
         }
     }
-    let materials = used_materials(scene, world);
     for (i, m) in scene.materials.iter().enumerate() {
         if !materials.contains(&i) {
             left_out.push(LeftOut {

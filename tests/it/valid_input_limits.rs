@@ -245,6 +245,35 @@ fn issue15_a_far_light_still_lights() {
         counts[2], counts[0],
         "so does one far beyond f32's squared range"
     );
+    // check lists as kept only lights that light something: a far light with attenuation is
+    // left out, with the reason; the far one without attenuation is kept.
+    let check = |light: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("scene.toml"), sphere_scene(light, "")).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_lampa"))
+            .args(["check", "--json", "scene.toml"])
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let plan = check("position = [1e30, 0, 0]\nattenuation = [1, 0, 1]");
+    assert_eq!(plan["lights"], serde_json::json!([]), "{plan}");
+    let reason = plan["left_out"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|l| l["what"] == "light[0]")
+        .map(|l| l["reason"].to_string())
+        .unwrap_or_default();
+    assert!(reason.contains("from the nearest geometry"), "{plan}");
+    let plan = check("position = [3.5e19, 3.5e19, 3.5e19]");
+    assert_eq!(plan["lights"], serde_json::json!([0]), "{plan}");
     let run = lampa(
         &sphere_scene("position = [1e39, 0, 0]", ""),
         &["check", "scene.toml"],
@@ -339,29 +368,43 @@ fn issue15_eye_and_target_close_together_are_told_apart() {
 
 #[test]
 fn issue15_host_memory_exhaustion_is_an_error_not_an_abort() {
-    // Under a 2 GB address-space limit a 4000x4000 frame aborted with SIGABRT in Frame::new.
-    let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("scene.toml"), pendulum("")).unwrap();
-    let child = Command::new("sh")
-        .args([
-            "-c",
-            "ulimit -v 2000000; exec \"$0\" render scene.toml --width 4000 --height 4000 -o big.png",
-            env!("CARGO_BIN_EXE_lampa"),
-        ])
-        .current_dir(dir.path())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let run = wait(child, Duration::from_secs(120), dir);
-    match run.code {
-        Some(0) => {} // Enough memory after all: nothing to report.
-        Some(1) => assert!(
-            run.stderr.contains("out of host memory") || run.stderr.contains("memory"),
-            "{}",
-            run.stderr
-        ),
-        other => panic!("exit {other:?} (a signal is None): {}", run.stderr),
+    // Under a 2 GB address-space limit a 4000x4000 frame aborted with SIGABRT in Frame::new. The
+    // limits span where, on lavapipe, the device targets, the frame being averaged and the PNG
+    // encoding buffer each run out first; whichever it is, the run ends with a message.
+    for limit in [1_300_000, 1_600_000, 1_900_000, 2_000_000] {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("scene.toml"), pendulum("")).unwrap();
+        let child = Command::new("sh")
+            .args([
+                "-c",
+                &format!(
+                    "ulimit -v {limit}; exec \"$0\" render scene.toml --width 4000 --height 4000 \
+                     -o big.png"
+                ),
+                env!("CARGO_BIN_EXE_lampa"),
+            ])
+            .current_dir(dir.path())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let run = wait(child, Duration::from_secs(120), dir);
+        match run.code {
+            Some(0) => assert!(run.file("big.png").exists()),
+            Some(1) => {
+                assert!(run.stderr.contains("memory"), "{limit}: {}", run.stderr);
+                assert_eq!(
+                    run.stderr.trim().lines().count(),
+                    1,
+                    "{limit}: {}",
+                    run.stderr
+                );
+                assert!(!run.file("big.png").exists(), "nothing written");
+            }
+            other => panic!(
+                "ulimit -v {limit}: exit {other:?} (None: a signal): {}",
+                run.stderr
+            ),
+        }
     }
-    assert!(!run.stderr.contains("panicked"), "{}", run.stderr);
 }
