@@ -23,8 +23,9 @@ void main() {
     }
     Case c = cases[i];
     Material m = materials[i];
-    // shade() with exactly one light: light i.
-    vec3 colour = m.emission.xyz + m.ambient.xyz * c.global_ambient.xyz
-                + light_contribution(lights[i], m, c.x.xyz, c.n.xyz, c.v.xyz);
+    // shade() with exactly one light: light i, saturated as shade() saturates.
+    vec3 colour = saturate_colour(
+        saturate_colour(m.emission.xyz + saturate_colour(m.ambient.xyz * c.global_ambient.xyz))
+        + light_contribution(lights[i], m, c.x.xyz, c.n.xyz, c.v.xyz));
     results[i] = vec4(colour, 0.0);
 }

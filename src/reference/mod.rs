@@ -18,8 +18,8 @@ pub mod render;
 
 pub use exact::{render_exact, ExactOptions, EXACT_SPHERE_TRIANGLE, MAX_SAMPLES_PER_AXIS};
 pub use light::{
-    attenuation, cos_cutoff, half_vector_cosine, light_contribution, shade, spot_factor, to_light,
-    MIN_ATTENUATION_DENOMINATOR,
+    attenuation, cos_cutoff, half_vector_cosine, light_contribution, saturate, shade, spot_factor,
+    to_light, MIN_ATTENUATION_DENOMINATOR,
 };
 pub use render::{
     camera_basis, camera_ray, render, CameraBasis, PixelInfo, ReferenceImage, SurfaceHit,

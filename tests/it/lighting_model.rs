@@ -12,7 +12,7 @@ use lampa::gpu::compute::{Binding, ComputeDesc, ComputePipeline};
 use lampa::gpu::pipeline::SpecConstants;
 use lampa::gpu::types::{GpuFrame, GpuLight, GpuMaterial};
 use lampa::gpu::{Buffer, Context};
-use lampa::reference::light::light_contribution;
+use lampa::reference::light::{light_contribution, saturate};
 use lampa::scene::{LightKind, Material, PosedLight};
 use std::sync::Arc;
 
@@ -73,9 +73,11 @@ impl Case {
     }
 
     fn reference(&self) -> DVec3 {
-        self.material.emission
-            + self.material.ambient * self.global_ambient
-            + light_contribution(&self.material, &self.light, self.x, self.n, self.v)
+        let m = &self.material;
+        saturate(
+            saturate(m.emission + saturate(m.ambient * self.global_ambient))
+                + light_contribution(m, &self.light, self.x, self.n, self.v),
+        )
     }
 }
 
@@ -345,6 +347,31 @@ fn extreme_cases_are_finite_and_agree_with_the_reference() {
         c.light.cutoff = cutoff;
         c.light.exponent = exponent;
         cases.push(c);
+    }
+    // Issue 15: the largest colours saturate (they gave NaN and infinity), and a light beyond
+    // 1.8e19, whose squared distance overflows f32, still lights.
+    for kind in [LightKind::Directional, LightKind::Point, LightKind::Spot] {
+        for attenuation in [DVec3::X, DVec3::new(0.0, 0.0, 1e-30)] {
+            let mut c = base.clone();
+            c.light.kind = kind;
+            c.light.attenuation = attenuation;
+            c.light.cutoff = 90.0;
+            let big = DVec3::splat(1e30);
+            (c.light.ambient, c.light.diffuse, c.light.specular) = (big, big, big);
+            let m = &mut c.material;
+            (m.ambient, m.diffuse, m.specular, m.emission) = (big, big, big, big);
+            c.global_ambient = big;
+            cases.push(c);
+        }
+    }
+    for d in [3.5e19, 1e37] {
+        let mut c = point(base.clone());
+        c.x = DVec3::ZERO;
+        c.n = up;
+        c.light.attenuation = DVec3::X;
+        c.light.position = DVec3::new(0.3, 1.0, 0.2).normalize() * d;
+        cases.push(c.clone());
+        cases.push(spot(c));
     }
     // A zero normal: emission and ambient terms only.
     for kind in [LightKind::Directional, LightKind::Point, LightKind::Spot] {
