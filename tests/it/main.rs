@@ -20,3 +20,4 @@ mod output_faults;
 mod passes;
 mod raytrace;
 mod trace_glsl;
+mod valid_input_limits;

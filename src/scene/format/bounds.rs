@@ -31,17 +31,56 @@ impl Bound {
     }
 }
 
+/// A bound for messages: plain digits where they read well, else the exponent form (`1e30`, not
+/// 31 digits).
+struct Shown(f64);
+
+impl std::fmt::Display for Shown {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let x = self.0;
+        if x == 0.0 || (1e-4..1e9).contains(&x.abs()) {
+            write!(f, "{x}")
+        } else {
+            write!(f, "{x:e}")
+        }
+    }
+}
+
+/// The largest coordinate a light position, a light's motion or the camera may have (1e37). The
+/// renderer works in single precision relative to the camera: positions, their differences from
+/// the eye and the differences of those must all stay below `f32::MAX` (3.4e38) with room to
+/// spare (issue 15: light positions were not range-checked at all).
+pub const MAX_COORDINATE: f64 = 1e37;
+
+/// Checks that each coordinate of a point is within [`MAX_COORDINATE`].
+pub(super) fn coordinates_in_range(cx: &Ctx, v: &Val, p: DVec3, what: &str) -> Result<()> {
+    components_in(
+        cx,
+        v,
+        p,
+        Bound::Incl(-MAX_COORDINATE),
+        Bound::Incl(MAX_COORDINATE),
+        &format!("{what}: the renderer works in single precision"),
+    )
+}
+
 /// "allowed 0 to 90 (degrees)" and the like.
 pub(super) fn describe_range(lo: Bound, hi: Bound, unit: &str) -> String {
     let text = match (lo, hi) {
-        (Bound::Incl(a), Bound::Incl(b)) => format!("allowed {a} to {b}"),
-        (Bound::Excl(a), Bound::Excl(b)) => format!("allowed more than {a} and less than {b}"),
-        (Bound::Excl(a), Bound::Incl(b)) => format!("allowed more than {a}, up to {b}"),
-        (Bound::Incl(a), Bound::Excl(b)) => format!("allowed {a} or more, less than {b}"),
-        (Bound::Excl(a), Bound::Open) => format!("allowed more than {a}"),
-        (Bound::Incl(a), Bound::Open) => format!("allowed {a} or more"),
-        (Bound::Open, Bound::Excl(b)) => format!("allowed less than {b}"),
-        (Bound::Open, Bound::Incl(b)) => format!("allowed up to {b}"),
+        (Bound::Incl(a), Bound::Incl(b)) => format!("allowed {} to {}", Shown(a), Shown(b)),
+        (Bound::Excl(a), Bound::Excl(b)) => {
+            format!("allowed more than {} and less than {}", Shown(a), Shown(b))
+        }
+        (Bound::Excl(a), Bound::Incl(b)) => {
+            format!("allowed more than {}, up to {}", Shown(a), Shown(b))
+        }
+        (Bound::Incl(a), Bound::Excl(b)) => {
+            format!("allowed {} or more, less than {}", Shown(a), Shown(b))
+        }
+        (Bound::Excl(a), Bound::Open) => format!("allowed more than {}", Shown(a)),
+        (Bound::Incl(a), Bound::Open) => format!("allowed {} or more", Shown(a)),
+        (Bound::Open, Bound::Excl(b)) => format!("allowed less than {}", Shown(b)),
+        (Bound::Open, Bound::Incl(b)) => format!("allowed up to {}", Shown(b)),
         (Bound::Open, Bound::Open) => "allowed any finite number".to_string(),
     };
     if unit.is_empty() {
@@ -129,16 +168,23 @@ mod tests {
             ))
         };
         let cases: &[(String, usize, &str, &str)] = &[
-            (with_camera("fov_y = 180\n"), 4, "camera.fov_y", "allowed more than 0 and less than 180 (degrees)"),
+            (with_camera("fov_y = 180\n"), 4, "camera.fov_y", "allowed 0.01 or more, less than 180 (degrees"),
+            (with_camera("fov_y = 0.001\n"), 4, "camera.fov_y", "below single precision's resolution"),
+            (with_camera("near = 1e-39\n"), 4, "camera.near", "allowed 1.1754943508222875e-38 or more"),
+            (light("diffuse = [0, 2e30, 0]"), 8, "light[0].diffuse[1]", "allowed 0 to 1e30"),
+            (with_camera("[[light]]\ntype = \"point\"\nposition = [0, -2e37, 0]\n"), 6, "light[0].position[1]", "allowed -1e37 to 1e37"),
+            (light("attenuation = [1, 1e39, 0]"), 8, "light[0].attenuation[1]", "single precision"),
+            (light("motion = { type = \"orbit\", center = [0, 0, 0], radius = 1e38, period = 1 }"), 8, "light[0].motion.radius", "allowed 0 to 1e37"),
+            (light("motion = { type = \"path\", points = [[0, 0, 0], [1e38, 0, 0]], period = 1 }"), 8, "light[0].motion.points[1][0]", "allowed -1e37 to 1e37"),
             (with_camera("fov_y = 0\n"), 4, "camera.fov_y", "less than 180"),
-            (with_camera("near = 0\n"), 4, "camera.near", "allowed more than 0"),
+            (with_camera("near = 0\n"), 4, "camera.near", "allowed 1.1754943508222875e-38 or more"),
             (with_camera("near = 10\nfar = 10\n"), 5, "camera.far", "must be less than camera.far"),
             (with_camera("near = 200\n"), 4, "camera.near", "must be less than camera.far = 100"),
             (with_camera("[output]\nwidth = 0\n"), 5, "output.width", "allowed 1 to 65536 (pixels)"),
             (with_camera("[output]\nheight = 70000\n"), 5, "output.height", "allowed 1 to 65536"),
             (with_camera("[output]\nwidth = -3\n"), 5, "output.width", "out of range"),
             (with_camera("[output]\nsamples = 3\n"), 5, "output.samples", "allowed 1, 2, 4 or 8"),
-            (with_camera("[output]\nbackground = [0, -0.5, 0]\n"), 5, "output.background[1]", "allowed 0 or more"),
+            (with_camera("[output]\nbackground = [0, -0.5, 0]\n"), 5, "output.background[1]", "allowed 0 to 1e30"),
             (with_camera("[render]\nmax_depth = 65\n"), 5, "render.max_depth", "allowed 0 to 64"),
             (with_camera("[render]\nmin_weight = 1.5\n"), 5, "render.min_weight", "allowed 0 to 1"),
             (with_camera("[animation]\nduration = 0\n"), 5, "animation.duration", "allowed more than 0"),
@@ -146,7 +192,7 @@ mod tests {
             (with_camera("[animation]\nfps = 1001\n"), 5, "animation.fps", "up to 1000"),
             (light("exponent = 129"), 8, "light[0].exponent", "allowed 0 to 128"),
             (light("cutoff = -1"), 8, "light[0].cutoff", "allowed 0 to 90"),
-            (light("diffuse = [1, 1, -1]"), 8, "light[0].diffuse[2]", "allowed 0 or more"),
+            (light("diffuse = [1, 1, -1]"), 8, "light[0].diffuse[2]", "allowed 0 to 1e30"),
             (with_camera("[[material]]\nname = \"m\"\nshininess = 10001\n"), 6, "material[0].shininess", "allowed 0 to 10000"),
             (with_camera("[[material]]\nname = \"m\"\nreflectance = [1.1, 0, 0]\n"), 6, "material[0].reflectance[0]", "allowed 0 to 1"),
             (with_camera("[[material]]\nname = \"m\"\nior = 0\n"), 6, "material[0].ior", "allowed more than 0"),
@@ -161,7 +207,7 @@ mod tests {
             (with_camera("[[object]]\nsphere = {}\nscale = 0\n"), 6, "object[0].scale", "must be non-zero"),
             (light("motion = { type = \"path\", points = [[0, 0, 0]], period = 1 }"), 8, "light[0].motion.points", "a path needs at least 2"),
             (light("motion = { type = \"path\", points = [[0, 0, 0], [1, 0, 0]], period = 0 }"), 8, "light[0].motion.period", "allowed more than 0"),
-            (light("motion = { type = \"orbit\", center = [0, 0, 0], radius = -1, period = 1 }"), 8, "light[0].motion.radius", "allowed 0 or more"),
+            (light("motion = { type = \"orbit\", center = [0, 0, 0], radius = -1, period = 1 }"), 8, "light[0].motion.radius", "allowed 0 to 1e37"),
             (light("motion = { type = \"orbit\", center = [0, 0, 0], radius = 1, period = -1 }"), 8, "light[0].motion.period", "allowed more than 0"),
             (light("motion = { type = \"pendulum\", pivot = [0, 0, 0], length = 0, amplitude = 10 }"), 8, "light[0].motion.length", "allowed more than 0"),
             (light("motion = { type = \"pendulum\", pivot = [0, 0, 0], length = 1, amplitude = 180 }"), 8, "light[0].motion.amplitude", "allowed 0 to 179.9 (degrees)"),
