@@ -162,6 +162,22 @@ struct BenchArgs {
 fn main() -> ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     cli::interrupt::install();
+    // One line in place of the default hook's message and backtrace (SPEC 1: no panic or backtrace
+    // reaches a user); the place and the message stay, so a report can still be acted on.
+    std::panic::set_hook(Box::new(|info| {
+        let place = info
+            .location()
+            .map_or_else(String::new, |l| format!(" at {}:{}", l.file(), l.line()));
+        let what = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        errln!(
+            "lampa: internal error{place}: {what} (a bug in lampa; please report it with the scene)"
+        );
+    }));
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => return argument_error(e),
@@ -173,10 +189,8 @@ fn main() -> ExitCode {
             errln!("lampa: {}", cli::error_text(&e));
             ExitCode::from(exit_code(&e))
         }
-        Err(_) => {
-            errln!("lampa: internal error (a bug in lampa; please report it with the scene)");
-            ExitCode::from(1)
-        }
+        // The panic hook has already said what happened.
+        Err(_) => ExitCode::from(1),
     }
 }
 
