@@ -160,13 +160,83 @@ pub(crate) fn decode_channel(value: u8, encoding: Encoding) -> f32 {
 /// NaN encodes as 0 and +/- infinity clamp like any other value; this never panics. It encodes the
 /// pixels the frame holds, so a frame whose pixel count disagrees with its size gives a buffer of the
 /// wrong length (the writers below check for that and report it).
+///
+/// The result is exactly what the f64 rule above gives for every f32, at the cost of two table
+/// reads per channel rather than an f64 power ([`Encoder8`] says how).
 pub fn encode_rgb8(frame: &Frame, encoding: Encoding) -> Vec<u8> {
-    frame
-        .pixels
-        .iter()
-        .flat_map(|p| p.to_array())
-        .map(|c| encode_channel(c, encoding))
-        .collect()
+    let encoder = Encoder8::get(encoding);
+    let mut out = vec![0u8; frame.pixels.len() * 3];
+    for (rgb, p) in out.chunks_exact_mut(3).zip(&frame.pixels) {
+        rgb[0] = encoder.encode(p.x);
+        rgb[1] = encoder.encode(p.y);
+        rgb[2] = encoder.encode(p.z);
+    }
+    out
+}
+
+/// [`encode_channel`] without evaluating it. The encoding is a non-decreasing step function of the
+/// value, so it is fixed by the 255 values where it steps up: `steps[k]` is the bit pattern of the
+/// smallest f32 that encodes to at least k, found once by bisection over the bit patterns of
+/// [0, 1] (which order as the values do). A value encodes to the number of steps at or below it.
+/// To find that count without a search, `start[b >> START_SHIFT]` holds the code of the first
+/// value in each run of 2^15 bit patterns; a run spans at most 0.4% of its values, less than one
+/// step of either encoding anywhere in [0, 1], so at most one further step is compared.
+struct Encoder8 {
+    steps: [u32; 256],
+    start: Vec<u8>,
+}
+
+const START_SHIFT: u32 = 15;
+const ONE_BITS: u32 = 0x3F80_0000;
+
+impl Encoder8 {
+    fn get(encoding: Encoding) -> &'static Encoder8 {
+        static SRGB: std::sync::OnceLock<Encoder8> = std::sync::OnceLock::new();
+        static LINEAR: std::sync::OnceLock<Encoder8> = std::sync::OnceLock::new();
+        match encoding {
+            Encoding::Srgb => SRGB.get_or_init(|| Encoder8::new(Encoding::Srgb)),
+            Encoding::Linear => LINEAR.get_or_init(|| Encoder8::new(Encoding::Linear)),
+        }
+    }
+
+    fn new(encoding: Encoding) -> Encoder8 {
+        let code = |bits: u32| encode_channel(f32::from_bits(bits), encoding);
+        let mut steps = [0u32; 256];
+        for (k, step) in steps.iter_mut().enumerate().skip(1) {
+            // The smallest pattern in [0, 1.0] whose code is at least k (1.0 encodes to 255).
+            let (mut lo, mut hi) = (0u32, ONE_BITS);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if usize::from(code(mid)) >= k {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            *step = lo;
+        }
+        let start = (0..=ONE_BITS >> START_SHIFT)
+            .map(|run| code(run << START_SHIFT))
+            .collect();
+        Encoder8 { steps, start }
+    }
+
+    #[inline]
+    fn encode(&self, value: f32) -> u8 {
+        // NaN, zero and negatives encode to 0, 1 and above (infinity too) to 255.
+        if value.is_nan() || value <= 0.0 {
+            return 0;
+        }
+        let bits = value.to_bits();
+        if bits >= ONE_BITS {
+            return 255;
+        }
+        let mut code = self.start[(bits >> START_SHIFT) as usize];
+        while code < 255 && bits >= self.steps[usize::from(code) + 1] {
+            code += 1;
+        }
+        code
+    }
 }
 
 /// Writes `frame` as an 8-bit RGB PNG, encoded per `encoding`, whole or not at all.
@@ -716,6 +786,45 @@ mod tests {
             assert_eq!(&bytes[6..8], &[255, 0]);
             assert_eq!((bytes[9], bytes[11]), (0, 0));
             assert_eq!(&bytes[12..], &[255, 255, 255, 0, 0, 0]);
+        }
+    }
+
+    /// The table encoder against the f64 rule it stands for: around every step (where a wrong
+    /// table would show first), at every 97th f32 pattern of [0, 1] (about 11 million), and
+    /// at the edges.
+    #[test]
+    fn table_encoding_is_the_f64_rule_for_every_f32_tried() {
+        for encoding in [Encoding::Srgb, Encoding::Linear] {
+            let encoder = Encoder8::get(encoding);
+            let check = |bits: u32| {
+                let v = f32::from_bits(bits);
+                assert_eq!(
+                    encoder.encode(v),
+                    encode_channel(v, encoding),
+                    "{encoding:?} {v:e} ({bits:#x})"
+                );
+            };
+            for &step in &encoder.steps[1..] {
+                for bits in step.saturating_sub(300)..(step + 300).min(ONE_BITS + 1) {
+                    check(bits);
+                }
+            }
+            for bits in (0..=ONE_BITS).step_by(97) {
+                check(bits);
+            }
+            for v in [
+                0.0,
+                -0.0,
+                1.0,
+                1.0 + f32::EPSILON,
+                f32::MIN_POSITIVE,
+                1e-45,
+                0.999_999_94,
+            ] {
+                check(v.to_bits());
+            }
+            // Each code's steps are in order, and every code from 0 to 255 is reached.
+            assert!(encoder.steps[1..].windows(2).all(|w| w[0] < w[1]));
         }
     }
 
