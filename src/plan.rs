@@ -14,6 +14,8 @@ pub struct DeviceCaps {
     /// Sample counts usable for both colour and depth attachments.
     pub sample_counts: Vec<u32>,
     pub max_storage_buffer_range: u64,
+    /// The largest uniform buffer a shader sees whole (maxUniformBufferRange): the lights'.
+    pub max_uniform_buffer_range: u64,
     /// Device-local memory, all heaps together.
     pub device_memory_bytes: u64,
     /// The largest single allocation (maxMemoryAllocationSize).
@@ -28,6 +30,7 @@ impl DeviceCaps {
             max_image_dimension: 65536,
             sample_counts: vec![1, 2, 4, 8],
             max_storage_buffer_range: u64::from(u32::MAX),
+            max_uniform_buffer_range: u64::from(u32::MAX),
             device_memory_bytes: u64::MAX,
             max_allocation_bytes: u64::MAX,
         }
@@ -79,7 +82,9 @@ pub struct Plan {
     pub height: u32,
     pub sampling: Sampling,
     pub passes: Vec<PassPlan>,
-    /// Indices into `Scene::lights` of the lights kept.
+    /// Indices into `Scene::lights` of the lights kept, in the order of the GPU's light buffer:
+    /// grouped by kind (directional, point, spot; each in scene order), so that the shaders know
+    /// every light's kind from the specialisation constants `*_COUNT`.
     pub lights: Vec<usize>,
     /// Indices into `Scene::materials` of the materials uploaded: those some triangle uses, and
     /// their back materials with two-sided lighting. The GPU's material `i` is `materials[i]`.
@@ -126,7 +131,10 @@ pub mod spec_id {
     pub const HAS_SPOT: u32 = 3;
     pub const LOCAL_VIEWER: u32 = 4;
     pub const TWO_SIDE: u32 = 5;
-    pub const VERTEX_SHADING: u32 = 6;
+    pub const DIRECTIONAL_COUNT: u32 = 7;
+    pub const POINT_COUNT: u32 = 8;
+    pub const SPOT_COUNT: u32 = 9;
+    pub const LIGHT_CAPACITY: u32 = 10;
 }
 
 /// A light whose ambient, diffuse and specular colours are all zero adds nothing anywhere.
@@ -207,7 +215,19 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             });
         }
     }
-    let has = |kind: LightKind| lights.iter().any(|&i| scene.lights[i].kind == kind);
+    let kind_order = |kind: LightKind| match kind {
+        LightKind::Directional => 0,
+        LightKind::Point => 1,
+        LightKind::Spot => 2,
+    };
+    lights.sort_by_key(|&i| kind_order(scene.lights[i].kind));
+    let count = |kind: LightKind| {
+        lights
+            .iter()
+            .filter(|&&i| scene.lights[i].kind == kind)
+            .count() as u32
+    };
+    let has = |kind: LightKind| count(kind) > 0;
     let vertex_shading = scene.render.shading == Shading::Vertex;
     let spec = [
         ("LIGHT_COUNT", spec_id::LIGHT_COUNT, lights.len() as u32),
@@ -223,6 +243,18 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         ),
         ("HAS_SPOT", spec_id::HAS_SPOT, has(LightKind::Spot) as u32),
         (
+            "DIRECTIONAL_COUNT",
+            spec_id::DIRECTIONAL_COUNT,
+            count(LightKind::Directional),
+        ),
+        ("POINT_COUNT", spec_id::POINT_COUNT, count(LightKind::Point)),
+        ("SPOT_COUNT", spec_id::SPOT_COUNT, count(LightKind::Spot)),
+        (
+            "LIGHT_CAPACITY",
+            spec_id::LIGHT_CAPACITY,
+            lights.len().max(1) as u32,
+        ),
+        (
             "LOCAL_VIEWER",
             spec_id::LOCAL_VIEWER,
             scene.lighting.local_viewer as u32,
@@ -231,11 +263,6 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             "TWO_SIDE",
             spec_id::TWO_SIDE,
             scene.lighting.two_side as u32,
-        ),
-        (
-            "VERTEX_SHADING",
-            spec_id::VERTEX_SHADING,
-            vertex_shading as u32,
         ),
     ]
     .into_iter()
@@ -306,22 +333,25 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             bytes: pixels * 16,
         });
     }
-    // Storage buffers must fit the device's range for the shaders to see them whole.
-    for b in buffers
-        .iter()
-        .filter(|b| b.name.starts_with("lights") || b.name == "materials")
-    {
-        let per_copy = if b.name.starts_with("lights") {
-            b.bytes / FRAME_SLOTS
-        } else {
-            b.bytes
-        };
-        if per_copy > caps.max_storage_buffer_range {
-            return Err(PlanError::Unsupported(format!(
-                "{} need {per_copy} bytes; this device's storage buffers hold at most {}",
-                b.name, caps.max_storage_buffer_range
-            )));
-        }
+    // The light (uniform) and material (storage) buffers must fit the device's ranges for the
+    // shaders to see them whole.
+    let light_bytes = lights.len().max(1) as u64 * LIGHT_BYTES;
+    if light_bytes > caps.max_uniform_buffer_range {
+        return Err(PlanError::Unsupported(format!(
+            "the scene's {} lights need {light_bytes} bytes of uniform buffer; {} holds at most \
+             {} bytes ({} lights); use fewer lights",
+            lights.len(),
+            caps.name,
+            caps.max_uniform_buffer_range,
+            caps.max_uniform_buffer_range / LIGHT_BYTES
+        )));
+    }
+    let material_bytes = materials.len().max(1) as u64 * MATERIAL_BYTES;
+    if material_bytes > caps.max_storage_buffer_range {
+        return Err(PlanError::Unsupported(format!(
+            "materials need {material_bytes} bytes; this device's storage buffers hold at most {}",
+            caps.max_storage_buffer_range
+        )));
     }
     // Checked before allocating anything: one resource past the device's largest allocation, or
     // all together past its memory, would fail half-way through the upload.
@@ -360,7 +390,12 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         sampling,
         passes: vec![PassPlan {
             name: "raster".into(),
-            pipeline: "raster/mesh.vert + raster/mesh.frag".into(),
+            pipeline: if vertex_shading {
+                "raster/gouraud.vert + raster/gouraud.frag"
+            } else {
+                "raster/mesh.vert + raster/mesh.frag"
+            }
+            .into(),
             specialisation: spec,
         }],
         lights,
@@ -522,6 +557,61 @@ mod tests {
         assert!(left.iter().any(|w| w.contains("trace pass")));
         assert!(left.contains(&"light[1]"));
         assert!(left.contains(&"material `unused`"));
+    }
+
+    #[test]
+    fn lights_are_grouped_by_kind_and_counted_for_the_shaders() {
+        let mut s = scene(SCENE);
+        let mut light = |kind: LightKind| {
+            let mut l = s.lights[0].clone();
+            l.kind = kind;
+            s.lights.push(l);
+        };
+        light(LightKind::Directional);
+        light(LightKind::Spot);
+        light(LightKind::Point);
+        light(LightKind::Directional);
+        // Scene lights: 0 point, 1 dark spot (dropped), 2 directional, 3 spot, 4 point,
+        // 5 directional.
+        let world = crate::scene::tessellate::build_world(&s);
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        assert_eq!(p.lights, vec![2, 5, 0, 4, 3]);
+        let spec: std::collections::HashMap<_, _> = p.passes[0]
+            .specialisation
+            .iter()
+            .map(|c| (c.name.as_str(), (c.id, c.value)))
+            .collect();
+        assert_eq!(spec["LIGHT_COUNT"], (spec_id::LIGHT_COUNT, 5));
+        assert_eq!(spec["DIRECTIONAL_COUNT"], (spec_id::DIRECTIONAL_COUNT, 2));
+        assert_eq!(spec["POINT_COUNT"], (spec_id::POINT_COUNT, 2));
+        assert_eq!(spec["SPOT_COUNT"], (spec_id::SPOT_COUNT, 1));
+        assert_eq!(spec["LIGHT_CAPACITY"], (spec_id::LIGHT_CAPACITY, 5));
+        // The lights are a uniform buffer: the device's range bounds their number.
+        let mut caps = DeviceCaps::unlimited();
+        caps.max_uniform_buffer_range = 4 * LIGHT_BYTES;
+        let err = plan(&s, &caps, &world).unwrap_err();
+        assert_eq!(err.exit_code(), 2);
+        assert!(err.to_string().contains("5 lights"), "{err}");
+        caps.max_uniform_buffer_range = 5 * LIGHT_BYTES;
+        assert!(plan(&s, &caps, &world).is_ok());
+    }
+
+    #[test]
+    fn vertex_shading_gets_its_own_shaders() {
+        let mut s = scene(SCENE);
+        let world = crate::scene::tessellate::build_world(&s);
+        s.render.shading = Shading::Pixel;
+        let pixel = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        s.render.shading = Shading::Vertex;
+        let vertex = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        assert_eq!(
+            pixel.passes[0].pipeline,
+            "raster/mesh.vert + raster/mesh.frag"
+        );
+        assert_eq!(
+            vertex.passes[0].pipeline,
+            "raster/gouraud.vert + raster/gouraud.frag"
+        );
     }
 
     #[test]

@@ -28,6 +28,7 @@ pub fn device_caps(ctx: &Context) -> DeviceCaps {
         max_image_dimension: ctx.info.max_image_dimension_2d,
         sample_counts: ctx.info.max_color_samples.clone(),
         max_storage_buffer_range: u64::from(ctx.info.max_storage_buffer_range),
+        max_uniform_buffer_range: u64::from(ctx.limits.max_uniform_buffer_range),
         device_memory_bytes: ctx.info.device_local_memory_bytes,
         max_allocation_bytes: ctx.info.max_allocation_bytes,
     }
@@ -162,7 +163,7 @@ impl Renderer {
                         &ctx,
                         "lights",
                         light_bytes,
-                        vk::BufferUsageFlags::STORAGE_BUFFER,
+                        crate::passes::raster::LIGHT_BUFFER_USAGE,
                         MemoryLocation::CpuToGpu,
                     )?,
                     readback: readback::buffer(&ctx, extent)?,
@@ -171,7 +172,8 @@ impl Renderer {
             })
             .collect::<Result<Vec<_>, GpuError>>()?;
         let targets = Targets::new(&ctx, extent, plan.sampling.msaa)?;
-        let raster = RasterPass::new(&ctx, &spec, plan.sampling.msaa, slot_count)?;
+        let vertex_shading = scene.render.shading == crate::scene::Shading::Vertex;
+        let raster = RasterPass::new(&ctx, &spec, vertex_shading, plan.sampling.msaa, slot_count)?;
         for (i, slot) in slots.iter().enumerate() {
             raster.bind_buffers(i, &slot.lights, &materials);
         }

@@ -4,7 +4,15 @@
 
 #include "types.glsl"
 
+#ifdef LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+// The raster pass reads its lights from a uniform buffer: every fragment reads the same light, and
+// llvmpipe loads a uniform-buffer value at a uniform offset once for all lanes, where a storage
+// buffer load is a masked load per lane (lp_bld_nir_soa.c). LIGHT_CAPACITY (at least 1) sizes it.
+layout(constant_id = 10) const uint LIGHT_CAPACITY = 1u;
+layout(std140, set = 0, binding = 0) uniform Lights { Light lights[LIGHT_CAPACITY]; };
+#else
 layout(std430, set = 0, binding = 0) readonly buffer Lights { Light lights[]; };
+#endif
 layout(std430, set = 0, binding = 1) readonly buffer Materials { Material materials[]; };
 layout(push_constant) uniform PushFrame { Frame frame; };
 

@@ -14,6 +14,15 @@ layout(constant_id = 2) const bool HAS_POINT = true;
 layout(constant_id = 3) const bool HAS_SPOT = true;
 layout(constant_id = 4) const bool LOCAL_VIEWER = false;
 layout(constant_id = 5) const bool TWO_SIDE = false;
+// The lights grouped by kind: the light buffer holds DIRECTIONAL_COUNT directional lights, then
+// POINT_COUNT point lights, then SPOT_COUNT spots, so shade() knows each light's kind when the
+// pipeline is built and runs only that kind's code (as Mesa generates a fixed-function program
+// per light setup). Where the three do not add up to LIGHT_COUNT (left at their defaults), the
+// lights are in any order and shade() reads each one's kind.
+layout(constant_id = 7) const uint DIRECTIONAL_COUNT = 0u;
+layout(constant_id = 8) const uint POINT_COUNT = 0u;
+layout(constant_id = 9) const uint SPOT_COUNT = 0u;
+const bool GROUPED_BY_KIND = DIRECTIONAL_COUNT + POINT_COUNT + SPOT_COUNT == LIGHT_COUNT;
 
 // The smallest denominator the attenuation divides by (MIN_ATTENUATION_DENOMINATOR in the
 // reference): a light at the surface with k0 = 0 stays finite.
@@ -27,29 +36,10 @@ float spec_power(float base, float s) {
     return base > 0.0 ? pow(base, s) : 0.0;
 }
 
-// Light `light` at surface point x (camera-relative) with unit normal n and unit view vector v.
-// Degenerate cases, as the reference (src/reference/light.rs lists them): a zero normal lights
-// nothing but the ambient terms; a light at x has L = n; opposite L and V have N.H = 0; the
-// attenuation denominator is at least MIN_ATTENUATION_DENOMINATOR; the spot's cos(cutoff) comes
-// from the host in double precision (exactly 0 at 90 degrees).
-vec3 light_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v) {
-    uint kind = light.kind.x;
-    vec3 l;
-    float att = 1.0;
-    float spot = 1.0;
-    if (HAS_DIRECTIONAL && kind == LIGHT_DIRECTIONAL) {
-        l = -light.direction.xyz;
-    } else {
-        vec3 to_light = light.position.xyz - x;
-        float d = length(to_light);
-        l = d > 0.0 ? to_light / d : n;
-        vec3 k = light.attenuation.xyz;
-        att = 1.0 / max(k.x + k.y * d + k.z * d * d, MIN_ATTENUATION_DENOMINATOR);
-        if (HAS_SPOT && kind == LIGHT_SPOT) {
-            float c = dot(-l, light.direction.xyz);
-            spot = c >= light.direction.w ? spec_power(max(c, 0.0), light.ambient.w) : 0.0;
-        }
-    }
+// The ambient, diffuse and specular terms of `light` arriving along unit l (before attenuation
+// and the spot factor). A zero normal lights nothing but the ambient term; opposite L and V have
+// N.H = 0.
+vec3 light_terms(Light light, Material m, vec3 l, vec3 n, vec3 v) {
     float n_dot_l = dot(n, l);
     vec3 colour = m.ambient.xyz * light.ambient.xyz
                 + m.diffuse.xyz * light.diffuse.xyz * max(n_dot_l, 0.0);
@@ -59,13 +49,58 @@ vec3 light_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v) {
         float n_dot_h = h_len > 0.0 ? max(dot(n, h / h_len), 0.0) : 0.0;
         colour += m.specular.xyz * light.specular.xyz * spec_power(n_dot_h, m.specular.w);
     }
-    return att * spot * colour;
+    return colour;
+}
+
+vec3 directional_contribution(Light light, Material m, vec3 n, vec3 v) {
+    return light_terms(light, m, -light.direction.xyz, n, v);
+}
+
+// A point light (spot = false) or a spot (spot = true; a constant at every call, so the cone
+// test is compiled in or out). A light at x has L = n; the attenuation denominator is at least
+// MIN_ATTENUATION_DENOMINATOR; the spot's cos(cutoff) comes from the host in double precision
+// (exactly 0 at 90 degrees).
+vec3 positional_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v, bool spot_light) {
+    vec3 to_light = light.position.xyz - x;
+    float d = length(to_light);
+    vec3 l = d > 0.0 ? to_light / d : n;
+    vec3 k = light.attenuation.xyz;
+    float att = 1.0 / max(k.x + k.y * d + k.z * d * d, MIN_ATTENUATION_DENOMINATOR);
+    float spot = 1.0;
+    if (spot_light) {
+        float c = dot(-l, light.direction.xyz);
+        spot = c >= light.direction.w ? spec_power(max(c, 0.0), light.ambient.w) : 0.0;
+    }
+    return att * spot * light_terms(light, m, l, n, v);
+}
+
+// Light `light` at surface point x (camera-relative) with unit normal n and unit view vector v,
+// of whichever kind it is. Degenerate cases are those of the reference (src/reference/light.rs
+// lists them).
+vec3 light_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v) {
+    uint kind = light.kind.x;
+    if (HAS_DIRECTIONAL && kind == LIGHT_DIRECTIONAL) {
+        return directional_contribution(light, m, n, v);
+    }
+    return positional_contribution(light, m, x, n, v, HAS_SPOT && kind == LIGHT_SPOT);
 }
 
 vec3 shade(Material m, vec3 global_ambient, vec3 x, vec3 n, vec3 v) {
     vec3 colour = m.emission.xyz + m.ambient.xyz * global_ambient;
-    for (uint i = 0u; i < LIGHT_COUNT; ++i) {
-        colour += light_contribution(lights[i], m, x, n, v);
+    if (GROUPED_BY_KIND) {
+        for (uint i = 0u; i < DIRECTIONAL_COUNT; ++i) {
+            colour += directional_contribution(lights[i], m, n, v);
+        }
+        for (uint i = DIRECTIONAL_COUNT; i < DIRECTIONAL_COUNT + POINT_COUNT; ++i) {
+            colour += positional_contribution(lights[i], m, x, n, v, false);
+        }
+        for (uint i = DIRECTIONAL_COUNT + POINT_COUNT; i < LIGHT_COUNT; ++i) {
+            colour += positional_contribution(lights[i], m, x, n, v, true);
+        }
+    } else {
+        for (uint i = 0u; i < LIGHT_COUNT; ++i) {
+            colour += light_contribution(lights[i], m, x, n, v);
+        }
     }
     return colour;
 }

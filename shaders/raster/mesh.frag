@@ -1,24 +1,17 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
-// The forward pass's fragment stage: picks the Gouraud colour of the visible face, or lights the
-// fragment with the interpolated, renormalised normal (pixel shading, unclamped).
+#define LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+// The forward pass's fragment stage for pixel shading: lights the fragment with the
+// interpolated, renormalised normal (unclamped).
 #include "lighting.glsl"
-
-layout(constant_id = 6) const bool VERTEX_SHADING = false;
 
 layout(location = 0) in vec3 in_position;
 layout(location = 1) in vec3 in_normal;
 layout(location = 2) flat in uint in_material;
-layout(location = 3) in vec3 in_front;
-layout(location = 4) in vec3 in_back;
 
 layout(location = 0) out vec4 out_colour;
 
 void main() {
-    if (VERTEX_SHADING) {
-        out_colour = vec4(gl_FrontFacing ? in_front : in_back, 1.0);
-        return;
-    }
     // Derivatives are taken in uniform control flow, before any branch.
     vec3 geometric = safe_normalize(cross(dFdx(in_position), dFdy(in_position)));
     vec3 n = safe_normalize(in_normal);

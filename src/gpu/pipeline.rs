@@ -175,11 +175,24 @@ pub fn storage_buffer_layout(
     count: u32,
     stages: vk::ShaderStageFlags,
 ) -> Result<vk::DescriptorSetLayout> {
-    let bindings: Vec<_> = (0..count)
-        .map(|binding| {
+    let types = vec![vk::DescriptorType::STORAGE_BUFFER; count as usize];
+    buffer_layout(ctx, &types, stages)
+}
+
+/// A descriptor set layout of buffers at bindings 0..types.len(), binding i of type types[i],
+/// visible to `stages`.
+pub fn buffer_layout(
+    ctx: &Context,
+    types: &[vk::DescriptorType],
+    stages: vk::ShaderStageFlags,
+) -> Result<vk::DescriptorSetLayout> {
+    let bindings: Vec<_> = types
+        .iter()
+        .enumerate()
+        .map(|(binding, &ty)| {
             vk::DescriptorSetLayoutBinding::default()
-                .binding(binding)
-                .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                .binding(binding as u32)
+                .descriptor_type(ty)
                 .descriptor_count(1)
                 .stage_flags(stages)
         })
@@ -192,9 +205,23 @@ pub fn storage_buffer_layout(
 
 /// Points binding `i` of `set` at `buffers[i]` (whole buffers).
 pub fn write_storage_buffers(ctx: &Context, set: vk::DescriptorSet, buffers: &[vk::Buffer]) {
+    let typed: Vec<_> = buffers
+        .iter()
+        .map(|&b| (vk::DescriptorType::STORAGE_BUFFER, b))
+        .collect();
+    write_buffers(ctx, set, &typed);
+}
+
+/// Points binding `i` of `set` at the whole buffer `buffers[i].1`, a descriptor of type
+/// `buffers[i].0`.
+pub fn write_buffers(
+    ctx: &Context,
+    set: vk::DescriptorSet,
+    buffers: &[(vk::DescriptorType, vk::Buffer)],
+) {
     let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
         .iter()
-        .map(|&buffer| {
+        .map(|&(_, buffer)| {
             [vk::DescriptorBufferInfo {
                 buffer,
                 offset: 0,
@@ -204,12 +231,13 @@ pub fn write_storage_buffers(ctx: &Context, set: vk::DescriptorSet, buffers: &[v
         .collect();
     let writes: Vec<_> = infos
         .iter()
+        .zip(buffers)
         .enumerate()
-        .map(|(binding, info)| {
+        .map(|(binding, (info, &(ty, _)))| {
             vk::WriteDescriptorSet::default()
                 .dst_set(set)
                 .dst_binding(binding as u32)
-                .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                .descriptor_type(ty)
                 .buffer_info(info)
         })
         .collect();

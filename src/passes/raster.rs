@@ -15,6 +15,14 @@ use std::sync::Arc;
 
 pub const COLOUR_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
 pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
+/// Bindings 0 and 1: the lights, a uniform buffer (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+/// says why), and the materials, a storage buffer.
+const DESCRIPTORS: [vk::DescriptorType; 2] = [
+    vk::DescriptorType::UNIFORM_BUFFER,
+    vk::DescriptorType::STORAGE_BUFFER,
+];
+/// The usage the light buffer needs for its binding.
+pub const LIGHT_BUFFER_USAGE: vk::BufferUsageFlags = vk::BufferUsageFlags::UNIFORM_BUFFER;
 
 /// The render targets of one resolution and sample count.
 pub struct Targets {
@@ -89,14 +97,17 @@ pub struct RasterPass {
 }
 
 impl RasterPass {
+    /// `vertex_shading` picks the Gouraud shaders (colours lit at the vertices, nothing else
+    /// interpolated) over the pixel-shading ones.
     pub fn new(
         ctx: &Arc<Context>,
         spec: &SpecConstants,
+        vertex_shading: bool,
         samples: u32,
         slots: usize,
     ) -> Result<RasterPass> {
         let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
-        let set_layout = pipeline::storage_buffer_layout(ctx, 2, stages)?;
+        let set_layout = pipeline::buffer_layout(ctx, &DESCRIPTORS, stages)?;
         let mut pass = RasterPass {
             ctx: ctx.clone(),
             set_layout,
@@ -106,7 +117,7 @@ impl RasterPass {
             sets: Vec::new(),
         };
         // On failure, dropping `pass` frees whatever `build` made.
-        pass.build(ctx, spec, samples, slots)?;
+        pass.build(ctx, spec, vertex_shading, samples, slots)?;
         Ok(pass)
     }
 
@@ -114,6 +125,7 @@ impl RasterPass {
         &mut self,
         ctx: &Context,
         spec: &SpecConstants,
+        vertex_shading: bool,
         samples: u32,
         slots: usize,
     ) -> Result<()> {
@@ -150,11 +162,22 @@ impl RasterPass {
                 offset: offset_of!(GpuVertex, material) as u32,
             },
         ];
+        let (vertex, fragment) = if vertex_shading {
+            (
+                crate::shaders::RASTER_GOURAUD_VERT,
+                crate::shaders::RASTER_GOURAUD_FRAG,
+            )
+        } else {
+            (
+                crate::shaders::RASTER_MESH_VERT,
+                crate::shaders::RASTER_MESH_FRAG,
+            )
+        };
         self.pipeline = pipeline::graphics_pipeline(
             ctx,
             &GraphicsDesc {
-                vertex: crate::shaders::RASTER_MESH_VERT,
-                fragment: crate::shaders::RASTER_MESH_FRAG,
+                vertex,
+                fragment,
                 spec,
                 layout: self.layout,
                 colour_format: COLOUR_FORMAT,
@@ -165,10 +188,10 @@ impl RasterPass {
             },
         )?;
 
-        let sizes = [vk::DescriptorPoolSize {
-            ty: vk::DescriptorType::STORAGE_BUFFER,
-            descriptor_count: 2 * slots as u32,
-        }];
+        let sizes = DESCRIPTORS.map(|ty| vk::DescriptorPoolSize {
+            ty,
+            descriptor_count: slots as u32,
+        });
         let info = vk::DescriptorPoolCreateInfo::default()
             .max_sets(slots as u32)
             .pool_sizes(&sizes);
@@ -187,7 +210,12 @@ impl RasterPass {
 
     /// Points slot `slot`'s descriptor set at its light buffer and the shared materials.
     pub fn bind_buffers(&self, slot: usize, lights: &Buffer, materials: &Buffer) {
-        pipeline::write_storage_buffers(&self.ctx, self.sets[slot], &[lights.raw, materials.raw]);
+        let [light_type, material_type] = DESCRIPTORS;
+        pipeline::write_buffers(
+            &self.ctx,
+            self.sets[slot],
+            &[(light_type, lights.raw), (material_type, materials.raw)],
+        );
     }
 
     /// Records the whole pass: target transitions, the draw, and the hand-over of the output image
