@@ -20,14 +20,13 @@
 //! them the test fails and says so.
 
 use crate::common;
-use crate::gl;
+use crate::gl::{self, scene::gl_frame};
 
 use glam::DVec3;
 use lampa::capture::encode_rgb8;
-use lampa::scene::{self, camera, Encoding, Geometry, LightKind, Object, Shading, Transform};
+use lampa::scene::{self, Encoding, Geometry, LightKind, Object, Shading, Transform};
 use lampa::scene::{mesh::TriangleMesh, tessellate};
 use lampa::{reference, Renderer, Scene};
-use std::collections::BTreeMap;
 use std::sync::Arc;
 
 /// Largest per-channel difference allowed between lampa and GL, in 8-bit steps. Both light the
@@ -215,116 +214,6 @@ fn open_bowl(center: DVec3, radius: f64, segments: u32) -> TriangleMesh {
     mesh
 }
 
-fn rgba(v: DVec3, alpha: f32) -> [f32; 4] {
-    let v = v.as_vec3();
-    [v.x, v.y, v.z, alpha]
-}
-
-fn gl_material(m: &lampa::scene::Material) -> gl::GlMaterial {
-    assert!(m.shininess <= 128.0, "GL_SHININESS stops at 128");
-    gl::GlMaterial {
-        ambient: rgba(m.ambient, 1.0),
-        diffuse: rgba(m.diffuse, 1.0),
-        specular: rgba(m.specular, 1.0),
-        emission: rgba(m.emission, 1.0),
-        shininess: m.shininess as f32,
-    }
-}
-
-/// The fixed-function frame of `scene`: lampa's world triangles relative to the eye (as lampa
-/// uploads them), the look-at rotation as modelview, gluPerspective's projection, and the lights
-/// in eye coordinates.
-fn gl_frame(
-    scene: &Scene,
-    world: &tessellate::WorldMesh,
-    lights: &[scene::PosedLight],
-) -> gl::GlFrame {
-    let cam = &scene.camera;
-    let (forward, _, up) = camera::basis(cam);
-    let view = glam::dcamera::rh::view::look_to_mat4(DVec3::ZERO, forward, up);
-    let aspect = f64::from(scene.output.width) / f64::from(scene.output.height);
-    let projection = glam::dcamera::rh::proj::opengl::perspective(
-        cam.fov_y.to_radians(),
-        aspect,
-        cam.near,
-        cam.far,
-    );
-
-    let gl_lights = lights
-        .iter()
-        .map(|l| {
-            let (position, spot_direction, spot_cutoff) = match l.kind {
-                // GL's directional position is the direction toward the light.
-                LightKind::Directional => (
-                    rgba(view.transform_vector3(-l.direction), 0.0),
-                    [0.0, 0.0, -1.0],
-                    180.0,
-                ),
-                LightKind::Point => (
-                    rgba(view.transform_point3(l.position - cam.eye), 1.0),
-                    [0.0, 0.0, -1.0],
-                    180.0,
-                ),
-                LightKind::Spot => (
-                    rgba(view.transform_point3(l.position - cam.eye), 1.0),
-                    view.transform_vector3(l.direction).as_vec3().to_array(),
-                    l.cutoff as f32,
-                ),
-            };
-            gl::GlLight {
-                ambient: rgba(l.ambient, 1.0),
-                diffuse: rgba(l.diffuse, 1.0),
-                specular: rgba(l.specular, 1.0),
-                position,
-                spot_direction,
-                spot_cutoff,
-                spot_exponent: l.exponent as f32,
-                attenuation: l.attenuation.as_vec3().to_array(),
-            }
-        })
-        .collect();
-
-    let mut by_material: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
-    for (tri, &m) in world.triangles.iter().zip(&world.triangle_material) {
-        by_material.entry(m).or_default().extend_from_slice(tri);
-    }
-    let batches = by_material
-        .into_iter()
-        .map(|(m, indices)| {
-            let front = &scene.materials[m as usize];
-            let back = &scene.materials[front.back.unwrap_or(m as usize)];
-            gl::Batch {
-                front: gl_material(front),
-                back: gl_material(back),
-                indices,
-            }
-        })
-        .collect();
-
-    gl::GlFrame {
-        width: scene.output.width,
-        height: scene.output.height,
-        background: scene.output.background.as_vec3().to_array(),
-        projection: projection.as_mat4().to_cols_array(),
-        modelview: view.as_mat4().to_cols_array(),
-        global_ambient: rgba(scene.lighting.ambient, 1.0),
-        local_viewer: scene.lighting.local_viewer,
-        two_side: scene.lighting.two_side,
-        lights: gl_lights,
-        positions: world
-            .positions
-            .iter()
-            .map(|p| (*p - cam.eye).as_vec3().to_array())
-            .collect(),
-        normals: world
-            .normals
-            .iter()
-            .map(|n| n.as_vec3().to_array())
-            .collect(),
-        batches,
-    }
-}
-
 /// Differences between two 8-bit RGB images over the pixels the mask keeps.
 #[derive(Debug, Default)]
 struct Difference {
@@ -395,7 +284,7 @@ fn render_both(ctx: &Arc<lampa::gpu::Context>, gl: &gl::Gl, scene: Scene) -> Ren
         .map(|l| scene::animation::pose(l, 0.0))
         .collect();
     let gl_image = gl
-        .render(&gl_frame(&scene, &world, &lights))
+        .render(&gl_frame(&scene, &world, &lights), 1)
         .unwrap_or_else(|e| panic!("OpenGL frame: {e}"));
     let lampa = lampa_rgb8(ctx, &scene);
     let reference = reference::render(&scene, &world, &lights, Shading::Vertex);
@@ -569,6 +458,44 @@ fn vertex_shading_matches_mesa_fixed_function_opengl() {
             "{name}: lampa still matches GL (max {} steps, {} pixels beyond {MAX_STEP_DIFFERENCE})",
             d.max,
             d.beyond
+        );
+    }
+
+    // The display-list replay the side-by-side benchmark times (tests/bench/versus_opengl.rs)
+    // draws what the immediate-mode frames above draw: with one sample the frame lampa matched,
+    // with 4x MSAA (resolved by a blit) GL's own immediate-mode 4x frame. lampa's 4x frame is no
+    // yardstick here: GL clamps each sample to 8 bits before the resolve averages them, lampa
+    // averages the samples' unclamped values, and a sample outside its triangle takes the
+    // colour extrapolated to the pixel centre, which can leave [0, 1] under a highlight.
+    let world = tessellate::build_world(&plain.scene);
+    let lights: Vec<_> = plain
+        .scene
+        .lights
+        .iter()
+        .map(|l| scene::animation::pose(l, 0.0))
+        .collect();
+    let frame = gl_frame(&plain.scene, &world, &lights);
+    for samples in [1, 4] {
+        let expected = if samples == 1 {
+            plain.gl.clone()
+        } else {
+            gl.render(&frame, samples).expect("a 4x OpenGL frame")
+        };
+        let replay = gl.replay(&frame, samples).expect("a display list");
+        let mut rgba = vec![0u8; (frame.width * frame.height * 4) as usize];
+        replay.frame(&mut rgba).expect("a replayed frame");
+        let replayed = gl::top_down_rgb(&rgba, frame.width);
+        let d = compare(&replayed, &expected, frame.width, &plain.mask);
+        eprintln!(
+            "display-list replay, {samples} sample(s): max {} steps, mean {:.4}",
+            d.max,
+            d.mean()
+        );
+        assert!(
+            d.max <= MAX_STEP_DIFFERENCE && d.mean() <= MAX_MEAN_DIFFERENCE,
+            "replay with {samples} sample(s): max {} steps, mean {:.4}",
+            d.max,
+            d.mean()
         );
     }
     common::assert_no_validation_messages(&ctx);

@@ -6,6 +6,8 @@
 //! looked up by name, so the test binary links against nothing and a machine without Mesa's EGL
 //! gets an error message instead of a link failure.
 
+pub mod scene;
+
 use libloading::Library;
 use std::ffi::{c_char, c_void, CStr, CString};
 
@@ -78,6 +80,10 @@ const GL_PACK_ALIGNMENT: u32 = 0x0D05;
 const GL_RENDERER: u32 = 0x1F01;
 const GL_VERSION: u32 = 0x1F02;
 const GL_MAX_LIGHTS: u32 = 0x0D31;
+const GL_COMPILE: u32 = 0x1300;
+const GL_READ_FRAMEBUFFER: u32 = 0x8CA8;
+const GL_DRAW_FRAMEBUFFER: u32 = 0x8CA9;
+const GL_NEAREST: u32 = 0x2600;
 
 /// Declares a table of entry points and the loader that fills it by name, failing on the first
 /// one the implementation does not have.
@@ -149,7 +155,6 @@ entry_points!(GlFns {
     glVertexPointer: fn(i32, u32, i32, *const c_void);
     glNormalPointer: fn(u32, i32, *const c_void);
     glDrawElements: fn(u32, i32, u32, *const c_void);
-    glFinish: fn();
     glPixelStorei: fn(u32, i32);
     glReadPixels: fn(i32, i32, i32, i32, u32, u32, *mut c_void);
     glGenFramebuffers: fn(i32, *mut u32);
@@ -161,6 +166,13 @@ entry_points!(GlFns {
     glDeleteRenderbuffers: fn(i32, *const u32);
     glFramebufferRenderbuffer: fn(u32, u32, u32, u32);
     glCheckFramebufferStatus: fn(u32) -> u32;
+    glRenderbufferStorageMultisample: fn(u32, i32, u32, i32, i32);
+    glBlitFramebuffer: fn(i32, i32, i32, i32, i32, i32, i32, i32, u32, u32);
+    glGenLists: fn(i32) -> u32;
+    glNewList: fn(u32, u32);
+    glEndList: fn();
+    glCallList: fn(u32);
+    glDeleteLists: fn(u32, i32);
 });
 
 /// `glLight` state of one light, in eye coordinates (the modelview is the identity when it is
@@ -310,82 +322,64 @@ impl Gl {
         (read(GL_RENDERER), read(GL_VERSION))
     }
 
-    /// Draws `frame` with the fixed-function pipeline and reads it back as tightly packed 8-bit
-    /// RGB, top row first (flipped from GL's bottom-up rows).
-    pub fn render(&self, frame: &GlFrame) -> Result<Vec<u8>, String> {
-        let gl = &self.gl;
-        let (w, h) = (frame.width as i32, frame.height as i32);
-        assert_eq!(frame.positions.len(), frame.normals.len());
-        // SAFETY: the context is current on this thread; every pointer handed to GL points into
-        // `frame` or a local that outlives the call that reads it (client arrays are read by
-        // glDrawElements, before this function returns).
-        unsafe {
-            let mut max_lights = 0;
-            (gl.glGetIntegerv)(GL_MAX_LIGHTS, &mut max_lights);
-            if frame.lights.len() > max_lights as usize {
-                return Err(format!(
-                    "{} lights, GL has {max_lights}",
-                    frame.lights.len()
-                ));
-            }
+    /// Draws `frame` with the fixed-function pipeline, `samples` samples per pixel, and reads it
+    /// back as tightly packed 8-bit RGB, top row first (flipped from GL's bottom-up rows).
+    pub fn render(&self, frame: &GlFrame, samples: u32) -> Result<Vec<u8>, String> {
+        self.check(frame)?;
+        let targets = Targets::new(&self.gl, frame, samples)?;
+        // SAFETY: the context is current on this thread and `targets`' framebuffer is bound;
+        // every pointer handed to GL points into `frame` or a local that outlives the call that
+        // reads it (client arrays are read by glDrawElements, before this function returns).
+        let result = unsafe {
+            self.draw(frame);
+            let mut rgba = vec![0u8; frame.width as usize * frame.height as usize * 4];
+            targets
+                .read(&self.gl, &mut rgba)
+                .map(|()| top_down_rgb(&rgba, frame.width))
+        };
+        targets.delete(&self.gl);
+        result
+    }
 
-            let (mut fbo, mut colour, mut depth) = (0, 0, 0);
-            (gl.glGenFramebuffers)(1, &mut fbo);
-            (gl.glBindFramebuffer)(GL_FRAMEBUFFER, fbo);
-            (gl.glGenRenderbuffers)(1, &mut colour);
-            (gl.glBindRenderbuffer)(GL_RENDERBUFFER, colour);
-            (gl.glRenderbufferStorage)(GL_RENDERBUFFER, GL_RGBA8, w, h);
-            (gl.glFramebufferRenderbuffer)(
-                GL_FRAMEBUFFER,
-                GL_COLOR_ATTACHMENT0,
-                GL_RENDERBUFFER,
-                colour,
-            );
-            (gl.glGenRenderbuffers)(1, &mut depth);
-            (gl.glBindRenderbuffer)(GL_RENDERBUFFER, depth);
-            (gl.glRenderbufferStorage)(GL_RENDERBUFFER, GL_DEPTH_COMPONENT24, w, h);
-            (gl.glFramebufferRenderbuffer)(
-                GL_FRAMEBUFFER,
-                GL_DEPTH_ATTACHMENT,
-                GL_RENDERBUFFER,
-                depth,
-            );
-            let status = (gl.glCheckFramebufferStatus)(GL_FRAMEBUFFER);
-            let result = if status != GL_FRAMEBUFFER_COMPLETE {
-                Err(format!("framebuffer incomplete: {status:#x}"))
-            } else {
-                self.draw(frame);
-                let mut rgba = vec![0u8; (w * h * 4) as usize];
-                (gl.glPixelStorei)(GL_PACK_ALIGNMENT, 1);
-                (gl.glReadPixels)(
-                    0,
-                    0,
-                    w,
-                    h,
-                    GL_RGBA,
-                    GL_UNSIGNED_BYTE,
-                    rgba.as_mut_ptr().cast(),
-                );
-                (gl.glFinish)();
-                let error = (gl.glGetError)();
-                if error != 0 {
-                    Err(format!("GL error {error:#x}"))
-                } else {
-                    // GL's row 0 is the bottom one.
-                    let row = frame.width as usize * 4;
-                    Ok(rgba
-                        .chunks_exact(row)
-                        .rev()
-                        .flat_map(|r| r.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]))
-                        .collect())
-                }
-            };
-            (gl.glBindFramebuffer)(GL_FRAMEBUFFER, 0);
-            (gl.glDeleteRenderbuffers)(1, &colour);
-            (gl.glDeleteRenderbuffers)(1, &depth);
-            (gl.glDeleteFramebuffers)(1, &fbo);
-            result
+    /// Compiles `frame` into a display list drawn into a framebuffer of `samples` samples per
+    /// pixel, as an OpenGL 1.x program replays a static scene: Mesa keeps the list's vertices in
+    /// a buffer of its own, so a replay costs the lighting and rasterisation, not the upload.
+    pub fn replay(&self, frame: &GlFrame, samples: u32) -> Result<Replay<'_>, String> {
+        self.check(frame)?;
+        let targets = Targets::new(&self.gl, frame, samples)?;
+        // SAFETY: the context is current and `targets`' framebuffer is bound; client arrays are
+        // dereferenced while the list compiles, before `frame` can go.
+        unsafe {
+            let list = (self.gl.glGenLists)(1);
+            (self.gl.glNewList)(list, GL_COMPILE);
+            self.draw(frame);
+            (self.gl.glEndList)();
+            let error = (self.gl.glGetError)();
+            if list == 0 || error != 0 {
+                targets.delete(&self.gl);
+                return Err(format!("compiling the display list: GL error {error:#x}"));
+            }
+            Ok(Replay {
+                gl: self,
+                targets,
+                list,
+            })
         }
+    }
+
+    /// Whether GL can draw `frame` at all.
+    fn check(&self, frame: &GlFrame) -> Result<(), String> {
+        assert_eq!(frame.positions.len(), frame.normals.len());
+        let mut max_lights = 0;
+        // SAFETY: the context is current on this thread.
+        unsafe { (self.gl.glGetIntegerv)(GL_MAX_LIGHTS, &mut max_lights) };
+        if frame.lights.len() > max_lights as usize {
+            return Err(format!(
+                "{} lights, GL has {max_lights}",
+                frame.lights.len()
+            ));
+        }
+        Ok(())
     }
 
     /// # Safety
@@ -460,6 +454,160 @@ impl Gl {
                 GL_UNSIGNED_INT,
                 batch.indices.as_ptr().cast(),
             );
+        }
+    }
+}
+
+/// GL's 8-bit RGBA rows (bottom row first) as tightly packed RGB, top row first.
+pub fn top_down_rgb(rgba: &[u8], width: u32) -> Vec<u8> {
+    rgba.chunks_exact(width as usize * 4)
+        .rev()
+        .flat_map(|r| r.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]))
+        .collect()
+}
+
+/// A display list and the framebuffer it draws into; see [`Gl::replay`].
+pub struct Replay<'a> {
+    gl: &'a Gl,
+    targets: Targets,
+    list: u32,
+}
+
+impl Replay<'_> {
+    /// Draws the list and reads the frame into `rgba` as GL stores it: 8-bit RGBA, bottom row
+    /// first. glReadPixels waits for the drawing, so on return the frame is finished.
+    pub fn frame(&self, rgba: &mut [u8]) -> Result<(), String> {
+        // SAFETY: the context is current on this thread and the list and framebuffer are ours.
+        unsafe {
+            (self.gl.gl.glBindFramebuffer)(GL_FRAMEBUFFER, self.targets.fbo);
+            (self.gl.gl.glCallList)(self.list);
+            self.targets.read(&self.gl.gl, rgba)
+        }
+    }
+}
+
+impl Drop for Replay<'_> {
+    fn drop(&mut self) {
+        // SAFETY: the context is current; the list and framebuffer were made by `Gl::replay`.
+        unsafe { (self.gl.gl.glDeleteLists)(self.list, 1) };
+        self.targets.delete(&self.gl.gl);
+    }
+}
+
+/// A framebuffer object with colour (RGBA8) and depth renderbuffers, multisampled when asked,
+/// and then a single-sample one it resolves into before reading.
+struct Targets {
+    fbo: u32,
+    renderbuffers: Vec<u32>,
+    /// With MSAA: the single-sample framebuffer of the resolve.
+    resolve: Option<u32>,
+    width: i32,
+    height: i32,
+}
+
+impl Targets {
+    /// Creates the framebuffer and leaves it bound.
+    fn new(gl: &GlFns, frame: &GlFrame, samples: u32) -> Result<Targets, String> {
+        let (w, h) = (frame.width as i32, frame.height as i32);
+        // SAFETY: the context is current on this thread; the names are freshly generated.
+        unsafe {
+            let mut targets = Targets {
+                fbo: 0,
+                renderbuffers: Vec::new(),
+                resolve: None,
+                width: w,
+                height: h,
+            };
+            let attach = |targets: &mut Targets, attachment: u32, format: u32, samples: u32| {
+                let mut rb = 0;
+                (gl.glGenRenderbuffers)(1, &mut rb);
+                (gl.glBindRenderbuffer)(GL_RENDERBUFFER, rb);
+                if samples > 1 {
+                    (gl.glRenderbufferStorageMultisample)(
+                        GL_RENDERBUFFER,
+                        samples as i32,
+                        format,
+                        w,
+                        h,
+                    );
+                } else {
+                    (gl.glRenderbufferStorage)(GL_RENDERBUFFER, format, w, h);
+                }
+                (gl.glFramebufferRenderbuffer)(GL_FRAMEBUFFER, attachment, GL_RENDERBUFFER, rb);
+                targets.renderbuffers.push(rb);
+            };
+            if samples > 1 {
+                let mut fbo = 0;
+                (gl.glGenFramebuffers)(1, &mut fbo);
+                (gl.glBindFramebuffer)(GL_FRAMEBUFFER, fbo);
+                targets.resolve = Some(fbo);
+                attach(&mut targets, GL_COLOR_ATTACHMENT0, GL_RGBA8, 1);
+            }
+            let status = (gl.glCheckFramebufferStatus)(GL_FRAMEBUFFER);
+            (gl.glGenFramebuffers)(1, &mut targets.fbo);
+            (gl.glBindFramebuffer)(GL_FRAMEBUFFER, targets.fbo);
+            attach(&mut targets, GL_COLOR_ATTACHMENT0, GL_RGBA8, samples);
+            attach(
+                &mut targets,
+                GL_DEPTH_ATTACHMENT,
+                GL_DEPTH_COMPONENT24,
+                samples,
+            );
+            let main_status = (gl.glCheckFramebufferStatus)(GL_FRAMEBUFFER);
+            if main_status != GL_FRAMEBUFFER_COMPLETE
+                || (samples > 1 && status != GL_FRAMEBUFFER_COMPLETE)
+            {
+                targets.delete(gl);
+                return Err(format!(
+                    "framebuffer incomplete: {main_status:#x} (resolve: {status:#x})"
+                ));
+            }
+            Ok(targets)
+        }
+    }
+
+    /// Resolves (with MSAA) and reads the colour as 8-bit RGBA rows, bottom row first.
+    ///
+    /// # Safety
+    /// The context is current and this framebuffer is bound; `rgba` holds width * height * 4.
+    unsafe fn read(&self, gl: &GlFns, rgba: &mut [u8]) -> Result<(), String> {
+        assert_eq!(rgba.len(), (self.width * self.height * 4) as usize);
+        if let Some(resolve) = self.resolve {
+            (gl.glBindFramebuffer)(GL_READ_FRAMEBUFFER, self.fbo);
+            (gl.glBindFramebuffer)(GL_DRAW_FRAMEBUFFER, resolve);
+            let (w, h) = (self.width, self.height);
+            (gl.glBlitFramebuffer)(0, 0, w, h, 0, 0, w, h, GL_COLOR_BUFFER_BIT, GL_NEAREST);
+            (gl.glBindFramebuffer)(GL_FRAMEBUFFER, resolve);
+        }
+        (gl.glPixelStorei)(GL_PACK_ALIGNMENT, 1);
+        (gl.glReadPixels)(
+            0,
+            0,
+            self.width,
+            self.height,
+            GL_RGBA,
+            GL_UNSIGNED_BYTE,
+            rgba.as_mut_ptr().cast(),
+        );
+        (gl.glBindFramebuffer)(GL_FRAMEBUFFER, self.fbo);
+        match (gl.glGetError)() {
+            0 => Ok(()),
+            error => Err(format!("GL error {error:#x}")),
+        }
+    }
+
+    fn delete(&self, gl: &GlFns) {
+        // SAFETY: the context is current; deleting names GL made (or 0) is always allowed.
+        unsafe {
+            (gl.glBindFramebuffer)(GL_FRAMEBUFFER, 0);
+            (gl.glDeleteRenderbuffers)(
+                self.renderbuffers.len() as i32,
+                self.renderbuffers.as_ptr(),
+            );
+            (gl.glDeleteFramebuffers)(1, &self.fbo);
+            if let Some(resolve) = self.resolve {
+                (gl.glDeleteFramebuffers)(1, &resolve);
+            }
         }
     }
 }
