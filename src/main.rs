@@ -146,6 +146,10 @@ struct BenchArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Read frames back but neither convert nor encode them: the frame loop alone, so the GPU
+    /// times are not inflated by encoding on the same cores (`encode_ms` is then null).
+    #[arg(long)]
+    no_encode: bool,
     #[command(flatten)]
     overrides: Overrides,
 }
@@ -432,10 +436,14 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let mut encode_ms = Vec::with_capacity(times.len());
     let start = std::time::Instant::now();
     renderer.render_sequence(&times, |_, frame| {
-        let t = std::time::Instant::now();
-        let png = capture::encode_png(&frame, encoding)?;
-        std::hint::black_box(png);
-        encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        if args.no_encode {
+            std::hint::black_box(frame);
+        } else {
+            let t = std::time::Instant::now();
+            let png = capture::encode_png(&frame, encoding)?;
+            std::hint::black_box(png);
+            encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
         arrivals.push(start.elapsed().as_secs_f64() * 1e3);
         Ok(())
     })?;
@@ -450,7 +458,12 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let gpu: Vec<f64> = timings.iter().map(|t| t.raster_ms + t.copy_ms).collect();
     let median = |v: &[f64]| stats(v)["median"].as_f64().unwrap_or(f64::NAN);
     let passes_per_frame = renderer.plan().sampling.jitter_passes as f64;
-    let budget = median(&gpu) * passes_per_frame + median(&encode_ms);
+    let encode_median = if args.no_encode {
+        0.0
+    } else {
+        median(&encode_ms)
+    };
+    let budget = median(&gpu) * passes_per_frame + encode_median;
     let report = serde_json::json!({
         "device": ctx.info.name,
         "scene": args.scene.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "(built-in room)".into()),
@@ -466,7 +479,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             { "name": "readback copy", "gpu_ms": stats(&copy), "rays_per_second": null },
         ],
         "gpu_ms_per_frame": stats(&gpu.iter().map(|g| g * passes_per_frame).collect::<Vec<_>>()),
-        "encode_ms": stats(&encode_ms),
+        "encode_ms": if args.no_encode { serde_json::Value::Null } else { stats(&encode_ms) },
         "wall_over_gpu_plus_encode": median(&wall) / budget,
         "bvh_build_ms": null,
     });
@@ -488,6 +501,10 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             ("GPU per frame", "gpu_ms_per_frame"),
             ("PNG encoding", "encode_ms"),
         ] {
+            if report[key].is_null() {
+                println!("  {name:<16} (not encoded: --no-encode)");
+                continue;
+            }
             println!(
                 "  {name:<16} median {:8.3} ms, p90 {:8.3} ms",
                 report[key]["median"].as_f64().unwrap_or(f64::NAN),

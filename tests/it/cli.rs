@@ -218,3 +218,52 @@ fn report_writes_error_against_time_for_each_setting() {
     let png = image::open(dir.path().join("rep/report.png")).unwrap();
     assert!(png.width() > 100 && png.height() > 100);
 }
+
+/// SPEC 5: `bench --json` reports the frame loop, and with `--no-encode` encodes nothing and says
+/// so with a null `encode_ms`.
+#[test]
+fn bench_json_with_and_without_encoding() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = repo().join("tests/bench/eight_lights.toml");
+    for no_encode in [false, true] {
+        let mut args = vec![
+            "bench",
+            scene.to_str().unwrap(),
+            "--frames",
+            "3",
+            "--width",
+            "64",
+            "--height",
+            "36",
+            "--json",
+        ];
+        if no_encode {
+            args.push("--no-encode");
+        }
+        let out = lampa(&args, dir.path());
+        assert!(out.status.success(), "{}", stderr(&out));
+        let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(report["frames"], 3);
+        assert_eq!(
+            (report["width"].as_u64(), report["height"].as_u64()),
+            (Some(64), Some(36))
+        );
+        assert!(report["wall_ms"]["median"]
+            .as_f64()
+            .is_some_and(|m| m > 0.0));
+        assert_eq!(report["passes"][0]["name"], "raster");
+        assert!(report["passes"][0]["gpu_ms"]["median"]
+            .as_f64()
+            .is_some_and(|m| m > 0.0));
+        assert_eq!(
+            report["encode_ms"].is_null(),
+            no_encode,
+            "encode_ms: {}",
+            report["encode_ms"]
+        );
+    }
+    assert!(
+        std::fs::read_dir(dir.path()).unwrap().next().is_none(),
+        "bench writes no file"
+    );
+}
