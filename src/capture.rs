@@ -180,9 +180,11 @@ pub fn encode_rgb8(frame: &Frame, encoding: Encoding) -> Vec<u8> {
 /// [0, 1] (which order as the values do). A value encodes to the number of steps at or below it.
 /// To find that count without a search, `start[b >> START_SHIFT]` holds the code of the first
 /// value in each run of 2^15 bit patterns; a run spans at most 0.4% of its values, less than one
-/// step of either encoding anywhere in [0, 1], so at most one further step is compared.
+/// step of either encoding anywhere in [0, 1] (the tests check every run), so one comparison with
+/// the next step finishes it, without a branch.
 struct Encoder8 {
-    steps: [u32; 256],
+    /// `steps[256]` is past every f32 below 1, so the comparison needs no bounds test.
+    steps: [u32; 257],
     start: Vec<u8>,
 }
 
@@ -201,8 +203,8 @@ impl Encoder8 {
 
     fn new(encoding: Encoding) -> Encoder8 {
         let code = |bits: u32| encode_channel(f32::from_bits(bits), encoding);
-        let mut steps = [0u32; 256];
-        for (k, step) in steps.iter_mut().enumerate().skip(1) {
+        let mut steps = [u32::MAX; 257];
+        for (k, step) in steps.iter_mut().enumerate().take(256).skip(1) {
             // The smallest pattern in [0, 1.0] whose code is at least k (1.0 encodes to 255).
             let (mut lo, mut hi) = (0u32, ONE_BITS);
             while lo < hi {
@@ -215,6 +217,7 @@ impl Encoder8 {
             }
             *step = lo;
         }
+        steps[0] = 0;
         let start = (0..=ONE_BITS >> START_SHIFT)
             .map(|run| code(run << START_SHIFT))
             .collect();
@@ -223,19 +226,17 @@ impl Encoder8 {
 
     #[inline]
     fn encode(&self, value: f32) -> u8 {
-        // NaN, zero and negatives encode to 0, 1 and above (infinity too) to 255.
-        if value.is_nan() || value <= 0.0 {
-            return 0;
-        }
         let bits = value.to_bits();
-        if bits >= ONE_BITS {
-            return 255;
+        if bits < ONE_BITS {
+            // 0 <= value < 1 (+0 and positive subnormals included).
+            let code = self.start[(bits >> START_SHIFT) as usize];
+            code + u8::from(bits >= self.steps[usize::from(code) + 1])
+        } else if value >= 1.0 {
+            255
+        } else {
+            // Negative (-0 included) or NaN.
+            0
         }
-        let mut code = self.start[(bits >> START_SHIFT) as usize];
-        while code < 255 && bits >= self.steps[usize::from(code) + 1] {
-            code += 1;
-        }
-        code
     }
 }
 
@@ -258,6 +259,11 @@ fn frame_png(path: &Path, frame: &Frame, encoding: Encoding) -> Result<Vec<u8>, 
         frame.height,
         &encode_rgb8(frame, encoding),
     )
+}
+
+/// Tightly packed 8-bit RGB (top row first) as PNG bytes, compressed as [`write_png`] compresses.
+pub fn encode_png_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, CaptureError> {
+    png_bytes(Path::new("(in memory)"), width, height, rgb)
 }
 
 /// Writes already-encoded, tightly packed 8-bit RGB as a PNG, whole or not at all: for images that
@@ -284,9 +290,16 @@ fn png_bytes(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>
         });
     }
     let mut bytes = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| encode_error(path, "PNG", e))?;
+    // Fast deflate with the Sub filter on every row. The default adaptive filter tries all five
+    // filters per row to pick one: for a 1280x720 render here it took 12 ms where Sub takes 2.7
+    // (Paeth 3.5), for a file 2.5% larger (345 904 against 354 449 bytes; Paeth 347 920).
+    image::codecs::png::PngEncoder::new_with_quality(
+        &mut bytes,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    )
+    .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
+    .map_err(|e| encode_error(path, "PNG", e))?;
     Ok(bytes)
 }
 
@@ -824,7 +837,16 @@ mod tests {
                 check(v.to_bits());
             }
             // Each code's steps are in order, and every code from 0 to 255 is reached.
-            assert!(encoder.steps[1..].windows(2).all(|w| w[0] < w[1]));
+            assert!(encoder.steps[1..256].windows(2).all(|w| w[0] < w[1]));
+            // No run of bit patterns holds more than one step, so one comparison suffices.
+            for run in 0..ONE_BITS >> START_SHIFT {
+                let first = encoder.start[run as usize];
+                let last = encode_channel(f32::from_bits(((run + 1) << START_SHIFT) - 1), encoding);
+                assert!(
+                    last - first <= 1,
+                    "{encoding:?}: run {run} spans {first}..={last}"
+                );
+            }
         }
     }
 

@@ -29,7 +29,6 @@
 #[path = "../it/gl/mod.rs"]
 mod gl;
 
-use image::ImageEncoder;
 use lampa::gpu::{Context, ContextOptions};
 use lampa::scene::{self, Shading};
 use lampa::{capture, Renderer, Scene};
@@ -88,11 +87,7 @@ fn gaps(arrivals: &[f64]) -> Vec<f64> {
 }
 
 fn png(rgb: &[u8], width: u32, height: u32) -> Vec<u8> {
-    let mut bytes = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
-        .expect("PNG encoding");
-    bytes
+    capture::encode_png_rgb8(width, height, rgb).expect("PNG encoding")
 }
 
 /// CPU time this process has used (all threads: lavapipe's and llvmpipe's rasteriser threads
