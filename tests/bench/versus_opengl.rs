@@ -213,8 +213,14 @@ fn run(
         s.cpu.push((cpu_ms() - cpu) / o.frames as f64);
         s.frame.extend(gaps(&arrivals));
         for t in renderer.take_timings() {
-            s.raster.push(t.raster_ms);
-            s.raster_copy.push(t.raster_ms + t.copy_ms);
+            let raster: f64 = t
+                .passes
+                .iter()
+                .filter(|p| p.name == "raster")
+                .map(|p| p.gpu_ms)
+                .sum();
+            s.raster.push(raster);
+            s.raster_copy.push(t.total_ms());
         }
 
         // Captured frames: each encoded to PNG as it arrives.
@@ -273,7 +279,7 @@ fn bench() -> Result<(), String> {
     );
     println!(
         "OpenGL: {gl_renderer}, {gl_version}; Vulkan: {}",
-        ctx.info.name
+        ctx.info().name
     );
     println!();
     println!(
