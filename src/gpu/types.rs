@@ -8,6 +8,12 @@ pub const LIGHT_DIRECTIONAL: u32 = 0;
 pub const LIGHT_POINT: u32 = 1;
 pub const LIGHT_SPOT: u32 = 2;
 
+/// `GpuMaterial::trace.x` flags, as types.glsl's `MATERIAL_*`.
+pub const MATERIAL_MIRROR: u32 = 1;
+pub const MATERIAL_FRESNEL: u32 = 2;
+pub const MATERIAL_TRANSPARENT: u32 = 4;
+pub const MATERIAL_EXACT: u32 = 8;
+
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuLight {
@@ -35,6 +41,15 @@ pub struct GpuMaterial {
     pub emission: Vec4,
     /// x: the back material's index (its own when it has none).
     pub back: UVec4,
+    /// xyz: constant kr (`MATERIAL_MIRROR`).
+    pub reflectance: Vec4,
+    /// xyz: refractive index per channel (1 where not given).
+    pub ior: Vec4,
+    /// xyz: extinction coefficient per channel (0 where not given).
+    pub kappa: Vec4,
+    pub transmittance: Vec4,
+    /// x: `MATERIAL_*` flags.
+    pub trace: UVec4,
 }
 
 /// The push-constant block `Frame`.
@@ -53,6 +68,23 @@ pub struct GpuVertex {
     pub position: [f32; 3],
     pub normal: [f32; 3],
     pub material: u32,
+}
+
+/// The trace kernel's `TraceCamera` block (shaders/trace/trace.comp): the primary rays' basis as
+/// src/reference/render.rs's `CameraBasis::ray` uses it, the image size and the sample offsets.
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct GpuTraceCamera {
+    /// xyz: unit, eye to target.
+    pub forward: Vec4,
+    /// xyz: unit right times tan(fov_y / 2) times width / height.
+    pub right: Vec4,
+    /// xyz: unit up times tan(fov_y / 2).
+    pub up: Vec4,
+    /// xy: width and height in pixels.
+    pub size: Vec4,
+    /// xy: each sample's offset from the pixel centre, in pixels.
+    pub sample_offsets: [Vec4; 8],
 }
 
 #[cfg(test)]
@@ -81,7 +113,12 @@ mod tests {
         assert_eq!(offset_of!(GpuMaterial, specular), 32);
         assert_eq!(offset_of!(GpuMaterial, emission), 48);
         assert_eq!(offset_of!(GpuMaterial, back), 64);
-        assert_eq!(size_of::<GpuMaterial>(), 80);
+        assert_eq!(offset_of!(GpuMaterial, reflectance), 80);
+        assert_eq!(offset_of!(GpuMaterial, ior), 96);
+        assert_eq!(offset_of!(GpuMaterial, kappa), 112);
+        assert_eq!(offset_of!(GpuMaterial, transmittance), 128);
+        assert_eq!(offset_of!(GpuMaterial, trace), 144);
+        assert_eq!(size_of::<GpuMaterial>(), 160);
     }
 
     #[test]
@@ -99,5 +136,15 @@ mod tests {
         assert_eq!(offset_of!(GpuVertex, normal), 12);
         assert_eq!(offset_of!(GpuVertex, material), 24);
         assert_eq!(size_of::<GpuVertex>(), 28);
+    }
+
+    #[test]
+    fn trace_camera_layout_matches_trace_comp() {
+        assert_eq!(offset_of!(GpuTraceCamera, forward), 0);
+        assert_eq!(offset_of!(GpuTraceCamera, right), 16);
+        assert_eq!(offset_of!(GpuTraceCamera, up), 32);
+        assert_eq!(offset_of!(GpuTraceCamera, size), 48);
+        assert_eq!(offset_of!(GpuTraceCamera, sample_offsets), 64);
+        assert_eq!(size_of::<GpuTraceCamera>(), 64 + 8 * 16);
     }
 }

@@ -7,6 +7,7 @@ mod gl;
 
 mod animation;
 mod bad_input;
+mod bvh_traversal;
 mod cli;
 mod exercise_scenes;
 mod faults;
@@ -17,3 +18,4 @@ mod lighting_model;
 mod opengl_fixed_function;
 mod output_faults;
 mod passes;
+mod raytrace;
