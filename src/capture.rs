@@ -181,13 +181,84 @@ pub(crate) fn decode_channel(value: u8, encoding: Encoding) -> f32 {
 /// NaN encodes as 0 and +/- infinity clamp like any other value; this never panics. It encodes the
 /// pixels the frame holds, so a frame whose pixel count disagrees with its size gives a buffer of the
 /// wrong length (the writers below check for that and report it).
+///
+/// The result is exactly what the f64 rule above gives for every f32, at the cost of two table
+/// reads per channel rather than an f64 power ([`Encoder8`] says how).
 pub fn encode_rgb8(frame: &Frame, encoding: Encoding) -> Vec<u8> {
-    frame
-        .pixels
-        .iter()
-        .flat_map(|p| p.to_array())
-        .map(|c| encode_channel(c, encoding))
-        .collect()
+    let encoder = Encoder8::get(encoding);
+    let mut out = vec![0u8; frame.pixels.len() * 3];
+    for (rgb, p) in out.chunks_exact_mut(3).zip(&frame.pixels) {
+        rgb[0] = encoder.encode(p.x);
+        rgb[1] = encoder.encode(p.y);
+        rgb[2] = encoder.encode(p.z);
+    }
+    out
+}
+
+/// [`encode_channel`] without evaluating it. The encoding is a non-decreasing step function of the
+/// value, so it is fixed by the 255 values where it steps up: `steps[k]` is the bit pattern of the
+/// smallest f32 that encodes to at least k, found once by bisection over the bit patterns of
+/// [0, 1] (which order as the values do). A value encodes to the number of steps at or below it.
+/// To find that count without a search, `start[b >> START_SHIFT]` holds the code of the first
+/// value in each run of 2^15 bit patterns; a run spans at most 0.4% of its values, less than one
+/// step of either encoding anywhere in [0, 1] (the tests check every run), so one comparison with
+/// the next step finishes it, without a branch.
+struct Encoder8 {
+    /// `steps[256]` is past every f32 below 1, so the comparison needs no bounds test.
+    steps: [u32; 257],
+    start: Vec<u8>,
+}
+
+const START_SHIFT: u32 = 15;
+const ONE_BITS: u32 = 0x3F80_0000;
+
+impl Encoder8 {
+    fn get(encoding: Encoding) -> &'static Encoder8 {
+        static SRGB: std::sync::OnceLock<Encoder8> = std::sync::OnceLock::new();
+        static LINEAR: std::sync::OnceLock<Encoder8> = std::sync::OnceLock::new();
+        match encoding {
+            Encoding::Srgb => SRGB.get_or_init(|| Encoder8::new(Encoding::Srgb)),
+            Encoding::Linear => LINEAR.get_or_init(|| Encoder8::new(Encoding::Linear)),
+        }
+    }
+
+    fn new(encoding: Encoding) -> Encoder8 {
+        let code = |bits: u32| encode_channel(f32::from_bits(bits), encoding);
+        let mut steps = [u32::MAX; 257];
+        for (k, step) in steps.iter_mut().enumerate().take(256).skip(1) {
+            // The smallest pattern in [0, 1.0] whose code is at least k (1.0 encodes to 255).
+            let (mut lo, mut hi) = (0u32, ONE_BITS);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if usize::from(code(mid)) >= k {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            *step = lo;
+        }
+        steps[0] = 0;
+        let start = (0..=ONE_BITS >> START_SHIFT)
+            .map(|run| code(run << START_SHIFT))
+            .collect();
+        Encoder8 { steps, start }
+    }
+
+    #[inline]
+    fn encode(&self, value: f32) -> u8 {
+        let bits = value.to_bits();
+        if bits < ONE_BITS {
+            // 0 <= value < 1 (+0 and positive subnormals included).
+            let code = self.start[(bits >> START_SHIFT) as usize];
+            code + u8::from(bits >= self.steps[usize::from(code) + 1])
+        } else if value >= 1.0 {
+            255
+        } else {
+            // Negative (-0 included) or NaN.
+            0
+        }
+    }
 }
 
 /// Writes `frame` as an 8-bit RGB PNG, encoded per `encoding`, whole or not at all.
@@ -226,6 +297,11 @@ fn reserve<T>(path: &Path, count: usize) -> Result<Vec<T>, CaptureError> {
     Ok(buffer)
 }
 
+/// Tightly packed 8-bit RGB (top row first) as PNG bytes, compressed as [`write_png`] compresses.
+pub fn encode_png_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, CaptureError> {
+    png_bytes(Path::new("(in memory)"), width, height, rgb)
+}
+
 /// Writes already-encoded, tightly packed 8-bit RGB as a PNG, whole or not at all: for images that
 /// are not radiance, such as the colour-mapped ꟻLIP error map.
 pub(crate) fn write_png_rgb8(
@@ -250,9 +326,16 @@ fn png_bytes(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>
         });
     }
     let mut bytes = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| encode_error(path, "PNG", e))?;
+    // Fast deflate with the Sub filter on every row. The default adaptive filter tries all five
+    // filters per row to pick one: for a 1280x720 render here it took 12 ms where Sub takes 2.7
+    // (Paeth 3.5), for a file 2.5% larger (345 904 against 354 449 bytes; Paeth 347 920).
+    image::codecs::png::PngEncoder::new_with_quality(
+        &mut bytes,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    )
+    .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
+    .map_err(|e| encode_error(path, "PNG", e))?;
     Ok(bytes)
 }
 
@@ -925,6 +1008,54 @@ mod tests {
             assert_eq!(&bytes[6..8], &[255, 0]);
             assert_eq!((bytes[9], bytes[11]), (0, 0));
             assert_eq!(&bytes[12..], &[255, 255, 255, 0, 0, 0]);
+        }
+    }
+
+    /// The table encoder against the f64 rule it stands for: around every step (where a wrong
+    /// table would show first), at every 97th f32 pattern of [0, 1] (about 11 million), and
+    /// at the edges.
+    #[test]
+    fn table_encoding_is_the_f64_rule_for_every_f32_tried() {
+        for encoding in [Encoding::Srgb, Encoding::Linear] {
+            let encoder = Encoder8::get(encoding);
+            let check = |bits: u32| {
+                let v = f32::from_bits(bits);
+                assert_eq!(
+                    encoder.encode(v),
+                    encode_channel(v, encoding),
+                    "{encoding:?} {v:e} ({bits:#x})"
+                );
+            };
+            for &step in &encoder.steps[1..] {
+                for bits in step.saturating_sub(300)..(step + 300).min(ONE_BITS + 1) {
+                    check(bits);
+                }
+            }
+            for bits in (0..=ONE_BITS).step_by(97) {
+                check(bits);
+            }
+            for v in [
+                0.0,
+                -0.0,
+                1.0,
+                1.0 + f32::EPSILON,
+                f32::MIN_POSITIVE,
+                1e-45,
+                0.999_999_94,
+            ] {
+                check(v.to_bits());
+            }
+            // Each code's steps are in order, and every code from 0 to 255 is reached.
+            assert!(encoder.steps[1..256].windows(2).all(|w| w[0] < w[1]));
+            // No run of bit patterns holds more than one step, so one comparison suffices.
+            for run in 0..ONE_BITS >> START_SHIFT {
+                let first = encoder.start[run as usize];
+                let last = encode_channel(f32::from_bits(((run + 1) << START_SHIFT) - 1), encoding);
+                assert!(
+                    last - first <= 1,
+                    "{encoding:?}: run {run} spans {first}..={last}"
+                );
+            }
         }
     }
 

@@ -155,6 +155,10 @@ struct BenchArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Read frames back but neither convert nor encode them: the frame loop alone, so the GPU
+    /// times are not inflated by encoding on the same cores (`encode_ms` is then null).
+    #[arg(long)]
+    no_encode: bool,
     #[command(flatten)]
     overrides: Overrides,
 }
@@ -462,10 +466,14 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         let times: Vec<f64> = batch.map(|k| anim.frame_time(k % count)).collect();
         renderer.render_sequence(&times, |_, frame| {
             cli::interrupt::check()?;
-            let t = std::time::Instant::now();
-            let png = capture::encode_png(&frame, encoding)?;
-            std::hint::black_box(png);
-            encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            if args.no_encode {
+                std::hint::black_box(frame);
+            } else {
+                let t = std::time::Instant::now();
+                let png = capture::encode_png(&frame, encoding)?;
+                std::hint::black_box(png);
+                encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            }
             arrivals.push(start.elapsed().as_secs_f64() * 1e3);
             Ok(())
         })
@@ -528,7 +536,12 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         })
         .collect();
     let passes_per_frame = renderer.plan().sampling.jitter_passes as f64;
-    let budget = median(&gpu) * passes_per_frame + median(&encode_ms);
+    let encode_median = if args.no_encode {
+        0.0
+    } else {
+        median(&encode_ms)
+    };
+    let budget = median(&gpu) * passes_per_frame + encode_median;
     let report = serde_json::json!({
         "device": ctx.info().name,
         "scene": args.scene.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "(built-in room)".into()),
@@ -541,7 +554,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         "wall_ms": stats(&wall),
         "passes": passes,
         "gpu_ms_per_frame": stats(&gpu.iter().map(|g| g * passes_per_frame).collect::<Vec<_>>()),
-        "encode_ms": stats(&encode_ms),
+        "encode_ms": if args.no_encode { serde_json::Value::Null } else { stats(&encode_ms) },
         "wall_over_gpu_plus_encode": median(&wall) / budget,
         "rays": rays,
         "bvh_build_ms": renderer.plan().bvh_build_ms,
@@ -564,6 +577,10 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             ("GPU per frame", "gpu_ms_per_frame"),
             ("PNG encoding", "encode_ms"),
         ] {
+            if report[key].is_null() {
+                outln!("  {name:<16} (not encoded: --no-encode)")?;
+                continue;
+            }
             outln!(
                 "  {name:<16} median {:8.3} ms, p90 {:8.3} ms",
                 report[key]["median"].as_f64().unwrap_or(f64::NAN),

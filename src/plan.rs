@@ -15,6 +15,8 @@ pub struct DeviceCaps {
     /// Sample counts usable for both colour and depth attachments.
     pub sample_counts: Vec<u32>,
     pub max_storage_buffer_range: u64,
+    /// The largest uniform buffer a shader sees whole (maxUniformBufferRange): the lights'.
+    pub max_uniform_buffer_range: u64,
     /// Device-local memory, all heaps together.
     pub device_memory_bytes: u64,
     /// The largest single allocation (maxMemoryAllocationSize).
@@ -29,6 +31,7 @@ impl DeviceCaps {
             max_image_dimension: 65536,
             sample_counts: vec![1, 2, 4, 8],
             max_storage_buffer_range: u64::from(u32::MAX),
+            max_uniform_buffer_range: u64::from(u32::MAX),
             device_memory_bytes: u64::MAX,
             max_allocation_bytes: u64::MAX,
         }
@@ -77,6 +80,8 @@ pub enum Access {
     IndexInput,
     /// Read as a storage buffer by the vertex and fragment shaders.
     GraphicsStorageRead,
+    /// Read as a uniform buffer by the vertex and fragment shaders.
+    GraphicsUniformRead,
     ColourAttachmentWrite,
     DepthAttachmentWrite,
     ComputeStorageRead,
@@ -199,7 +204,9 @@ pub struct Plan {
     pub height: u32,
     pub sampling: Sampling,
     pub passes: Vec<PassPlan>,
-    /// Indices into `Scene::lights` of the lights kept.
+    /// Indices into `Scene::lights` of the lights kept, in the order of the GPU's light buffer:
+    /// grouped by kind (directional, point, spot; each in scene order), so that the shaders know
+    /// every light's kind from the specialisation constants `*_COUNT`.
     pub lights: Vec<usize>,
     /// Indices into `Scene::materials` of the materials uploaded: those some triangle uses, and
     /// their back materials with two-sided lighting. The GPU's material `i` is `materials[i]`.
@@ -294,6 +301,10 @@ fn too_far_to_light(
     })
 }
 
+/// The raster pass's shaders for each shading, as the plan names them.
+pub const RASTER_VERTEX_SHADING: &str = "raster/gouraud.vert + raster/gouraud.frag";
+pub const RASTER_PIXEL_SHADING: &str = "raster/mesh.vert + raster/mesh.frag";
+
 /// Frames in flight: the light, readback and timestamp buffers exist once per slot.
 pub const FRAME_SLOTS: u64 = 2;
 
@@ -376,7 +387,19 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             });
         }
     }
-    let has = |kind: LightKind| lights.iter().any(|&i| scene.lights[i].kind == kind);
+    let kind_order = |kind: LightKind| match kind {
+        LightKind::Directional => 0,
+        LightKind::Point => 1,
+        LightKind::Spot => 2,
+    };
+    lights.sort_by_key(|&i| kind_order(scene.lights[i].kind));
+    let count = |kind: LightKind| {
+        lights
+            .iter()
+            .filter(|&&i| scene.lights[i].kind == kind)
+            .count()
+    };
+    let has = |kind: LightKind| count(kind) > 0;
     let vertex_shading = scene.render.shading == Shading::Vertex;
     // Each constant named once: the GLSL declaration gives build.rs its id, this its value.
     macro_rules! spec {
@@ -393,9 +416,12 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         spec!(HAS_DIRECTIONAL = has(LightKind::Directional)),
         spec!(HAS_POINT = has(LightKind::Point)),
         spec!(HAS_SPOT = has(LightKind::Spot)),
+        spec!(DIRECTIONAL_COUNT = count(LightKind::Directional)),
+        spec!(POINT_COUNT = count(LightKind::Point)),
+        spec!(SPOT_COUNT = count(LightKind::Spot)),
+        spec!(LIGHT_CAPACITY = lights.len().max(1)),
         spec!(LOCAL_VIEWER = scene.lighting.local_viewer),
         spec!(TWO_SIDE = scene.lighting.two_side),
-        spec!(VERTEX_SHADING = vertex_shading),
     ];
     for (kind, name) in [
         (LightKind::Directional, "directional"),
@@ -447,7 +473,7 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
     };
     let passes = match &bvh {
         Some(bvh) => trace_passes(scene, spec, bvh),
-        None => raster_passes(spec, sampling.msaa),
+        None => raster_passes(spec, vertex_shading, sampling.msaa),
     };
     let slots = FRAME_SLOTS as u32;
     let per_slot =
@@ -595,6 +621,21 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             )));
         }
     }
+    // So must the lights' uniform buffer; its size is the number of lights.
+    let uniform = |a: &Access| matches!(a, Access::GraphicsUniformRead);
+    for b in buffers.iter().filter(|b| b.accesses.iter().any(uniform)) {
+        if b.bytes_each > caps.max_uniform_buffer_range {
+            return Err(PlanError::Unsupported(format!(
+                "the scene's {} lights need {} bytes of uniform buffer; {} holds at most {} \
+                 bytes ({} lights); use fewer lights",
+                lights.len(),
+                b.bytes_each,
+                caps.name,
+                caps.max_uniform_buffer_range,
+                caps.max_uniform_buffer_range / std::mem::size_of::<GpuLight>() as u64
+            )));
+        }
+    }
     // Checked before allocating anything: one resource past the device's largest allocation, or
     // all together past its memory, would fail half-way through the upload.
     let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
@@ -655,10 +696,7 @@ fn trace_passes(
     use ResourceId::*;
     let r = &scene.render;
     let bg = scene.output.background.as_vec3();
-    let mut specialisation: Vec<SpecConstant> = lighting
-        .into_iter()
-        .filter(|c| c.id != spec_id::VERTEX_SHADING)
-        .collect();
+    let mut specialisation: Vec<SpecConstant> = lighting;
     specialisation.extend(
         [
             ("MAX_DEPTH", spec_id::MAX_DEPTH, r.max_depth),
@@ -717,7 +755,12 @@ fn trace_passes(
 }
 
 /// Raster mode's pass list: the forward pass, then the copy of the finished image to the host.
-fn raster_passes(specialisation: Vec<SpecConstant>, msaa: u32) -> Vec<PassPlan> {
+/// Vertex shading has its own shaders, which pass on only the lit colours.
+fn raster_passes(
+    specialisation: Vec<SpecConstant>,
+    vertex_shading: bool,
+    msaa: u32,
+) -> Vec<PassPlan> {
     use Access::*;
     use ResourceId::*;
     let output = if msaa > 1 { Resolve } else { Colour };
@@ -725,7 +768,8 @@ fn raster_passes(specialisation: Vec<SpecConstant>, msaa: u32) -> Vec<PassPlan> 
     let mut raster = vec![
         u(Vertices, VertexInput),
         u(Indices, IndexInput),
-        u(Lights, GraphicsStorageRead),
+        // A uniform buffer: bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why.
+        u(Lights, GraphicsUniformRead),
         u(Materials, GraphicsStorageRead),
         u(Colour, ColourAttachmentWrite),
         u(Depth, DepthAttachmentWrite),
@@ -737,7 +781,12 @@ fn raster_passes(specialisation: Vec<SpecConstant>, msaa: u32) -> Vec<PassPlan> 
         PassPlan {
             name: "raster".into(),
             kind: PassKind::Raster,
-            pipeline: "raster/mesh.vert + raster/mesh.frag".into(),
+            pipeline: if vertex_shading {
+                RASTER_VERTEX_SHADING
+            } else {
+                RASTER_PIXEL_SHADING
+            }
+            .into(),
             specialisation,
             uses: raster,
         },
@@ -999,6 +1048,56 @@ mod tests {
         assert!(left.iter().any(|w| w.contains("trace pass")));
         assert!(left.contains(&"light[1]"));
         assert!(left.contains(&"material `unused`"));
+    }
+
+    #[test]
+    fn lights_are_grouped_by_kind_and_counted_for_the_shaders() {
+        let mut s = scene(SCENE);
+        let mut light = |kind: LightKind| {
+            let mut l = s.lights[0].clone();
+            l.kind = kind;
+            s.lights.push(l);
+        };
+        light(LightKind::Directional);
+        light(LightKind::Spot);
+        light(LightKind::Point);
+        light(LightKind::Directional);
+        // Scene lights: 0 point, 1 dark spot (dropped), 2 directional, 3 spot, 4 point,
+        // 5 directional.
+        let world = crate::scene::tessellate::build_world(&s);
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        assert_eq!(p.lights, vec![2, 5, 0, 4, 3]);
+        let spec: std::collections::HashMap<_, _> = p.passes[0]
+            .specialisation
+            .iter()
+            .map(|c| (c.name.as_str(), (c.id, c.value)))
+            .collect();
+        assert_eq!(spec["LIGHT_COUNT"], (spec_id::LIGHT_COUNT, 5));
+        assert_eq!(spec["DIRECTIONAL_COUNT"], (spec_id::DIRECTIONAL_COUNT, 2));
+        assert_eq!(spec["POINT_COUNT"], (spec_id::POINT_COUNT, 2));
+        assert_eq!(spec["SPOT_COUNT"], (spec_id::SPOT_COUNT, 1));
+        assert_eq!(spec["LIGHT_CAPACITY"], (spec_id::LIGHT_CAPACITY, 5));
+        // The lights are a uniform buffer: the device's range bounds their number.
+        let light_bytes = std::mem::size_of::<GpuLight>() as u64;
+        let mut caps = DeviceCaps::unlimited();
+        caps.max_uniform_buffer_range = 4 * light_bytes;
+        let err = plan(&s, &caps, &world).unwrap_err();
+        assert_eq!(err.exit_code(), 2);
+        assert!(err.to_string().contains("5 lights"), "{err}");
+        caps.max_uniform_buffer_range = 5 * light_bytes;
+        assert!(plan(&s, &caps, &world).is_ok());
+    }
+
+    #[test]
+    fn vertex_shading_gets_its_own_shaders() {
+        let mut s = scene(SCENE);
+        let world = crate::scene::tessellate::build_world(&s);
+        s.render.shading = Shading::Pixel;
+        let pixel = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        s.render.shading = Shading::Vertex;
+        let vertex = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        assert_eq!(pixel.passes[0].pipeline, RASTER_PIXEL_SHADING);
+        assert_eq!(vertex.passes[0].pipeline, RASTER_VERTEX_SHADING);
     }
 
     #[test]

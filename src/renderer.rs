@@ -28,6 +28,7 @@ pub fn device_caps(ctx: &Context) -> DeviceCaps {
         max_image_dimension: info.max_image_dimension_2d,
         sample_counts: info.max_color_samples.clone(),
         max_storage_buffer_range: u64::from(info.max_storage_buffer_range),
+        max_uniform_buffer_range: u64::from(ctx.limits().max_uniform_buffer_range),
         device_memory_bytes: info.device_local_memory_bytes,
         max_allocation_bytes: info.max_allocation_bytes,
     }

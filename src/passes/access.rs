@@ -47,6 +47,14 @@ pub fn info(access: Access) -> AccessInfo {
             B::STORAGE_BUFFER,
             false,
         ),
+        Access::GraphicsUniformRead => (
+            S::VERTEX_SHADER | S::FRAGMENT_SHADER,
+            A::UNIFORM_READ,
+            L::UNDEFINED,
+            I::empty(),
+            B::UNIFORM_BUFFER,
+            false,
+        ),
         // Load op CLEAR and the MSAA resolve are attachment writes in this stage too.
         Access::ColourAttachmentWrite => (
             S::COLOR_ATTACHMENT_OUTPUT,
@@ -183,8 +191,13 @@ mod tests {
         );
         let traced = [Access::ComputeStorageWrite, Access::TransferRead];
         assert!(image_usage(&traced).contains(vk::ImageUsageFlags::STORAGE));
-        let lights = [Access::HostWrite, Access::GraphicsStorageRead];
-        assert_eq!(buffer_usage(&lights), vk::BufferUsageFlags::STORAGE_BUFFER);
+        let materials = [Access::TransferWrite, Access::GraphicsStorageRead];
+        assert_eq!(
+            buffer_usage(&materials),
+            vk::BufferUsageFlags::TRANSFER_DST | vk::BufferUsageFlags::STORAGE_BUFFER
+        );
+        let lights = [Access::HostWrite, Access::GraphicsUniformRead];
+        assert_eq!(buffer_usage(&lights), vk::BufferUsageFlags::UNIFORM_BUFFER);
     }
 
     #[test]

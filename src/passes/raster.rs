@@ -1,7 +1,8 @@
 //! The forward pass: one draw of every triangle into an RGBA32F colour target (multisampled and
 //! resolved when asked) with reversed-Z depth, shaded per vertex or per pixel.
 //!
-//! Reads: vertices, indices, the lights and materials storage buffers, the frame push constants.
+//! Reads: vertices, indices, the lights (a uniform buffer) and materials (a storage buffer), the
+//! frame push constants.
 //! Writes: the colour target (and its resolve), depth. The barriers around it follow from the
 //! plan's declared uses; this file records only the draw.
 
@@ -17,6 +18,15 @@ use std::sync::Arc;
 
 pub const COLOUR_FORMAT: Format = Format::Rgba32Float;
 pub const DEPTH_FORMAT: Format = Format::D32Float;
+
+/// The descriptor type of each binding, by binding number: the lights are a uniform buffer
+/// (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why), the materials a storage buffer.
+fn descriptor_types() -> [vk::DescriptorType; 2] {
+    let mut types = [vk::DescriptorType::STORAGE_BUFFER; 2];
+    types[crate::shaders::binding::LIGHTS as usize] = vk::DescriptorType::UNIFORM_BUFFER;
+    types[crate::shaders::binding::MATERIALS as usize] = vk::DescriptorType::STORAGE_BUFFER;
+    types
+}
 
 pub struct RasterPass {
     ctx: Arc<Context>,
@@ -35,11 +45,11 @@ impl RasterPass {
     pub fn new(
         ctx: &Arc<Context>,
         plan: &Plan,
-        pass: &PassPlan,
+        pass_plan: &PassPlan,
         resources: &Resources,
         index_count: u32,
     ) -> Result<RasterPass> {
-        let spec = pass
+        let spec = pass_plan
             .specialisation
             .iter()
             .fold(SpecConstants::default(), |spec, c| {
@@ -48,7 +58,7 @@ impl RasterPass {
         let samples = plan.sampling.msaa;
         let slots = crate::plan::FRAME_SLOTS as usize;
         let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
-        let set_layout = pipeline::storage_buffer_layout(ctx, 2, stages)?;
+        let set_layout = pipeline::buffer_layout(ctx, &descriptor_types(), stages)?;
         let mut pass = RasterPass {
             ctx: ctx.clone(),
             set_layout,
@@ -60,7 +70,8 @@ impl RasterPass {
             resolve: samples > 1,
         };
         // On failure, dropping `pass` frees whatever `build` made.
-        pass.build(ctx, &spec, samples, slots)?;
+        let vertex_shading = pass_plan.pipeline == crate::plan::RASTER_VERTEX_SHADING;
+        pass.build(ctx, &spec, vertex_shading, samples, slots)?;
         for slot in 0..slots {
             pass.bind_buffers(
                 slot,
@@ -75,6 +86,7 @@ impl RasterPass {
         &mut self,
         ctx: &Context,
         spec: &SpecConstants,
+        vertex_shading: bool,
         samples: u32,
         slots: usize,
     ) -> Result<()> {
@@ -111,11 +123,23 @@ impl RasterPass {
                 offset: offset_of!(GpuVertex, material) as u32,
             },
         ];
+        // Vertex shading's own shaders interpolate only the lit colours.
+        let (vertex, fragment) = if vertex_shading {
+            (
+                crate::shaders::RASTER_GOURAUD_VERT,
+                crate::shaders::RASTER_GOURAUD_FRAG,
+            )
+        } else {
+            (
+                crate::shaders::RASTER_MESH_VERT,
+                crate::shaders::RASTER_MESH_FRAG,
+            )
+        };
         self.pipeline = pipeline::graphics_pipeline(
             ctx,
             &GraphicsDesc {
-                vertex: crate::shaders::RASTER_MESH_VERT,
-                fragment: crate::shaders::RASTER_MESH_FRAG,
+                vertex,
+                fragment,
                 spec,
                 layout: self.layout,
                 colour_format: access::vk_format(COLOUR_FORMAT),
@@ -127,10 +151,10 @@ impl RasterPass {
         )?;
 
         ctx.name_object(self.pipeline, "raster pipeline");
-        let sizes = [vk::DescriptorPoolSize {
-            ty: vk::DescriptorType::STORAGE_BUFFER,
-            descriptor_count: 2 * slots as u32,
-        }];
+        let sizes = descriptor_types().map(|ty| vk::DescriptorPoolSize {
+            ty,
+            descriptor_count: slots as u32,
+        });
         let info = vk::DescriptorPoolCreateInfo::default()
             .max_sets(slots as u32)
             .pool_sizes(&sizes);
@@ -149,10 +173,10 @@ impl RasterPass {
 
     /// Points slot `slot`'s descriptor set at its light buffer and the shared materials.
     fn bind_buffers(&self, slot: usize, lights: &Buffer, materials: &Buffer) {
-        let mut by_binding = [vk::Buffer::null(); 2];
-        by_binding[crate::shaders::binding::LIGHTS as usize] = lights.raw;
-        by_binding[crate::shaders::binding::MATERIALS as usize] = materials.raw;
-        pipeline::write_storage_buffers(&self.ctx, self.sets[slot], &by_binding);
+        let mut by_binding = descriptor_types().map(|ty| (ty, vk::Buffer::null()));
+        by_binding[crate::shaders::binding::LIGHTS as usize].1 = lights.raw;
+        by_binding[crate::shaders::binding::MATERIALS as usize].1 = materials.raw;
+        pipeline::write_buffers(&self.ctx, self.sets[slot], &by_binding);
     }
 }
 
