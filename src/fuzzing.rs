@@ -48,8 +48,8 @@ pub fn fuzz_scene(data: &[u8]) {
         }
         None => (DEFAULT_OBJ.to_string(), Some(DEFAULT_MTL.to_string())),
     };
-    let loader = |path: &Path| -> Result<ObjMesh, ObjError> {
-        obj::load_from_str(&obj_text, path, &|_| mtl_text.clone())
+    let loader = |path: &Path, normals: &obj::NormalOptions| -> Result<ObjMesh, ObjError> {
+        obj::load_from_str_with_options(&obj_text, path, &|_| mtl_text.clone(), normals)
     };
     let Ok(scene) = parse_scene(text, Path::new("fuzz/scene.toml"), &loader) else {
         return;

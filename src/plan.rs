@@ -467,8 +467,12 @@ mod tests {
     use super::*;
 
     fn scene(text: &str) -> Scene {
-        crate::scene::parse_scene(text, "plan.toml".as_ref(), &|p| crate::scene::obj::load(p))
-            .unwrap()
+        crate::scene::parse_scene(
+            text,
+            "plan.toml".as_ref(),
+            &crate::scene::obj::load_with_options,
+        )
+        .unwrap()
     }
 
     const SCENE: &str = r#"

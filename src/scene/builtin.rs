@@ -2,7 +2,7 @@
 //! binary so `lampa render` needs no file.
 
 use super::format::parse_scene;
-use super::obj::{self, ObjError, ObjMesh};
+use super::obj::{self, NormalOptions, ObjError, ObjMesh};
 use super::{Scene, SceneError};
 use std::path::{Path, PathBuf};
 
@@ -16,9 +16,9 @@ fn room_path() -> PathBuf {
 }
 
 /// Serves the embedded teapot for the room's one mesh; anything else is an error.
-fn embedded_mesh(path: &Path) -> Result<ObjMesh, ObjError> {
+fn embedded_mesh(path: &Path, normals: &NormalOptions) -> Result<ObjMesh, ObjError> {
     if path.file_name().is_some_and(|n| n == "teapot.obj") {
-        obj::load_from_str(TEAPOT_OBJ, path, &|_| None)
+        obj::load_from_str_with_options(TEAPOT_OBJ, path, &|_| None, normals)
     } else {
         Err(ObjError {
             file: path.to_path_buf(),

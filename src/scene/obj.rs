@@ -1,38 +1,43 @@
-//! Wavefront OBJ and MTL files, read through `tobj`, turned into a [`TriangleMesh`] and lampa
-//! [`Material`]s.
+//! Wavefront OBJ and MTL files, turned into a [`TriangleMesh`] and lampa [`Material`]s.
 //!
 //! # How the work is split with `tobj`
 //!
-//! `tobj` reports neither line numbers nor smoothing groups, swallows some MTL errors, resolves an
-//! unknown `usemtl` to no material silently, turns an `l` with three points into a triangle, and
-//! panics on an MTL colour with fewer than three numbers (and, in debug builds, on a negative
-//! texture index that reaches before the first `vt`). So every line first goes through a light
-//! scan here, which
+//! Every OBJ line goes through one scan here, which
 //!
 //! - checks its syntax and values and reports the first fault with its file and line (a face may
 //!   only refer to vertices defined above it, as relative indices assume anyway),
-//! - records each face's line, smoothing group (`s N`; `s off` and `s 0` are flat; before any `s`
-//!   line a face is flat, as the OBJ specification says) and which of its corners carry a `vn`,
-//! - writes a canonical copy for `tobj` that holds only what it needs and parses without surprises:
-//!   vertex colours and `w` are folded into plain `v x y z`, face references become absolute
-//!   `v` or `v//vn` (texture coordinates are not used by lampa and are dropped), `l`, `p`, `o`,
-//!   `g` and unknown statements become comments, and `mtllib` names a library the scan has
-//!   already read (each library once).
+//! - keeps what lampa draws: positions (`w` and vertex colours folded away), normals, and per
+//!   face its line, corners, smoothing group (`s N`; `s off` and `s 0` are flat), `o` object and
+//!   `usemtl` material. Texture coordinates are checked and dropped; `l`, `p`, `g` and unknown
+//!   statements are skipped.
 //!
-//! `tobj` then parses the canonical text (numbers, grouping, `usemtl` and the MTL values), and its
-//! triangles are matched to the scan's faces by order: both walk the faces in file order and fan
-//! each polygon the same way, and the counts are checked to agree.
+//! The scan has to parse every number to check it, so it keeps the numbers rather than handing
+//! a canonical copy of the text to `tobj` to be parsed a second time: that second parse, and
+//! matching its triangles back to the scan's faces, made up half of the load (see
+//! `tests/benches/obj.rs`). `tobj` reads the MTL libraries, from a canonical copy the MTL scan
+//! writes: `tobj` reports no line numbers, swallows some MTL errors and panics on a colour with
+//! fewer than three numbers, so the scan checks each line first.
 //!
 //! # Normals
 //!
-//! A corner's `vn` is used, normalised. A corner without one gets the sum of the area vectors of
-//! all faces of its smoothing group that share its position: each face (the whole polygon, however
-//! it was fanned into triangles) counts once, with its area as the weight. Vertices are matched by
-//! exact coordinates, so an exporter's seam duplicates still smooth together. A flat face, or a sum
-//! or `vn` of zero length, gives the triangle's own normal. Zero-area triangles are dropped: they
-//! cover nothing and have no normal, so they can never introduce a NaN.
+//! A corner's `vn` is used, normalised, whatever [`NormalMode`] says. A corner without one gets
+//! the sum of the area vectors of the faces of its smoothing group that share its position: each
+//! face (the whole polygon, however it is fanned into triangles) counts once, with its area as
+//! the weight. Vertices are matched by exact coordinates, so an exporter's seam duplicates still
+//! smooth together. With a crease angle below 180 degrees, only the faces whose normals are
+//! within that angle of the corner's own face are summed, so a CAD part's edges stay sharp while
+//! its curved faces are smooth. A flat face, or a sum or `vn` of zero length, gives the
+//! triangle's own normal. Zero-area triangles are dropped: they cover nothing and have no
+//! normal, so they can never introduce a NaN.
 //!
-//! All work is linear in the size of the text, so a small file cannot ask for a large allocation.
+//! Smoothing groups, by [`NormalMode`]: `Auto` keeps a file's `s` groups (a face before any `s`
+//! line is flat, as the OBJ specification says) and, in a file with no `s` line at all, smooths
+//! each `o` object as one group, as scanned meshes expect; `Smooth` ignores the `s` lines and
+//! does the same; `Flat` gives every triangle its own normal.
+//!
+//! All work is linear in the size of the text, so a small file cannot ask for a large allocation
+//! or a long computation; the one exception, crease angles at a vertex shared by very many faces,
+//! is bounded by [`MAX_CREASE_WORK`].
 //!
 //! # Materials
 //!
@@ -49,13 +54,13 @@
 //!   `Ni 0` on plain ones, where it is ignored).
 //! - other `illum` values (0 to 10) only shade with the light model.
 //!
+//! A `usemtl` names the latest material of that name in the libraries loaded before it.
 //! Texture maps, `Tf`, `Tr` and other keys are ignored.
 
 use crate::scene::mesh::TriangleMesh;
 use crate::scene::types::Material;
 use glam::DVec3;
-use std::cell::RefCell;
-use std::collections::{HashMap, HashSet};
+use rustc_hash::FxHashMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -66,6 +71,41 @@ pub struct ObjMesh {
     pub mesh: TriangleMesh,
     pub materials: Vec<Material>,
 }
+
+/// How normals are made where the file gives no `vn` (SPEC 2, an object's `normals`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum NormalMode {
+    /// The file's smoothing groups; with no `s` line at all, each object smooths as one group.
+    #[default]
+    Auto,
+    /// Every object smooths as one group, whatever its `s` lines say.
+    Smooth,
+    /// Every triangle gets its face normal.
+    Flat,
+}
+
+/// An object's `normals` and `crease_angle`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NormalOptions {
+    pub mode: NormalMode,
+    /// Degrees, 0 to 180: faces whose normals differ by more are not smoothed together.
+    pub crease_angle: f64,
+}
+
+impl Default for NormalOptions {
+    fn default() -> Self {
+        NormalOptions {
+            mode: NormalMode::Auto,
+            crease_angle: 180.0,
+        }
+    }
+}
+
+/// The most face pairs that crease angles may compare, all vertices together: a vertex shared
+/// by `k` faces costs `k * k` comparisons, so a fan of many faces around one point would
+/// otherwise take hours. 2^28 comparisons take about a second; real meshes need far fewer (a
+/// 100,000-triangle sphere with two poles of 224 faces needs 4 million).
+pub const MAX_CREASE_WORK: u64 = 1 << 28;
 
 /// What went wrong, where: the OBJ or MTL file at fault and, where one line is to blame, its
 /// 1-based number.
@@ -97,11 +137,17 @@ impl ObjError {
     }
 }
 
-/// Reads an OBJ file and the MTL libraries it names (relative to the OBJ's folder).
+/// Reads an OBJ file and the MTL libraries it names (relative to the OBJ's folder), with the
+/// default normals (`auto`, no crease angle).
 pub fn load(path: &Path) -> Result<ObjMesh, ObjError> {
+    load_with_options(path, &NormalOptions::default())
+}
+
+/// [`load`] with an object's `normals` and `crease_angle`.
+pub fn load_with_options(path: &Path, options: &NormalOptions) -> Result<ObjMesh, ObjError> {
     let text = read_text(path)
         .map_err(|e| ObjError::new(path, None, format!("cannot read the OBJ file: {e}")))?;
-    load_with(&text, path, &read_text)
+    load_text(&text, path, &read_text, options)
 }
 
 /// Parses OBJ text held in memory. `name` stands for its file in errors and locates its MTL
@@ -112,47 +158,74 @@ pub fn load_from_str(
     name: &Path,
     mtl: &dyn Fn(&Path) -> Option<String>,
 ) -> Result<ObjMesh, ObjError> {
-    load_with(obj_text, name, &|path| {
-        mtl(path).ok_or_else(|| "no such file".to_string())
-    })
+    load_from_str_with_options(obj_text, name, mtl, &NormalOptions::default())
+}
+
+/// [`load_from_str`] with an object's `normals` and `crease_angle`.
+pub fn load_from_str_with_options(
+    obj_text: &str,
+    name: &Path,
+    mtl: &dyn Fn(&Path) -> Option<String>,
+    options: &NormalOptions,
+) -> Result<ObjMesh, ObjError> {
+    load_text(
+        obj_text,
+        name,
+        &|path| mtl(path).ok_or_else(|| "no such file".to_string()),
+        options,
+    )
 }
 
 /// Non-UTF-8 bytes (a Latin-1 comment, say) are replaced rather than refused: they can only be in
 /// names and comments, which do not need to survive exactly.
 fn read_text(path: &Path) -> Result<String, String> {
     crate::scene::read_capped(path, crate::scene::MAX_MESH_FILE_BYTES)
-        .map(|bytes| String::from_utf8_lossy(&bytes).into_owned())
+        .map(|bytes| match String::from_utf8(bytes) {
+            Ok(text) => text,
+            // Only a file with bad bytes pays for the lossy copy.
+            Err(e) => String::from_utf8_lossy(e.as_bytes()).into_owned(),
+        })
         .map_err(|e| e.to_string())
 }
 
 type TextSource<'a> = dyn Fn(&Path) -> Result<String, String> + 'a;
 
-fn load_with(text: &str, name: &Path, mtl: &TextSource<'_>) -> Result<ObjMesh, ObjError> {
+fn load_text(
+    text: &str,
+    name: &Path,
+    mtl: &TextSource<'_>,
+    options: &NormalOptions,
+) -> Result<ObjMesh, ObjError> {
     // A byte-order mark would otherwise hide the first line's keyword.
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let scan = scan_obj(text, name, mtl)?;
     if scan.faces.is_empty() {
         return Err(ObjError::new(name, None, "the mesh has no faces"));
     }
-
-    let (models, materials) = parse_with_tobj(&scan, name)?;
+    let materials = parse_libraries(&scan.libraries)?;
     let materials = map_materials(&scan.libraries, &materials, name)?;
-    let triangles = match_triangles(&scan, &models, materials.len(), name)?;
-    let mesh = build_mesh(&triangles, name)?;
+    let mesh = build_mesh(&scan, options, name)?;
     Ok(ObjMesh { mesh, materials })
 }
 
 // ---------------------------------------------------------------------------------------------
 // The scan
 
+/// Marks a corner without a `vn`.
+const NO_NORMAL: u32 = u32::MAX;
+
 /// One `f` line.
 struct Face {
     line: usize,
-    /// Smoothing group; 0 is flat.
-    group: u64,
-    /// Index of its first corner in `Scan::corner_has_normal`.
+    /// Index of its first corner in `Scan::corners`.
     first_corner: usize,
-    corners: usize,
+    corners: u32,
+    /// Smoothing group as written; 0 is flat.
+    group: u64,
+    /// How many `o` lines came before it.
+    object: u32,
+    /// Index into the materials of all libraries, in order.
+    material: Option<u32>,
 }
 
 /// One MTL library, read and checked.
@@ -172,47 +245,45 @@ struct MaterialLines {
 }
 
 struct Scan {
-    canonical: String,
+    positions: Vec<DVec3>,
+    normals: Vec<DVec3>,
+    /// Per face corner: its position index and its normal index (or [`NO_NORMAL`]).
+    corners: Vec<[u32; 2]>,
     faces: Vec<Face>,
-    corner_has_normal: Vec<bool>,
+    /// Whether any `s` line was seen (`NormalMode::Auto` smooths a file without any).
+    has_groups: bool,
     libraries: Vec<Library>,
-}
-
-/// Counts of each kind of vertex data defined so far: face references may only point back.
-#[derive(Default)]
-struct Counts {
-    v: usize,
-    vt: usize,
-    vn: usize,
 }
 
 fn scan_obj(text: &str, name: &Path, mtl: &TextSource<'_>) -> Result<Scan, ObjError> {
     let mut scan = Scan {
-        canonical: String::with_capacity(text.len()),
+        positions: Vec::new(),
+        normals: Vec::new(),
+        corners: Vec::new(),
         faces: Vec::new(),
-        corner_has_normal: Vec::new(),
+        has_groups: false,
         libraries: Vec::new(),
     };
-    let mut counts = Counts::default();
+    let mut texture_coordinates = 0;
     let mut group = 0;
-    let mut known_materials: HashSet<String> = HashSet::new();
+    let mut object = 0u32;
+    let mut material: Option<u32> = None;
+    // Material name to its index among all libraries' materials; a later definition wins.
+    let mut material_index: FxHashMap<String, u32> = FxHashMap::default();
     let mut unknown_usemtl: Option<(usize, String)> = None;
     let folder = name.parent().unwrap_or(Path::new(""));
 
     for (index, raw) in text.lines().enumerate() {
         let line = index + 1;
         let err = |message: String| ObjError::new(name, Some(line), message);
-        let trimmed = raw.trim();
-        let mut words = trimmed.split_whitespace();
+        let trimmed = raw.trim_ascii();
+        let mut words = trimmed.split_ascii_whitespace();
         let keyword = words.next().unwrap_or("");
-        let rest = trimmed[keyword.len()..].trim();
-        let args: Vec<&str> = words.collect();
-        let out = &mut scan.canonical;
 
         match keyword {
             "v" => {
-                let xyz = numbers(&args, keyword).map_err(err)?;
-                let position = match xyz[..] {
+                let (xyz, n) = fixed_numbers::<7>(words, keyword).map_err(err)?;
+                let position = match xyz[..n] {
                     [x, y, z] | [x, y, z, _, _, _] => [x, y, z],
                     [x, y, z, w] => {
                         if w == 0.0 {
@@ -223,61 +294,74 @@ fn scan_obj(text: &str, name: &Path, mtl: &TextSource<'_>) -> Result<Scan, ObjEr
                     _ => {
                         return Err(err(format!(
                             "`v` takes x y z, x y z w or x y z r g b, not {} numbers",
-                            xyz.len()
+                            words_after(trimmed)
                         )))
                     }
                 };
                 single_precision(&position, "position").map_err(err)?;
-                counts.v += 1;
-                out.push_str(&format!(
-                    "v {} {} {}\n",
-                    position[0], position[1], position[2]
-                ));
+                scan.positions.push(DVec3::from_array(position));
             }
             "vn" => {
-                let n = numbers(&args, keyword).map_err(err)?;
-                if n.len() != 3 {
-                    return Err(err(format!("`vn` takes 3 numbers, not {}", n.len())));
-                }
-                single_precision(&n, "normal").map_err(err)?;
-                counts.vn += 1;
-                out.push_str(trimmed);
-                out.push('\n');
-            }
-            "vt" => {
-                let uvw = numbers(&args, keyword).map_err(err)?;
-                if !(1..=3).contains(&uvw.len()) {
-                    return Err(err(format!("`vt` takes 1 to 3 numbers, not {}", uvw.len())));
-                }
-                counts.vt += 1;
-                out.push_str("#\n");
-            }
-            "f" => {
-                if args.len() < 3 {
+                let (n, count) = fixed_numbers::<3>(words, keyword).map_err(err)?;
+                if count != 3 {
                     return Err(err(format!(
-                        "a face needs at least 3 vertices, this one has {}",
-                        args.len()
+                        "`vn` takes 3 numbers, not {}",
+                        words_after(trimmed)
                     )));
                 }
-                out.push('f');
-                let first_corner = scan.corner_has_normal.len();
-                for reference in &args {
-                    let (v, vn) = face_reference(reference, &counts).map_err(err)?;
-                    match vn {
-                        Some(vn) => out.push_str(&format!(" {}//{}", v + 1, vn + 1)),
-                        None => out.push_str(&format!(" {}", v + 1)),
-                    }
-                    scan.corner_has_normal.push(vn.is_some());
+                single_precision(&n, "normal").map_err(err)?;
+                scan.normals.push(DVec3::from_array(n));
+            }
+            "vt" => {
+                let (_, count) = fixed_numbers::<3>(words, keyword).map_err(err)?;
+                if !(1..=3).contains(&count) {
+                    return Err(err(format!(
+                        "`vt` takes 1 to 3 numbers, not {}",
+                        words_after(trimmed)
+                    )));
                 }
-                out.push('\n');
+                texture_coordinates += 1;
+            }
+            "f" => {
+                let counts = Counts {
+                    v: scan.positions.len(),
+                    vt: texture_coordinates,
+                    vn: scan.normals.len(),
+                };
+                let first_corner = scan.corners.len();
+                let too_few = |count: usize| {
+                    err(format!(
+                        "a face needs at least 3 vertices, this one has {count}"
+                    ))
+                };
+                for reference in words {
+                    let (v, vn) = face_reference(reference, &counts).map_err(|e| {
+                        // A face of too few vertices is the first thing wrong with it.
+                        match words_after(trimmed) {
+                            count if count < 3 => too_few(count),
+                            _ => err(e),
+                        }
+                    })?;
+                    // The counts are those of a file of at most 2 GiB (and a few bytes per
+                    // vertex), so they fit.
+                    scan.corners
+                        .push([v as u32, vn.map_or(NO_NORMAL, |n| n as u32)]);
+                }
+                let count = scan.corners.len() - first_corner;
+                if count < 3 {
+                    return Err(too_few(count));
+                }
                 scan.faces.push(Face {
                     line,
-                    group,
                     first_corner,
-                    corners: args.len(),
+                    corners: count as u32,
+                    group,
+                    object,
+                    material,
                 });
             }
             "s" => {
+                let args: Vec<&str> = words.collect();
                 group = match args[..] {
                     ["off"] => 0,
                     [n] => n.parse().map_err(|_| {
@@ -285,24 +369,26 @@ fn scan_obj(text: &str, name: &Path, mtl: &TextSource<'_>) -> Result<Scan, ObjEr
                     })?,
                     _ => return Err(err("`s` takes one group number or `off`".into())),
                 };
-                out.push_str("#\n");
+                scan.has_groups = true;
             }
+            "o" => object = object.saturating_add(1),
             "mtllib" => {
+                let rest = trimmed[keyword.len()..].trim();
                 if rest.is_empty() {
                     return Err(err("`mtllib` needs a file name".into()));
                 }
+                let args: Vec<&str> = words.collect();
                 // One name with spaces, or (as the OBJ specification allows) several names.
                 let whole = folder.join(rest);
                 // A library named again adds nothing, and reading it again for every mention
                 // would let a short OBJ multiply a long MTL.
                 if scan.libraries.iter().any(|l| l.path == whole) {
-                    out.push_str("#\n");
                     continue;
                 }
                 let paths: Vec<PathBuf> = match mtl(&whole) {
                     Ok(mtl_text) => {
                         let library = scan_mtl(&mtl_text, &whole)?;
-                        push_library(&mut scan.libraries, library, &mut known_materials, out);
+                        push_library(&mut scan.libraries, library, &mut material_index);
                         Vec::new()
                     }
                     Err(_) if args.len() > 1 => args.iter().map(|a| folder.join(a)).collect(),
@@ -321,25 +407,22 @@ fn scan_obj(text: &str, name: &Path, mtl: &TextSource<'_>) -> Result<Scan, ObjEr
                         err(format!("cannot read the MTL file {}: {e}", path.display()))
                     })?;
                     let library = scan_mtl(&mtl_text, &path)?;
-                    push_library(&mut scan.libraries, library, &mut known_materials, out);
+                    push_library(&mut scan.libraries, library, &mut material_index);
                 }
             }
             "usemtl" => {
+                let rest = trimmed[keyword.len()..].trim();
                 if rest.is_empty() {
                     return Err(err("`usemtl` needs a material name".into()));
                 }
-                if !known_materials.contains(rest) && unknown_usemtl.is_none() {
+                material = material_index.get(rest).copied();
+                if material.is_none() && unknown_usemtl.is_none() {
                     unknown_usemtl = Some((line, rest.to_string()));
                 }
-                out.push_str("usemtl ");
-                out.push_str(rest);
-                out.push('\n');
             }
-            // Comments, blank lines, polylines, points, free-form geometry and the rest of the
-            // format that lampa does not draw. Object and group names go too: lampa does not use
-            // them, and `tobj` copies the current name into every model it splits off at a
-            // `usemtl`, which a long name and many switches would make quadratic.
-            _ => out.push_str("#\n"),
+            // Comments, blank lines, polylines, points, groups, free-form geometry and the rest
+            // of the format that lampa does not draw.
+            _ => {}
         }
     }
 
@@ -360,31 +443,62 @@ fn scan_obj(text: &str, name: &Path, mtl: &TextSource<'_>) -> Result<Scan, ObjEr
     Ok(scan)
 }
 
+/// Counts of each kind of vertex data defined so far: face references may only point back.
+struct Counts {
+    v: usize,
+    vt: usize,
+    vn: usize,
+}
+
+/// How many words follow a line's keyword, for messages about the count.
+fn words_after(line: &str) -> usize {
+    line.split_ascii_whitespace().count().saturating_sub(1)
+}
+
 fn push_library(
     libraries: &mut Vec<Library>,
     library: Library,
-    known: &mut HashSet<String>,
-    out: &mut String,
+    index: &mut FxHashMap<String, u32>,
 ) {
-    for m in &library.materials {
-        known.insert(m.name.clone());
+    let first: usize = libraries.iter().map(|l| l.materials.len()).sum();
+    for (k, m) in library.materials.iter().enumerate() {
+        // An MTL file of at most 2 GiB holds fewer than 2^32 materials.
+        index.insert(m.name.clone(), (first + k) as u32);
     }
-    // `tobj` hands this name back to the library loader, which looks the library up by it.
-    out.push_str(&format!("mtllib {}\n", libraries.len()));
     libraries.push(library);
 }
 
-fn numbers(args: &[&str], keyword: &str) -> Result<Vec<f64>, String> {
-    args.iter()
-        .map(|a| match a.parse::<f64>() {
-            Ok(x) if x.is_finite() => Ok(x),
-            Ok(_) => Err(format!("`{keyword}`: `{a}` is not a finite number")),
-            Err(_) => Err(format!("`{keyword}`: `{a}` is not a number")),
-        })
-        .collect()
+/// Parses up to `N` finite numbers into an array without allocating; the count is how many were
+/// written, or `N + 1` where there were more (the caller reports the count from the line).
+fn fixed_numbers<'a, const N: usize>(
+    words: impl Iterator<Item = &'a str>,
+    keyword: &str,
+) -> Result<([f64; N], usize), String> {
+    let mut out = [0.0; N];
+    let mut count = 0;
+    for word in words {
+        let x = number(word, keyword)?;
+        if count < N {
+            out[count] = x;
+        }
+        count += 1;
+    }
+    Ok((out, count.min(N + 1)))
 }
 
-/// `tobj` keeps single precision; a coordinate beyond it would come back infinite.
+fn number(word: &str, keyword: &str) -> Result<f64, String> {
+    match word.parse::<f64>() {
+        Ok(x) if x.is_finite() => Ok(x),
+        Ok(_) => Err(format!("`{keyword}`: `{word}` is not a finite number")),
+        Err(_) => Err(format!("`{keyword}`: `{word}` is not a number")),
+    }
+}
+
+fn numbers(args: &[&str], keyword: &str) -> Result<Vec<f64>, String> {
+    args.iter().map(|a| number(a, keyword)).collect()
+}
+
+/// The renderer works in single precision; a coordinate beyond it would become infinite.
 fn single_precision(values: &[f64], what: &str) -> Result<(), String> {
     match values.iter().find(|x| !(**x as f32).is_finite()) {
         Some(x) => Err(format!(
@@ -397,8 +511,11 @@ fn single_precision(values: &[f64], what: &str) -> Result<(), String> {
 /// One `v`, `v/vt`, `v//vn` or `v/vt/vn`, resolved to 0-based absolute indices (negative ones
 /// count back from the latest vertex); the texture coordinate is checked and dropped.
 fn face_reference(reference: &str, counts: &Counts) -> Result<(usize, Option<usize>), String> {
-    let parts: Vec<&str> = reference.split('/').collect();
-    if parts.len() > 3 || parts[0].is_empty() {
+    let mut parts = reference.splitn(4, '/');
+    let vertex = parts.next().unwrap_or("");
+    let texture = parts.next().unwrap_or("");
+    let normal = parts.next().unwrap_or("");
+    if parts.next().is_some() || vertex.is_empty() {
         return Err(format!(
             "`{reference}` is not a face vertex (v, v/vt, v//vn or v/vt/vn)"
         ));
@@ -425,9 +542,9 @@ fn face_reference(reference: &str, counts: &Counts) -> Result<(usize, Option<usi
             )),
         }
     };
-    let v = resolve(parts[0], counts.v, "vertex")?.unwrap_or(0);
-    resolve(parts.get(1).copied().unwrap_or(""), counts.vt, "texture")?;
-    let vn = resolve(parts.get(2).copied().unwrap_or(""), counts.vn, "normal")?;
+    let v = resolve(vertex, counts.v, "vertex")?.unwrap_or(0);
+    resolve(texture, counts.vt, "texture")?;
+    let vn = resolve(normal, counts.vn, "normal")?;
     Ok((v, vn))
 }
 
@@ -542,44 +659,15 @@ fn scan_mtl(text: &str, path: &Path) -> Result<Library, ObjError> {
 // ---------------------------------------------------------------------------------------------
 // tobj
 
-fn parse_with_tobj(
-    scan: &Scan,
-    name: &Path,
-) -> Result<(Vec<tobj::Model>, Vec<tobj::Material>), ObjError> {
-    // The update fills the fields behind tobj's optional `merging` and `reordering` features,
-    // which another crate in the build may switch on.
-    #[allow(clippy::needless_update)]
-    let options = tobj::LoadOptions {
-        single_index: false,
-        triangulate: true,
-        ignore_points: true,
-        ignore_lines: true,
-        ..Default::default()
-    };
-    // `tobj` keeps an MTL error to itself when another library loaded; catch it on the way.
-    let mtl_error: RefCell<Option<ObjError>> = RefCell::new(None);
-    let result = tobj::load_obj_buf(&mut scan.canonical.as_bytes(), &options, |p| {
-        let library = p
-            .to_str()
-            .and_then(|k| k.parse::<usize>().ok())
-            .and_then(|k| scan.libraries.get(k));
-        let Some(library) = library else {
-            return Err(tobj::LoadError::OpenFileFailed);
-        };
-        let result = tobj::load_mtl_buf(&mut library.text.as_bytes());
-        if let Err(e) = &result {
-            mtl_error
-                .borrow_mut()
-                .get_or_insert_with(|| ObjError::new(&library.path, None, e.to_string()));
-        }
-        result
-    });
-    if let Some(e) = mtl_error.into_inner() {
-        return Err(e);
+/// Each library's canonical text through `tobj`, the materials of all libraries in order.
+fn parse_libraries(libraries: &[Library]) -> Result<Vec<tobj::Material>, ObjError> {
+    let mut materials = Vec::new();
+    for library in libraries {
+        let (parsed, _) = tobj::load_mtl_buf(&mut library.text.as_bytes())
+            .map_err(|e| ObjError::new(&library.path, None, e.to_string()))?;
+        materials.extend(parsed);
     }
-    let (models, materials) = result.map_err(|e| ObjError::new(name, None, e.to_string()))?;
-    let materials = materials.map_err(|e| ObjError::new(name, None, e.to_string()))?;
-    Ok((models, materials))
+    Ok(materials)
 }
 
 fn map_materials(
@@ -690,187 +778,296 @@ fn map_material(
 // ---------------------------------------------------------------------------------------------
 // Assembly
 
-/// One triangle, before normals: the face it came from and what `tobj` read for its corners.
-struct Triangle {
-    /// Index of its face in `Scan::faces`.
-    face: usize,
-    line: usize,
-    group: u64,
-    positions: [DVec3; 3],
-    normals: [Option<DVec3>; 3],
-    material: Option<u32>,
-}
-
-/// Pairs `tobj`'s triangles, model by model in file order, with the scan's faces fanned the way
-/// `tobj` fans them: (0, 1, 2), (0, 2, 3), ...
-fn match_triangles(
-    scan: &Scan,
-    models: &[tobj::Model],
-    material_count: usize,
-    name: &Path,
-) -> Result<Vec<Triangle>, ObjError> {
-    let mismatch = || {
-        ObjError::new(
-            name,
-            None,
-            "the OBJ reader's triangles do not match the faces of the file",
-        )
-    };
-    let fans =
-        scan.faces.iter().enumerate().flat_map(|(index, face)| {
-            (1..face.corners - 1).map(move |i| (index, face, [0, i, i + 1]))
-        });
-    let corners = models.iter().flat_map(|model| {
-        let mesh = &model.mesh;
-        mesh.indices
-            .chunks(3)
-            .enumerate()
-            .map(move |(t, chunk)| (mesh, t, chunk))
-    });
-
-    let mut triangles = Vec::new();
-    let mut fans = fans.fuse();
-    for (mesh, t, chunk) in corners {
-        let (face_index, face, fan) = fans.next().ok_or_else(mismatch)?;
-        let mut positions = [DVec3::ZERO; 3];
-        let mut normals = [None; 3];
-        for k in 0..3 {
-            let position = chunk
-                .get(k)
-                .and_then(|&i| vector(&mesh.positions, i as usize))
-                .ok_or_else(mismatch)?;
-            if !position.is_finite() {
-                return Err(ObjError::new(
-                    name,
-                    Some(face.line),
-                    "a vertex of this face has coordinates too large to represent",
-                ));
-            }
-            positions[k] = position;
-            let has_normal = scan
-                .corner_has_normal
-                .get(face.first_corner + fan[k])
-                .copied()
-                .unwrap_or(false);
-            if has_normal {
-                let normal = mesh
-                    .normal_indices
-                    .get(3 * t + k)
-                    .and_then(|&i| vector(&mesh.normals, i as usize))
-                    .ok_or_else(mismatch)?;
-                normals[k] = Some(normal);
-            }
-        }
-        let material = match mesh.material_id {
-            Some(m) if m < material_count => Some(m as u32),
-            Some(_) => return Err(mismatch()),
-            None => None,
-        };
-        triangles.push(Triangle {
-            face: face_index,
-            line: face.line,
-            group: face.group,
-            positions,
-            normals,
-            material,
-        });
-    }
-    if fans.next().is_some() {
-        return Err(mismatch());
-    }
-    Ok(triangles)
-}
-
-fn vector<F: Copy + Into<f64>>(values: &[F], index: usize) -> Option<DVec3> {
-    let start = index.checked_mul(3)?;
-    let xyz = values.get(start..start.checked_add(3)?)?;
-    Some(DVec3::new(xyz[0].into(), xyz[1].into(), xyz[2].into()))
-}
-
 /// Exact coordinates as a hash key; `+ 0.0` makes -0 and +0 the same point.
 fn key(p: DVec3) -> [u64; 3] {
     (p + DVec3::ZERO).to_array().map(f64::to_bits)
 }
 
-fn build_mesh(triangles: &[Triangle], name: &Path) -> Result<TriangleMesh, ObjError> {
-    // Twice the area, along the counter-clockwise normal; None for a zero-area triangle.
-    let faces: Vec<Option<(DVec3, DVec3)>> = triangles
+/// Marks a corner that is not smoothed, or a slot that has no vertex yet.
+const NONE: u32 = u32::MAX;
+
+/// Smoothing: the faces of one smoothing group that share one position make a slot.
+struct Slots {
+    /// Per slot, the sum of its faces' area vectors.
+    sums: Vec<DVec3>,
+    /// Per face corner, its slot, or [`NONE`] for a corner with a `vn` or in a flat face.
+    of_corner: Vec<u32>,
+    /// With a crease angle: the faces of slot `s` are `faces[start[s]..start[s + 1]]`.
+    start: Vec<u32>,
+    faces: Vec<u32>,
+}
+
+fn build_mesh(scan: &Scan, options: &NormalOptions, name: &Path) -> Result<TriangleMesh, ObjError> {
+    let corner = |face: &Face, k: u32| scan.corners[face.first_corner + k as usize];
+    let position = |face: &Face, k: u32| scan.positions[corner(face, k)[0] as usize];
+
+    // Each position's first index with the same coordinates: seams written twice are one point.
+    let mut first_at: FxHashMap<[u64; 3], u32> = FxHashMap::default();
+    first_at.reserve(scan.positions.len());
+    let same_point: Vec<u32> = (0..scan.positions.len())
+        .map(|i| *first_at.entry(key(scan.positions[i])).or_insert(i as u32))
+        .collect();
+    drop(first_at);
+
+    // Twice each face's area, along its counter-clockwise normal: the sum over its fan.
+    let area: Vec<DVec3> = scan
+        .faces
         .iter()
-        .map(|t| {
-            let [a, b, c] = t.positions;
-            let cross = (b - a).cross(c - a);
-            cross.try_normalize().map(|unit| (cross, unit))
+        .map(|face| {
+            let a = position(face, 0);
+            (1..face.corners - 1)
+                .map(|i| (position(face, i) - a).cross(position(face, i + 1) - a))
+                .sum()
         })
         .collect();
 
-    // Each face adds its whole area vector (the sum over its fan) once to each of its corners, so
-    // the weights do not depend on how a polygon was split into triangles.
-    let mut smooth: HashMap<([u64; 3], u64), DVec3> = HashMap::new();
-    let mut start = 0;
-    while start < triangles.len() {
-        let face = triangles[start].face;
-        let end = start
-            + triangles[start..]
-                .iter()
-                .take_while(|t| t.face == face)
-                .count();
-        let run = &triangles[start..end];
-        start = end;
-        let group = run[0].group;
-        if group == 0 {
-            continue;
+    let group_of = |face: &Face| -> u64 {
+        match options.mode {
+            NormalMode::Flat => 0,
+            NormalMode::Auto if scan.has_groups => face.group,
+            NormalMode::Auto | NormalMode::Smooth => u64::from(face.object) + 1,
         }
-        let area: DVec3 = faces[start - run.len()..start]
-            .iter()
-            .flatten()
-            .map(|(cross, _)| *cross)
-            .sum();
-        let mut corners: Vec<[u64; 3]> = run.iter().flat_map(|t| t.positions.map(key)).collect();
-        corners.sort_unstable();
-        corners.dedup();
-        for corner in corners {
-            *smooth.entry((corner, group)).or_insert(DVec3::ZERO) += area;
-        }
-    }
+    };
+    let creased = options.crease_angle < 180.0;
+    let slots = smoothing_slots(scan, &same_point, &area, &group_of, creased, name)?;
+    // A face is compared with itself too, and rounding may put that a hair below 1.
+    let cos_crease = (options.crease_angle.to_radians().cos() - 1e-12).min(1.0 - 1e-12);
 
+    // Vertices are shared where they have the same position and normal. Most are found without
+    // hashing: a smooth corner's vertex is its slot's, a `vn` corner's is keyed by its two
+    // indices, and a flat face's corners are shared only between the triangles of its fan.
     let mut mesh = TriangleMesh::default();
-    let mut vertices: HashMap<([u64; 3], [u64; 3]), u32> = HashMap::new();
-    for (t, face) in triangles.iter().zip(&faces) {
-        let Some((_, face_normal)) = face else {
-            continue;
-        };
-        let mut triangle = [0; 3];
-        for ((index, p), given) in triangle.iter_mut().zip(t.positions).zip(t.normals) {
-            let normal = match given {
-                Some(n) => n.try_normalize(),
-                None if t.group != 0 => smooth
-                    .get(&(key(p), t.group))
-                    .and_then(|n| n.try_normalize()),
-                None => None,
+    let triangle_estimate = scan.corners.len().saturating_sub(2 * scan.faces.len());
+    mesh.triangles.reserve(triangle_estimate);
+    mesh.materials.reserve(triangle_estimate);
+    let mut slot_vertex = vec![NONE; if creased { 0 } else { slots.sums.len() }];
+    let mut by_normal_index: FxHashMap<(u32, u32), u32> = FxHashMap::default();
+    let mut by_normal_value: FxHashMap<(u32, [u64; 3]), u32> = FxHashMap::default();
+    // This face's corners: the smooth normal (None: the triangle's own), and the vertex made for
+    // it with a face normal, if any.
+    let mut smooth_normals: Vec<Option<DVec3>> = Vec::new();
+    let mut flat_vertices: Vec<((u32, [u64; 3]), u32)> = Vec::new();
+    let mut triangle_count = 0usize;
+    for (f, face) in scan.faces.iter().enumerate() {
+        smooth_normals.clear();
+        flat_vertices.clear();
+        if creased {
+            let own = area[f].try_normalize();
+            for k in 0..face.corners {
+                let slot = slots.of_corner[face.first_corner + k as usize];
+                let normal = match (slot, own) {
+                    (NONE, _) | (_, None) => None,
+                    (slot, Some(own)) => {
+                        let s = slot as usize;
+                        slots.faces[slots.start[s] as usize..slots.start[s + 1] as usize]
+                            .iter()
+                            .map(|&g| area[g as usize])
+                            .filter(|other| other.dot(own) >= cos_crease * other.length())
+                            .sum::<DVec3>()
+                            .try_normalize()
+                    }
+                };
+                smooth_normals.push(normal);
             }
-            .unwrap_or(*face_normal);
-            *index = *vertices.entry((key(p), key(normal))).or_insert_with(|| {
-                mesh.positions.push(p);
-                mesh.normals.push(normal);
-                mesh.positions.len() as u32 - 1
-            });
         }
-        mesh.triangles.push(triangle);
-        mesh.materials.push(t.material);
+
+        for i in 1..face.corners - 1 {
+            triangle_count += 1;
+            let fan = [0, i, i + 1];
+            let [a, b, c] = fan.map(|k| position(face, k));
+            let Some(face_normal) = (b - a).cross(c - a).try_normalize() else {
+                continue;
+            };
+            let mut triangle = [0; 3];
+            for (index, k) in triangle.iter_mut().zip(fan) {
+                let [v, vn] = corner(face, k);
+                let point = same_point[v as usize];
+                let slot = slots.of_corner[face.first_corner + k as usize];
+                let mut new_vertex = |normal: DVec3| {
+                    mesh.positions.push(scan.positions[point as usize]);
+                    mesh.normals.push(normal);
+                    mesh.positions.len() as u32 - 1
+                };
+                *index = if vn != NO_NORMAL {
+                    let normal = scan.normals[vn as usize]
+                        .try_normalize()
+                        .unwrap_or(face_normal);
+                    *by_normal_index
+                        .entry((point, vn))
+                        .or_insert_with(|| new_vertex(normal))
+                } else if let Some(normal) = smooth_normals.get(k as usize).copied().flatten() {
+                    *by_normal_value
+                        .entry((point, key(normal)))
+                        .or_insert_with(|| new_vertex(normal))
+                } else if slot != NONE && !creased {
+                    match slot_vertex[slot as usize] {
+                        NONE => {
+                            let normal = slots.sums[slot as usize]
+                                .try_normalize()
+                                .unwrap_or(face_normal);
+                            let vertex = new_vertex(normal);
+                            // A sum of zero length falls back to each triangle's own normal.
+                            if slots.sums[slot as usize].try_normalize().is_some() {
+                                slot_vertex[slot as usize] = vertex;
+                            }
+                            vertex
+                        }
+                        vertex => vertex,
+                    }
+                } else {
+                    let wanted = (k, key(face_normal));
+                    match flat_vertices.iter().find(|(at, _)| *at == wanted) {
+                        Some(&(_, vertex)) => vertex,
+                        None => {
+                            let vertex = new_vertex(face_normal);
+                            flat_vertices.push((wanted, vertex));
+                            vertex
+                        }
+                    }
+                };
+            }
+            mesh.triangles.push(triangle);
+            mesh.materials.push(face.material);
+        }
     }
 
     if mesh.triangles.is_empty() {
-        let lines = triangles.first().map(|t| t.line);
+        let line = scan.faces.first().map(|f| f.line);
         return Err(ObjError::new(
             name,
-            lines,
-            format!(
-                "all {} triangles of the mesh have zero area",
-                triangles.len()
-            ),
+            line,
+            format!("all {triangle_count} triangles of the mesh have zero area"),
         ));
     }
     Ok(mesh)
+}
+
+/// Gives each (position, smoothing group) pair a slot, each corner without `vn` in a smooth face
+/// its slot, and each slot the sum of its faces' area vectors (each face once, however often its
+/// polygon visits the point). With `creased`, also lists each slot's faces.
+fn smoothing_slots(
+    scan: &Scan,
+    same_point: &[u32],
+    area: &[DVec3],
+    group_of: &dyn Fn(&Face) -> u64,
+    creased: bool,
+    name: &Path,
+) -> Result<Slots, ObjError> {
+    // With one smoothing group (a scanned mesh, or `s 1` over everything), a position is its
+    // slot and no hashing is needed.
+    let mut groups = scan.faces.iter().map(group_of).filter(|&g| g != 0);
+    let first_group = groups.next();
+    let uniform = groups.all(|g| Some(g) == first_group);
+    let mut slot_of: FxHashMap<(u32, u64), u32> = FxHashMap::default();
+    let mut slots = Slots {
+        sums: Vec::new(),
+        of_corner: vec![NONE; scan.corners.len()],
+        start: Vec::new(),
+        faces: Vec::new(),
+    };
+    if first_group.is_none() {
+        return Ok(slots);
+    }
+    // The face that last added to each slot, so that a face adds once.
+    let mut last_face: Vec<u32> = Vec::new();
+    if uniform {
+        slots.sums = vec![DVec3::ZERO; scan.positions.len()];
+        last_face = vec![NONE; scan.positions.len()];
+    }
+    for (f, face) in scan.faces.iter().enumerate() {
+        let group = group_of(face);
+        if group == 0 {
+            continue;
+        }
+        for k in 0..face.corners as usize {
+            let c = face.first_corner + k;
+            let [v, vn] = scan.corners[c];
+            let point = same_point[v as usize];
+            let slot = if uniform {
+                point
+            } else {
+                *slot_of.entry((point, group)).or_insert_with(|| {
+                    slots.sums.push(DVec3::ZERO);
+                    last_face.push(NONE);
+                    slots.sums.len() as u32 - 1
+                })
+            };
+            if vn == NO_NORMAL {
+                slots.of_corner[c] = slot;
+            }
+            if last_face[slot as usize] != f as u32 {
+                last_face[slot as usize] = f as u32;
+                slots.sums[slot as usize] += area[f];
+            }
+        }
+    }
+    if !creased {
+        return Ok(slots);
+    }
+
+    // Lists of faces per slot, in compressed rows: count, prefix sums, fill.
+    let slot_at = |point: u32, group: u64| -> Option<u32> {
+        if uniform {
+            Some(point)
+        } else {
+            slot_of.get(&(point, group)).copied()
+        }
+    };
+    let visit = |last_face: &mut [u32], each: &mut dyn FnMut(usize, usize, &Face)| {
+        for (f, face) in scan.faces.iter().enumerate() {
+            let group = group_of(face);
+            if group == 0 {
+                continue;
+            }
+            for k in 0..face.corners as usize {
+                let v = scan.corners[face.first_corner + k][0];
+                if let Some(slot) = slot_at(same_point[v as usize], group) {
+                    if last_face[slot as usize] != f as u32 {
+                        last_face[slot as usize] = f as u32;
+                        each(slot as usize, f, face);
+                    }
+                }
+            }
+        }
+    };
+    let mut count = vec![0u32; slots.sums.len() + 1];
+    let mut first_line = vec![0usize; slots.sums.len()];
+    last_face.fill(NONE);
+    visit(&mut last_face, &mut |s, _, face| {
+        if count[s + 1] == 0 {
+            first_line[s] = face.line;
+        }
+        count[s + 1] += 1;
+    });
+    let work: u64 = count.iter().map(|&k| u64::from(k) * u64::from(k)).sum();
+    if work > MAX_CREASE_WORK {
+        let (busiest, most) = (0..first_line.len())
+            .map(|s| (s, count[s + 1]))
+            .max_by_key(|(_, k)| *k)
+            .unwrap_or((0, 0));
+        return Err(ObjError::new(
+            name,
+            first_line.get(busiest).copied(),
+            format!(
+                "a vertex of this face is shared by {most} faces: too many to compare for a \
+                 crease angle (at most {MAX_CREASE_WORK} face pairs in a mesh); use \
+                 crease_angle = 180, or smoothing groups (`s` lines) with normals = \"auto\""
+            ),
+        ));
+    }
+    for s in 1..count.len() {
+        count[s] += count[s - 1];
+    }
+    let mut fill = count.clone();
+    let mut faces = vec![0; count.last().copied().unwrap_or(0) as usize];
+    last_face.fill(NONE);
+    visit(&mut last_face, &mut |s, f, _| {
+        faces[fill[s] as usize] = f as u32;
+        fill[s] += 1;
+    });
+    slots.faces = faces;
+    slots.start = count;
+    Ok(slots)
 }
 
 #[cfg(test)]
@@ -981,8 +1178,8 @@ v -1 1 1
     }
 
     #[test]
-    fn cube_without_normals_is_flat_by_default_and_with_s_off() {
-        for smoothing in ["", "s off\n", "s 0\n"] {
+    fn cube_without_normals_is_flat_with_s_off() {
+        for smoothing in ["s off\n", "s 0\n"] {
             let m = obj(&cube(smoothing, false)).unwrap();
             assert_eq!(m.mesh.triangles.len(), 12);
             assert_eq!(m.mesh.positions.len(), 24);
@@ -1057,6 +1254,230 @@ v -1 1 1
                 }
             }
         }
+    }
+
+    fn with(text: &str, mode: NormalMode, crease_angle: f64) -> ObjMesh {
+        let options = NormalOptions { mode, crease_angle };
+        load_from_str_with_options(text, Path::new("dir/test.obj"), &|_| None, &options).unwrap()
+    }
+
+    /// An icosahedron (the faceted icosphere of issue 11), counter-clockwise outward, with
+    /// `header` before its faces. With `seams`, every face has its own copies of its three
+    /// vertices, as an exporter writes a mesh cut along UV seams.
+    fn icosphere(header: &str, seams: bool) -> String {
+        let phi = (1.0 + 5f64.sqrt()) / 2.0;
+        let mut v = Vec::new();
+        for a in [-1.0, 1.0] {
+            for b in [-phi, phi] {
+                v.push(DVec3::new(0.0, a, b));
+                v.push(DVec3::new(a, b, 0.0));
+                v.push(DVec3::new(b, 0.0, a));
+            }
+        }
+        // The faces are the triples of mutually adjacent vertices (edge length 2).
+        let adjacent = |i: usize, j: usize| ((v[i] - v[j]).length() - 2.0).abs() < 1e-9;
+        let mut faces = Vec::new();
+        for i in 0..12 {
+            for j in i + 1..12 {
+                for k in j + 1..12 {
+                    if adjacent(i, j) && adjacent(j, k) && adjacent(i, k) {
+                        let outward = (v[j] - v[i]).cross(v[k] - v[i]).dot(v[i]) > 0.0;
+                        faces.push(if outward { [i, j, k] } else { [i, k, j] });
+                    }
+                }
+            }
+        }
+        assert_eq!(faces.len(), 20);
+        let line = |p: DVec3| format!("v {} {} {}\n", p.x, p.y, p.z);
+        let mut text = String::new();
+        if seams {
+            text += header;
+            for f in &faces {
+                for &i in f {
+                    text += &line(v[i]);
+                }
+                text += "f -3 -2 -1\n";
+            }
+        } else {
+            for p in &v {
+                text += &line(*p);
+            }
+            text += header;
+            for f in &faces {
+                text += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+            }
+        }
+        text
+    }
+
+    /// Every vertex normal points away from the centre: the icosahedron smoothed.
+    fn assert_radial(mesh: &TriangleMesh) {
+        for (p, n) in mesh.positions.iter().zip(&mesh.normals) {
+            assert!((*n - p.normalize()).length() < 1e-12, "{p}: {n}");
+        }
+    }
+
+    /// Every vertex normal is its triangle's face normal.
+    fn assert_faceted(mesh: &TriangleMesh) {
+        for t in &mesh.triangles {
+            let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
+            let face = (b - a).cross(c - a).normalize();
+            for &i in t {
+                assert!((mesh.normals[i as usize] - face).length() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn issue_11_a_file_without_s_lines_is_smooth_under_auto() {
+        let m = obj(&icosphere("", false)).unwrap();
+        assert_eq!(m.mesh.positions.len(), 12, "one vertex per point");
+        assert_radial(&m.mesh);
+        assert_ccw_outward(&m.mesh);
+        // `s off` and `s 0` are flat, as written.
+        for header in ["s off\n", "s 0\n"] {
+            let m = obj(&icosphere(header, false)).unwrap();
+            assert_eq!(m.mesh.positions.len(), 60);
+            assert_faceted(&m.mesh);
+        }
+        // "smooth" ignores the s lines; "flat" ignores their absence.
+        assert_radial(&with(&icosphere("s off\n", false), NormalMode::Smooth, 180.0).mesh);
+        assert_faceted(&with(&icosphere("", false), NormalMode::Flat, 180.0).mesh);
+    }
+
+    #[test]
+    fn issue_11_seams_that_duplicate_positions_still_smooth() {
+        let text = icosphere("", true);
+        assert_eq!(
+            text.matches("\nv ").count() + 1,
+            60,
+            "three copies per face"
+        );
+        let m = obj(&text).unwrap();
+        assert_eq!(
+            m.mesh.positions.len(),
+            12,
+            "copies at one point are one vertex"
+        );
+        assert_radial(&m.mesh);
+    }
+
+    #[test]
+    fn issue_11_crease_angle_keeps_a_cubes_edges() {
+        for crease in [0.0, 30.0, 89.0] {
+            let m = with(&cube("", false), NormalMode::Auto, crease);
+            assert_eq!(m.mesh.positions.len(), 24, "crease {crease}");
+            for (p, n) in m.mesh.positions.iter().zip(&m.mesh.normals) {
+                assert_eq!(n.abs().max_element(), 1.0, "an exact axis");
+                assert_eq!(p.dot(*n), 1.0, "the face's own normal");
+            }
+        }
+        // 90 degrees between faces: a crease of 90 or more smooths them.
+        for crease in [90.5, 180.0] {
+            let m = with(&cube("", false), NormalMode::Auto, crease);
+            assert_eq!(m.mesh.positions.len(), 8);
+            assert_radial(&m.mesh);
+        }
+        // With several smoothing groups too: the top alone in `s 2` and the rest in `s 1`
+        // with a crease of 30 are all flat.
+        let mut text = format!("{CUBE_POSITIONS}s 1\n");
+        for (i, f) in CUBE_FACES.iter().enumerate() {
+            text += if i == 3 { "s 2\n" } else { "" };
+            text += &format!("f {} {} {} {}\n", f[0], f[1], f[2], f[3]);
+            text += if i == 3 { "s 1\n" } else { "" };
+        }
+        let m = with(&text, NormalMode::Auto, 30.0);
+        for (p, n) in m.mesh.positions.iter().zip(&m.mesh.normals) {
+            assert_eq!(p.dot(*n), 1.0);
+        }
+    }
+
+    #[test]
+    fn crease_angle_smooths_a_curve_and_keeps_its_edge() {
+        // A half cylinder of 8 quads (22.5 degrees apart) closed by a flat base: at 30 degrees the
+        // curve is smooth and the base's edges, at 78.75 degrees, are not.
+        let mut text = String::new();
+        for i in 0..=8 {
+            let a = std::f64::consts::PI * i as f64 / 8.0;
+            for z in [0.0, 1.0] {
+                text += &format!("v {} {} {z}\n", a.cos(), a.sin());
+            }
+        }
+        for i in 0..8 {
+            let (a, b) = (2 * i + 1, 2 * i + 3);
+            text += &format!("f {a} {b} {} {}\n", b + 1, a + 1);
+        }
+        text += "f 1 2 18 17\n";
+        let m = with(&text, NormalMode::Auto, 30.0);
+        for t in &m.mesh.triangles {
+            let [a, b, c] = t.map(|i| m.mesh.positions[i as usize]);
+            let base = [a, b, c].iter().all(|p| p.y.abs() < 1e-9);
+            for &i in t {
+                let (p, n) = (m.mesh.positions[i as usize], m.mesh.normals[i as usize]);
+                if base {
+                    assert!((n - DVec3::NEG_Y).length() < 1e-12, "the base is flat");
+                } else if p.y.abs() > 1e-9 {
+                    // Inside the curve: the cylinder's own normal.
+                    assert!((n - DVec3::new(p.x, p.y, 0.0)).length() < 1e-12, "{p}: {n}");
+                } else {
+                    // At the base's edge the curve has only its one neighbour quad.
+                    assert!(n.y > 0.0 && n.y < 0.3, "{p}: {n}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn vn_wins_in_every_mode() {
+        for mode in [NormalMode::Auto, NormalMode::Smooth, NormalMode::Flat] {
+            for crease in [30.0, 180.0] {
+                let m = with(&cube("s 1\n", true), mode, crease);
+                assert_eq!(m.mesh.positions.len(), 24);
+                for (p, n) in m.mesh.positions.iter().zip(&m.mesh.normals) {
+                    assert_eq!(p.dot(*n), 1.0, "{mode:?} {crease}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn each_object_smooths_alone_without_s_lines() {
+        // Two quads meeting at a right angle along x = 1, in one object and in two.
+        let quads = "v 0 0 0\nv 1 0 0\nv 1 0 -1\nv 0 0 -1\nv 1 -1 0\nv 1 -1 -1\n";
+        let faces = ["f 1 2 3 4\n", "f 2 5 6 3\n"];
+        let one = obj(&format!("{quads}{}{}", faces[0], faces[1])).unwrap();
+        assert_eq!(
+            one.mesh.positions.len(),
+            6,
+            "smoothed along the shared edge"
+        );
+        let two = obj(&format!("{quads}o a\n{}o b\n{}", faces[0], faces[1])).unwrap();
+        assert_eq!(two.mesh.positions.len(), 8, "each object alone");
+        assert_faceted(&two.mesh);
+    }
+
+    #[test]
+    fn crease_angles_at_a_vertex_of_very_many_faces_are_refused_at_its_line() {
+        // A fan of 20,000 triangles around vertex 1: 4e8 face pairs to compare.
+        let n = 20_000;
+        let mut text = String::from("# fan\nv 0 0 0\n");
+        for i in 0..=n {
+            let a = std::f64::consts::TAU * i as f64 / (n as f64 + 1.0);
+            text += &format!("v {} {} {}\n", a.cos(), a.sin(), 0.1 * (i % 2) as f64);
+        }
+        for i in 0..n {
+            text += &format!("f 1 {} {}\n", i + 2, i + 3);
+        }
+        let options = NormalOptions {
+            mode: NormalMode::Auto,
+            crease_angle: 45.0,
+        };
+        let e = load_from_str_with_options(&text, Path::new("dir/test.obj"), &|_| None, &options)
+            .unwrap_err();
+        assert_eq!(e.line, Some(n + 4), "the first face at that vertex: {e}");
+        assert!(e.message.contains("shared by 20000 faces"), "{e}");
+        assert!(e.message.contains("crease_angle = 180"), "{e}");
+        assert_eq!(obj(&text).unwrap().mesh.triangles.len(), n);
     }
 
     #[test]

@@ -184,7 +184,7 @@ fn small_scene() -> lampa::Scene {
         plane = { center = [0, 0, 0], normal = [0, 1, 0], size = [8, 8] }
         material = "matte"
     "#;
-    scene::parse_scene(text, "small.toml".as_ref(), &|p| scene::obj::load(p)).unwrap()
+    scene::parse_scene(text, "small.toml".as_ref(), &scene::obj::load_with_options).unwrap()
 }
 
 /// The GPU image against the f64 reference at every pixel whose 3x3 neighbourhood sees the same
@@ -434,8 +434,8 @@ fn stiff_cases_render_like_the_reference() {
         material = "flat-spec"
     "#;
     for shading in [Shading::Pixel, Shading::Vertex] {
-        let mut s =
-            scene::parse_scene(text, "stiff.toml".as_ref(), &|p| scene::obj::load(p)).unwrap();
+        let mut s = scene::parse_scene(text, "stiff.toml".as_ref(), &scene::obj::load_with_options)
+            .unwrap();
         s.render.shading = shading;
         let (frame, expected) = common::render_with_reference(&ctx, s, 0.0);
         for (x, y, got, want) in common::interior_pixels(&frame, &expected) {

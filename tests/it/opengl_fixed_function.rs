@@ -149,7 +149,7 @@ const SCENE: &str = r#"
 /// The scene: the TOML above plus a tessellated floor (so Gouraud has vertices to light inside
 /// the spot's cone) and an open bowl, whose inside is its back faces.
 fn base_scene() -> Scene {
-    let mut scene = scene::parse_scene(SCENE, "gl.toml".as_ref(), &|p| scene::obj::load(p))
+    let mut scene = scene::parse_scene(SCENE, "gl.toml".as_ref(), &scene::obj::load_with_options)
         .expect("the test scene parses");
     let material = |name: &str| scene.materials.iter().position(|m| m.name == name);
     let floor = material("floor");

@@ -102,14 +102,31 @@ pub(super) fn parse_light(cx: &Ctx, t: &Tbl) -> Result<Light> {
             ),
         ));
     }
-    let position = match (kind, position) {
-        (_, Some((p, _))) => p,
-        (LightKind::Directional, None) => DVec3::ZERO,
-        (_, None) => {
+    let position = match (kind, position, &motion) {
+        // A directional light's motion is refused below, with the reason that applies to it.
+        (LightKind::Directional, Some((p, _)), _) => p,
+        (LightKind::Directional, None, _) => DVec3::ZERO,
+        (_, Some((_, v)), Some((_, motion_node))) => {
+            return Err(v.err(
+                cx,
+                SceneErrorKind::Conflict,
+                format!(
+                    "{} and {} are both given: the motion places the light, so leave out the \
+                     position",
+                    v.path, motion_node.path
+                ),
+            ))
+        }
+        (_, Some((p, _)), None) => p,
+        // Where the motion puts it at time 0: what a renderer that ignores motion would show.
+        (_, None, Some((m, _))) => crate::scene::animation::position(m, 0.0),
+        (_, None, None) => {
             return Err(t.missing(
                 cx,
                 "position",
-                &format!("{kind_name} light needs a position [x, y, z]"),
+                &format!(
+                    "{kind_name} light needs a position [x, y, z], or a motion that places it"
+                ),
             ))
         }
     };
@@ -373,10 +390,42 @@ mod tests {
     #[test]
     fn a_spot_on_a_pendulum_needs_no_direction() {
         let s = parse(&with_camera(
-            "[[light]]\ntype = \"spot\"\nposition = [0, 1, 0]\n\
+            "[[light]]\ntype = \"spot\"\n\
              motion = { type = \"pendulum\", pivot = [0, 3, 0], length = 2, amplitude = 20 }\n",
         ))
         .expect("valid scene");
         assert_eq!(s.lights[0].direction, DVec3::NEG_Y);
+    }
+
+    #[test]
+    fn a_moving_light_needs_no_position_and_refuses_one() {
+        let orbit = "motion = { type = \"orbit\", center = [0, 2, 0], radius = 3, period = 4 }\n";
+        let s = parse(&with_camera(&format!(
+            "[[light]]\ntype = \"point\"\n{orbit}\
+             [[light]]\ntype = \"spot\"\naim_at = [0, 0, 0]\n{orbit}"
+        )))
+        .expect("valid scene");
+        for light in &s.lights {
+            // Stored where the motion puts it at time 0: center + radius * +x.
+            assert_eq!(light.position, DVec3::new(3.0, 2.0, 0.0));
+        }
+        assert!((s.lights[1].direction - DVec3::new(-3.0, -2.0, 0.0).normalize()).length() < 1e-12);
+        let e = fails(
+            &with_camera(&format!(
+                "[[light]]\ntype = \"spot\"\ndirection = [0, -1, 0]\nposition = [1, 2, 3]\n{orbit}"
+            )),
+            7,
+            "light[0].position",
+            "light[0].position and light[0].motion are both given",
+        );
+        assert!(matches!(e.kind(), SceneErrorKind::Conflict));
+        // Without a motion, the position is still required, and the message says what else
+        // would do.
+        fails(
+            &with_camera("[[light]]\ntype = \"point\"\n"),
+            4,
+            "light[0].position",
+            "or a motion that places it",
+        );
     }
 }

@@ -238,7 +238,7 @@ mod tests {
     use super::*;
     use crate::scene::format::parse_scene;
     use crate::scene::format::testing::*;
-    use crate::scene::obj::{ObjError, ObjMesh};
+    use crate::scene::obj::{NormalOptions, ObjError, ObjMesh};
     use std::path::Path;
 
     #[test]
@@ -301,7 +301,7 @@ mod tests {
 
     #[test]
     fn invalid_mtl_values_are_mesh_errors() {
-        let bad = |_: &Path| -> std::result::Result<ObjMesh, ObjError> {
+        let bad = |_: &Path, _: &NormalOptions| -> std::result::Result<ObjMesh, ObjError> {
             Ok(ObjMesh {
                 mesh: triangle_mesh(vec![Some(0)]),
                 materials: vec![Material {

@@ -81,7 +81,7 @@ use std::path::{Path, PathBuf};
 
 use toml_edit::ImDocument;
 
-use crate::scene::obj::{ObjError, ObjMesh};
+use crate::scene::obj::{NormalOptions, ObjError, ObjMesh};
 use crate::scene::types::Scene;
 
 use lights::parse_light;
@@ -94,8 +94,10 @@ pub use objects::MAX_SCENE_TRIANGLES;
 
 type Result<T> = std::result::Result<T, SceneError>;
 
-/// The signature of the OBJ loader `parse_scene` uses for `mesh` keys.
-pub type MeshLoader<'a> = &'a dyn Fn(&Path) -> std::result::Result<ObjMesh, ObjError>;
+/// The signature of the OBJ loader `parse_scene` uses for `mesh` keys: the file, and the object's
+/// `normals` and `crease_angle` (as [`crate::scene::obj::load_with_options`] takes them).
+pub type MeshLoader<'a> =
+    &'a dyn Fn(&Path, &NormalOptions) -> std::result::Result<ObjMesh, ObjError>;
 
 /// What class of mistake a [`SceneError`] reports. The payloads keep the underlying errors for
 /// callers that want them; the error's `Display` already includes their text.
@@ -252,7 +254,7 @@ pub fn load_scene(path: &Path) -> std::result::Result<Scene, SceneError> {
             "the scene file is not valid UTF-8 (TOML files must be UTF-8)".to_string(),
         )
     })?;
-    parse_scene(&text, path, &crate::scene::obj::load)
+    parse_scene(&text, path, &crate::scene::obj::load_with_options)
 }
 
 /// Parses and validates the scene in `text`. `path` is the scene file's path: it names the file in
@@ -415,8 +417,12 @@ mod tests {
         assert_eq!(s.lights.len(), 4);
         let spot = &s.lights[0];
         assert_eq!(spot.kind, LightKind::Spot);
-        assert_eq!(spot.position, DVec3::new(0.0, 4.0, 0.0));
-        assert_eq!(spot.direction, DVec3::NEG_Y, "aimed at the origin");
+        // No position: the orbit places it, a quarter turn (phase 90) from +x about +y.
+        assert!((spot.position - DVec3::new(0.0, 4.0, -3.0)).length() < 1e-12);
+        assert!(
+            (spot.direction - DVec3::new(0.0, -0.8, 0.6)).length() < 1e-12,
+            "aimed at the origin"
+        );
         assert_eq!(spot.aim_at, Some(DVec3::ZERO));
         assert_eq!(spot.diffuse, DVec3::new(1.0, 0.9, 0.8));
         assert_eq!(spot.specular, DVec3::ONE);

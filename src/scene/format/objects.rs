@@ -8,7 +8,7 @@ use std::sync::Arc;
 use glam::DVec3;
 
 use crate::scene::mesh::TriangleMesh;
-use crate::scene::obj::ObjError;
+use crate::scene::obj::{NormalMode, NormalOptions, ObjError};
 use crate::scene::types::{Geometry, Material, Object, Transform};
 
 use super::bounds::Bound;
@@ -45,6 +45,8 @@ const OBJECT_KEYS: &[&str] = &[
     "sphere",
     "plane",
     "material",
+    "normals",
+    "crease_angle",
     "translate",
     "rotate",
     "scale",
@@ -56,7 +58,9 @@ const PLANE_KEYS: &[&str] = &["center", "normal", "size", "segments"];
 pub(super) struct MeshCache<'a> {
     pub(super) load: MeshLoader<'a>,
     pub(super) folder: PathBuf,
-    pub(super) loaded: HashMap<PathBuf, LoadedObj>,
+    /// Keyed by the file and its normals (mode and the crease angle's bits): the normals are
+    /// made as the file is read.
+    pub(super) loaded: HashMap<(PathBuf, NormalMode, u64), LoadedObj>,
 }
 
 pub(super) struct LoadedObj {
@@ -122,6 +126,8 @@ pub(super) fn parse_object(
             None => DVec3::ONE,
         },
     };
+
+    let normals = normal_options(cx, t, geometry_key)?;
 
     let (geometry, material) = match geometry_key {
         "sphere" => {
@@ -190,10 +196,14 @@ pub(super) fn parse_object(
             let v = geometry_node.value(cx)?;
             let written = v.string(cx)?;
             let path = meshes.folder.join(written);
-            let (mesh, material) =
-                meshes.mesh(cx, &v, written, &path, material, materials, &mut |count| {
-                    add_triangles(cx, &geometry_node, triangles, count)
-                })?;
+            let (mesh, material) = meshes.mesh(
+                cx,
+                &v,
+                (written, &path, &normals),
+                material,
+                materials,
+                &mut |count| add_triangles(cx, &geometry_node, triangles, count),
+            )?;
             (Geometry::Mesh { path, mesh }, material)
         }
     };
@@ -202,6 +212,43 @@ pub(super) fn parse_object(
         geometry,
         material,
         transform,
+    })
+}
+
+/// An object's `normals` and `crease_angle`: keys of mesh objects only (spheres and planes have
+/// exact normals).
+fn normal_options(cx: &Ctx, t: &Tbl, geometry_key: &str) -> Result<NormalOptions> {
+    if geometry_key != "mesh" {
+        if let Some(node) = ["normals", "crease_angle"].iter().find_map(|k| t.node(k)) {
+            return Err(node.err(
+                cx,
+                SceneErrorKind::Conflict,
+                format!(
+                    "{} applies to mesh objects only: a {geometry_key}'s normals are exact",
+                    node.path
+                ),
+            ));
+        }
+    }
+    Ok(NormalOptions {
+        mode: t.choice(
+            cx,
+            "normals",
+            NormalMode::Auto,
+            &[
+                ("auto", NormalMode::Auto),
+                ("smooth", NormalMode::Smooth),
+                ("flat", NormalMode::Flat),
+            ],
+        )?,
+        crease_angle: t.num_in(
+            cx,
+            "crease_angle",
+            180.0,
+            Bound::Incl(0.0),
+            Bound::Incl(180.0),
+            "degrees",
+        )?,
     })
 }
 
@@ -272,8 +319,7 @@ impl MeshCache<'_> {
         &mut self,
         cx: &Ctx,
         v: &Val,
-        written: &str,
-        path: &Path,
+        (written, path, normals): (&str, &Path, &NormalOptions),
         material: Option<usize>,
         materials: &mut Materials,
         budget: &mut dyn FnMut(u64) -> Result<()>,
@@ -291,10 +337,15 @@ impl MeshCache<'_> {
             v.err(cx, SceneErrorKind::Mesh(Box::new(error)), message)
         };
         let load = self.load;
-        let obj = match self.loaded.entry(path.to_path_buf()) {
+        let cache_key = (
+            path.to_path_buf(),
+            normals.mode,
+            normals.crease_angle.to_bits(),
+        );
+        let obj = match self.loaded.entry(cache_key) {
             Entry::Occupied(entry) => entry.into_mut(),
             Entry::Vacant(entry) => {
-                let obj = load(path).map_err(mesh_error)?;
+                let obj = load(path, normals).map_err(mesh_error)?;
                 let count = obj.materials.len();
                 entry.insert(LoadedObj {
                     mesh: obj.mesh,
@@ -488,5 +539,64 @@ mod tests {
             "more than the 33554432 a scene may hold",
         );
         assert!(matches!(e.kind(), SceneErrorKind::OutOfRange));
+    }
+
+    #[test]
+    fn normals_and_crease_angle_reach_the_loader_and_key_its_cache() {
+        let calls = std::cell::RefCell::new(Vec::new());
+        let loader = |path: &Path, normals: &NormalOptions| {
+            calls.borrow_mut().push(*normals);
+            meshes(path, normals)
+        };
+        let text = with_camera(
+            "[[object]]\nmesh = \"models/plain.obj\"\n\
+             [[object]]\nmesh = \"models/plain.obj\"\nnormals = \"auto\"\ncrease_angle = 180\n\
+             [[object]]\nmesh = \"models/plain.obj\"\nnormals = \"flat\"\n\
+             [[object]]\nmesh = \"models/plain.obj\"\nnormals = \"smooth\"\ncrease_angle = 30\n",
+        );
+        crate::scene::format::parse_scene(&text, Path::new(SCENE_FILE), &loader)
+            .expect("valid scene");
+        let options = |mode, crease_angle| NormalOptions { mode, crease_angle };
+        assert_eq!(
+            *calls.borrow(),
+            [
+                options(NormalMode::Auto, 180.0),
+                options(NormalMode::Flat, 180.0),
+                options(NormalMode::Smooth, 30.0),
+            ],
+            "the defaults are auto and 180; the same options load once"
+        );
+    }
+
+    #[test]
+    fn normals_keys_are_checked() {
+        let mesh =
+            |rest: &str| with_camera(&format!("[[object]]\nmesh = \"models/plain.obj\"\n{rest}"));
+        let e = fails(
+            &mesh("normals = \"smoth\"\n"),
+            6,
+            "object[0].normals",
+            "did you mean \"smooth\"?",
+        );
+        assert!(matches!(e.kind(), SceneErrorKind::UnknownValue { .. }));
+        fails(
+            &mesh("crease_angle = 181\n"),
+            6,
+            "object[0].crease_angle",
+            "180",
+        );
+        fails(
+            &mesh("crease_angle = -1\n"),
+            6,
+            "object[0].crease_angle",
+            "0",
+        );
+        let e = fails(
+            &with_camera("[[object]]\nsphere = {}\ncrease_angle = 30\n"),
+            6,
+            "object[0].crease_angle",
+            "applies to mesh objects only",
+        );
+        assert!(matches!(e.kind(), SceneErrorKind::Conflict));
     }
 }

@@ -264,11 +264,11 @@ mod tests {
              [[material]]\nname = \"m\"\n\
              [[object]]\nsphere = {}\n\
              [[object]]\nplane = {}\n\
-             [[light]]\ntype = \"point\"\nposition = [0, 0, 0]\n\
+             [[light]]\ntype = \"point\"\n\
              motion = { type = \"orbit\", center = [0, 0, 0], radius = 0, period = 1 }\n\
-             [[light]]\ntype = \"point\"\nposition = [0, 0, 0]\n\
+             [[light]]\ntype = \"point\"\n\
              motion = { type = \"path\", points = [[0, 0, 0], [1, 1, 1]], period = 1 }\n\
-             [[light]]\ntype = \"point\"\nposition = [0, 0, 0]\n\
+             [[light]]\ntype = \"point\"\n\
              motion = { type = \"pendulum\", pivot = [0, 0, 0], length = 1, amplitude = 0 }\n",
         ))
         .expect("valid scene");

@@ -5,7 +5,7 @@ use std::path::Path;
 use glam::DVec3;
 
 use crate::scene::mesh::TriangleMesh;
-use crate::scene::obj::{ObjError, ObjMesh};
+use crate::scene::obj::{NormalOptions, ObjError, ObjMesh};
 use crate::scene::types::{Material, Scene};
 
 use super::{parse_scene, Result, SceneError};
@@ -26,7 +26,7 @@ pub(super) fn triangle_mesh(materials: Vec<Option<u32>>) -> TriangleMesh {
 
 /// `teapot.obj` has two MTL materials used by two of its three triangles; `plain.obj` has
 /// none; anything else fails at OBJ line 7.
-pub(super) fn meshes(path: &Path) -> std::result::Result<ObjMesh, ObjError> {
+pub(super) fn meshes(path: &Path, _: &NormalOptions) -> std::result::Result<ObjMesh, ObjError> {
     let mtl = |name: &str| Material {
         diffuse: DVec3::new(0.5, 0.4, 0.1),
         ..Material::opengl_default(name)
@@ -107,7 +107,6 @@ fps = 30
 
 [[light]]
 type = "spot"
-position = [0, 4, 0]
 aim_at = [0, 0, 0]
 diffuse = [1, 0.9, 0.8]
 attenuation = [1, 0.1, 0.01]
@@ -121,12 +120,10 @@ direction = [0, -3, 0]
 
 [[light]]
 type = "point"
-position = [1, 2, 3]
 motion = { type = "path", points = [[0, 0, 0], [1, 0, 0], [1, 1, 0]], period = 3, interpolation = "catmull-rom", loop = false }
 
 [[light]]
 type = "point"
-position = [0, 5, 0]
 motion = { type = "pendulum", pivot = [0, 5, 0], length = 2, amplitude = 30, plane_normal = [2, 0, 0], damping = 0.1 }
 
 [[material]]
