@@ -89,7 +89,7 @@ struct Overrides {
 
 #[derive(Args, Default)]
 struct RenderArgs {
-    /// The scene file (TOML); omitted: the built-in default scene.
+    /// The scene file (TOML) or a model file (.obj); omitted: the built-in default scene.
     scene: Option<PathBuf>,
     /// Output file: .png, .exr or .gif; with several frames and no .gif, it must contain
     /// `{frame}` or `{frame:04}`.
@@ -116,7 +116,7 @@ struct RenderArgs {
 
 #[derive(Args)]
 struct ReportArgs {
-    /// The scene file (TOML).
+    /// The scene file (TOML) or a model file (.obj).
     scene: PathBuf,
     /// The folder to write report.csv, report.md and report.png into (created if missing).
     #[arg(short, long, default_value = ".")]
@@ -138,7 +138,7 @@ struct ReportArgs {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// The scene file (TOML); omitted: the built-in default scene.
+    /// The scene file (TOML) or a model file (.obj); omitted: the built-in default scene.
     scene: Option<PathBuf>,
     /// Frames to time (after two warm-up frames, which are not counted).
     #[arg(long, default_value_t = 50)]

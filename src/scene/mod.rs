@@ -7,6 +7,7 @@ pub mod camera;
 pub(crate) mod fixtures;
 pub mod format;
 pub mod mesh;
+pub mod model;
 pub mod obj;
 pub mod teapot;
 pub mod tessellate;

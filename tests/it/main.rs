@@ -13,4 +13,5 @@ mod faults;
 mod fuzz_replay;
 mod gpu_foundation;
 mod lighting_model;
+mod models;
 mod opengl_fixed_function;

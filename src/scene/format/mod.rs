@@ -153,7 +153,8 @@ pub struct SceneError(Box<Inner>);
 struct Inner {
     kind: SceneErrorKind,
     file: PathBuf,
-    position: Option<(usize, usize)>,
+    /// Line and column; a model file's errors (OBJ lines) have no column.
+    position: Option<(usize, Option<usize>)>,
     key: Option<String>,
     message: String,
 }
@@ -170,8 +171,25 @@ impl SceneError {
         SceneError(Box::new(Inner {
             kind,
             file: file.to_path_buf(),
-            position,
+            position: position.map(|(line, column)| (line, Some(column))),
             key: (!key.is_empty()).then(|| key.to_string()),
+            message,
+        }))
+    }
+
+    /// An error in a model file given as the scene (an OBJ read as a scene): located by the
+    /// model file's line, when there is one, without a column or key.
+    pub fn in_model(
+        kind: SceneErrorKind,
+        file: &Path,
+        line: Option<usize>,
+        message: String,
+    ) -> Self {
+        SceneError(Box::new(Inner {
+            kind,
+            file: file.to_path_buf(),
+            position: line.map(|line| (line, None)),
+            key: None,
             message,
         }))
     }
@@ -192,7 +210,7 @@ impl SceneError {
 
     /// 1-based column (in characters) in the scene file, when known.
     pub fn column(&self) -> Option<usize> {
-        self.0.position.map(|(_, column)| column)
+        self.0.position.and_then(|(_, column)| column)
     }
 
     /// The dotted key path at fault, such as `light[2].cutoff`, when there is one.
@@ -209,8 +227,10 @@ impl SceneError {
 impl fmt::Display for SceneError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}", self.0.file.display())?;
-        if let Some((line, column)) = self.0.position {
-            write!(f, ":{line}:{column}")?;
+        match self.0.position {
+            Some((line, Some(column))) => write!(f, ":{line}:{column}")?,
+            Some((line, None)) => write!(f, ":{line}")?,
+            None => {}
         }
         write!(f, ": {}", self.0.message)
     }
@@ -230,8 +250,12 @@ impl fmt::Debug for SceneError {
 
 impl std::error::Error for SceneError {}
 
-/// Reads the scene file at `path`, parses and validates it, and loads its meshes from disk.
+/// Reads the scene file at `path`, parses and validates it, and loads its meshes from disk. A
+/// model file (`.obj`) is a scene too: see [`crate::scene::model`].
 pub fn load_scene(path: &Path) -> std::result::Result<Scene, SceneError> {
+    if crate::scene::model::is_model_file(path) {
+        return crate::scene::model::load_model(path);
+    }
     let bytes =
         crate::scene::read_capped(path, crate::scene::MAX_SCENE_FILE_BYTES).map_err(|e| {
             let message = format!("cannot read the scene file: {e}");
