@@ -93,6 +93,27 @@ pub fn fuzz_obj(data: &[u8]) {
     for m in mesh.materials.iter().flatten() {
         assert!((*m as usize) < loaded.materials.len(), "material in range");
     }
+    // The same mesh with a crease angle, and as a scene of its own (`lampa render mesh.obj`).
+    let creased = obj::NormalOptions {
+        mode: obj::NormalMode::Auto,
+        crease_angle: 40.0,
+    };
+    if let Ok(creased) = obj::load_from_str_with_options(
+        &obj_text,
+        Path::new("fuzz/mesh.obj"),
+        &|_| mtl_text.clone(),
+        &creased,
+    ) {
+        assert_eq!(creased.mesh.triangles.len(), mesh.triangles.len());
+        for n in &creased.mesh.normals {
+            assert!((n.length() - 1.0).abs() < 1e-6, "unit creased normal {n}");
+        }
+    }
+    if let Ok(scene) = crate::scene::model::model_scene(loaded, Path::new("fuzz/mesh.obj")) {
+        let c = &scene.camera;
+        assert!(c.eye.is_finite() && c.near > 0.0 && c.far > c.near, "{c:?}");
+        check_scene(&scene);
+    }
 }
 
 /// The invariants of an accepted scene (`scene::format`'s documentation) and of its world mesh.

@@ -25,6 +25,8 @@
 //!   `cutoff`, `exponent` on a point light, `attenuation` on a directional light) are validated
 //!   and then ignored, so a light can switch type without edits. `motion` on a directional
 //!   light and `aim_at` on a non-spot are errors: they ask for behaviour that cannot happen.
+//! - A point or spot light with a `motion` takes no `position` (both together is an error naming
+//!   both keys); it stores where the motion puts it at time 0.
 //! - A spot with `aim_at` and no `direction` stores `normalize(aim_at - position)`; without motion
 //!   an `aim_at` equal to the position is an error; with motion the animation re-aims each frame
 //!   and the stored direction falls back to OpenGL's `[0, 0, -1]` if needed. A spot on a pendulum
@@ -42,6 +44,10 @@
 //!   normalised), `size` default `[10, 10]`, one number (a square) or two, each `> 0`, and
 //!   `segments` (default 1, `1..=1024`; an extension of SPEC) divisions along each side, so that
 //!   vertex shading has vertices to light.
+//! - Mesh objects take `normals` (`"auto"`, `"smooth"` or `"flat"`, default `"auto"`) and
+//!   `crease_angle` (degrees, `0..=180`, default 180), as [`crate::scene::obj`] applies them; on a
+//!   sphere or plane they are an error (their normals are exact). A file named by several objects
+//!   is loaded once for each set of normals they ask for.
 //! - A scene holds at most [`MAX_SCENE_TRIANGLES`] triangles (2^25), all objects together, each
 //!   mesh counted once per object that names it and each sphere as tessellated for raster; the
 //!   object that passes the limit is the error.
