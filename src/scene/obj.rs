@@ -840,6 +840,14 @@ fn build_mesh(scan: &Scan, options: &NormalOptions, name: &Path) -> Result<Trian
     let triangle_estimate = scan.corners.len().saturating_sub(2 * scan.faces.len());
     mesh.triangles.reserve(triangle_estimate);
     mesh.materials.reserve(triangle_estimate);
+    // Growing by doubling costs a copy and page faults each time: reserve what is likely, a
+    // vertex per corner when faces are flat, about one per position when they are smooth.
+    let vertex_estimate = match options.mode {
+        NormalMode::Flat => scan.corners.len(),
+        _ => scan.positions.len(),
+    };
+    mesh.positions.reserve(vertex_estimate);
+    mesh.normals.reserve(vertex_estimate);
     let mut slot_vertex = vec![NONE; if creased { 0 } else { slots.sums.len() }];
     let mut by_normal_index: FxHashMap<(u32, u32), u32> = FxHashMap::default();
     let mut by_normal_value: FxHashMap<(u32, [u64; 3]), u32> = FxHashMap::default();
@@ -847,12 +855,19 @@ fn build_mesh(scan: &Scan, options: &NormalOptions, name: &Path) -> Result<Trian
     // it with a face normal, if any.
     let mut smooth_normals: Vec<Option<DVec3>> = Vec::new();
     let mut flat_vertices: Vec<((u32, [u64; 3]), u32)> = Vec::new();
+    // With a crease angle, each face's unit normal (zero for a face of no area), compared with
+    // its neighbours' at every corner.
+    let unit: Vec<DVec3> = if creased {
+        area.iter().map(|a| a.normalize_or_zero()).collect()
+    } else {
+        Vec::new()
+    };
     let mut triangle_count = 0usize;
     for (f, face) in scan.faces.iter().enumerate() {
         smooth_normals.clear();
         flat_vertices.clear();
         if creased {
-            let own = area[f].try_normalize();
+            let own = (unit[f] != DVec3::ZERO).then_some(unit[f]);
             for k in 0..face.corners {
                 let slot = slots.of_corner[face.first_corner + k as usize];
                 let normal = match (slot, own) {
@@ -861,8 +876,8 @@ fn build_mesh(scan: &Scan, options: &NormalOptions, name: &Path) -> Result<Trian
                         let s = slot as usize;
                         slots.faces[slots.start[s] as usize..slots.start[s + 1] as usize]
                             .iter()
+                            .filter(|&&g| unit[g as usize].dot(own) >= cos_crease)
                             .map(|&g| area[g as usize])
-                            .filter(|other| other.dot(own) >= cos_crease * other.length())
                             .sum::<DVec3>()
                             .try_normalize()
                     }
