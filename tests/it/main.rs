@@ -18,3 +18,4 @@ mod models;
 mod opengl_fixed_function;
 mod output_faults;
 mod passes;
+mod valid_input_limits;
