@@ -848,41 +848,56 @@ fn build_mesh(scan: &Scan, options: &NormalOptions, name: &Path) -> Result<Trian
     };
     mesh.positions.reserve(vertex_estimate);
     mesh.normals.reserve(vertex_estimate);
-    let mut slot_vertex = vec![NONE; if creased { 0 } else { slots.sums.len() }];
+    let mut slot_vertex = vec![NONE; slots.sums.len()];
     let mut by_normal_index: FxHashMap<(u32, u32), u32> = FxHashMap::default();
     let mut by_normal_value: FxHashMap<(u32, [u64; 3]), u32> = FxHashMap::default();
-    // This face's corners: the smooth normal (None: the triangle's own), and the vertex made for
-    // it with a face normal, if any.
-    let mut smooth_normals: Vec<Option<DVec3>> = Vec::new();
+    // With a crease angle, this face's corners' normals: `Some` where the crease leaves out some
+    // of the slot's faces (then `None` inside: the triangle's own normal); `None` where it keeps
+    // them all, so that the corner shares its slot's vertex without hashing its normal.
+    let mut creased_normals: Vec<Option<Option<DVec3>>> = Vec::new();
+    // The vertices this face made with its face normal.
     let mut flat_vertices: Vec<((u32, [u64; 3]), u32)> = Vec::new();
     // With a crease angle, each face's unit normal (zero for a face of no area), compared with
     // its neighbours' at every corner.
-    let unit: Vec<DVec3> = if creased {
+    let units: Vec<DVec3> = if creased {
         area.iter().map(|a| a.normalize_or_zero()).collect()
     } else {
         Vec::new()
     };
+    let unit = &units;
     let mut triangle_count = 0usize;
     for (f, face) in scan.faces.iter().enumerate() {
-        smooth_normals.clear();
+        creased_normals.clear();
         flat_vertices.clear();
         if creased {
             let own = (unit[f] != DVec3::ZERO).then_some(unit[f]);
             for k in 0..face.corners {
                 let slot = slots.of_corner[face.first_corner + k as usize];
                 let normal = match (slot, own) {
-                    (NONE, _) | (_, None) => None,
+                    (NONE, _) => None,
+                    (_, None) => Some(None),
                     (slot, Some(own)) => {
                         let s = slot as usize;
-                        slots.faces[slots.start[s] as usize..slots.start[s + 1] as usize]
-                            .iter()
-                            .filter(|&&g| unit[g as usize].dot(own) >= cos_crease)
-                            .map(|&g| area[g as usize])
-                            .sum::<DVec3>()
-                            .try_normalize()
+                        let faces =
+                            &slots.faces[slots.start[s] as usize..slots.start[s + 1] as usize];
+                        let kept = || {
+                            faces
+                                .iter()
+                                .filter(move |&&g| unit[g as usize].dot(own) >= cos_crease)
+                        };
+                        if kept().count() == faces.len() {
+                            None
+                        } else {
+                            Some(
+                                kept()
+                                    .map(|&g| area[g as usize])
+                                    .sum::<DVec3>()
+                                    .try_normalize(),
+                            )
+                        }
                     }
                 };
-                smooth_normals.push(normal);
+                creased_normals.push(normal);
             }
         }
 
@@ -910,11 +925,15 @@ fn build_mesh(scan: &Scan, options: &NormalOptions, name: &Path) -> Result<Trian
                     *by_normal_index
                         .entry((point, vn))
                         .or_insert_with(|| new_vertex(normal))
-                } else if let Some(normal) = smooth_normals.get(k as usize).copied().flatten() {
+                } else if let Some(Some(normal)) =
+                    creased_normals.get(k as usize).copied().flatten()
+                {
                     *by_normal_value
                         .entry((point, key(normal)))
                         .or_insert_with(|| new_vertex(normal))
-                } else if slot != NONE && !creased {
+                } else if slot != NONE
+                    && creased_normals.get(k as usize).is_none_or(Option::is_none)
+                {
                     match slot_vertex[slot as usize] {
                         NONE => {
                             let normal = slots.sums[slot as usize]
