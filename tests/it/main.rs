@@ -15,6 +15,7 @@ mod fuzz_replay;
 mod gpu_foundation;
 mod interrupted;
 mod lighting_model;
+mod models;
 mod opengl_fixed_function;
 mod output_faults;
 mod passes;

@@ -76,7 +76,7 @@ fn refused(run: &Run, fragments: &[&str]) {
 
 fn pendulum(extra: &str) -> String {
     format!(
-        "{CAMERA}[[light]]\ntype = \"point\"\nposition = [0, 3, 0]\n\
+        "{CAMERA}[[light]]\ntype = \"point\"\n\
          motion = {{ type = \"pendulum\", pivot = [0, 4, 0], length = 2, amplitude = 60{extra} }}\n\
          [[object]]\nsphere = {{ center = [0, 1, 0], radius = 1 }}\n"
     )

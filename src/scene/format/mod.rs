@@ -25,6 +25,8 @@
 //!   `cutoff`, `exponent` on a point light, `attenuation` on a directional light) are validated
 //!   and then ignored, so a light can switch type without edits. `motion` on a directional
 //!   light and `aim_at` on a non-spot are errors: they ask for behaviour that cannot happen.
+//! - A point or spot light with a `motion` takes no `position` (both together is an error naming
+//!   both keys); it stores where the motion puts it at time 0.
 //! - A spot with `aim_at` and no `direction` stores `normalize(aim_at - position)`; without motion
 //!   an `aim_at` equal to the position is an error; with motion the animation re-aims each frame
 //!   and the stored direction falls back to OpenGL's `[0, 0, -1]` if needed. A spot on a pendulum
@@ -42,6 +44,10 @@
 //!   normalised), `size` default `[10, 10]`, one number (a square) or two, each `> 0`, and
 //!   `segments` (default 1, `1..=1024`; an extension of SPEC) divisions along each side, so that
 //!   vertex shading has vertices to light.
+//! - Mesh objects take `normals` (`"auto"`, `"smooth"` or `"flat"`, default `"auto"`) and
+//!   `crease_angle` (degrees, `0..=180`, default 180), as [`crate::scene::obj`] applies them; on a
+//!   sphere or plane they are an error (their normals are exact). A file named by several objects
+//!   is loaded once for each set of normals they ask for.
 //! - A scene holds at most [`MAX_SCENE_TRIANGLES`] triangles (2^25), all objects together, each
 //!   mesh counted once per object that names it and each sphere as tessellated for raster; the
 //!   object that passes the limit is the error.
@@ -81,7 +87,7 @@ use std::path::{Path, PathBuf};
 
 use toml_edit::ImDocument;
 
-use crate::scene::obj::{ObjError, ObjMesh};
+use crate::scene::obj::{NormalOptions, ObjError, ObjMesh};
 use crate::scene::types::Scene;
 
 use lights::parse_light;
@@ -94,8 +100,10 @@ pub use objects::MAX_SCENE_TRIANGLES;
 
 type Result<T> = std::result::Result<T, SceneError>;
 
-/// The signature of the OBJ loader `parse_scene` uses for `mesh` keys.
-pub type MeshLoader<'a> = &'a dyn Fn(&Path) -> std::result::Result<ObjMesh, ObjError>;
+/// The signature of the OBJ loader `parse_scene` uses for `mesh` keys: the file, and the object's
+/// `normals` and `crease_angle` (as [`crate::scene::obj::load_with_options`] takes them).
+pub type MeshLoader<'a> =
+    &'a dyn Fn(&Path, &NormalOptions) -> std::result::Result<ObjMesh, ObjError>;
 
 /// What class of mistake a [`SceneError`] reports. The payloads keep the underlying errors for
 /// callers that want them; the error's `Display` already includes their text.
@@ -151,7 +159,8 @@ pub struct SceneError(Box<Inner>);
 struct Inner {
     kind: SceneErrorKind,
     file: PathBuf,
-    position: Option<(usize, usize)>,
+    /// Line and column; a model file's errors (OBJ lines) have no column.
+    position: Option<(usize, Option<usize>)>,
     key: Option<String>,
     message: String,
 }
@@ -168,8 +177,25 @@ impl SceneError {
         SceneError(Box::new(Inner {
             kind,
             file: file.to_path_buf(),
-            position,
+            position: position.map(|(line, column)| (line, Some(column))),
             key: (!key.is_empty()).then(|| key.to_string()),
+            message,
+        }))
+    }
+
+    /// An error in a model file given as the scene (an OBJ read as a scene): located by the
+    /// model file's line, when there is one, without a column or key.
+    pub fn in_model(
+        kind: SceneErrorKind,
+        file: &Path,
+        line: Option<usize>,
+        message: String,
+    ) -> Self {
+        SceneError(Box::new(Inner {
+            kind,
+            file: file.to_path_buf(),
+            position: line.map(|line| (line, None)),
+            key: None,
             message,
         }))
     }
@@ -190,7 +216,7 @@ impl SceneError {
 
     /// 1-based column (in characters) in the scene file, when known.
     pub fn column(&self) -> Option<usize> {
-        self.0.position.map(|(_, column)| column)
+        self.0.position.and_then(|(_, column)| column)
     }
 
     /// The dotted key path at fault, such as `light[2].cutoff`, when there is one.
@@ -207,8 +233,10 @@ impl SceneError {
 impl fmt::Display for SceneError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}", self.0.file.display())?;
-        if let Some((line, column)) = self.0.position {
-            write!(f, ":{line}:{column}")?;
+        match self.0.position {
+            Some((line, Some(column))) => write!(f, ":{line}:{column}")?,
+            Some((line, None)) => write!(f, ":{line}")?,
+            None => {}
         }
         write!(f, ": {}", self.0.message)
     }
@@ -228,8 +256,12 @@ impl fmt::Debug for SceneError {
 
 impl std::error::Error for SceneError {}
 
-/// Reads the scene file at `path`, parses and validates it, and loads its meshes from disk.
+/// Reads the scene file at `path`, parses and validates it, and loads its meshes from disk. A
+/// model file (`.obj`) is a scene too: see [`crate::scene::model`].
 pub fn load_scene(path: &Path) -> std::result::Result<Scene, SceneError> {
+    if crate::scene::model::is_model_file(path) {
+        return crate::scene::model::load_model(path);
+    }
     let bytes =
         crate::scene::read_capped(path, crate::scene::MAX_SCENE_FILE_BYTES).map_err(|e| {
             let message = format!("cannot read the scene file: {e}");
@@ -252,7 +284,7 @@ pub fn load_scene(path: &Path) -> std::result::Result<Scene, SceneError> {
             "the scene file is not valid UTF-8 (TOML files must be UTF-8)".to_string(),
         )
     })?;
-    parse_scene(&text, path, &crate::scene::obj::load)
+    parse_scene(&text, path, &crate::scene::obj::load_with_options)
 }
 
 /// Parses and validates the scene in `text`. `path` is the scene file's path: it names the file in
@@ -415,8 +447,12 @@ mod tests {
         assert_eq!(s.lights.len(), 4);
         let spot = &s.lights[0];
         assert_eq!(spot.kind, LightKind::Spot);
-        assert_eq!(spot.position, DVec3::new(0.0, 4.0, 0.0));
-        assert_eq!(spot.direction, DVec3::NEG_Y, "aimed at the origin");
+        // No position: the orbit places it, a quarter turn (phase 90) from +x about +y.
+        assert!((spot.position - DVec3::new(0.0, 4.0, -3.0)).length() < 1e-12);
+        assert!(
+            (spot.direction - DVec3::new(0.0, -0.8, 0.6)).length() < 1e-12,
+            "aimed at the origin"
+        );
         assert_eq!(spot.aim_at, Some(DVec3::ZERO));
         assert_eq!(spot.diffuse, DVec3::new(1.0, 0.9, 0.8));
         assert_eq!(spot.specular, DVec3::ONE);
