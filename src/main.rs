@@ -449,7 +449,13 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     // Rays per frame by kind (the median frame's, per kind), for a plan that traces.
     let rays = timings.iter().any(|t| t.rays.is_some()).then(|| {
         let kind = |f: fn(&lampa::passes::trace::RayCounts) -> u64| {
-            median(&timings.iter().filter_map(|t| t.rays.as_ref()).map(|r| f(r) as f64).collect::<Vec<_>>())
+            median(
+                &timings
+                    .iter()
+                    .filter_map(|t| t.rays.as_ref())
+                    .map(|r| f(r) as f64)
+                    .collect::<Vec<_>>(),
+            )
         };
         serde_json::json!({
             "primary": kind(|r| r.primary),
@@ -531,7 +537,11 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 pass["gpu_ms"]["p90"].as_f64().unwrap_or(f64::NAN)
             );
             if let Some(r) = pass["rays_per_second"].as_f64() {
-                println!("         {:.2} Mrays/s, rays per frame {}", r / 1e6, report["rays"]);
+                println!(
+                    "         {:.2} Mrays/s, rays per frame {}",
+                    r / 1e6,
+                    report["rays"]
+                );
             }
         }
         println!(

@@ -65,6 +65,10 @@ pub enum ResourceId {
     TraceCamera,
     /// Per frame slot, the rays the trace pass cast, by kind.
     RayCounts,
+    /// Hybrid mode's G-buffer: the primary hit's camera-relative position and material, and its
+    /// shading and geometric normals (see shaders/include/gbuffer.glsl).
+    GBufferHit,
+    GBufferNormals,
 }
 
 /// How a pass, the upload or the host touches a resource. `passes::access` maps each one to its
@@ -101,7 +105,11 @@ pub struct Use {
 #[serde(rename_all = "snake_case")]
 pub enum PassKind {
     Raster,
+    /// The raster pass writing hybrid mode's G-buffer (and the Gouraud colour with vertex shading).
+    GBuffer,
     Trace,
+    /// Hybrid mode's compute pass: from the G-buffer's primary hits.
+    HybridTrace,
     Readback,
 }
 
@@ -147,13 +155,16 @@ pub struct BufferPlan {
 pub enum Format {
     Rgba32Float,
     D32Float,
+    Rgba32Uint,
+    Rg32Uint,
 }
 
 impl Format {
     pub fn texel_bytes(self) -> u64 {
         match self {
-            Format::Rgba32Float => 16,
+            Format::Rgba32Float | Format::Rgba32Uint => 16,
             Format::D32Float => 4,
+            Format::Rg32Uint => 8,
         }
     }
 
@@ -282,37 +293,55 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         )));
     }
     let traced = scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows;
-    // SPEC 4's auto picks hybrid for a scene that traces; until hybrid mode exists it picks
-    // raytrace, which traces the same secondary rays (and the primary ones too).
+    // SPEC 4: auto is raster when nothing is traced, else hybrid.
     let mode = match scene.render.mode {
-        Mode::Raster => Mode::Raster,
-        Mode::Auto if traced => Mode::Raytrace,
+        Mode::Auto if traced => Mode::Hybrid,
         Mode::Auto => Mode::Raster,
         other => other,
     };
-    if mode == Mode::Hybrid {
-        return Err(PlanError::Unsupported(
-            "mode `hybrid` needs the G-buffer pass, which this version of lampa does not have \
-             yet; use mode = \"raytrace\" (or \"raster\", or \"auto\")"
-                .into(),
-        ));
-    }
     let raytrace = mode == Mode::Raytrace;
-    let mut left_out = vec![if raytrace {
-        LeftOut {
+    let hybrid = mode == Mode::Hybrid;
+    let vertex_shading = scene.render.shading == Shading::Vertex;
+    let mut left_out = match mode {
+        Mode::Raytrace => vec![LeftOut {
             what: "raster pass, depth target, G-buffer, vertex and index buffers".into(),
             reason: "mode is raytrace: the compute pass casts the primary rays".into(),
-        }
-    } else {
-        LeftOut {
+        }],
+        Mode::Hybrid => vec![LeftOut {
+            what: "primary rays, trace camera".into(),
+            reason: "mode is hybrid: the G-buffer pass gives the primary hits".into(),
+        }],
+        _ => vec![LeftOut {
             what: "trace pass, BVH, G-buffer".into(),
             reason: if traced {
                 "mode is raster: mirrors, refraction and shadows are not traced".into()
             } else {
                 "nothing in the scene reflects, refracts or casts shadow rays".into()
             },
-        }
-    }];
+        }],
+    };
+    if hybrid && !vertex_shading {
+        left_out.push(LeftOut {
+            what: "the raster pass's colour output".into(),
+            reason: "pixel shading: the compute pass lights each primary hit itself (with its \
+                     shadow rays), so the G-buffer pass writes only what it reads"
+                .into(),
+        });
+    }
+    if hybrid && vertex_shading && scene.render.shadows {
+        left_out.push(LeftOut {
+            what: "shadow rays from the primary surface".into(),
+            reason: "vertex shading: the primary surface keeps OpenGL's Gouraud colour, which \
+                     has no per-light terms to shadow; secondary hits are shadowed"
+                .into(),
+        });
+    }
+    if (raytrace || hybrid) && !scene.render.shadows {
+        left_out.push(LeftOut {
+            what: "shadow rays".into(),
+            reason: "render.shadows is off (SHADOWS = 0)".into(),
+        });
+    }
 
     let mut lights = Vec::new();
     for (i, light) in scene.lights.iter().enumerate() {
@@ -335,7 +364,6 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         }
     }
     let has = |kind: LightKind| lights.iter().any(|&i| scene.lights[i].kind == kind);
-    let vertex_shading = scene.render.shading == Shading::Vertex;
     // Each constant named once: the GLSL declaration gives build.rs its id, this its value.
     macro_rules! spec {
         ($name:ident = $value:expr) => {
@@ -369,12 +397,16 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
     }
 
     // The trace kernel averages all of a pixel's samples itself, at the same sub-pixel positions.
+    // Hybrid's G-buffer is single-sampled (a resolve would average hits): its samples are
+    // jittered passes, each traced and averaged.
     let sampling = if raytrace {
         Sampling {
             requested: out.samples,
             msaa: 1,
             jitter_passes: 1,
         }
+    } else if hybrid {
+        sampling(out.samples, &[1])
     } else {
         sampling(out.samples, &caps.sample_counts)
     };
@@ -390,8 +422,8 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
 
     let gpu_index = gpu_material_index(scene.materials.len(), &materials);
     let vertices = split_vertices(world, &gpu_index).0.len() as u64;
-    let bvh = if raytrace {
-        let prims = crate::bvh::primitives(scene, world);
+    let bvh = if raytrace || hybrid {
+        let prims = crate::bvh::primitives_with(scene, world, !hybrid);
         let bvh = crate::bvh::build(
             &prims,
             scene.camera.eye,
@@ -403,7 +435,11 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
     } else {
         None
     };
+    if bvh.is_some() {
+        left_out.extend(traced_code_left_out(scene));
+    }
     let passes = match &bvh {
+        Some(bvh) if hybrid => hybrid_passes(scene, spec, bvh, vertex_shading),
         Some(bvh) => trace_passes(scene, spec, bvh),
         None => raster_passes(spec, sampling.msaa),
     };
@@ -449,12 +485,14 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             bytes(std::mem::size_of_val(bvh.normals.as_slice())),
             Memory::DeviceLocal,
         ));
-        list.push(once(
-            ResourceId::TraceCamera,
-            "trace camera",
-            bytes_of::<crate::gpu::types::GpuTraceCamera>(1),
-            Memory::DeviceLocal,
-        ));
+        if raytrace {
+            list.push(once(
+                ResourceId::TraceCamera,
+                "trace camera",
+                bytes_of::<crate::gpu::types::GpuTraceCamera>(1),
+                Memory::DeviceLocal,
+            ));
+        }
         list.push(per_slot(
             ResourceId::RayCounts,
             "ray counts",
@@ -527,6 +565,20 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             sampling.msaa,
         ));
     }
+    if hybrid {
+        images.push(image(
+            ResourceId::GBufferHit,
+            "G-buffer: position, material",
+            Format::Rgba32Uint,
+            1,
+        ));
+        images.push(image(
+            ResourceId::GBufferNormals,
+            "G-buffer: normals (octahedral snorm16)",
+            Format::Rg32Uint,
+            1,
+        ));
+    }
     if sampling.msaa > 1 {
         images.push(image(
             ResourceId::Resolve,
@@ -583,7 +635,12 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
 
     Ok(Plan {
         device: caps.name.clone(),
-        mode: if raytrace { "raytrace" } else { "raster" }.into(),
+        mode: match mode {
+            Mode::Raytrace => "raytrace",
+            Mode::Hybrid => "hybrid",
+            _ => "raster",
+        }
+        .into(),
         shading: if vertex_shading { "vertex" } else { "pixel" }.into(),
         width: out.width,
         height: out.height,
@@ -601,21 +658,23 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
     })
 }
 
-/// Raytrace mode's pass list: the trace kernel writes the colour target as a storage image, then
-/// the copy to the host. The lighting constants are the raster pass's; the trace constants are
-/// trace.glsl's and the kernel's.
-fn trace_passes(
+/// The trace constants (trace.glsl's and the kernels'), after the lighting constants; the
+/// lighting constants' VERTEX_SHADING stays only where a kernel reads it (hybrid).
+fn trace_specialisation(
     scene: &Scene,
     lighting: Vec<SpecConstant>,
     bvh: &crate::bvh::Bvh,
-) -> Vec<PassPlan> {
-    use Access::*;
-    use ResourceId::*;
+    keep_vertex_shading: bool,
+) -> Vec<SpecConstant> {
     let r = &scene.render;
     let bg = scene.output.background.as_vec3();
+    let refracts = scene.materials.iter().any(|m| m.transparent);
+    let exact = scene.materials.iter().any(|m| {
+        m.fresnel == crate::scene::Fresnel::Exact && (m.ior.is_some() || m.kappa.is_some())
+    });
     let mut specialisation: Vec<SpecConstant> = lighting
         .into_iter()
-        .filter(|c| c.id != spec_id::VERTEX_SHADING)
+        .filter(|c| keep_vertex_shading || c.id != spec_id::VERTEX_SHADING)
         .collect();
     specialisation.extend(
         [
@@ -630,12 +689,13 @@ fn trace_passes(
             ("BACKGROUND_R", spec_id::BACKGROUND_R, bg.x.to_bits()),
             ("BACKGROUND_G", spec_id::BACKGROUND_G, bg.y.to_bits()),
             ("BACKGROUND_B", spec_id::BACKGROUND_B, bg.z.to_bits()),
-            ("BVH_STACK_SIZE", spec_id::BVH_STACK_SIZE, bvh.depth),
+            ("HAS_REFRACTION", spec_id::HAS_REFRACTION, refracts as u32),
             (
-                "SAMPLES",
-                spec_id::SAMPLES,
-                scene.output.samples.clamp(1, 8),
+                "HAS_EXACT_FRESNEL",
+                spec_id::HAS_EXACT_FRESNEL,
+                exact as u32,
             ),
+            ("BVH_STACK_SIZE", spec_id::BVH_STACK_SIZE, bvh.depth),
         ]
         .into_iter()
         .map(|(name, id, value)| SpecConstant {
@@ -644,6 +704,45 @@ fn trace_passes(
             value,
         }),
     );
+    specialisation
+}
+
+/// What the trace constants leave out, with reasons (for `check` and `--explain`).
+pub fn traced_code_left_out(scene: &Scene) -> Vec<LeftOut> {
+    let mut out = Vec::new();
+    if !scene.materials.iter().any(|m| m.transparent) {
+        out.push(LeftOut {
+            what: "refraction code".into(),
+            reason: "no material is transparent (HAS_REFRACTION = 0)".into(),
+        });
+    }
+    if !scene.materials.iter().any(|m| {
+        m.fresnel == crate::scene::Fresnel::Exact && (m.ior.is_some() || m.kappa.is_some())
+    }) {
+        out.push(LeftOut {
+            what: "exact-Fresnel code".into(),
+            reason: "no material asks for fresnel = \"exact\" (HAS_EXACT_FRESNEL = 0)".into(),
+        });
+    }
+    out
+}
+
+/// Raytrace mode's pass list: the trace kernel writes the colour target as a storage image, then
+/// the copy to the host. The lighting constants are the raster pass's; the trace constants are
+/// trace.glsl's and the kernel's.
+fn trace_passes(
+    scene: &Scene,
+    lighting: Vec<SpecConstant>,
+    bvh: &crate::bvh::Bvh,
+) -> Vec<PassPlan> {
+    use Access::*;
+    use ResourceId::*;
+    let mut specialisation = trace_specialisation(scene, lighting, bvh, false);
+    specialisation.push(SpecConstant {
+        name: "SAMPLES".into(),
+        id: spec_id::SAMPLES,
+        value: scene.output.samples.clamp(1, 8),
+    });
     let u = |resource, access| Use { resource, access };
     vec![
         PassPlan {
@@ -662,6 +761,71 @@ fn trace_passes(
                 u(RayCounts, TransferWrite),
                 u(RayCounts, ComputeStorageReadWrite),
                 u(Colour, ComputeStorageWrite),
+            ],
+        },
+        PassPlan {
+            name: "readback".into(),
+            kind: PassKind::Readback,
+            pipeline: "copy image to buffer".into(),
+            specialisation: Vec::new(),
+            uses: vec![u(Colour, TransferRead), u(Readback, TransferWrite)],
+        },
+    ]
+}
+
+/// Hybrid mode's pass list: the G-buffer pass rasterises the primary hits (and, with vertex
+/// shading, the Gouraud colour into the colour target), the trace pass reads them, traces the
+/// secondary and shadow rays and writes the colour target, then the copy to the host.
+fn hybrid_passes(
+    scene: &Scene,
+    lighting: Vec<SpecConstant>,
+    bvh: &crate::bvh::Bvh,
+    vertex_shading: bool,
+) -> Vec<PassPlan> {
+    use Access::*;
+    use ResourceId::*;
+    let u = |resource, access| Use { resource, access };
+    let mut gbuffer = vec![
+        u(Vertices, VertexInput),
+        u(Indices, IndexInput),
+        u(Lights, GraphicsStorageRead),
+        u(Materials, GraphicsStorageRead),
+        u(GBufferHit, ColourAttachmentWrite),
+        u(GBufferNormals, ColourAttachmentWrite),
+        u(Depth, DepthAttachmentWrite),
+    ];
+    if vertex_shading {
+        gbuffer.push(u(Colour, ColourAttachmentWrite));
+    }
+    let (fragment, colour) = if vertex_shading {
+        ("raster/gbuffer_gouraud.frag", ComputeStorageReadWrite)
+    } else {
+        ("raster/gbuffer.frag", ComputeStorageWrite)
+    };
+    vec![
+        PassPlan {
+            name: "gbuffer".into(),
+            kind: PassKind::GBuffer,
+            pipeline: format!("raster/mesh.vert + {fragment}"),
+            specialisation: lighting.clone(),
+            uses: gbuffer,
+        },
+        PassPlan {
+            name: "trace".into(),
+            kind: PassKind::HybridTrace,
+            pipeline: "trace/hybrid.comp".into(),
+            specialisation: trace_specialisation(scene, lighting, bvh, true),
+            uses: vec![
+                u(Lights, ComputeStorageRead),
+                u(Materials, ComputeStorageRead),
+                u(BvhNodes, ComputeStorageRead),
+                u(BvhPrimitives, ComputeStorageRead),
+                u(BvhNormals, ComputeStorageRead),
+                u(GBufferHit, ComputeStorageRead),
+                u(GBufferNormals, ComputeStorageRead),
+                u(RayCounts, TransferWrite),
+                u(RayCounts, ComputeStorageReadWrite),
+                u(Colour, colour),
             ],
         },
         PassPlan {
@@ -727,7 +891,11 @@ fn accesses_of(id: ResourceId, memory: Memory, passes: &[PassPlan]) -> Vec<Acces
     if memory == Memory::DeviceLocal
         && !matches!(
             id,
-            ResourceId::Colour | ResourceId::Resolve | ResourceId::Depth
+            ResourceId::Colour
+                | ResourceId::Resolve
+                | ResourceId::Depth
+                | ResourceId::GBufferHit
+                | ResourceId::GBufferNormals
         )
     {
         add(Access::TransferWrite);
@@ -957,6 +1125,86 @@ mod tests {
         assert!(left.iter().any(|w| w.contains("trace pass")));
         assert!(left.contains(&"light[1]"));
         assert!(left.contains(&"material `unused`"));
+    }
+
+    #[test]
+    fn hybrid_plans_the_gbuffer_only_its_trace_pass_reads() {
+        let mut s = scene(SCENE);
+        s.render.mode = Mode::Hybrid;
+        s.materials[0].reflectance = Some(glam::DVec3::splat(0.5));
+        let world = crate::scene::tessellate::build_world(&s);
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        let names: Vec<&str> = p.passes.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["gbuffer", "trace", "readback"]);
+        assert_eq!(p.mode, "hybrid");
+        let images: Vec<ResourceId> = p.images.iter().map(|i| i.id).collect();
+        assert!(images.contains(&ResourceId::GBufferHit));
+        assert!(images.contains(&ResourceId::GBufferNormals));
+        assert!(p.buffer(ResourceId::BvhNodes).is_some());
+        assert!(
+            p.buffer(ResourceId::TraceCamera).is_none(),
+            "no primary rays"
+        );
+        // Every G-buffer image the G-buffer pass writes, the trace pass reads.
+        for i in p.images.iter().filter(|i| i.format != Format::D32Float) {
+            assert!(
+                i.accesses.iter().any(|a| matches!(
+                    a,
+                    Access::ComputeStorageRead
+                        | Access::ComputeStorageWrite
+                        | Access::ComputeStorageReadWrite
+                )),
+                "{} is not read by the trace pass",
+                i.name
+            );
+        }
+        // Pixel shading: the raster pass writes no colour; nothing refracts, no exact Fresnel, no
+        // shadows: all specialised away and listed.
+        let colour = p
+            .images
+            .iter()
+            .find(|i| i.id == ResourceId::Colour)
+            .unwrap();
+        assert!(!colour.accesses.contains(&Access::ColourAttachmentWrite));
+        let spec: std::collections::HashMap<_, _> = p.passes[1]
+            .specialisation
+            .iter()
+            .map(|c| (c.name.as_str(), c.value))
+            .collect();
+        assert_eq!(spec["HAS_REFRACTION"], 0);
+        assert_eq!(spec["HAS_EXACT_FRESNEL"], 0);
+        assert_eq!(spec["SHADOWS"], 0);
+        assert_eq!(spec["LIGHT_COUNT"], 1, "the dark light stays dropped");
+        let left: Vec<&str> = p.left_out.iter().map(|l| l.what.as_str()).collect();
+        for what in [
+            "refraction code",
+            "exact-Fresnel code",
+            "shadow rays",
+            "light[1]",
+        ] {
+            assert!(left.contains(&what), "{what} not in {left:?}");
+        }
+        // Vertex shading: the Gouraud colour goes through the colour target.
+        s.render.shading = Shading::Vertex;
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        let colour = p
+            .images
+            .iter()
+            .find(|i| i.id == ResourceId::Colour)
+            .unwrap();
+        assert!(colour.accesses.contains(&Access::ColourAttachmentWrite));
+        assert!(colour.accesses.contains(&Access::ComputeStorageReadWrite));
+    }
+
+    #[test]
+    fn a_raster_scene_plans_no_trace_pass_bvh_or_gbuffer() {
+        let s = scene(SCENE);
+        let world = crate::scene::tessellate::build_world(&s);
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        let json = serde_json::to_string(&p).unwrap();
+        for absent in ["\"trace\"", "bvh_nodes", "g_buffer", "ray_counts"] {
+            assert!(!json.contains(absent), "{absent} in {json}");
+        }
     }
 
     #[test]

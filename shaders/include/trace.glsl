@@ -21,6 +21,10 @@ layout(constant_id = 18) const bool SHADOWS = false;     // render.shadows
 layout(constant_id = 19) const float BACKGROUND_R = 0.0; // output.background
 layout(constant_id = 20) const float BACKGROUND_G = 0.0;
 layout(constant_id = 21) const float BACKGROUND_B = 0.0;
+// The plan turns these off where no material refracts or asks for exact Fresnel, so the
+// compiler drops that code (a material without the flag never takes it either way).
+layout(constant_id = 22) const bool HAS_REFRACTION = true;
+layout(constant_id = 23) const bool HAS_EXACT_FRESNEL = true;
 
 #ifndef TRACE_COUNT_SECONDARY
 #define TRACE_COUNT_SECONDARY()
@@ -102,7 +106,8 @@ struct TraceHitResult {
     vec3 refracted;
 };
 
-TraceHitResult trace_hit(SurfaceHit hit, vec3 dir) {
+// With_local false skips the local colour (hybrid's vertex shading gives the primary's own).
+TraceHitResult trace_hit(SurfaceHit hit, vec3 dir, bool with_local) {
     TraceHitResult r;
     vec3 g = hit.geometric_normal;
     bool front = dot(g, dir) < 0.0;
@@ -112,7 +117,7 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir) {
     uint mi = back_lit ? materials[hit.material].back.x : hit.material;
     Material m = materials[mi];
     vec3 n_light = back_lit ? -hit.shading_normal : hit.shading_normal;
-    r.local = trace_local(m, hit.position, n_light, -dir, g);
+    r.local = with_local ? trace_local(m, hit.position, n_light, -dir, g) : vec3(0.0);
     r.kr = vec3(0.0);
     r.kt = vec3(0.0);
     r.reflected_origin = vec3(0.0);
@@ -134,7 +139,7 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir) {
     float cos_i = clamp(-dot(n, dir), 0.0, 1.0);
     r.reflected = safe_normalize(dir + (2.0 * cos_i) * n);
 
-    bool transparent = (flags & MATERIAL_TRANSPARENT) != 0u;
+    bool transparent = HAS_REFRACTION && (flags & MATERIAL_TRANSPARENT) != 0u;
     bool leaving = transparent && !front;
     // Relative index n2 / n1: 1 / n for a ray leaving a transparent object.
     float eta = leaving ? 1.0 / m.ior.x : m.ior.x;
@@ -146,7 +151,7 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir) {
     if ((flags & MATERIAL_MIRROR) != 0u) {
         f = m.reflectance.xyz;
     } else if ((flags & MATERIAL_FRESNEL) != 0u) {
-        if ((flags & MATERIAL_EXACT) != 0u) {
+        if (HAS_EXACT_FRESNEL && (flags & MATERIAL_EXACT) != 0u) {
             f = fresnel_exact3(cos_i, m.ior.xyz, m.kappa.xyz, leaving);
         } else if (tir) {
             f = vec3(1.0);
@@ -183,17 +188,20 @@ struct TracePending {
 // with the newest, so at most one sibling per level waits: MAX_DEPTH + 1 entries suffice.
 const uint TRACE_STACK_SIZE = MAX_DEPTH + 1u;
 
-// The colour seen along dir from the hit it has already found (hybrid mode's primary hit).
-vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
+// The colour seen along dir from the hit it has already found (hybrid mode's primary hit); with
+// given_local, primary_local stands for the primary hit's local colour (hybrid's Gouraud colour).
+vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 primary_local) {
     TracePending stack[TRACE_STACK_SIZE];
     uint top = 0u;
     vec3 colour = vec3(0.0);
     SurfaceHit hit = primary;
     vec3 weight = vec3(1.0);
     uint depth = 0u;
+    bool first = true;
     for (;;) {
-        TraceHitResult r = trace_hit(hit, dir);
-        colour += weight * r.local;
+        TraceHitResult r = trace_hit(hit, dir, !(first && given_local));
+        colour += weight * (first && given_local ? primary_local : r.local);
+        first = false;
         // The refracted ray, then the reflected one (taken first). A ray of weight w is dropped
         // (it adds nothing) when its largest channel is zero or below MIN_WEIGHT, returns the
         // background past MAX_DEPTH (the primary ray is depth 0), and is traced otherwise.
@@ -230,6 +238,10 @@ vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
             return colour;
         }
     }
+}
+
+vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
+    return trace_secondary_with(primary, dir, false, vec3(0.0));
 }
 
 // The seed's Trace for a primary ray from origin along the unit dir.

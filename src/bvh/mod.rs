@@ -16,7 +16,7 @@
 pub mod primitive;
 pub mod traverse;
 
-pub use primitive::{primitives, Primitive};
+pub use primitive::{primitives, primitives_with, Primitive};
 
 use bytemuck::{Pod, Zeroable};
 use glam::{DMat3, DVec3, Vec3A};

@@ -74,6 +74,13 @@ impl Primitive {
 /// The traced primitives of `scene`, in a fixed order: for each object in turn, its triangles (in
 /// world-mesh order), its sphere or its rectangle. `world` is `build_world(scene)`.
 pub fn primitives(scene: &Scene, world: &WorldMesh) -> Vec<Primitive> {
+    primitives_with(scene, world, true)
+}
+
+/// As [`primitives`], with spheres as their tessellated triangles where `exact_spheres` is false:
+/// hybrid mode traces the surfaces it rasterises, so that a ray spawned from a rasterised facet
+/// never starts inside the exact sphere around it (which would shadow and reflect it on itself).
+pub fn primitives_with(scene: &Scene, world: &WorldMesh, exact_spheres: bool) -> Vec<Primitive> {
     let mut out = Vec::with_capacity(world.triangles.len());
     let mut next_triangle = 0usize;
     for (index, object) in scene.objects.iter().enumerate() {
@@ -83,7 +90,18 @@ pub fn primitives(scene: &Scene, world: &WorldMesh) -> Vec<Primitive> {
         }
         let material = object.material.unwrap_or(0) as u32;
         let matrix = object.transform.matrix();
+        let as_triangles = !exact_spheres && matches!(object.geometry, Geometry::Sphere { .. });
         match &object.geometry {
+            _ if as_triangles => {
+                for t in first..next_triangle {
+                    let tri = world.triangles[t];
+                    out.push(Primitive::Triangle {
+                        positions: tri.map(|i| world.positions[i as usize]),
+                        normals: tri.map(|i| world.normals[i as usize]),
+                        material: world.triangle_material[t],
+                    });
+                }
+            }
             Geometry::Mesh { .. } | Geometry::Triangles(_) => {
                 for t in first..next_triangle {
                     let tri = world.triangles[t];

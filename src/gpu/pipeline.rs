@@ -47,7 +47,8 @@ pub struct GraphicsDesc<'a> {
     pub fragment: &'a [u32],
     pub spec: &'a SpecConstants,
     pub layout: vk::PipelineLayout,
-    pub colour_format: vk::Format,
+    /// One per colour attachment, in location order.
+    pub colour_formats: &'a [vk::Format],
     pub depth_format: vk::Format,
     pub samples: vk::SampleCountFlags,
     pub vertex_stride: u32,
@@ -103,14 +104,20 @@ pub fn graphics_pipeline(ctx: &Context, desc: &GraphicsDesc<'_>) -> Result<vk::P
         .depth_test_enable(true)
         .depth_write_enable(true)
         .depth_compare_op(vk::CompareOp::GREATER);
-    let attachments = [vk::PipelineColorBlendAttachmentState::default()
-        .color_write_mask(vk::ColorComponentFlags::RGBA)];
+    let attachments: Vec<_> = desc
+        .colour_formats
+        .iter()
+        .map(|_| {
+            vk::PipelineColorBlendAttachmentState::default()
+                .color_write_mask(vk::ColorComponentFlags::RGBA)
+        })
+        .collect();
     let blend = vk::PipelineColorBlendStateCreateInfo::default().attachments(&attachments);
     let dynamic_states = [vk::DynamicState::VIEWPORT, vk::DynamicState::SCISSOR];
     let dynamic = vk::PipelineDynamicStateCreateInfo::default().dynamic_states(&dynamic_states);
-    let colour_formats = [desc.colour_format];
+    let colour_formats = desc.colour_formats;
     let mut rendering = vk::PipelineRenderingCreateInfo::default()
-        .color_attachment_formats(&colour_formats)
+        .color_attachment_formats(colour_formats)
         .depth_attachment_format(desc.depth_format);
     let info = vk::GraphicsPipelineCreateInfo::default()
         .stages(&stages)

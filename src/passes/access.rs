@@ -159,6 +159,8 @@ pub fn vk_format(format: Format) -> vk::Format {
     match format {
         Format::Rgba32Float => vk::Format::R32G32B32A32_SFLOAT,
         Format::D32Float => vk::Format::D32_SFLOAT,
+        Format::Rgba32Uint => vk::Format::R32G32B32A32_UINT,
+        Format::Rg32Uint => vk::Format::R32G32_UINT,
     }
 }
 

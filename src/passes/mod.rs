@@ -46,7 +46,16 @@ pub fn build(
             resources,
             index_count,
         )?),
-        PassKind::Trace => Box::new(trace::TracePass::new(ctx, plan, pass, resources)?),
+        PassKind::GBuffer => Box::new(raster::RasterPass::new(
+            ctx,
+            plan,
+            pass,
+            resources,
+            index_count,
+        )?),
+        PassKind::Trace | PassKind::HybridTrace => {
+            Box::new(trace::TracePass::new(ctx, plan, pass, resources)?)
+        }
         PassKind::Readback => Box::new(readback::ReadbackPass::new(pass)),
     })
 }

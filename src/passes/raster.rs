@@ -10,13 +10,21 @@ use crate::gpu::pipeline::{self, GraphicsDesc, SpecConstants};
 use crate::gpu::types::{GpuFrame, GpuVertex};
 use crate::gpu::{vk_err, Buffer, Context, Result};
 use crate::passes::{access, FrameInput, Pass, Resources};
-use crate::plan::{Format, PassPlan, Plan, ResourceId};
+use crate::plan::{Format, PassKind, PassPlan, Plan, ResourceId};
 use ash::vk;
 use std::mem::{offset_of, size_of};
 use std::sync::Arc;
 
 pub const COLOUR_FORMAT: Format = Format::Rgba32Float;
 pub const DEPTH_FORMAT: Format = Format::D32Float;
+
+/// The format the plan gave image `id`.
+fn format_of(plan: &Plan, id: ResourceId) -> Format {
+    plan.images
+        .iter()
+        .find(|i| i.id == id)
+        .map_or(COLOUR_FORMAT, |i| i.format)
+}
 
 pub struct RasterPass {
     ctx: Arc<Context>,
@@ -29,6 +37,9 @@ pub struct RasterPass {
     index_count: u32,
     /// The single-sample image MSAA resolves into, when the plan has one.
     resolve: bool,
+    /// What the pass draws into, in location order: the colour target, or hybrid's G-buffer
+    /// (and the colour target with vertex shading).
+    targets: Vec<ResourceId>,
 }
 
 impl RasterPass {
@@ -46,6 +57,26 @@ impl RasterPass {
                 spec.u32(c.id, &c.name, c.value)
             });
         let samples = plan.sampling.msaa;
+        let gbuffer = pass.kind == PassKind::GBuffer;
+        let vertex_shading = plan.shading == "vertex";
+        let targets = match (gbuffer, vertex_shading) {
+            (false, _) => vec![ResourceId::Colour],
+            (true, false) => vec![ResourceId::GBufferHit, ResourceId::GBufferNormals],
+            (true, true) => vec![
+                ResourceId::GBufferHit,
+                ResourceId::GBufferNormals,
+                ResourceId::Colour,
+            ],
+        };
+        let fragment = match (gbuffer, vertex_shading) {
+            (false, _) => crate::shaders::RASTER_MESH_FRAG,
+            (true, false) => crate::shaders::RASTER_GBUFFER_FRAG,
+            (true, true) => crate::shaders::RASTER_GBUFFER_GOURAUD_FRAG,
+        };
+        let formats: Vec<vk::Format> = targets
+            .iter()
+            .map(|&id| access::vk_format(format_of(plan, id)))
+            .collect();
         let slots = crate::plan::FRAME_SLOTS as usize;
         let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
         let set_layout = pipeline::storage_buffer_layout(ctx, 2, stages)?;
@@ -58,9 +89,10 @@ impl RasterPass {
             sets: Vec::new(),
             index_count,
             resolve: samples > 1,
+            targets,
         };
         // On failure, dropping `pass` frees whatever `build` made.
-        pass.build(ctx, &spec, samples, slots)?;
+        pass.build(ctx, &spec, samples, slots, fragment, &formats)?;
         for slot in 0..slots {
             pass.bind_buffers(
                 slot,
@@ -77,6 +109,8 @@ impl RasterPass {
         spec: &SpecConstants,
         samples: u32,
         slots: usize,
+        fragment: &[u32],
+        colour_formats: &[vk::Format],
     ) -> Result<()> {
         let ranges = [vk::PushConstantRange {
             stage_flags: vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT,
@@ -115,10 +149,10 @@ impl RasterPass {
             ctx,
             &GraphicsDesc {
                 vertex: crate::shaders::RASTER_MESH_VERT,
-                fragment: crate::shaders::RASTER_MESH_FRAG,
+                fragment,
                 spec,
                 layout: self.layout,
-                colour_format: access::vk_format(COLOUR_FORMAT),
+                colour_formats,
                 depth_format: access::vk_format(DEPTH_FORMAT),
                 samples: vk::SampleCountFlags::from_raw(samples),
                 vertex_stride: size_of::<GpuVertex>() as u32,
@@ -161,7 +195,7 @@ impl Pass for RasterPass {
         let d = self.ctx.device();
         let cmd = rec.raw();
         let slot = rec.slot();
-        let colour_target = resources.image(ResourceId::Colour);
+        let colour_target = resources.image(self.targets[0]);
         let depth_target = resources.image(ResourceId::Depth);
         let resolve = self.resolve.then(|| resources.image(ResourceId::Resolve));
         let (vertices, indices) = (
@@ -170,24 +204,36 @@ impl Pass for RasterPass {
         );
         let background = input.background;
         let extent = colour_target.extent;
-        let mut colour = vk::RenderingAttachmentInfo::default()
-            .image_view(colour_target.view)
-            .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-            .load_op(vk::AttachmentLoadOp::CLEAR)
-            .store_op(vk::AttachmentStoreOp::STORE)
-            .clear_value(vk::ClearValue {
-                color: vk::ClearColorValue {
-                    float32: [background[0], background[1], background[2], 1.0],
-                },
-            });
-        if let Some(resolve) = resolve {
-            colour = colour
-                .store_op(vk::AttachmentStoreOp::DONT_CARE)
-                .resolve_mode(vk::ResolveModeFlags::AVERAGE)
-                .resolve_image_view(resolve.view)
-                .resolve_image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL);
-        }
-        let colours = [colour];
+        let colours: Vec<_> = self
+            .targets
+            .iter()
+            .map(|&id| {
+                let clear = match id {
+                    // A pixel nothing covers is a miss.
+                    ResourceId::GBufferHit => vk::ClearColorValue {
+                        uint32: [0, 0, 0, u32::MAX],
+                    },
+                    ResourceId::GBufferNormals => vk::ClearColorValue { uint32: [0; 4] },
+                    _ => vk::ClearColorValue {
+                        float32: [background[0], background[1], background[2], 1.0],
+                    },
+                };
+                let mut colour = vk::RenderingAttachmentInfo::default()
+                    .image_view(resources.image(id).view)
+                    .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+                    .load_op(vk::AttachmentLoadOp::CLEAR)
+                    .store_op(vk::AttachmentStoreOp::STORE)
+                    .clear_value(vk::ClearValue { color: clear });
+                if let Some(resolve) = resolve {
+                    colour = colour
+                        .store_op(vk::AttachmentStoreOp::DONT_CARE)
+                        .resolve_mode(vk::ResolveModeFlags::AVERAGE)
+                        .resolve_image_view(resolve.view)
+                        .resolve_image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL);
+                }
+                colour
+            })
+            .collect();
         let depth = vk::RenderingAttachmentInfo::default()
             .image_view(depth_target.view)
             .image_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)

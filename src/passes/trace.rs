@@ -13,7 +13,7 @@ use crate::gpu::pipeline::SpecConstants;
 use crate::gpu::types::{GpuFrame, GpuTraceCamera};
 use crate::gpu::{Context, Result};
 use crate::passes::{FrameInput, Pass, Resources};
-use crate::plan::{PassPlan, Plan, ResourceId};
+use crate::plan::{PassKind, PassPlan, Plan, ResourceId};
 use crate::shaders::binding;
 use ash::vk;
 use glam::{DVec3, Vec4};
@@ -42,13 +42,42 @@ impl TracePass {
                 spec.u32(c.id, &c.name, c.value)
             });
         let slots = crate::plan::FRAME_SLOTS as usize;
-        let mut bindings = [Binding::StorageBuffer; 8];
-        bindings[binding::COLOUR_TARGET as usize] = Binding::StorageImage;
+        let hybrid = pass.kind == PassKind::HybridTrace;
+        let mut buffers = vec![
+            (binding::LIGHTS, ResourceId::Lights),
+            (binding::MATERIALS, ResourceId::Materials),
+            (binding::BVH_NODES, ResourceId::BvhNodes),
+            (binding::BVH_PRIMITIVES, ResourceId::BvhPrimitives),
+            (binding::BVH_NORMALS, ResourceId::BvhNormals),
+            (binding::TRACE_RAYS, ResourceId::RayCounts),
+        ];
+        let mut images = vec![(binding::COLOUR_TARGET, ResourceId::Colour)];
+        if hybrid {
+            images.push((binding::GBUFFER_HIT, ResourceId::GBufferHit));
+            images.push((binding::GBUFFER_NORMALS, ResourceId::GBufferNormals));
+        } else {
+            buffers.push((binding::TRACE_CAMERA, ResourceId::TraceCamera));
+        }
+        let count = buffers
+            .iter()
+            .chain(&images)
+            .map(|b| b.0)
+            .max()
+            .unwrap_or(0)
+            + 1;
+        let mut bindings = vec![Binding::StorageBuffer; count as usize];
+        for &(b, _) in &images {
+            bindings[b as usize] = Binding::StorageImage;
+        }
         let mut compute = ComputePipeline::new(
             ctx,
             &ComputeDesc {
-                name: "trace",
-                code: crate::shaders::TRACE_TRACE_COMP,
+                name: if hybrid { "hybrid trace" } else { "trace" },
+                code: if hybrid {
+                    crate::shaders::TRACE_HYBRID_COMP
+                } else {
+                    crate::shaders::TRACE_TRACE_COMP
+                },
                 spec: &spec,
                 bindings: &bindings,
                 push_constant_bytes: std::mem::size_of::<GpuFrame>() as u32,
@@ -56,22 +85,12 @@ impl TracePass {
             },
         )?;
         for slot in 0..slots {
-            for (b, id) in [
-                (binding::LIGHTS, ResourceId::Lights),
-                (binding::MATERIALS, ResourceId::Materials),
-                (binding::BVH_NODES, ResourceId::BvhNodes),
-                (binding::BVH_PRIMITIVES, ResourceId::BvhPrimitives),
-                (binding::BVH_NORMALS, ResourceId::BvhNormals),
-                (binding::TRACE_CAMERA, ResourceId::TraceCamera),
-                (binding::TRACE_RAYS, ResourceId::RayCounts),
-            ] {
+            for &(b, id) in &buffers {
                 compute.bind_buffer(slot, b, resources.buffer(id, slot));
             }
-            compute.bind_storage_image(
-                slot,
-                binding::COLOUR_TARGET,
-                resources.image(ResourceId::Colour),
-            );
+            for &(b, id) in &images {
+                compute.bind_storage_image(slot, b, resources.image(id));
+            }
         }
         Ok(TracePass {
             ctx: ctx.clone(),

@@ -150,6 +150,24 @@ pub fn trace_image(scene: &Scene, t: f64, options: &TraceOptions) -> Frame {
     RayTracer::new(scene, t).image(options).to_frame()
 }
 
+/// The `hybrid`-mode reference image: [`RayTracer::new_hybrid`]'s.
+pub fn hybrid_image(scene: &Scene, t: f64, options: &TraceOptions) -> Frame {
+    RayTracer::new_hybrid(scene, t).image(options).to_frame()
+}
+
+/// What the primary surface's local colour is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Primary {
+    /// Raytrace: as every hit, `V = -dir`.
+    Traced,
+    /// Hybrid, pixel shading: the raster pass's viewer (the camera's backward axis unless
+    /// `local_viewer`), with shadow rays.
+    RasterPixel,
+    /// Hybrid, vertex shading: OpenGL's Gouraud colour (SPEC 3: the light model at the triangle's
+    /// vertices, clamped, interpolated), unshadowed: it has no per-light terms to shadow.
+    RasterVertex,
+}
+
 /// What a surface hit gives a ray.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TraceHit {
@@ -273,13 +291,38 @@ pub struct RayTracer {
     bvh: Bvh,
     /// Camera-relative centres.
     spheres: Vec<ExactSphere>,
+    primary: Primary,
 }
 
 impl RayTracer {
     /// `scene` at time `t` (lights posed at `t`).
     pub fn new(scene: &Scene, t: f64) -> RayTracer {
+        let (spheres, world) = split_exact_spheres(scene);
+        RayTracer::with_surfaces(scene, t, spheres, world, Primary::Traced)
+    }
+
+    /// Hybrid mode's semantics: every surface as the raster pass draws it (spheres tessellated,
+    /// for the primary hits and the traced rays alike), the primary surface lit as the raster
+    /// pass lights it (see [`Primary`]); primary rays through the pixel centres as the raster
+    /// pass samples them.
+    pub fn new_hybrid(scene: &Scene, t: f64) -> RayTracer {
+        let world = crate::scene::tessellate::build_world(scene);
+        let primary = if scene.render.shading == crate::scene::Shading::Vertex {
+            Primary::RasterVertex
+        } else {
+            Primary::RasterPixel
+        };
+        RayTracer::with_surfaces(scene, t, Vec::new(), world, primary)
+    }
+
+    fn with_surfaces(
+        scene: &Scene,
+        t: f64,
+        mut spheres: Vec<ExactSphere>,
+        mut world: WorldMesh,
+        primary: Primary,
+    ) -> RayTracer {
         let eye = scene.camera.eye;
-        let (mut spheres, mut world) = split_exact_spheres(scene);
         for p in &mut world.positions {
             *p -= eye;
         }
@@ -313,6 +356,7 @@ impl RayTracer {
             world,
             bvh,
             spheres,
+            primary,
         }
     }
 
@@ -471,7 +515,14 @@ impl RayTracer {
         };
         let material = self.material(index);
         let n_light = if back_lit { -hit.shading } else { hit.shading };
-        let mut colour = self.local(material, hit.position, n_light, -dir, g, counts);
+        let mut colour = match self.primary {
+            Primary::RasterPixel if depth == 0 && !self.lighting.local_viewer => {
+                let v = -self.basis.forward;
+                self.local(material, hit.position, n_light, v, g, counts)
+            }
+            Primary::RasterVertex if depth == 0 => self.gouraud(&hit, front),
+            _ => self.local(material, hit.position, n_light, -dir, g, counts),
+        };
 
         if !(material.reflectance.is_some()
             || material.ior.is_some()
@@ -505,6 +556,65 @@ impl RayTracer {
             let child_origin = offset_ray_origin(hit.position, g, child_dir);
             counts.secondary += 1;
             colour += k * self.trace_relative(child_origin, child_dir, w, depth + 1, counts);
+        }
+        colour
+    }
+
+    /// OpenGL's Gouraud colour at a triangle hit: SPEC 3 at each vertex (the face's material, the
+    /// back one and the negated normal on a back face with two-sided lighting), each channel
+    /// clamped to [0, 1], interpolated with the hit's barycentrics (perspective-correct, as the
+    /// raster pass interpolates).
+    fn gouraud(&self, hit: &Hit, front: bool) -> DVec3 {
+        let Primitive::Triangle(t) = hit.primitive else {
+            return DVec3::ZERO;
+        };
+        let Some(index) = self.world.triangles.get(t as usize) else {
+            return DVec3::ZERO;
+        };
+        let p = index.map(|i| self.world.positions[i as usize]);
+        let back = self.lighting.two_side && !front;
+        let m = if back {
+            self.materials
+                .get(hit.material)
+                .and_then(|m| m.back)
+                .unwrap_or(hit.material)
+        } else {
+            hit.material
+        };
+        let material = self.material(m);
+        // Barycentrics of the hit point from the sub-triangle areas.
+        let area = |a: DVec3, b: DVec3, c: DVec3| (b - a).cross(c - a).length();
+        let whole = area(p[0], p[1], p[2]);
+        let b = if whole > 0.0 {
+            [
+                area(hit.position, p[1], p[2]) / whole,
+                area(p[0], hit.position, p[2]) / whole,
+                area(p[0], p[1], hit.position) / whole,
+            ]
+        } else {
+            [1.0 / 3.0; 3]
+        };
+        let mut colour = DVec3::ZERO;
+        for k in 0..3 {
+            let x = p[k];
+            let n = self
+                .world
+                .normals
+                .get(index[k] as usize)
+                .copied()
+                .unwrap_or(DVec3::ZERO)
+                .normalize_or_zero();
+            let n = if back { -n } else { n };
+            let v = if self.lighting.local_viewer {
+                (-x).normalize_or_zero()
+            } else {
+                -self.basis.forward
+            };
+            let mut c = material.emission + material.ambient * self.lighting.ambient;
+            for light in &self.lights {
+                c += light_contribution(material, light, x, n, v);
+            }
+            colour += c.clamp(DVec3::ZERO, DVec3::ONE) * b[k];
         }
         colour
     }

@@ -13,6 +13,7 @@ mod exercise_scenes;
 mod faults;
 mod fuzz_replay;
 mod gpu_foundation;
+mod hybrid;
 mod lighting_model;
 mod opengl_fixed_function;
 mod passes;

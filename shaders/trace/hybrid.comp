@@ -1,0 +1,66 @@
+#version 460
+#extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+// hybrid mode: each pixel's primary hit from the G-buffer (gbuffer.glsl), rebuilt as bvh.glsl's
+// SurfaceHit, then the seed's Trace from it (trace.glsl's trace_secondary_with: reflected and
+// refracted rays over the BVH, shadow rays). The BVH holds the triangles the raster pass drew
+// (spheres tessellated), so no spawned ray starts inside a surface it was not drawn on. Rays are counted by
+// kind as in trace.comp (hybrid casts no primary rays).
+
+uint trace_secondary_rays = 0u;
+uint trace_shadow_rays = 0u;
+#define TRACE_COUNT_SECONDARY() trace_secondary_rays += 1u
+#define TRACE_COUNT_SHADOW() trace_shadow_rays += 1u
+
+#include "bvh.glsl"
+#include "trace.glsl"
+#include "gbuffer.glsl"
+
+layout(local_size_x = 8, local_size_y = 8) in;
+
+layout(constant_id = 6) const bool VERTEX_SHADING = false;
+
+layout(set = 0, binding = 5, rgba32ui) readonly uniform uimage2D gbuffer_hit;
+layout(std430, set = 0, binding = 6) buffer TraceRays { uvec4 ray_counts; };
+layout(set = 0, binding = 7, rgba32f) uniform image2D colour_target;
+layout(set = 0, binding = 8, rg32ui) readonly uniform uimage2D gbuffer_normals;
+
+void main() {
+    ivec2 pixel = ivec2(gl_GlobalInvocationID.xy);
+    if (all(lessThan(pixel, imageSize(colour_target)))) {
+        uvec4 h = imageLoad(gbuffer_hit, pixel);
+        vec3 colour = trace_background();
+        if (h.w != GBUFFER_MISS) {
+            uvec2 normals = imageLoad(gbuffer_normals, pixel).xy;
+            SurfaceHit hit;
+            hit.position = uintBitsToFloat(h.xyz);
+            hit.t = length(hit.position);
+            hit.shading_normal = gbuffer_unpack_normal(normals.x);
+            hit.geometric_normal = gbuffer_unpack_normal(normals.y);
+            hit.material = h.w;
+            hit.primitive = 0xffffffffu;
+            // The eye is the origin: the primary ray runs from it through the hit.
+            vec3 dir = hit.t > 0.0 ? hit.position / hit.t : -hit.geometric_normal;
+            // The primary surface's local colour is the raster pass's (SPEC 3): OpenGL's infinite
+            // viewer unless local_viewer, with shadow rays; or with vertex shading the Gouraud
+            // colour, which has no per-light terms left to shadow.
+            vec3 local;
+            if (VERTEX_SHADING) {
+                local = imageLoad(colour_target, pixel).xyz;
+            } else {
+                bool back_lit = TWO_SIDE && !(dot(hit.geometric_normal, dir) < 0.0);
+                uint mi = back_lit ? materials[hit.material].back.x : hit.material;
+                vec3 n = back_lit ? -hit.shading_normal : hit.shading_normal;
+                vec3 v = LOCAL_VIEWER ? -dir : frame.view_back.xyz;
+                local = trace_local(materials[mi], hit.position, n, v, hit.geometric_normal);
+            }
+            colour = trace_secondary_with(hit, dir, true, local);
+        }
+        imageStore(colour_target, pixel, vec4(colour, 1.0));
+    }
+    uvec2 counts = subgroupAdd(uvec2(trace_secondary_rays, trace_shadow_rays));
+    if (subgroupElect() && any(notEqual(counts, uvec2(0u)))) {
+        atomicAdd(ray_counts.y, counts.x);
+        atomicAdd(ray_counts.z, counts.y);
+    }
+}

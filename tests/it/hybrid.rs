@@ -1,0 +1,119 @@
+//! hybrid mode end to end, under validation (synchronisation validation on): the G-buffer pass,
+//! the hybrid trace pass and their barriers. The GPU image is held to the f64 reference of the
+//! same semantics (`reference::hybrid_image`: the surfaces as rasterised, the primary surface lit
+//! as the raster pass lights it) on the shipped traced scenes, per pixel and shading mode, and to
+//! raytrace mode's image (exact spheres) by ꟻLIP, where only the tessellation differs.
+
+use crate::common;
+
+use lampa::compare::{compare_frames, Metric};
+use lampa::scene::{Mode, Scene, Shading};
+
+fn shipped(name: &str, mode: Mode, shading: Shading) -> Scene {
+    let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+    scene.output.width = 96;
+    scene.output.height = 72;
+    scene.output.samples = 1;
+    scene.render.mode = mode;
+    scene.render.shading = shading;
+    scene
+}
+
+fn render(scene: Scene) -> (lampa::Frame, Vec<String>) {
+    let ctx = common::context();
+    let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+    let passes = renderer
+        .plan()
+        .passes
+        .iter()
+        .map(|p| p.name.clone())
+        .collect();
+    let frame = renderer.render(0.0).unwrap();
+    common::assert_no_validation_messages(&ctx);
+    for (i, p) in frame.pixels.iter().enumerate() {
+        assert!(p.is_finite(), "pixel {i} is {p:?}");
+    }
+    (frame, passes)
+}
+
+/// Per-pixel errors of `got` against `want` (largest channel), sorted.
+fn errors(got: &lampa::Frame, want: &lampa::Frame) -> Vec<f64> {
+    let mut e: Vec<f64> = got
+        .pixels
+        .iter()
+        .zip(&want.pixels)
+        .map(|(g, w)| (g.as_dvec3() - w.as_dvec3()).abs().max_element())
+        .collect();
+    e.sort_by(f64::total_cmp);
+    e
+}
+
+fn check_against_reference(name: &str, shading: Shading) {
+    let scene = shipped(name, Mode::Hybrid, shading);
+    let want = lampa::reference::hybrid_image(&scene, 0.0, &Default::default());
+    let (got, passes) = render(scene);
+    assert_eq!(passes, ["gbuffer", "trace", "readback"]);
+    let e = errors(&got, &want);
+    let n = e.len();
+    let p99 = e[n * 99 / 100];
+    let mean = e.iter().sum::<f64>() / n as f64;
+    let far = e.iter().filter(|&&x| x > 0.01).count();
+    // Same surfaces and rays: f32 against f64 and the G-buffer's snorm16 octahedral normals,
+    // amplified by shininess up to 300 (measured on these scenes at 96x72: p99 at most 2.2e-5).
+    assert!(
+        p99 <= 1e-4,
+        "{name} {shading:?}: 99th percentile error {p99}"
+    );
+    // A few pixels on a triangle edge, where the rasteriser's coverage and the reference's
+    // ray/triangle test at the pixel centre pick different triangles, differ by a whole
+    // colour, and 64 mirror bounces spread such a choice (measured: mean at most 4.7e-5, at
+    // most 0.2% of the pixels off by more than 0.01, all in the mirrors scene).
+    assert!(mean <= 2e-4, "{name} {shading:?}: mean error {mean}");
+    assert!(
+        far * 200 <= n,
+        "{name} {shading:?}: {far} of {n} pixels off by more than 0.01"
+    );
+}
+
+#[test]
+fn hybrid_matches_the_reference() {
+    for name in ["whitted", "glass", "mirrors"] {
+        for shading in [Shading::Pixel, Shading::Vertex] {
+            check_against_reference(name, shading);
+        }
+    }
+}
+
+#[test]
+fn hybrid_agrees_with_raytrace() {
+    for name in ["whitted", "glass", "mirrors"] {
+        // Raytrace's primary surface has V = -dir, hybrid's the raster pass's infinite viewer; a
+        // local viewer makes them the same, leaving only the tessellated spheres of hybrid.
+        let local = |mode| {
+            let mut scene = shipped(name, mode, Shading::Pixel);
+            scene.lighting.local_viewer = true;
+            render(scene).0
+        };
+        let (hybrid, raytrace) = (local(Mode::Hybrid), local(Mode::Raytrace));
+        // Measured mean FLIP at 96x72 with the shipped segment counts: at most 0.0038 (facet
+        // silhouettes and the facets seen in mirrors and through glass); a missing reflection or
+        // shadow gives several times 0.01.
+        let c = compare_frames(&hybrid, &raytrace, Metric::Flip { max_mean: 0.01 }).unwrap();
+        assert!(c.passed, "{name}: hybrid against raytrace: {}", c.summary());
+    }
+}
+
+#[test]
+fn auto_picks_hybrid_for_traced_scenes_and_raster_otherwise() {
+    let caps = lampa::plan::DeviceCaps::unlimited();
+    for (name, want) in [("whitted", "hybrid"), ("materials", "raster")] {
+        let scene = shipped(name, Mode::Auto, Shading::Pixel);
+        let world = lampa::scene::tessellate::build_world(&scene);
+        let plan = lampa::plan::plan(&scene, &caps, &world).unwrap();
+        assert_eq!(plan.mode, want, "{name}");
+        let traced = plan.passes.iter().any(|p| p.name == "trace");
+        assert_eq!(traced, want == "hybrid", "{name}");
+        assert_eq!(plan.bvh.is_some(), want == "hybrid", "{name}");
+    }
+}
