@@ -37,6 +37,9 @@ enum Command {
         /// Print the plan as one JSON object.
         #[arg(long)]
         json: bool,
+        /// Debugging: the plan that leaves nothing out (see render --no-plan).
+        #[arg(long)]
+        no_plan: bool,
     },
     /// Time the frames of an animation: wall time, GPU time per pass, encoding time.
     Bench(BenchArgs),
@@ -90,6 +93,18 @@ struct Overrides {
     /// A device index or a part of its name (see `lampa info`).
     #[arg(long)]
     device: Option<String>,
+    /// Debugging: leave nothing out of the plan (auto builds hybrid's trace pass, BVH and
+    /// G-buffer; every light, material and code path is kept). Same image, full cost.
+    #[arg(long)]
+    no_plan: bool,
+}
+
+impl Overrides {
+    fn plan_options(&self) -> lampa::plan::PlanOptions {
+        lampa::plan::PlanOptions {
+            keep_everything: self.no_plan,
+        }
+    }
 }
 
 #[derive(Args, Default)]
@@ -217,7 +232,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
         Command::Report(args) => report(args),
-        Command::Check { scene, json } => check(&scene, json),
+        Command::Check {
+            scene,
+            json,
+            no_plan,
+        } => check(&scene, json, no_plan),
         Command::Info { json } => info(json),
     }
 }
@@ -344,7 +363,7 @@ fn render(args: RenderArgs) -> anyhow::Result<ExitCode> {
     let ctx = open_context(args.overrides.device.clone())?;
     let fps = scene.animation.fps;
     let encoding = scene.output.encoding;
-    let mut renderer = Renderer::new(ctx.clone(), scene)?;
+    let mut renderer = Renderer::with_options(ctx.clone(), scene, args.overrides.plan_options())?;
     if args.explain {
         cli::output::eprint(&renderer.plan().describe());
     }
@@ -431,7 +450,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let encoding = scene.output.encoding;
     let (width, height) = (scene.output.width, scene.output.height);
     let setup_start = std::time::Instant::now();
-    let mut renderer = Renderer::new(ctx.clone(), scene)?;
+    let mut renderer = Renderer::with_options(ctx.clone(), scene, args.overrides.plan_options())?;
     let setup_ms = setup_start.elapsed().as_secs_f64() * 1e3;
     // Lavapipe compiles shaders at the first draw, not at pipeline creation: warm up first.
     renderer.render_sequence(&[0.0, anim.frame_time(1)], |_, _| Ok(()))?;
@@ -630,11 +649,19 @@ fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
     Ok(validation_verdict(&ctx))
 }
 
-fn check(path: &Path, json: bool) -> anyhow::Result<ExitCode> {
+fn check(path: &Path, json: bool, no_plan: bool) -> anyhow::Result<ExitCode> {
     let scene = load(Some(path))?;
     let world = scene::tessellate::build_world(&scene);
-    let plan = lampa::plan::plan(&scene, &lampa::plan::DeviceCaps::unlimited(), &world)
-        .map_err(Error::from)?;
+    let options = lampa::plan::PlanOptions {
+        keep_everything: no_plan,
+    };
+    let plan = lampa::plan::plan_with(
+        &scene,
+        &lampa::plan::DeviceCaps::unlimited(),
+        &world,
+        options,
+    )
+    .map_err(Error::from)?;
     if json {
         outln!(
             "{}",

@@ -275,7 +275,27 @@ fn bytes_of<T>(count: u64) -> u64 {
     count * std::mem::size_of::<T>() as u64
 }
 
+/// How much the planner may leave out.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PlanOptions {
+    /// `--no-plan`, for debugging and for measuring what the leave-outs save: `auto` builds
+    /// hybrid's trace pass, BVH and G-buffer whatever the scene traces, every light and material
+    /// is uploaded, and every light type and the refraction and exact-Fresnel code stay compiled
+    /// in. The image is the same; only the cost differs.
+    pub keep_everything: bool,
+}
+
 pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan, PlanError> {
+    plan_with(scene, caps, world, PlanOptions::default())
+}
+
+pub fn plan_with(
+    scene: &Scene,
+    caps: &DeviceCaps,
+    world: &WorldMesh,
+    options: PlanOptions,
+) -> Result<Plan, PlanError> {
+    let keep = options.keep_everything;
     let triangles = world.triangles.len() as u64;
     // Indices are 32-bit, and a vertex shared by triangles of different materials is duplicated
     // (at most three per triangle).
@@ -292,7 +312,7 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             out.width, out.height, caps.max_image_dimension, caps.name
         )));
     }
-    let traced = scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows;
+    let traced = keep || scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows;
     // SPEC 4: auto is raster when nothing is traced, else hybrid.
     let mode = match scene.render.mode {
         Mode::Auto if traced => Mode::Hybrid,
@@ -345,7 +365,7 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
 
     let mut lights = Vec::new();
     for (i, light) in scene.lights.iter().enumerate() {
-        if contributes(light) {
+        if keep || contributes(light) {
             lights.push(i);
         } else {
             left_out.push(LeftOut {
@@ -354,7 +374,11 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             });
         }
     }
-    let materials = used_materials(scene, world);
+    let materials = if keep {
+        (0..scene.materials.len()).collect()
+    } else {
+        used_materials(scene, world)
+    };
     for (i, m) in scene.materials.iter().enumerate() {
         if !materials.contains(&i) {
             left_out.push(LeftOut {
@@ -363,7 +387,7 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
             });
         }
     }
-    let has = |kind: LightKind| lights.iter().any(|&i| scene.lights[i].kind == kind);
+    let has = |kind: LightKind| keep || lights.iter().any(|&i| scene.lights[i].kind == kind);
     // Each constant named once: the GLSL declaration gives build.rs its id, this its value.
     macro_rules! spec {
         ($name:ident = $value:expr) => {
@@ -436,13 +460,21 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
         None
     };
     if bvh.is_some() {
-        left_out.extend(traced_code_left_out(scene));
+        if !keep {
+            left_out.extend(traced_code_left_out(scene));
+        }
     }
     let passes = match &bvh {
-        Some(bvh) if hybrid => hybrid_passes(scene, spec, bvh, vertex_shading),
-        Some(bvh) => trace_passes(scene, spec, bvh),
+        Some(bvh) if hybrid => hybrid_passes(keep, scene, spec, bvh, vertex_shading),
+        Some(bvh) => trace_passes(keep, scene, spec, bvh),
         None => raster_passes(spec, sampling.msaa),
     };
+    if keep {
+        left_out = vec![LeftOut {
+            what: "nothing".into(),
+            reason: "--no-plan: every pass, light, material and code path is built".into(),
+        }];
+    }
     let slots = FRAME_SLOTS as u32;
     let per_slot =
         |id, name: &str, bytes_each: u64, memory| (id, name.to_string(), bytes_each, slots, memory);
@@ -661,6 +693,7 @@ pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan,
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants; the
 /// lighting constants' VERTEX_SHADING stays only where a kernel reads it (hybrid).
 fn trace_specialisation(
+    keep: bool,
     scene: &Scene,
     lighting: Vec<SpecConstant>,
     bvh: &crate::bvh::Bvh,
@@ -668,10 +701,11 @@ fn trace_specialisation(
 ) -> Vec<SpecConstant> {
     let r = &scene.render;
     let bg = scene.output.background.as_vec3();
-    let refracts = scene.materials.iter().any(|m| m.transparent);
-    let exact = scene.materials.iter().any(|m| {
-        m.fresnel == crate::scene::Fresnel::Exact && (m.ior.is_some() || m.kappa.is_some())
-    });
+    let refracts = keep || scene.materials.iter().any(|m| m.transparent);
+    let exact = keep
+        || scene.materials.iter().any(|m| {
+            m.fresnel == crate::scene::Fresnel::Exact && (m.ior.is_some() || m.kappa.is_some())
+        });
     let mut specialisation: Vec<SpecConstant> = lighting
         .into_iter()
         .filter(|c| keep_vertex_shading || c.id != spec_id::VERTEX_SHADING)
@@ -731,13 +765,14 @@ pub fn traced_code_left_out(scene: &Scene) -> Vec<LeftOut> {
 /// the copy to the host. The lighting constants are the raster pass's; the trace constants are
 /// trace.glsl's and the kernel's.
 fn trace_passes(
+    keep: bool,
     scene: &Scene,
     lighting: Vec<SpecConstant>,
     bvh: &crate::bvh::Bvh,
 ) -> Vec<PassPlan> {
     use Access::*;
     use ResourceId::*;
-    let mut specialisation = trace_specialisation(scene, lighting, bvh, false);
+    let mut specialisation = trace_specialisation(keep, scene, lighting, bvh, false);
     specialisation.push(SpecConstant {
         name: "SAMPLES".into(),
         id: spec_id::SAMPLES,
@@ -777,6 +812,7 @@ fn trace_passes(
 /// shading, the Gouraud colour into the colour target), the trace pass reads them, traces the
 /// secondary and shadow rays and writes the colour target, then the copy to the host.
 fn hybrid_passes(
+    keep: bool,
     scene: &Scene,
     lighting: Vec<SpecConstant>,
     bvh: &crate::bvh::Bvh,
@@ -814,7 +850,7 @@ fn hybrid_passes(
             name: "trace".into(),
             kind: PassKind::HybridTrace,
             pipeline: "trace/hybrid.comp".into(),
-            specialisation: trace_specialisation(scene, lighting, bvh, true),
+            specialisation: trace_specialisation(keep, scene, lighting, bvh, true),
             uses: vec![
                 u(Lights, ComputeStorageRead),
                 u(Materials, ComputeStorageRead),

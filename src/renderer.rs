@@ -108,8 +108,17 @@ impl Renderer {
     /// Plans `scene` for the device and uploads everything a frame needs. Nothing else is created
     /// later: frames write only the light buffer.
     pub fn new(ctx: Arc<Context>, scene: Scene) -> Result<Renderer, Error> {
+        Renderer::with_options(ctx, scene, plan::PlanOptions::default())
+    }
+
+    /// [`Renderer::new`] with a choice of what the planner may leave out (`--no-plan`).
+    pub fn with_options(
+        ctx: Arc<Context>,
+        scene: Scene,
+        options: plan::PlanOptions,
+    ) -> Result<Renderer, Error> {
         let world = build_world(&scene);
-        let plan = plan::plan(&scene, &device_caps(&ctx), &world)?;
+        let plan = plan::plan_with(&scene, &device_caps(&ctx), &world, options)?;
         Renderer::with_plan(ctx, scene, plan, &world)
     }
 

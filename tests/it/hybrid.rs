@@ -117,3 +117,42 @@ fn auto_picks_hybrid_for_traced_scenes_and_raster_otherwise() {
         assert_eq!(plan.bvh.is_some(), want == "hybrid", "{name}");
     }
 }
+
+#[test]
+fn no_plan_builds_everything_and_renders_the_same_image() {
+    let ctx = common::context();
+    let keep = lampa::plan::PlanOptions {
+        keep_everything: true,
+    };
+    for name in ["whitted", "glass"] {
+        let (planned, _) = render(shipped(name, Mode::Hybrid, Shading::Pixel));
+        let scene = shipped(name, Mode::Hybrid, Shading::Pixel);
+        let mut renderer = lampa::Renderer::with_options(ctx.clone(), scene, keep).unwrap();
+        let spec: std::collections::HashMap<_, _> = renderer.plan().passes[1]
+            .specialisation
+            .iter()
+            .map(|c| (c.name.clone(), c.value))
+            .collect();
+        assert_eq!(spec["HAS_REFRACTION"], 1);
+        assert_eq!(spec["HAS_EXACT_FRESNEL"], 1);
+        assert_eq!(spec["HAS_SPOT"], 1);
+        let full = renderer.render(0.0).unwrap();
+        common::assert_no_validation_messages(&ctx);
+        // The same arithmetic on every path a material takes; only dead code differs, which
+        // the compiler may schedule differently (f32 reassociation at most a few ulps).
+        let e = errors(&full, &planned);
+        assert!(
+            e[e.len() - 1] <= 1e-5,
+            "{name}: largest difference {}",
+            e[e.len() - 1]
+        );
+    }
+    // A raster scene under --no-plan gets hybrid's machinery: the measurement's baseline.
+    let scene = shipped("materials", Mode::Auto, Shading::Pixel);
+    let world = lampa::scene::tessellate::build_world(&scene);
+    let caps = lampa::plan::DeviceCaps::unlimited();
+    let p = lampa::plan::plan_with(&scene, &caps, &world, keep).unwrap();
+    assert_eq!(p.mode, "hybrid");
+    assert_eq!(p.lights.len(), scene.lights.len());
+    assert_eq!(p.materials.len(), scene.materials.len());
+}
