@@ -525,7 +525,12 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             // Every ray a trace pass cast, per second of that pass's GPU time, frame by frame.
             let rays_per_second: Vec<f64> = timings
                 .iter()
-                .filter(|_| pass.kind == lampa::plan::PassKind::Trace)
+                .filter(|_| {
+                    matches!(
+                        pass.kind,
+                        lampa::plan::PassKind::Trace | lampa::plan::PassKind::HybridTrace
+                    )
+                })
                 .filter_map(|t| Some(t.rays?.total() as f64 / (t.passes.get(i)?.gpu_ms * 1e-3)))
                 .collect();
             let rays_per_second = (!rays_per_second.is_empty()).then(|| median(&rays_per_second));

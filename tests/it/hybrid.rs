@@ -156,3 +156,186 @@ fn no_plan_builds_everything_and_renders_the_same_image() {
     assert_eq!(p.lights.len(), scene.lights.len());
     assert_eq!(p.materials.len(), scene.materials.len());
 }
+
+/// The stability cases' scene: a floor, a mirror wall, a glass ball of index `ior` with a
+/// smaller glass ball inside (nested glass), a red ball, shadows at depth 8; scaled by `s`,
+/// moved by `offset`, the point light `intensity` times brighter, the eye at `eye`.
+struct Case {
+    label: &'static str,
+    s: f64,
+    offset: f64,
+    ior: f64,
+    intensity: f64,
+    eye: [f64; 3],
+}
+
+fn case_scene(c: &Case) -> Scene {
+    let p = |v: [f64; 3]| {
+        let v = glam::DVec3::from(v) * c.s + glam::DVec3::splat(c.offset);
+        format!("[{}, {}, {}]", v.x, v.y, v.z)
+    };
+    let text = format!(
+        r#"
+[output]
+width = 64
+height = 48
+background = [0.2, 0.3, 0.5]
+[camera]
+eye = {eye}
+target = {target}
+near = {near}
+far = {far}
+[lighting]
+ambient = [0.1, 0.1, 0.1]
+[render]
+mode = "hybrid"
+shadows = true
+max_depth = 8
+[[light]]
+type = "point"
+position = {light}
+diffuse = [{i}, {i}, {i}]
+specular = [{i}, {i}, {i}]
+[[material]]
+name = "floor"
+diffuse = [0.7, 0.7, 0.6]
+specular = [0.3, 0.3, 0.3]
+shininess = 20
+[[material]]
+name = "mirror"
+diffuse = [0.05, 0.05, 0.05]
+reflectance = [0.8, 0.8, 0.8]
+[[material]]
+name = "glass"
+diffuse = [0, 0, 0]
+specular = [0.5, 0.5, 0.5]
+shininess = 100
+ior = {ior}
+transparent = true
+[[material]]
+name = "red"
+diffuse = [0.8, 0.1, 0.1]
+[[object]]
+plane = {{ center = {floor}, normal = [0, 1, 0], size = [{ten}, {ten}] }}
+material = "floor"
+[[object]]
+plane = {{ center = {wall}, normal = [0, 0, 1], size = [{six}, {three}] }}
+material = "mirror"
+[[object]]
+sphere = {{ center = {ball}, radius = {r} }}
+material = "glass"
+[[object]]
+sphere = {{ center = {ball}, radius = {r2} }}
+material = "glass"
+[[object]]
+sphere = {{ center = {red}, radius = {r} }}
+material = "red"
+"#,
+        eye = p(c.eye),
+        target = p([0.0, 0.6, 0.0]),
+        near = 0.01 * c.s,
+        far = 100.0 * c.s,
+        light = p([2.0, 4.0, 3.0]),
+        i = c.intensity,
+        ior = c.ior,
+        floor = p([0.0, 0.0, 0.0]),
+        wall = p([0.0, 1.5, -2.0]),
+        ball = p([-0.7, 0.7, 0.3]),
+        red = p([0.9, 0.7, -0.4]),
+        r = 0.7 * c.s,
+        r2 = 0.3 * c.s,
+        ten = 10.0 * c.s,
+        six = 6.0 * c.s,
+        three = 3.0 * c.s,
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    lampa::scene::load_scene(&path).unwrap()
+}
+
+#[test]
+fn stability_cases_are_finite_and_match_the_reference() {
+    let outside = [0.0, 2.0, 5.0];
+    // Inside the big glass ball, outside the small one.
+    let inside = [-0.7, 0.75, 0.75];
+    let base = Case {
+        label: "",
+        s: 1.0,
+        offset: 0.0,
+        ior: 1.5,
+        intensity: 1.0,
+        eye: outside,
+    };
+    let cases = [
+        Case {
+            label: "ior 1",
+            ior: 1.0,
+            ..base
+        },
+        Case {
+            label: "ior 1.0001",
+            ior: 1.0001,
+            ..base
+        },
+        Case {
+            label: "ior 10",
+            ior: 10.0,
+            ..base
+        },
+        // Less dense than air: total internal reflection on the way in.
+        Case {
+            label: "ior 0.5 (TIR)",
+            ior: 0.5,
+            ..base
+        },
+        Case {
+            label: "camera inside glass",
+            eye: inside,
+            ..base
+        },
+        Case {
+            label: "moved 1e5",
+            offset: 1e5,
+            ..base
+        },
+        Case {
+            label: "moved 1e6",
+            offset: 1e6,
+            ..base
+        },
+        Case {
+            label: "scaled 1e-4",
+            s: 1e-4,
+            ..base
+        },
+        Case {
+            label: "scaled 1e4",
+            s: 1e4,
+            ..base
+        },
+        Case {
+            label: "light 1e6",
+            intensity: 1e6,
+            ..base
+        },
+    ];
+    for c in &cases {
+        let scene = case_scene(c);
+        let want = lampa::reference::hybrid_image(&scene, 0.0, &Default::default());
+        let (got, _) = render(scene);
+        let mut far = 0usize;
+        for (g, w) in got.pixels.iter().zip(&want.pixels) {
+            let (g, w) = (g.as_dvec3(), w.as_dvec3());
+            assert!(w.is_finite(), "{}: the reference is not finite", c.label);
+            // Relative above 1, so the 1e6 light is judged by its own scale.
+            if (g - w).abs().max_element() > 0.01 * w.max_element().max(1.0) {
+                far += 1;
+            }
+        }
+        let n = got.pixels.len();
+        // Edge pixels only (coverage against the pixel-centre ray test, spread by glass and the
+        // mirror); a wrong spawn, acne or a NaN path shows as whole regions.
+        assert!(far * 50 <= n, "{}: {far} of {n} pixels differ", c.label);
+    }
+}
