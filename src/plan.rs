@@ -459,10 +459,8 @@ pub fn plan_with(
     } else {
         None
     };
-    if bvh.is_some() {
-        if !keep {
-            left_out.extend(traced_code_left_out(scene));
-        }
+    if bvh.is_some() && !keep {
+        left_out.extend(traced_code_left_out(scene));
     }
     let passes = match &bvh {
         Some(bvh) if hybrid => hybrid_passes(keep, scene, spec, bvh, vertex_shading),
