@@ -21,18 +21,20 @@ struct TestPrimitive {
 struct TestRay {
     vec4 origin;  // xyz, camera-relative
     vec4 dir;     // xyz, unit
-    vec4 second;  // xyz: TEST_MODE 1's spawned direction, unit
+    vec4 second;  // xyz: TRACE_TEST_MODE 1's spawned direction, unit
 };
 
-layout(std430, set = 0, binding = 2) readonly buffer Primitives { TestPrimitive primitives[]; };
-layout(std430, set = 0, binding = 3) readonly buffer Rays { TestRay rays[]; };
-layout(std430, set = 0, binding = 4) writeonly buffer TraceCaseResults { vec4 results[]; };
+layout(std430, set = 0, binding = 2) readonly buffer TestPrimitives { TestPrimitive primitives[]; };
+layout(std430, set = 0, binding = 3) readonly buffer TestRays { TestRay rays[]; };
+layout(std430, set = 0, binding = 4) writeonly buffer TestResults { vec4 results[]; };
 
 // 0: results[i].xyz = trace_ray(ray i).
 // 1: re-intersection: the first hit of ray i, then a ray spawned there with offset_ray_origin
 //    along `second`; results[i] = (first primitive or -1, second primitive or -1, second t,
 //    dot(geometric normal, second)).
-layout(constant_id = 30) const uint TEST_MODE = 0u;
+// 2: Fresnel: results[i].xyz = fresnel_exact3(origin.x, dir.xyz, second.xyz, origin.y > 0.5).
+// 3: Fresnel: results[i].xyz = fresnel_schlick(fresnel_f0(dir.xyz, second.xyz), origin.x).
+layout(constant_id = 30) const uint TRACE_TEST_MODE = 0u;
 
 struct SurfaceHit {
     float t;
@@ -168,8 +170,18 @@ void main() {
         return;
     }
     TestRay ray = rays[i];
-    if (TEST_MODE == 0u) {
+    if (TRACE_TEST_MODE == 0u) {
         results[i] = vec4(trace_ray(ray.origin.xyz, ray.dir.xyz), 0.0);
+        return;
+    }
+    if (TRACE_TEST_MODE == 2u) {
+        results[i] = vec4(fresnel_exact3(ray.origin.x, ray.dir.xyz, ray.second.xyz,
+                                         ray.origin.y > 0.5), 0.0);
+        return;
+    }
+    if (TRACE_TEST_MODE == 3u) {
+        results[i] = vec4(fresnel_schlick(fresnel_f0(ray.dir.xyz, ray.second.xyz), ray.origin.x),
+                          0.0);
         return;
     }
     SurfaceHit first;
