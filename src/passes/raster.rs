@@ -11,7 +11,7 @@ use crate::gpu::pipeline::{self, GraphicsDesc, SpecConstants};
 use crate::gpu::types::{GpuFrame, GpuVertex};
 use crate::gpu::{vk_err, Buffer, Context, Result};
 use crate::passes::{access, FrameInput, Pass, Resources};
-use crate::plan::{Format, PassPlan, Plan, ResourceId};
+use crate::plan::{Format, PassKind, PassPlan, Plan, ResourceId};
 use ash::vk;
 use std::mem::{offset_of, size_of};
 use std::sync::Arc;
@@ -28,6 +28,14 @@ fn descriptor_types() -> [vk::DescriptorType; 2] {
     types
 }
 
+/// The format the plan gave image `id`.
+fn format_of(plan: &Plan, id: ResourceId) -> Format {
+    plan.images
+        .iter()
+        .find(|i| i.id == id)
+        .map_or(COLOUR_FORMAT, |i| i.format)
+}
+
 pub struct RasterPass {
     ctx: Arc<Context>,
     set_layout: vk::DescriptorSetLayout,
@@ -39,6 +47,9 @@ pub struct RasterPass {
     index_count: u32,
     /// The single-sample image MSAA resolves into, when the plan has one.
     resolve: bool,
+    /// What the pass draws into, in location order: the colour target, or hybrid's G-buffer
+    /// (and the colour target with vertex shading).
+    targets: Vec<ResourceId>,
 }
 
 impl RasterPass {
@@ -56,6 +67,33 @@ impl RasterPass {
                 spec.u32(c.id, &c.name, c.value)
             });
         let samples = plan.sampling.msaa;
+        let gbuffer = pass_plan.kind == PassKind::GBuffer;
+        let vertex_shading = plan.shading == "vertex";
+        let targets = match (gbuffer, vertex_shading) {
+            (false, _) => vec![ResourceId::Colour],
+            (true, false) => vec![ResourceId::GBufferHit, ResourceId::GBufferNormals],
+            (true, true) => vec![
+                ResourceId::GBufferHit,
+                ResourceId::GBufferNormals,
+                ResourceId::Colour,
+            ],
+        };
+        // Vertex shading's own shaders interpolate only the lit colours (and, in the G-buffer
+        // pass, the hit as well).
+        use crate::shaders as sh;
+        let shaders = match (gbuffer, vertex_shading) {
+            (false, false) => (sh::RASTER_MESH_VERT, sh::RASTER_MESH_FRAG),
+            (false, true) => (sh::RASTER_GOURAUD_VERT, sh::RASTER_GOURAUD_FRAG),
+            (true, false) => (sh::RASTER_MESH_VERT, sh::RASTER_GBUFFER_FRAG),
+            (true, true) => (
+                sh::RASTER_GBUFFER_GOURAUD_VERT,
+                sh::RASTER_GBUFFER_GOURAUD_FRAG,
+            ),
+        };
+        let formats: Vec<vk::Format> = targets
+            .iter()
+            .map(|&id| access::vk_format(format_of(plan, id)))
+            .collect();
         let slots = crate::plan::FRAME_SLOTS as usize;
         let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
         let set_layout = pipeline::buffer_layout(ctx, &descriptor_types(), stages)?;
@@ -68,10 +106,10 @@ impl RasterPass {
             sets: Vec::new(),
             index_count,
             resolve: samples > 1,
+            targets,
         };
         // On failure, dropping `pass` frees whatever `build` made.
-        let vertex_shading = pass_plan.pipeline == crate::plan::RASTER_VERTEX_SHADING;
-        pass.build(ctx, &spec, vertex_shading, samples, slots)?;
+        pass.build(ctx, &spec, samples, slots, shaders, &formats)?;
         for slot in 0..slots {
             pass.bind_buffers(
                 slot,
@@ -86,9 +124,10 @@ impl RasterPass {
         &mut self,
         ctx: &Context,
         spec: &SpecConstants,
-        vertex_shading: bool,
         samples: u32,
         slots: usize,
+        (vertex, fragment): (&[u32], &[u32]),
+        colour_formats: &[vk::Format],
     ) -> Result<()> {
         let ranges = [vk::PushConstantRange {
             stage_flags: vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT,
@@ -123,18 +162,6 @@ impl RasterPass {
                 offset: offset_of!(GpuVertex, material) as u32,
             },
         ];
-        // Vertex shading's own shaders interpolate only the lit colours.
-        let (vertex, fragment) = if vertex_shading {
-            (
-                crate::shaders::RASTER_GOURAUD_VERT,
-                crate::shaders::RASTER_GOURAUD_FRAG,
-            )
-        } else {
-            (
-                crate::shaders::RASTER_MESH_VERT,
-                crate::shaders::RASTER_MESH_FRAG,
-            )
-        };
         self.pipeline = pipeline::graphics_pipeline(
             ctx,
             &GraphicsDesc {
@@ -142,7 +169,7 @@ impl RasterPass {
                 fragment,
                 spec,
                 layout: self.layout,
-                colour_format: access::vk_format(COLOUR_FORMAT),
+                colour_formats,
                 depth_format: access::vk_format(DEPTH_FORMAT),
                 samples: vk::SampleCountFlags::from_raw(samples),
                 vertex_stride: size_of::<GpuVertex>() as u32,
@@ -185,7 +212,7 @@ impl Pass for RasterPass {
         let d = self.ctx.device();
         let cmd = rec.raw();
         let slot = rec.slot();
-        let colour_target = resources.image(ResourceId::Colour);
+        let colour_target = resources.image(self.targets[0]);
         let depth_target = resources.image(ResourceId::Depth);
         let resolve = self.resolve.then(|| resources.image(ResourceId::Resolve));
         let (vertices, indices) = (
@@ -194,24 +221,36 @@ impl Pass for RasterPass {
         );
         let background = input.background;
         let extent = colour_target.extent;
-        let mut colour = vk::RenderingAttachmentInfo::default()
-            .image_view(colour_target.view)
-            .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-            .load_op(vk::AttachmentLoadOp::CLEAR)
-            .store_op(vk::AttachmentStoreOp::STORE)
-            .clear_value(vk::ClearValue {
-                color: vk::ClearColorValue {
-                    float32: [background[0], background[1], background[2], 1.0],
-                },
-            });
-        if let Some(resolve) = resolve {
-            colour = colour
-                .store_op(vk::AttachmentStoreOp::DONT_CARE)
-                .resolve_mode(vk::ResolveModeFlags::AVERAGE)
-                .resolve_image_view(resolve.view)
-                .resolve_image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL);
-        }
-        let colours = [colour];
+        let colours: Vec<_> = self
+            .targets
+            .iter()
+            .map(|&id| {
+                let clear = match id {
+                    // A pixel nothing covers is a miss.
+                    ResourceId::GBufferHit => vk::ClearColorValue {
+                        uint32: [0, 0, 0, u32::MAX],
+                    },
+                    ResourceId::GBufferNormals => vk::ClearColorValue { uint32: [0; 4] },
+                    _ => vk::ClearColorValue {
+                        float32: [background[0], background[1], background[2], 1.0],
+                    },
+                };
+                let mut colour = vk::RenderingAttachmentInfo::default()
+                    .image_view(resources.image(id).view)
+                    .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+                    .load_op(vk::AttachmentLoadOp::CLEAR)
+                    .store_op(vk::AttachmentStoreOp::STORE)
+                    .clear_value(vk::ClearValue { color: clear });
+                if let Some(resolve) = resolve {
+                    colour = colour
+                        .store_op(vk::AttachmentStoreOp::DONT_CARE)
+                        .resolve_mode(vk::ResolveModeFlags::AVERAGE)
+                        .resolve_image_view(resolve.view)
+                        .resolve_image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL);
+                }
+                colour
+            })
+            .collect();
         let depth = vk::RenderingAttachmentInfo::default()
             .image_view(depth_target.view)
             .image_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)

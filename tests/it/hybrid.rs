@@ -1,0 +1,341 @@
+//! hybrid mode end to end, under validation (synchronisation validation on): the G-buffer pass,
+//! the hybrid trace pass and their barriers. The GPU image is held to the f64 reference of the
+//! same semantics (`reference::hybrid_image`: the surfaces as rasterised, the primary surface lit
+//! as the raster pass lights it) on the shipped traced scenes, per pixel and shading mode, and to
+//! raytrace mode's image (exact spheres) by ꟻLIP, where only the tessellation differs.
+
+use crate::common;
+
+use lampa::compare::{compare_frames, Metric};
+use lampa::scene::{Mode, Scene, Shading};
+
+fn shipped(name: &str, mode: Mode, shading: Shading) -> Scene {
+    let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+    scene.output.width = 96;
+    scene.output.height = 72;
+    scene.output.samples = 1;
+    scene.render.mode = mode;
+    scene.render.shading = shading;
+    scene
+}
+
+fn render(scene: Scene) -> (lampa::Frame, Vec<String>) {
+    let ctx = common::context();
+    let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+    let passes = renderer
+        .plan()
+        .passes
+        .iter()
+        .map(|p| p.name.clone())
+        .collect();
+    let frame = renderer.render(0.0).unwrap();
+    common::assert_no_validation_messages(&ctx);
+    for (i, p) in frame.pixels.iter().enumerate() {
+        assert!(p.is_finite(), "pixel {i} is {p:?}");
+    }
+    (frame, passes)
+}
+
+/// Per-pixel errors of `got` against `want` (largest channel), sorted.
+fn errors(got: &lampa::Frame, want: &lampa::Frame) -> Vec<f64> {
+    let mut e: Vec<f64> = got
+        .pixels
+        .iter()
+        .zip(&want.pixels)
+        .map(|(g, w)| (g.as_dvec3() - w.as_dvec3()).abs().max_element())
+        .collect();
+    e.sort_by(f64::total_cmp);
+    e
+}
+
+fn check_against_reference(name: &str, shading: Shading) {
+    let scene = shipped(name, Mode::Hybrid, shading);
+    let want = lampa::reference::hybrid_image(&scene, 0.0, &Default::default());
+    let (got, passes) = render(scene);
+    assert_eq!(passes, ["gbuffer", "trace", "readback"]);
+    let e = errors(&got, &want);
+    let n = e.len();
+    let p99 = e[n * 99 / 100];
+    let mean = e.iter().sum::<f64>() / n as f64;
+    let far = e.iter().filter(|&&x| x > 0.01).count();
+    // Same surfaces and rays: f32 against f64 and the G-buffer's snorm16 octahedral normals,
+    // amplified by shininess up to 300 (measured on these scenes at 96x72: p99 at most 2.2e-5).
+    assert!(
+        p99 <= 1e-4,
+        "{name} {shading:?}: 99th percentile error {p99}"
+    );
+    // A few pixels on a triangle edge, where the rasteriser's coverage and the reference's
+    // ray/triangle test at the pixel centre pick different triangles, differ by a whole
+    // colour, and 64 mirror bounces spread such a choice (measured: mean at most 4.7e-5, at
+    // most 0.2% of the pixels off by more than 0.01, all in the mirrors scene).
+    assert!(mean <= 2e-4, "{name} {shading:?}: mean error {mean}");
+    assert!(
+        far * 200 <= n,
+        "{name} {shading:?}: {far} of {n} pixels off by more than 0.01"
+    );
+}
+
+#[test]
+fn hybrid_matches_the_reference() {
+    for name in ["whitted", "glass", "mirrors"] {
+        for shading in [Shading::Pixel, Shading::Vertex] {
+            check_against_reference(name, shading);
+        }
+    }
+}
+
+#[test]
+fn hybrid_agrees_with_raytrace() {
+    for name in ["whitted", "glass", "mirrors"] {
+        // Raytrace's primary surface has V = -dir, hybrid's the raster pass's infinite viewer; a
+        // local viewer makes them the same, leaving only the tessellated spheres of hybrid.
+        let local = |mode| {
+            let mut scene = shipped(name, mode, Shading::Pixel);
+            scene.lighting.local_viewer = true;
+            render(scene).0
+        };
+        let (hybrid, raytrace) = (local(Mode::Hybrid), local(Mode::Raytrace));
+        // Measured mean FLIP at 96x72 with the shipped segment counts: at most 0.0038 (facet
+        // silhouettes and the facets seen in mirrors and through glass); a missing reflection or
+        // shadow gives several times 0.01.
+        let c = compare_frames(&hybrid, &raytrace, Metric::Flip { max_mean: 0.01 }).unwrap();
+        assert!(c.passed, "{name}: hybrid against raytrace: {}", c.summary());
+    }
+}
+
+#[test]
+fn auto_picks_hybrid_for_traced_scenes_and_raster_otherwise() {
+    let caps = lampa::plan::DeviceCaps::unlimited();
+    for (name, want) in [("whitted", "hybrid"), ("materials", "raster")] {
+        let scene = shipped(name, Mode::Auto, Shading::Pixel);
+        let world = lampa::scene::tessellate::build_world(&scene);
+        let plan = lampa::plan::plan(&scene, &caps, &world).unwrap();
+        assert_eq!(plan.mode, want, "{name}");
+        let traced = plan.passes.iter().any(|p| p.name == "trace");
+        assert_eq!(traced, want == "hybrid", "{name}");
+        assert_eq!(plan.bvh.is_some(), want == "hybrid", "{name}");
+    }
+}
+
+#[test]
+fn no_plan_builds_everything_and_renders_the_same_image() {
+    let ctx = common::context();
+    let keep = lampa::plan::PlanOptions {
+        keep_everything: true,
+    };
+    for name in ["whitted", "glass"] {
+        let (planned, _) = render(shipped(name, Mode::Hybrid, Shading::Pixel));
+        let scene = shipped(name, Mode::Hybrid, Shading::Pixel);
+        let mut renderer = lampa::Renderer::with_options(ctx.clone(), scene, keep).unwrap();
+        let spec: std::collections::HashMap<_, _> = renderer.plan().passes[1]
+            .specialisation
+            .iter()
+            .map(|c| (c.name.clone(), c.value))
+            .collect();
+        assert_eq!(spec["HAS_REFRACTION"], 1);
+        assert_eq!(spec["HAS_EXACT_FRESNEL"], 1);
+        assert_eq!(spec["HAS_SPOT"], 1);
+        let full = renderer.render(0.0).unwrap();
+        common::assert_no_validation_messages(&ctx);
+        // The same arithmetic on every path a material takes; only dead code differs, which
+        // the compiler may schedule differently (f32 reassociation at most a few ulps).
+        let e = errors(&full, &planned);
+        assert!(
+            e[e.len() - 1] <= 1e-5,
+            "{name}: largest difference {}",
+            e[e.len() - 1]
+        );
+    }
+    // A raster scene under --no-plan gets hybrid's machinery: the measurement's baseline.
+    let scene = shipped("materials", Mode::Auto, Shading::Pixel);
+    let world = lampa::scene::tessellate::build_world(&scene);
+    let caps = lampa::plan::DeviceCaps::unlimited();
+    let p = lampa::plan::plan_with(&scene, &caps, &world, keep).unwrap();
+    assert_eq!(p.mode, "hybrid");
+    assert_eq!(p.lights.len(), scene.lights.len());
+    assert_eq!(p.materials.len(), scene.materials.len());
+}
+
+/// The stability cases' scene: a floor, a mirror wall, a glass ball of index `ior` with a
+/// smaller glass ball inside (nested glass), a red ball, shadows at depth 8; scaled by `s`,
+/// moved by `offset`, the point light `intensity` times brighter, the eye at `eye`.
+struct Case {
+    label: &'static str,
+    s: f64,
+    offset: f64,
+    ior: f64,
+    intensity: f64,
+    eye: [f64; 3],
+}
+
+fn case_scene(c: &Case) -> Scene {
+    let p = |v: [f64; 3]| {
+        let v = glam::DVec3::from(v) * c.s + glam::DVec3::splat(c.offset);
+        format!("[{}, {}, {}]", v.x, v.y, v.z)
+    };
+    let text = format!(
+        r#"
+[output]
+width = 64
+height = 48
+background = [0.2, 0.3, 0.5]
+[camera]
+eye = {eye}
+target = {target}
+near = {near}
+far = {far}
+[lighting]
+ambient = [0.1, 0.1, 0.1]
+[render]
+mode = "hybrid"
+shadows = true
+max_depth = 8
+[[light]]
+type = "point"
+position = {light}
+diffuse = [{i}, {i}, {i}]
+specular = [{i}, {i}, {i}]
+[[material]]
+name = "floor"
+diffuse = [0.7, 0.7, 0.6]
+specular = [0.3, 0.3, 0.3]
+shininess = 20
+[[material]]
+name = "mirror"
+diffuse = [0.05, 0.05, 0.05]
+reflectance = [0.8, 0.8, 0.8]
+[[material]]
+name = "glass"
+diffuse = [0, 0, 0]
+specular = [0.5, 0.5, 0.5]
+shininess = 100
+ior = {ior}
+transparent = true
+[[material]]
+name = "red"
+diffuse = [0.8, 0.1, 0.1]
+[[object]]
+plane = {{ center = {floor}, normal = [0, 1, 0], size = [{ten}, {ten}] }}
+material = "floor"
+[[object]]
+plane = {{ center = {wall}, normal = [0, 0, 1], size = [{six}, {three}] }}
+material = "mirror"
+[[object]]
+sphere = {{ center = {ball}, radius = {r} }}
+material = "glass"
+[[object]]
+sphere = {{ center = {ball}, radius = {r2} }}
+material = "glass"
+[[object]]
+sphere = {{ center = {red}, radius = {r} }}
+material = "red"
+"#,
+        eye = p(c.eye),
+        target = p([0.0, 0.6, 0.0]),
+        near = 0.01 * c.s,
+        far = 100.0 * c.s,
+        light = p([2.0, 4.0, 3.0]),
+        i = c.intensity,
+        ior = c.ior,
+        floor = p([0.0, 0.0, 0.0]),
+        wall = p([0.0, 1.5, -2.0]),
+        ball = p([-0.7, 0.7, 0.3]),
+        red = p([0.9, 0.7, -0.4]),
+        r = 0.7 * c.s,
+        r2 = 0.3 * c.s,
+        ten = 10.0 * c.s,
+        six = 6.0 * c.s,
+        three = 3.0 * c.s,
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    lampa::scene::load_scene(&path).unwrap()
+}
+
+#[test]
+fn stability_cases_are_finite_and_match_the_reference() {
+    let outside = [0.0, 2.0, 5.0];
+    // Inside the big glass ball, outside the small one.
+    let inside = [-0.7, 0.75, 0.75];
+    let base = Case {
+        label: "",
+        s: 1.0,
+        offset: 0.0,
+        ior: 1.5,
+        intensity: 1.0,
+        eye: outside,
+    };
+    let cases = [
+        Case {
+            label: "ior 1",
+            ior: 1.0,
+            ..base
+        },
+        Case {
+            label: "ior 1.0001",
+            ior: 1.0001,
+            ..base
+        },
+        Case {
+            label: "ior 10",
+            ior: 10.0,
+            ..base
+        },
+        // Less dense than air: total internal reflection on the way in.
+        Case {
+            label: "ior 0.5 (TIR)",
+            ior: 0.5,
+            ..base
+        },
+        Case {
+            label: "camera inside glass",
+            eye: inside,
+            ..base
+        },
+        Case {
+            label: "moved 1e5",
+            offset: 1e5,
+            ..base
+        },
+        Case {
+            label: "moved 1e6",
+            offset: 1e6,
+            ..base
+        },
+        Case {
+            label: "scaled 1e-4",
+            s: 1e-4,
+            ..base
+        },
+        Case {
+            label: "scaled 1e4",
+            s: 1e4,
+            ..base
+        },
+        Case {
+            label: "light 1e6",
+            intensity: 1e6,
+            ..base
+        },
+    ];
+    for c in &cases {
+        let scene = case_scene(c);
+        let want = lampa::reference::hybrid_image(&scene, 0.0, &Default::default());
+        let (got, _) = render(scene);
+        let mut far = 0usize;
+        for (g, w) in got.pixels.iter().zip(&want.pixels) {
+            let (g, w) = (g.as_dvec3(), w.as_dvec3());
+            assert!(w.is_finite(), "{}: the reference is not finite", c.label);
+            // Relative above 1, so the 1e6 light is judged by its own scale.
+            if (g - w).abs().max_element() > 0.01 * w.max_element().max(1.0) {
+                far += 1;
+            }
+        }
+        let n = got.pixels.len();
+        // Edge pixels only (coverage against the pixel-centre ray test, spread by glass and the
+        // mirror); a wrong spawn, acne or a NaN path shows as whole regions.
+        assert!(far * 50 <= n, "{}: {far} of {n} pixels differ", c.label);
+    }
+}
