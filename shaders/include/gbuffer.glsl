@@ -10,9 +10,10 @@
 //
 // Why these formats: the point is kept in full f32 (a 16-bit depth or position would move the
 // spawn point by more than trace.glsl's SPAWN_OFFSET and make acne); snorm16 octahedral normals
-// err by at most about 4e-5 radians, which moves a shininess-100 highlight by well under one
-// 8-bit step and a reflected ray by 1e-4 of its length (measured against f32 normals in
-// tests/it/hybrid.rs).
+// err by at most about 4e-5 radians (a bound from the 16-bit step, not a measurement), which
+// moves a shininess-100 highlight by well under one 8-bit step and a reflected ray by 1e-4 of its
+// length; only the end-to-end image error is measured (tests/it/hybrid.rs, against the f64
+// reference).
 #ifndef LAMPA_GBUFFER_GLSL
 #define LAMPA_GBUFFER_GLSL
 
