@@ -397,6 +397,19 @@ impl ExactSphere {
         })
     }
 
+    /// The world-space centre and radius where the transform keeps the sphere round (a rotation
+    /// and a uniform scale), `None` for an ellipsoid.
+    pub(super) fn round(&self) -> Option<(DVec3, f64)> {
+        let linear = self.inverse.inverse();
+        let gram = linear.transpose() * linear;
+        let scale2 = gram.x_axis.x;
+        let isotropic = (gram - DMat3::from_diagonal(DVec3::splat(scale2)))
+            .to_cols_array()
+            .iter()
+            .all(|e| e.abs() <= 1e-12 * scale2);
+        (isotropic && scale2 > 0.0).then(|| (self.world_center, self.radius * scale2.sqrt()))
+    }
+
     /// The nearest hit with `t` in [`t_min`, `t_max`] along the world ray `origin + t dir`.
     pub(super) fn intersect(
         &self,

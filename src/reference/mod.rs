@@ -31,8 +31,8 @@ pub use render::{
     camera_basis, camera_ray, render, CameraBasis, PixelInfo, ReferenceImage, SurfaceHit,
 };
 pub use trace::{
-    offset_ray_origin, sample_offsets, scatter, trace_image, RayCounts, RayTracer, TraceHit,
-    TraceOptions, TracedImage,
+    offset_ray_origin, sample_offsets, scatter, trace_image, CastRay, RayCounts, RayKind, RaySink,
+    RayTracer, TraceHit, TraceOptions, TracedImage,
 };
 
 /// A small deterministic generator for the property tests, so failures reproduce.

@@ -108,6 +108,51 @@ pub struct RayCounts {
     pub shadow: u64,
 }
 
+/// What a ray is for: [`RayCounts`]'s three kinds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RayKind {
+    Primary,
+    Secondary,
+    Shadow,
+}
+
+/// One ray the tracer cast, camera-relative, with what it found: the ray tree a peer tracer
+/// (tests/benches/embree.c) traces again for a comparison on the same rays.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CastRay {
+    pub kind: RayKind,
+    /// 0 for primary rays; a shadow ray has the depth of the ray whose hit it leaves.
+    pub depth: u32,
+    pub origin: DVec3,
+    /// Unit length.
+    pub dir: DVec3,
+    /// Hits count with `0 < t < t_max`.
+    pub t_max: f64,
+    /// The nearest hit's `t` (closest-hit rays) or any hit's (shadow rays).
+    pub hit_t: Option<f64>,
+}
+
+/// Where the tracer reports each ray it casts: [`RayCounts`] counts them, a `Vec` keeps them.
+pub trait RaySink {
+    fn cast(&mut self, ray: CastRay);
+}
+
+impl RaySink for RayCounts {
+    fn cast(&mut self, ray: CastRay) {
+        match ray.kind {
+            RayKind::Primary => self.primary += 1,
+            RayKind::Secondary => self.secondary += 1,
+            RayKind::Shadow => self.shadow += 1,
+        }
+    }
+}
+
+impl RaySink for Vec<CastRay> {
+    fn cast(&mut self, ray: CastRay) {
+        self.push(ray);
+    }
+}
+
 impl RayCounts {
     fn add(self, o: RayCounts) -> RayCounts {
         RayCounts {
@@ -319,31 +364,7 @@ impl RayTracer {
     /// The traced image (rows in parallel; every pixel is computed by the same operations whatever
     /// the thread count, so the result is deterministic).
     pub fn image(&self, options: &TraceOptions) -> TracedImage {
-        let offsets = sample_offsets(options.samples.unwrap_or(self.samples));
-        let rows: Vec<(Vec<DVec3>, RayCounts)> = (0..self.height)
-            .into_par_iter()
-            .map(|py| {
-                let mut counts = RayCounts::default();
-                let row = (0..self.width)
-                    .map(|px| {
-                        let mut sum = DVec3::ZERO;
-                        for &(ox, oy) in &offsets {
-                            let (_, dir) = self.basis.ray(
-                                self.width,
-                                self.height,
-                                f64::from(px) + 0.5 + ox,
-                                f64::from(py) + 0.5 + oy,
-                            );
-                            counts.primary += 1;
-                            sum +=
-                                self.trace_relative(DVec3::ZERO, dir, DVec3::ONE, 0, &mut counts);
-                        }
-                        sum / offsets.len() as f64
-                    })
-                    .collect();
-                (row, counts)
-            })
-            .collect();
+        let rows = self.rows::<RayCounts>(options);
         let mut rays = RayCounts::default();
         let mut radiance = Vec::with_capacity(self.width as usize * self.height as usize);
         for (row, counts) in rows {
@@ -358,6 +379,50 @@ impl RayTracer {
         }
     }
 
+    /// Every ray [`Self::image`] casts, pixel by pixel in row-major order, each pixel's in the
+    /// order the tracer casts them (depth first).
+    pub fn ray_tree(&self, options: &TraceOptions) -> Vec<CastRay> {
+        self.rows::<Vec<CastRay>>(options)
+            .into_iter()
+            .flat_map(|(_, rays)| rays)
+            .collect()
+    }
+
+    /// The camera-relative world triangles (planes as theirs) and the exact spheres that are
+    /// round (centre and radius, camera-relative; an ellipsoid is left out): what a peer tracer
+    /// needs to trace [`Self::ray_tree`] again.
+    pub fn geometry(&self) -> (&WorldMesh, Vec<(DVec3, f64)>) {
+        let spheres = self.spheres.iter().filter_map(|s| s.round()).collect();
+        (&self.world, spheres)
+    }
+
+    fn rows<S: RaySink + Default + Send>(&self, options: &TraceOptions) -> Vec<(Vec<DVec3>, S)> {
+        let offsets = sample_offsets(options.samples.unwrap_or(self.samples));
+        (0..self.height)
+            .into_par_iter()
+            .map(|py| {
+                let mut counts = S::default();
+                let row = (0..self.width)
+                    .map(|px| {
+                        let mut sum = DVec3::ZERO;
+                        for &(ox, oy) in &offsets {
+                            let (_, dir) = self.basis.ray(
+                                self.width,
+                                self.height,
+                                f64::from(px) + 0.5 + ox,
+                                f64::from(py) + 0.5 + oy,
+                            );
+                            sum +=
+                                self.trace_relative(DVec3::ZERO, dir, DVec3::ONE, 0, &mut counts);
+                        }
+                        sum / offsets.len() as f64
+                    })
+                    .collect();
+                (row, counts)
+            })
+            .collect()
+    }
+
     /// The colour the seed's `Trace` gives a primary ray from `origin` (world coordinates) along
     /// the unit `dir`.
     pub fn trace(&self, origin: DVec3, dir: DVec3) -> DVec3 {
@@ -366,7 +431,6 @@ impl RayTracer {
 
     /// [`Self::trace`], adding the rays it casts to `counts`.
     pub fn trace_counted(&self, origin: DVec3, dir: DVec3, counts: &mut RayCounts) -> DVec3 {
-        counts.primary += 1;
         self.trace_relative(origin - self.eye, dir, DVec3::ONE, 0, counts)
     }
 
@@ -453,9 +517,22 @@ impl RayTracer {
         dir: DVec3,
         weight: DVec3,
         depth: u32,
-        counts: &mut RayCounts,
+        counts: &mut impl RaySink,
     ) -> DVec3 {
-        let Some(hit) = self.hit(origin, dir, f64::INFINITY) else {
+        let found = self.hit(origin, dir, f64::INFINITY);
+        counts.cast(CastRay {
+            kind: if depth == 0 {
+                RayKind::Primary
+            } else {
+                RayKind::Secondary
+            },
+            depth,
+            origin,
+            dir,
+            t_max: f64::INFINITY,
+            hit_t: found.as_ref().map(|h| h.t),
+        });
+        let Some(hit) = found else {
             return self.background;
         };
         let g = hit.geometric;
@@ -471,7 +548,7 @@ impl RayTracer {
         };
         let material = self.material(index);
         let n_light = if back_lit { -hit.shading } else { hit.shading };
-        let mut colour = self.local(material, hit.position, n_light, -dir, g, counts);
+        let mut colour = self.local(material, hit.position, n_light, -dir, g, depth, counts);
 
         if !(material.reflectance.is_some()
             || material.ior.is_some()
@@ -503,13 +580,13 @@ impl RayTracer {
                 continue;
             }
             let child_origin = offset_ray_origin(hit.position, g, child_dir);
-            counts.secondary += 1;
             colour += k * self.trace_relative(child_origin, child_dir, w, depth + 1, counts);
         }
         colour
     }
 
     /// SPEC 3's local colour at `x` with the shadow rule of the module notes.
+    #[allow(clippy::too_many_arguments)]
     fn local(
         &self,
         material: &Material,
@@ -517,7 +594,8 @@ impl RayTracer {
         n: DVec3,
         v: DVec3,
         g: DVec3,
-        counts: &mut RayCounts,
+        depth: u32,
+        counts: &mut impl RaySink,
     ) -> DVec3 {
         let mut colour = material.emission + material.ambient * self.lighting.ambient;
         for light in &self.lights {
@@ -538,8 +616,16 @@ impl RayTracer {
                         let d = to_light.length();
                         (to_light / d, d)
                     };
-                    counts.shadow += 1;
-                    if t_max > 0.0 && self.hit(o, dir, t_max).is_some() {
+                    let blocker = (t_max > 0.0).then(|| self.hit(o, dir, t_max)).flatten();
+                    counts.cast(CastRay {
+                        kind: RayKind::Shadow,
+                        depth,
+                        origin: o,
+                        dir,
+                        t_max,
+                        hit_t: blocker.as_ref().map(|h| h.t),
+                    });
+                    if blocker.is_some() {
                         let ambient_only = Material {
                             diffuse: DVec3::ZERO,
                             specular: DVec3::ZERO,
