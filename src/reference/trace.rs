@@ -720,6 +720,44 @@ mod tests {
         s
     }
 
+    /// The ray tree a peer tracer retraces is the tree the image casts: the same rays by kind,
+    /// primary rays one per pixel at depth 0, no ray deeper than `max_depth`, shadow hits short
+    /// of their light; the Whitted scene's four round spheres and the floor's two triangles.
+    #[test]
+    fn ray_tree_is_the_rays_the_image_casts() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/scenes/whitted.toml");
+        let mut s = crate::scene::load_scene(path.as_ref()).unwrap();
+        s.output.width = 32;
+        s.output.height = 24;
+        let tracer = RayTracer::new(&s, 0.0);
+        let tree = tracer.ray_tree(&TraceOptions::default());
+        let mut counts = RayCounts::default();
+        for &ray in &tree {
+            counts.cast(ray);
+            assert!(ray.depth <= s.render.max_depth, "{ray:?}");
+            assert_eq!(
+                ray.kind == RayKind::Primary,
+                ray.depth == 0 && ray.kind != RayKind::Shadow
+            );
+            assert!((ray.dir.length() - 1.0).abs() < 1e-12, "{ray:?}");
+            if let Some(t) = ray.hit_t {
+                assert!(t > 0.0 && t < ray.t_max, "{ray:?}");
+            }
+        }
+        assert_eq!(counts, tracer.image(&TraceOptions::default()).rays);
+        assert_eq!(counts.primary, 32 * 24);
+        assert!(counts.secondary > 0 && counts.shadow > 0, "{counts:?}");
+        assert!(tree
+            .iter()
+            .any(|r| r.kind == RayKind::Shadow && r.depth > 0));
+        let (mesh, spheres) = tracer.geometry();
+        assert_eq!((mesh.triangles.len(), spheres.len()), (2, 4));
+        // Camera-relative: the eye is at (0, 2, 7), the mirror sphere at (-1.6, 0.8, 0), r 0.8.
+        assert!(spheres.iter().any(|(c, r)| {
+            (*c - DVec3::new(-1.6, -1.2, -7.0)).length() < 1e-12 && (r - 0.8).abs() < 1e-12
+        }));
+    }
+
     /// A random triangle of size `scale` at `centre`, big enough not to be degenerate.
     fn random_triangle(rng: &mut Rng, centre: DVec3, scale: f64) -> [DVec3; 3] {
         loop {
