@@ -64,6 +64,8 @@ pub enum Error {
     /// returns it to end [`Renderer::render_sequence`] early, which then drains the GPU.
     #[error("interrupted by {name}")]
     Interrupted { signal: i32, name: &'static str },
+    #[error(transparent)]
+    HostMemory(#[from] frame::HostMemoryError),
 }
 
 impl Error {
@@ -75,7 +77,7 @@ impl Error {
             Error::Plan(e) => e.exit_code(),
             Error::Scene(_) | Error::Usage(_) => 2,
             Error::Capture(e) if e.is_usage() => 2,
-            Error::Gpu(_) | Error::Capture(_) => 1,
+            Error::Gpu(_) | Error::Capture(_) | Error::HostMemory(_) => 1,
         }
     }
 }

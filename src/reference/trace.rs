@@ -242,9 +242,11 @@ pub fn scatter(material: &Material, dir: DVec3, n: DVec3, front: bool) -> Scatte
     let ior = material.ior.unwrap_or(DVec3::ONE);
     let kappa = material.kappa.unwrap_or(DVec3::ZERO);
     let eta = if leaving { 1.0 / ior.x } else { ior.x };
-    let sin2_t = (1.0 - cos_i * cos_i) / (eta * eta);
-    let tir = transparent && sin2_t >= 1.0;
-    let cos_t = (1.0 - sin2_t).max(0.0).sqrt();
+    // cos_t^2 = 1 - (1 - cos_i^2) / eta^2, in the form that does not cancel near eta = 1 at
+    // grazing incidence (the shader's f32 needs it; the same form here).
+    let cos2_t = ((eta - 1.0) * (eta + 1.0) + cos_i * cos_i) / (eta * eta);
+    let tir = transparent && cos2_t < 0.0;
+    let cos_t = cos2_t.max(0.0).sqrt();
 
     let f = if let Some(r) = material.reflectance {
         r
@@ -905,6 +907,13 @@ mod tests {
             } else {
                 Fresnel::Exact
             };
+            // Grazing incidence too, where 1 - cos_i^2 rounds to 1.
+            let dir = if rng.unit() < 0.2 {
+                let cos = rng.pick(&[0.0, 1e-9, 1e-7], 0.0, 1e-3);
+                (-n * cos + n.any_orthonormal_vector() * (1.0 - cos * cos).sqrt()).normalize()
+            } else {
+                dir
+            };
             let straight = scatter(&glass(1.0, fresnel), dir, n, rng.unit() < 0.5);
             let t = straight.refracted.expect("ior 1 refracts");
             assert!((t - dir).length() < 1e-7, "{t} != {dir}");
@@ -1180,6 +1189,46 @@ mod tests {
         // be; the floor's lighting changes by less than 1 per unit there.
         for (x, y) in a.radiance.iter().zip(&b.radiance) {
             assert!((*x - *y).abs().max_element() < 2e-4, "{x} != {y}");
+        }
+    }
+
+    /// A pixel of a 4-sample image is the mean of the four rays through Vulkan's standard
+    /// positions, and the 1-sample image is the pixel-centre ray.
+    #[test]
+    fn pixels_average_the_standard_sample_positions() {
+        let mut s = scene(
+            vec![mirror(0.7), lambert(0.8)],
+            vec![
+                sphere(DVec3::ZERO, 1.0, 0),
+                sphere(DVec3::new(1.0, 1.0, -2.0), 1.0, 1),
+            ],
+        );
+        s.lights = vec![light(&point(DVec3::new(2.0, 3.0, 4.0)))];
+        s.output.samples = 4;
+        let tracer = RayTracer::new(&s, 0.0);
+        let four = tracer.image(&TraceOptions::default());
+        let one = tracer.image(&TraceOptions { samples: Some(1) });
+        assert_eq!(four.rays.primary, 4 * 16 * 12);
+        let basis = camera_basis(&s.camera);
+        let ray = |x: f64, y: f64| {
+            let (o, d) = basis.ray(16, 12, x, y);
+            tracer.trace(o, d)
+        };
+        for (px, py) in [(3u32, 4u32), (8, 6), (12, 2)] {
+            let (x, y) = (f64::from(px) + 0.5, f64::from(py) + 0.5);
+            let i = (py * 16 + px) as usize;
+            let mean = [
+                (-0.125, -0.375),
+                (0.375, -0.125),
+                (-0.375, 0.125),
+                (0.125, 0.375),
+            ]
+            .iter()
+            .map(|&(dx, dy)| ray(x + dx, y + dy))
+            .sum::<DVec3>()
+                / 4.0;
+            assert!((four.radiance[i] - mean).abs().max_element() < 1e-15);
+            assert!((one.radiance[i] - ray(x, y)).abs().max_element() < 1e-15);
         }
     }
 

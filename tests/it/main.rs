@@ -19,3 +19,5 @@ mod opengl_fixed_function;
 mod output_faults;
 mod passes;
 mod raytrace;
+mod trace_glsl;
+mod valid_input_limits;
