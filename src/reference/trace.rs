@@ -108,6 +108,51 @@ pub struct RayCounts {
     pub shadow: u64,
 }
 
+/// What a ray is for: [`RayCounts`]'s three kinds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RayKind {
+    Primary,
+    Secondary,
+    Shadow,
+}
+
+/// One ray the tracer cast, camera-relative, with what it found: the ray tree a peer tracer
+/// (tests/benches/embree.c) traces again for a comparison on the same rays.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CastRay {
+    pub kind: RayKind,
+    /// 0 for primary rays; a shadow ray has the depth of the ray whose hit it leaves.
+    pub depth: u32,
+    pub origin: DVec3,
+    /// Unit length.
+    pub dir: DVec3,
+    /// Hits count with `0 < t < t_max`.
+    pub t_max: f64,
+    /// The nearest hit's `t` (closest-hit rays) or any hit's (shadow rays).
+    pub hit_t: Option<f64>,
+}
+
+/// Where the tracer reports each ray it casts: [`RayCounts`] counts them, a `Vec` keeps them.
+pub trait RaySink {
+    fn cast(&mut self, ray: CastRay);
+}
+
+impl RaySink for RayCounts {
+    fn cast(&mut self, ray: CastRay) {
+        match ray.kind {
+            RayKind::Primary => self.primary += 1,
+            RayKind::Secondary => self.secondary += 1,
+            RayKind::Shadow => self.shadow += 1,
+        }
+    }
+}
+
+impl RaySink for Vec<CastRay> {
+    fn cast(&mut self, ray: CastRay) {
+        self.push(ray);
+    }
+}
+
 impl RayCounts {
     fn add(self, o: RayCounts) -> RayCounts {
         RayCounts {
@@ -365,31 +410,7 @@ impl RayTracer {
     /// The traced image (rows in parallel; every pixel is computed by the same operations whatever
     /// the thread count, so the result is deterministic).
     pub fn image(&self, options: &TraceOptions) -> TracedImage {
-        let offsets = sample_offsets(options.samples.unwrap_or(self.samples));
-        let rows: Vec<(Vec<DVec3>, RayCounts)> = (0..self.height)
-            .into_par_iter()
-            .map(|py| {
-                let mut counts = RayCounts::default();
-                let row = (0..self.width)
-                    .map(|px| {
-                        let mut sum = DVec3::ZERO;
-                        for &(ox, oy) in &offsets {
-                            let (_, dir) = self.basis.ray(
-                                self.width,
-                                self.height,
-                                f64::from(px) + 0.5 + ox,
-                                f64::from(py) + 0.5 + oy,
-                            );
-                            counts.primary += 1;
-                            sum +=
-                                self.trace_relative(DVec3::ZERO, dir, DVec3::ONE, 0, &mut counts);
-                        }
-                        sum / offsets.len() as f64
-                    })
-                    .collect();
-                (row, counts)
-            })
-            .collect();
+        let rows = self.rows::<RayCounts>(options);
         let mut rays = RayCounts::default();
         let mut radiance = Vec::with_capacity(self.width as usize * self.height as usize);
         for (row, counts) in rows {
@@ -404,6 +425,50 @@ impl RayTracer {
         }
     }
 
+    /// Every ray [`Self::image`] casts, pixel by pixel in row-major order, each pixel's in the
+    /// order the tracer casts them (depth first).
+    pub fn ray_tree(&self, options: &TraceOptions) -> Vec<CastRay> {
+        self.rows::<Vec<CastRay>>(options)
+            .into_iter()
+            .flat_map(|(_, rays)| rays)
+            .collect()
+    }
+
+    /// The camera-relative world triangles (planes as theirs) and the exact spheres that are
+    /// round (centre and radius, camera-relative; an ellipsoid is left out): what a peer tracer
+    /// needs to trace [`Self::ray_tree`] again.
+    pub fn geometry(&self) -> (&WorldMesh, Vec<(DVec3, f64)>) {
+        let spheres = self.spheres.iter().filter_map(|s| s.round()).collect();
+        (&self.world, spheres)
+    }
+
+    fn rows<S: RaySink + Default + Send>(&self, options: &TraceOptions) -> Vec<(Vec<DVec3>, S)> {
+        let offsets = sample_offsets(options.samples.unwrap_or(self.samples));
+        (0..self.height)
+            .into_par_iter()
+            .map(|py| {
+                let mut counts = S::default();
+                let row = (0..self.width)
+                    .map(|px| {
+                        let mut sum = DVec3::ZERO;
+                        for &(ox, oy) in &offsets {
+                            let (_, dir) = self.basis.ray(
+                                self.width,
+                                self.height,
+                                f64::from(px) + 0.5 + ox,
+                                f64::from(py) + 0.5 + oy,
+                            );
+                            sum +=
+                                self.trace_relative(DVec3::ZERO, dir, DVec3::ONE, 0, &mut counts);
+                        }
+                        sum / offsets.len() as f64
+                    })
+                    .collect();
+                (row, counts)
+            })
+            .collect()
+    }
+
     /// The colour the seed's `Trace` gives a primary ray from `origin` (world coordinates) along
     /// the unit `dir`.
     pub fn trace(&self, origin: DVec3, dir: DVec3) -> DVec3 {
@@ -412,7 +477,6 @@ impl RayTracer {
 
     /// [`Self::trace`], adding the rays it casts to `counts`.
     pub fn trace_counted(&self, origin: DVec3, dir: DVec3, counts: &mut RayCounts) -> DVec3 {
-        counts.primary += 1;
         self.trace_relative(origin - self.eye, dir, DVec3::ONE, 0, counts)
     }
 
@@ -499,9 +563,22 @@ impl RayTracer {
         dir: DVec3,
         weight: DVec3,
         depth: u32,
-        counts: &mut RayCounts,
+        counts: &mut impl RaySink,
     ) -> DVec3 {
-        let Some(hit) = self.hit(origin, dir, f64::INFINITY) else {
+        let found = self.hit(origin, dir, f64::INFINITY);
+        counts.cast(CastRay {
+            kind: if depth == 0 {
+                RayKind::Primary
+            } else {
+                RayKind::Secondary
+            },
+            depth,
+            origin,
+            dir,
+            t_max: f64::INFINITY,
+            hit_t: found.as_ref().map(|h| h.t),
+        });
+        let Some(hit) = found else {
             return self.background;
         };
         let g = hit.geometric;
@@ -520,10 +597,10 @@ impl RayTracer {
         let mut colour = match self.primary {
             Primary::RasterPixel if depth == 0 && !self.lighting.local_viewer => {
                 let v = -self.basis.forward;
-                self.local(material, hit.position, n_light, v, g, counts)
+                self.local(material, hit.position, n_light, v, g, depth, counts)
             }
             Primary::RasterVertex if depth == 0 => self.gouraud(&hit, front),
-            _ => self.local(material, hit.position, n_light, -dir, g, counts),
+            _ => self.local(material, hit.position, n_light, -dir, g, depth, counts),
         };
 
         if !(material.reflectance.is_some()
@@ -556,7 +633,6 @@ impl RayTracer {
                 continue;
             }
             let child_origin = offset_ray_origin(hit.position, g, child_dir);
-            counts.secondary += 1;
             colour += k * self.trace_relative(child_origin, child_dir, w, depth + 1, counts);
         }
         colour
@@ -622,6 +698,7 @@ impl RayTracer {
     }
 
     /// SPEC 3's local colour at `x` with the shadow rule of the module notes.
+    #[allow(clippy::too_many_arguments)]
     fn local(
         &self,
         material: &Material,
@@ -629,7 +706,8 @@ impl RayTracer {
         n: DVec3,
         v: DVec3,
         g: DVec3,
-        counts: &mut RayCounts,
+        depth: u32,
+        counts: &mut impl RaySink,
     ) -> DVec3 {
         let mut colour = material.emission + material.ambient * self.lighting.ambient;
         for light in &self.lights {
@@ -650,8 +728,16 @@ impl RayTracer {
                         let d = to_light.length();
                         (to_light / d, d)
                     };
-                    counts.shadow += 1;
-                    if t_max > 0.0 && self.hit(o, dir, t_max).is_some() {
+                    let blocker = (t_max > 0.0).then(|| self.hit(o, dir, t_max)).flatten();
+                    counts.cast(CastRay {
+                        kind: RayKind::Shadow,
+                        depth,
+                        origin: o,
+                        dir,
+                        t_max,
+                        hit_t: blocker.as_ref().map(|h| h.t),
+                    });
+                    if blocker.is_some() {
                         let ambient_only = Material {
                             diffuse: DVec3::ZERO,
                             specular: DVec3::ZERO,
@@ -744,6 +830,44 @@ mod tests {
         s.objects = objects;
         s.render.mode = crate::scene::Mode::Raytrace;
         s
+    }
+
+    /// The ray tree a peer tracer retraces is the tree the image casts: the same rays by kind,
+    /// primary rays one per pixel at depth 0, no ray deeper than `max_depth`, shadow hits short
+    /// of their light; the Whitted scene's four round spheres and the floor's two triangles.
+    #[test]
+    fn ray_tree_is_the_rays_the_image_casts() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/scenes/whitted.toml");
+        let mut s = crate::scene::load_scene(path.as_ref()).unwrap();
+        s.output.width = 32;
+        s.output.height = 24;
+        let tracer = RayTracer::new(&s, 0.0);
+        let tree = tracer.ray_tree(&TraceOptions::default());
+        let mut counts = RayCounts::default();
+        for &ray in &tree {
+            counts.cast(ray);
+            assert!(ray.depth <= s.render.max_depth, "{ray:?}");
+            assert_eq!(
+                ray.kind == RayKind::Primary,
+                ray.depth == 0 && ray.kind != RayKind::Shadow
+            );
+            assert!((ray.dir.length() - 1.0).abs() < 1e-12, "{ray:?}");
+            if let Some(t) = ray.hit_t {
+                assert!(t > 0.0 && t < ray.t_max, "{ray:?}");
+            }
+        }
+        assert_eq!(counts, tracer.image(&TraceOptions::default()).rays);
+        assert_eq!(counts.primary, 32 * 24);
+        assert!(counts.secondary > 0 && counts.shadow > 0, "{counts:?}");
+        assert!(tree
+            .iter()
+            .any(|r| r.kind == RayKind::Shadow && r.depth > 0));
+        let (mesh, spheres) = tracer.geometry();
+        assert_eq!((mesh.triangles.len(), spheres.len()), (2, 4));
+        // Camera-relative: the eye is at (0, 2, 7), the mirror sphere at (-1.6, 0.8, 0), r 0.8.
+        assert!(spheres.iter().any(|(c, r)| {
+            (*c - DVec3::new(-1.6, -1.2, -7.0)).length() < 1e-12 && (r - 0.8).abs() < 1e-12
+        }));
     }
 
     /// A random triangle of size `scale` at `centre`, big enough not to be degenerate.
