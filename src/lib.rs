@@ -39,34 +39,50 @@ pub mod report;
 pub mod scene;
 pub mod shaders;
 
+pub use compare::{CompareError, Comparison, Metric};
 pub use frame::Frame;
-pub use renderer::Renderer;
+pub use glam;
+pub use gpu::{Context, ContextOptions};
+pub use renderer::{FrameTiming, PassTiming, Renderer};
 pub use scene::Scene;
+pub use scene::{
+    Animation, Camera, Encoding, Fresnel, Geometry, Interpolation, Light, LightKind, LightModel,
+    Material, Mode, Motion, Object, Output, PosedLight, RenderSettings, SceneError, Shading,
+    Transform, TriangleMesh,
+};
 
 /// Everything that can stop lampa, sorted by whose fault it is: [`Error::exit_code`] is 2 for bad
 /// input or usage, 1 for runtime failures (device, memory, I/O).
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
+    /// A scene file, or a scene built in code, with a bad value (exit status 2).
     #[error(transparent)]
     Scene(#[from] scene::SceneError),
+    /// The scene cannot be planned for the device.
     #[error(transparent)]
     Plan(#[from] plan::PlanError),
+    /// The Vulkan device failed or lacks what lampa needs (exit status 1).
     #[error(transparent)]
     Gpu(#[from] gpu::GpuError),
+    /// Writing or encoding an image failed.
     #[error(transparent)]
     Capture(#[from] capture::CaptureError),
+    /// A golden-image comparison failed or could not be made.
+    #[error(transparent)]
+    Compare(#[from] compare::CompareError),
     /// A command-line value that is not allowed.
     #[error("{0}")]
     Usage(String),
 }
 
 impl Error {
+    /// The process exit status this error calls for: 2 for bad input or usage, 1 otherwise.
     pub fn exit_code(&self) -> i32 {
         match self {
             Error::Plan(e) => e.exit_code(),
             Error::Scene(_) | Error::Usage(_) => 2,
             Error::Capture(e) if e.is_usage() => 2,
-            Error::Gpu(_) | Error::Capture(_) => 1,
+            Error::Gpu(_) | Error::Capture(_) | Error::Compare(_) => 1,
         }
     }
 }

@@ -105,7 +105,11 @@ pub struct Renderer {
 impl Renderer {
     /// Plans `scene` for the device and uploads everything a frame needs. Nothing else is created
     /// later: frames write only the light buffer.
+    ///
+    /// The scene is first held to the scene file's rules ([`Scene::validate`]): a bad value built
+    /// in code is an [`Error::Scene`], exit status 2.
     pub fn new(ctx: Arc<Context>, scene: Scene) -> Result<Renderer, Error> {
+        scene.validate()?;
         let world = build_world(&scene);
         let plan = plan::plan(&scene, &device_caps(&ctx), &world)?;
         Renderer::with_plan(ctx, scene, plan, &world)

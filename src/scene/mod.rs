@@ -1,6 +1,7 @@
 //! The scene: its typed form, the TOML format, meshes and animation. Knows nothing of Vulkan.
 
 pub mod animation;
+pub mod build;
 pub mod builtin;
 pub mod camera;
 #[cfg(test)]
@@ -11,8 +12,10 @@ pub mod obj;
 pub mod teapot;
 pub mod tessellate;
 pub mod types;
+mod validate;
 
 pub use format::{load_scene, parse_scene, SceneError};
+pub use mesh::TriangleMesh;
 pub use types::*;
 
 /// The largest scene file lampa reads: scene files are short text; 16 MiB leaves room for paths of

@@ -202,6 +202,14 @@ impl SceneError {
     pub fn message(&self) -> &str {
         &self.0.message
     }
+
+    /// The same error told of `file`, with no position: for a scene checked after it was built,
+    /// whose written-out text is no file the user has.
+    pub(crate) fn unlocated(mut self, file: &Path) -> Self {
+        self.0.file = file.to_path_buf();
+        self.0.position = None;
+        self
+    }
 }
 
 impl fmt::Display for SceneError {
