@@ -624,7 +624,7 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), CaptureError> {
     write_atomically(path, bytes)
 }
 
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CaptureError> {
+pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CaptureError> {
     let mut file = create_temp(path)?;
     file.write_all(bytes)
         .and_then(|()| file.flush())

@@ -463,7 +463,12 @@ pub fn check_golden(
     encoding: Encoding,
     metric: Metric,
 ) -> Result<Comparison, CompareError> {
-    let bless = std::env::var_os(BLESS_VAR).is_some_and(|v| v == "1");
+    // `new` blesses only a missing reference; `all` (or `1`) a failing one too.
+    let bless = match crate::golden::Bless::from_env() {
+        crate::golden::Bless::All => true,
+        crate::golden::Bless::New => !reference_png.exists(),
+        crate::golden::Bless::Never => false,
+    };
     check_golden_with(actual, reference_png, encoding, metric, bless)
 }
 
@@ -578,6 +583,58 @@ fn check_golden_with(
         actual_path: artifacts.actual,
         difference_path: artifacts.difference,
     })
+}
+
+/// A frame quantised as its PNG would store it, compared with a stored 8-bit reference.
+pub(crate) struct Quantised {
+    pub(crate) comparison: Comparison,
+    /// This run's image as stored, 8-bit RGB.
+    pub(crate) actual_rgb: Vec<u8>,
+    quantised: Frame,
+    reference: Frame,
+}
+
+/// Compares `actual`, quantised through `encoding`, with the `width` x `height` 8-bit RGB
+/// reference `reference_rgb` by `metric`: the check of [`check_golden`], for the golden builder.
+pub(crate) fn compare_quantised(
+    actual: &Frame,
+    reference_rgb: &[u8],
+    width: u32,
+    height: u32,
+    encoding: Encoding,
+    metric: Metric,
+) -> Result<Quantised, CompareError> {
+    check_frame("actual", actual)?;
+    let reference = decode_rgb8(width, height, reference_rgb, encoding);
+    check_frame("reference", &reference)?;
+    let actual_rgb = encode_rgb8(actual, encoding);
+    let quantised = decode_rgb8(actual.width, actual.height, &actual_rgb, encoding);
+    let mut comparison = compare_frames(&quantised, &reference, metric)?;
+    comparison.non_finite = actual.pixels.iter().filter(|p| !p.is_finite()).count();
+    comparison.passed = comparison.value() <= metric.threshold() && comparison.non_finite == 0;
+    Ok(Quantised {
+        comparison,
+        actual_rgb,
+        quantised,
+        reference,
+    })
+}
+
+/// Writes the difference image of a failed comparison (see [`check_golden`]).
+pub(crate) fn write_difference(
+    path: &Path,
+    original: &Frame,
+    q: &Quantised,
+) -> Result<(), CompareError> {
+    match q.comparison.flip_error_map() {
+        Some(map) => capture::write_png_rgb8(path, map.width, map.height, &map.to_magma_rgb8())?,
+        None => capture::write_png(
+            path,
+            &amplified_difference(original, &q.quantised, &q.reference, q.comparison.max_abs),
+            Encoding::Srgb,
+        )?,
+    }
+    Ok(())
 }
 
 /// Where a failed check puts its images: `<name>-actual.png` and `<name>-difference.png` beside

@@ -25,11 +25,13 @@
 //! (passes, specialisation constants, buffers, and what was left out) -> GPU resources, uploaded
 //! once -> per frame, only the light buffer is written -> readback -> encoders.
 
+pub mod bench;
 pub mod capture;
 pub mod compare;
 pub mod frame;
 #[doc(hidden)]
 pub mod fuzzing;
+pub mod golden;
 pub mod gpu;
 pub mod passes;
 pub mod plan;
@@ -42,6 +44,7 @@ pub mod shaders;
 pub use compare::{CompareError, Comparison, Metric};
 pub use frame::Frame;
 pub use glam;
+pub use golden::{Bless, Golden, GoldenError, GoldenOutcome};
 pub use gpu::{Context, ContextOptions};
 pub use renderer::{FrameTiming, PassTiming, Renderer};
 pub use scene::Scene;
@@ -67,9 +70,12 @@ pub enum Error {
     /// Writing or encoding an image failed.
     #[error(transparent)]
     Capture(#[from] capture::CaptureError),
-    /// A golden-image comparison failed or could not be made.
+    /// A comparison failed or could not be made.
     #[error(transparent)]
     Compare(#[from] compare::CompareError),
+    /// A golden-image check failed.
+    #[error(transparent)]
+    Golden(#[from] golden::GoldenError),
     /// A command-line value that is not allowed.
     #[error("{0}")]
     Usage(String),
@@ -82,7 +88,7 @@ impl Error {
             Error::Plan(e) => e.exit_code(),
             Error::Scene(_) | Error::Usage(_) => 2,
             Error::Capture(e) if e.is_usage() => 2,
-            Error::Gpu(_) | Error::Capture(_) | Error::Compare(_) => 1,
+            Error::Gpu(_) | Error::Capture(_) | Error::Compare(_) | Error::Golden(_) => 1,
         }
     }
 }

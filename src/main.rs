@@ -146,6 +146,9 @@ struct BenchArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Read frames back but do not encode them: the render loop alone.
+    #[arg(long)]
+    no_encode: bool,
     #[command(flatten)]
     overrides: Overrides,
 }
@@ -393,131 +396,59 @@ fn progress_bar(count: usize, unit: &str, quiet: bool) -> indicatif::ProgressBar
     bar
 }
 
-/// Median and 90th percentile of `values` (milliseconds).
-fn stats(values: &[f64]) -> serde_json::Value {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    v.sort_by(f64::total_cmp);
-    let pick = |q: f64| {
-        if v.is_empty() {
-            f64::NAN
-        } else {
-            v[((v.len() - 1) as f64 * q).round() as usize]
-        }
-    };
-    serde_json::json!({ "median": pick(0.5), "p90": pick(0.9) })
-}
-
 fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
-    if args.frames == 0 {
-        return Err(Error::Usage("--frames must be at least 1".into()).into());
-    }
     let mut scene = load(args.scene.as_deref())?;
     apply_overrides(&mut scene, &args.overrides)?;
     let ctx = open_context(args.overrides.device.clone())?;
-    let anim = scene.animation.clone();
-    let encoding = scene.output.encoding;
-    let (width, height) = (scene.output.width, scene.output.height);
-    let setup_start = std::time::Instant::now();
-    let mut renderer = Renderer::new(ctx.clone(), scene)?;
-    let setup_ms = setup_start.elapsed().as_secs_f64() * 1e3;
-    // Lavapipe compiles shaders at the first draw, not at pipeline creation: warm up first.
-    renderer.render_sequence(&[0.0, anim.frame_time(1)], |_, _| Ok(()))?;
-    renderer.take_timings();
-
-    let count = anim.frame_count();
-    let times: Vec<f64> = (0..args.frames)
-        .map(|k| anim.frame_time(k % count))
-        .collect();
-    let mut arrivals = Vec::with_capacity(times.len());
-    let mut encode_ms = Vec::with_capacity(times.len());
-    let start = std::time::Instant::now();
-    renderer.render_sequence(&times, |_, frame| {
-        let t = std::time::Instant::now();
-        let png = capture::encode_png(&frame, encoding)?;
-        std::hint::black_box(png);
-        encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        arrivals.push(start.elapsed().as_secs_f64() * 1e3);
-        Ok(())
-    })?;
-    // Steady-state wall time per frame: the gaps between consecutive finished frames (the first
-    // frame's gap includes the pipeline filling up).
-    let wall: Vec<f64> = std::iter::once(arrivals[0])
-        .chain(arrivals.windows(2).map(|w| w[1] - w[0]))
-        .collect();
-    let timings = renderer.take_timings();
-    let gpu: Vec<f64> = timings.iter().map(|t| t.total_ms()).collect();
-    // One entry per planned pass, in the plan's order.
-    let passes: Vec<serde_json::Value> = renderer
-        .plan()
-        .passes
-        .iter()
-        .enumerate()
-        .map(|(i, pass)| {
-            let ms: Vec<f64> = timings
-                .iter()
-                .filter_map(|t| t.passes.get(i))
-                .map(|p| p.gpu_ms)
-                .collect();
-            serde_json::json!({ "name": pass.name, "gpu_ms": stats(&ms), "rays_per_second": null })
-        })
-        .collect();
-    let median = |v: &[f64]| stats(v)["median"].as_f64().unwrap_or(f64::NAN);
-    let passes_per_frame = renderer.plan().sampling.jitter_passes as f64;
-    let budget = median(&gpu) * passes_per_frame + median(&encode_ms);
-    let report = serde_json::json!({
-        "device": ctx.info().name,
-        "scene": args.scene.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "(built-in room)".into()),
-        "width": width,
-        "height": height,
-        "samples": renderer.plan().sampling.requested,
-        "frames": args.frames,
-        "triangles": renderer.plan().triangles,
-        "setup_ms": setup_ms,
-        "wall_ms": stats(&wall),
-        "passes": passes,
-        "gpu_ms_per_frame": stats(&gpu.iter().map(|g| g * passes_per_frame).collect::<Vec<_>>()),
-        "encode_ms": stats(&encode_ms),
-        "wall_over_gpu_plus_encode": median(&wall) / budget,
-        "bvh_build_ms": null,
-    });
+    let label = args
+        .scene
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| "(built-in room)".into());
+    let options = lampa::bench::BenchOptions {
+        frames: args.frames,
+        encode: !args.no_encode,
+        ..Default::default()
+    };
+    let report = lampa::bench::bench(&ctx, scene, &label, &options)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
             "{} on {}: {}x{}, {} frames, {} triangles",
-            report["scene"].as_str().unwrap_or(""),
-            ctx.info().name,
-            width,
-            height,
-            args.frames,
-            renderer.plan().triangles
+            report.scene,
+            report.device,
+            report.width,
+            report.height,
+            report.frames,
+            report.triangles
         );
-        println!("  setup (upload, pipelines): {setup_ms:.1} ms");
-        for (name, key) in [
-            ("wall per frame", "wall_ms"),
-            ("GPU per frame", "gpu_ms_per_frame"),
-            ("PNG encoding", "encode_ms"),
-        ] {
-            println!(
-                "  {name:<16} median {:8.3} ms, p90 {:8.3} ms",
-                report[key]["median"].as_f64().unwrap_or(f64::NAN),
-                report[key]["p90"].as_f64().unwrap_or(f64::NAN)
-            );
+        println!("  setup (upload, pipelines): {:.1} ms", report.setup_ms);
+        let rows = [
+            ("wall per frame", Some(report.wall_ms)),
+            ("GPU per frame", Some(report.gpu_ms_per_frame)),
+            ("readback", Some(report.readback_ms)),
+            ("PNG encoding", report.encode_ms),
+        ];
+        for (name, stats) in rows {
+            if let Some(s) = stats {
+                println!(
+                    "  {name:<16} median {:8.3} ms, p90 {:8.3} ms",
+                    s.median, s.p90
+                );
+            }
         }
-        for pass in report["passes"].as_array().into_iter().flatten() {
+        for pass in &report.passes {
             println!(
                 "    pass {:<10} median {:8.3} ms, p90 {:8.3} ms",
-                pass["name"].as_str().unwrap_or(""),
-                pass["gpu_ms"]["median"].as_f64().unwrap_or(f64::NAN),
-                pass["gpu_ms"]["p90"].as_f64().unwrap_or(f64::NAN)
+                pass.name, pass.gpu_ms.median, pass.gpu_ms.p90
             );
         }
         println!(
             "  wall / (GPU + encoding) = {:.3} (frames overlap: 1 or less means no per-frame setup cost)",
-            median(&wall) / budget
+            report.wall_over_gpu_plus_encode
         );
     }
-    drop(renderer);
     Ok(validation_verdict(&ctx))
 }
 

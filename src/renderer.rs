@@ -13,7 +13,7 @@ use crate::passes::{self, access, FrameInput, Pass, Resources, Tracker};
 use crate::plan::{self, DeviceCaps, Memory, Plan, ResourceId};
 use crate::reference::light::cos_cutoff;
 use crate::scene::tessellate::{build_world, WorldMesh};
-use crate::scene::{animation, camera, LightKind, Material, PosedLight, Scene};
+use crate::scene::{animation, camera, Light, LightKind, Material, PosedLight, Scene};
 use crate::Error;
 use ash::vk;
 use glam::{DVec3, Vec4};
@@ -64,24 +64,31 @@ fn jitter_offsets(passes: u32, msaa: u32) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// What the GPU spent on one pass of one frame, from its timestamp pair.
+/// What the GPU spent on one pass of one frame, from its timestamp pairs.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct PassTiming {
+    /// The pass's name in the plan (`raster`, `readback`, ...).
     pub name: String,
+    /// GPU milliseconds, summed over the frame's jittered passes.
     pub gpu_ms: f64,
 }
 
-/// What the GPU spent on one frame: one entry per pass of the plan, in order.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// What one frame cost: one entry per frame rendered, however many jittered passes it took.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct FrameTiming {
+    /// The frame's index among all frames this renderer has rendered, from 0.
+    pub frame: u64,
+    /// The scene time it was rendered at, in seconds.
+    pub time: f64,
+    /// How many times the plan's passes ran for it (jittered anti-aliasing runs them several
+    /// times and averages).
+    pub jitter_passes: u32,
+    /// GPU milliseconds over all of the frame's passes and jittered passes.
+    pub gpu_ms: f64,
+    /// Host milliseconds spent copying the frame out of the readback buffer (and averaging).
+    pub readback_ms: f64,
+    /// Per pass of the plan, in order.
     pub passes: Vec<PassTiming>,
-}
-
-impl FrameTiming {
-    /// All passes together.
-    pub fn total_ms(&self) -> f64 {
-        self.passes.iter().map(|p| p.gpu_ms).sum()
-    }
 }
 
 /// Field order is drop order: the command buffers (whose drop waits for the GPU) go first, then
@@ -98,8 +105,13 @@ pub struct Renderer {
     /// Per frame slot, the job (frame and jittered pass) in flight in it, if any.
     pending: Vec<Option<usize>>,
     jitter: Vec<(f64, f64)>,
-    /// One entry per frame rendered (per jittered pass, for jittered anti-aliasing), in order.
+    /// One entry per frame rendered, in order.
     timings: Vec<FrameTiming>,
+    /// The frame being rendered's timing, summed over its jittered passes so far.
+    partial: Option<FrameTiming>,
+    frames_done: u64,
+    /// Lights the caller posed for the frames being rendered, instead of the scene's motion.
+    posed: Option<Vec<PosedLight>>,
 }
 
 impl Renderer {
@@ -210,6 +222,9 @@ impl Renderer {
             pending: vec![None; slot_count],
             jitter,
             timings: Vec::new(),
+            partial: None,
+            frames_done: 0,
+            posed: None,
         })
     }
 
@@ -236,12 +251,13 @@ impl Renderer {
         self.resources.image_memory()
     }
 
-    /// GPU timings of every frame rendered so far (one per jittered pass when the plan averages
-    /// several), oldest first. [`Renderer::take_timings`] empties the list.
+    /// The timings of every frame rendered so far, oldest first. [`Renderer::take_timings`]
+    /// empties the list.
     pub fn timings(&self) -> &[FrameTiming] {
         &self.timings
     }
 
+    /// The timings so far, leaving the list empty.
     pub fn take_timings(&mut self) -> Vec<FrameTiming> {
         std::mem::take(&mut self.timings)
     }
@@ -254,6 +270,33 @@ impl Renderer {
             Ok(())
         })?;
         Ok(out.expect("one frame was rendered"))
+    }
+
+    /// Renders one frame lit by `lights`, posed by the caller, instead of the scene's lights at a
+    /// time: one [`PosedLight`] per light of the scene, in order (start from
+    /// [`Scene::lights_at`]). Everything else is as [`Renderer::render`] at time `t`.
+    ///
+    /// The lights are held to the scene file's rules (an error names `light[i]`); a count other
+    /// than the scene's is an [`Error::Usage`].
+    pub fn render_with_lights(&mut self, t: f64, lights: &[PosedLight]) -> Result<Frame, Error> {
+        if lights.len() != self.scene.lights.len() {
+            return Err(Error::Usage(format!(
+                "render_with_lights: {} lights given, but the scene has {} (one pose per light)",
+                lights.len(),
+                self.scene.lights.len()
+            )));
+        }
+        let check = Scene {
+            source: self.scene.source.clone(),
+            camera: self.scene.camera.clone(),
+            lights: lights.iter().map(Light::from).collect(),
+            ..Scene::default()
+        };
+        check.validate()?;
+        self.posed = Some(lights.to_vec());
+        let frame = self.render(t);
+        self.posed = None;
+        frame
     }
 
     /// Renders a frame at each of `times`, handing each to `sink` in order. Frame k + 1 is
@@ -291,6 +334,7 @@ impl Renderer {
         // hands the frame on after its last pass.
         let mut finish = |this: &mut Self, job: usize, sum: &mut Frame, pass: &mut Frame| {
             let target = if passes == 1 { &mut *sum } else { &mut *pass };
+            let started = std::time::Instant::now();
             this.collect(job % slots, target)?;
             if passes > 1 {
                 if job % passes == 0 {
@@ -302,11 +346,21 @@ impl Renderer {
                         .for_each(|(s, p)| *s += *p);
                 }
             }
-            if job % passes == passes - 1 {
+            if job % passes != passes - 1 {
+                if let Some(timing) = &mut this.partial {
+                    timing.readback_ms += started.elapsed().as_secs_f64() * 1e3;
+                }
+            } else {
                 if passes > 1 {
                     let n = passes as f32;
                     sum.pixels.iter_mut().for_each(|s| *s /= n);
                 }
+                let mut timing = this.partial.take().unwrap_or_default();
+                timing.readback_ms += started.elapsed().as_secs_f64() * 1e3;
+                timing.frame = this.frames_done;
+                timing.time = times[job / passes];
+                this.frames_done += 1;
+                this.timings.push(timing);
                 sink(
                     job / passes,
                     std::mem::replace(sum, Frame::new(width, height)),
@@ -336,7 +390,10 @@ impl Renderer {
     fn submit(&mut self, slot: usize, t: f64, jitter: (f64, f64)) -> Result<(), Error> {
         // Waiting for the slot's fence first: its light buffer may still be read by the GPU.
         let mut rec = self.commands.begin(slot)?;
-        let lights = gpu_lights(&self.scene, &self.plan.lights, t);
+        let lights = match &self.posed {
+            Some(posed) => gpu_posed_lights(&self.scene, &self.plan.lights, posed),
+            None => gpu_lights(&self.scene, &self.plan.lights, t),
+        };
         self.resources
             .buffer_mut(ResourceId::Lights, slot)
             .write(0, bytemuck::cast_slice(&lights))?;
@@ -376,18 +433,24 @@ impl Renderer {
         let t = self
             .timestamps
             .read_ms(self.resources.buffer(ResourceId::Timestamps, slot))?;
-        self.timings.push(FrameTiming {
+        let timing = self.partial.get_or_insert_with(|| FrameTiming {
             passes: self
                 .plan
                 .passes
                 .iter()
-                .enumerate()
-                .map(|(i, p)| PassTiming {
+                .map(|p| PassTiming {
                     name: p.name.clone(),
-                    gpu_ms: t[2 * i + 1] - t[2 * i],
+                    gpu_ms: 0.0,
                 })
                 .collect(),
+            ..FrameTiming::default()
         });
+        timing.jitter_passes += 1;
+        for (i, pass) in timing.passes.iter_mut().enumerate() {
+            let ms = t[2 * i + 1] - t[2 * i];
+            pass.gpu_ms += ms;
+            timing.gpu_ms += ms;
+        }
         let extent = vk::Extent2D {
             width: self.plan.width,
             height: self.plan.height,
@@ -438,6 +501,19 @@ pub(crate) fn gpu_lights(scene: &Scene, kept: &[usize], t: f64) -> Vec<GpuLight>
     let mut out: Vec<GpuLight> = kept
         .iter()
         .map(|&i| gpu_light(&animation::pose(&scene.lights[i], t), scene.camera.eye))
+        .collect();
+    if out.is_empty() {
+        out.push(GpuLight::default());
+    }
+    out
+}
+
+/// The kept lights of the caller's posed `lights` (one per scene light), relative to the eye.
+fn gpu_posed_lights(scene: &Scene, kept: &[usize], lights: &[PosedLight]) -> Vec<GpuLight> {
+    let mut out: Vec<GpuLight> = kept
+        .iter()
+        .filter_map(|&i| lights.get(i))
+        .map(|l| gpu_light(l, scene.camera.eye))
         .collect();
     if out.is_empty() {
         out.push(GpuLight::default());

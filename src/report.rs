@@ -175,7 +175,6 @@ pub fn run(
     let mut rows = Vec::with_capacity(rungs.len());
     for (i, rung) in rungs.iter().enumerate() {
         let mut renderer = Renderer::new(ctx.clone(), rung.scene.clone())?;
-        let passes = f64::from(renderer.plan().sampling.jitter_passes);
         // Lavapipe compiles shaders at the first draw: two untimed frames first.
         renderer.render_sequence(&[options.time; 2], |_, _| Ok(()))?;
         renderer.take_timings();
@@ -185,18 +184,14 @@ pub fn run(
             last = Some(f);
             Ok(())
         })?;
-        let mut gpu: Vec<f64> = renderer
-            .take_timings()
-            .iter()
-            .map(|t| t.total_ms())
-            .collect();
+        let mut gpu: Vec<f64> = renderer.take_timings().iter().map(|t| t.gpu_ms).collect();
         gpu.sort_by(f64::total_cmp);
         let frame = last.expect("at least one frame");
         let (rmse, max_abs, psnr_db, flip_mean) = errors(&frame, &truth_frame, &rung.scene);
         rows.push(Row {
             knob: rung.knob.to_string(),
             value: rung.value.clone(),
-            gpu_ms: gpu.get(gpu.len() / 2).copied().unwrap_or(f64::NAN) * passes,
+            gpu_ms: gpu.get(gpu.len() / 2).copied().unwrap_or(f64::NAN),
             rmse,
             max_abs,
             psnr_db,

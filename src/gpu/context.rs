@@ -20,6 +20,16 @@ pub struct ContextOptions {
 }
 
 impl ContextOptions {
+    /// For tests: the validation layer and synchronisation validation on (opening fails where
+    /// the layer is not installed), the first suitable device. Pair it with
+    /// [`Context::assert_no_validation_messages`] at the end of each test.
+    pub fn for_tests() -> Self {
+        ContextOptions {
+            validation: true,
+            device: None,
+        }
+    }
+
     /// Validation as `LAMPA_VALIDATION=1` asks.
     pub fn from_env() -> Self {
         ContextOptions {
@@ -559,6 +569,24 @@ impl Context {
         self.validation_log.clone()
     }
 
+    /// Panics, listing them, if the validation layer has reported anything so far, or if
+    /// validation is off (a test would then pass without having been checked).
+    #[track_caller]
+    pub fn assert_no_validation_messages(&self) {
+        assert!(
+            self.validation_enabled(),
+            "validation is off: open the context with ContextOptions::for_tests()"
+        );
+        let messages = self.validation_messages();
+        assert!(
+            messages.is_empty(),
+            "{} validation message(s):\n{}",
+            messages.len(),
+            messages.join("\n")
+        );
+    }
+
+    /// Whether the validation layer is on and its messages recorded.
     pub fn validation_enabled(&self) -> bool {
         self.validation_log.is_some()
     }

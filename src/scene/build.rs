@@ -243,6 +243,25 @@ impl Light {
     }
 }
 
+impl From<&PosedLight> for Light {
+    /// The light as posed, with no motion or aiming: a still light in that place.
+    fn from(l: &PosedLight) -> Light {
+        Light {
+            kind: l.kind,
+            position: l.position,
+            direction: l.direction,
+            ambient: l.ambient,
+            diffuse: l.diffuse,
+            specular: l.specular,
+            attenuation: l.attenuation,
+            cutoff: l.cutoff,
+            exponent: l.exponent,
+            aim_at: None,
+            motion: None,
+        }
+    }
+}
+
 impl Material {
     /// A diffuse (Lambert) material of colour `diffuse`: ambient equal to it, no specular.
     pub fn diffuse(name: &str, diffuse: impl Into<DVec3>) -> Material {

@@ -5,9 +5,9 @@
 use crate::common;
 
 use lampa::compare::{self, Metric};
-use lampa::scene::{self, Encoding, Scene, Shading};
+use lampa::scene::{self, Scene, Shading};
 use lampa::Renderer;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -92,11 +92,9 @@ fn default_scene_matches_its_golden_image() {
     scene.output.height = 120;
     let mut renderer = Renderer::new(ctx.clone(), scene).unwrap();
     let frame = renderer.render(0.5).unwrap();
-    compare::assert_golden(
-        &frame,
-        Path::new(&repo().join("tests/golden/room-160x120-t0.5.png")),
-        Encoding::Srgb,
-        Metric::Flip { max_mean: 0.005 },
-    );
+    lampa::Golden::new("room-160x120-t0.5")
+        .folder(repo().join("tests/golden"))
+        .metric(Metric::Flip { max_mean: 0.005 })
+        .assert(&frame);
     common::assert_no_validation_messages(&ctx);
 }

@@ -11,24 +11,18 @@ pub fn context() -> Arc<Context> {
     static CONTEXT: OnceLock<Arc<Context>> = OnceLock::new();
     CONTEXT
         .get_or_init(|| {
-            let options = ContextOptions {
-                validation: true,
-                device: None,
-            };
-            Arc::new(Context::new(&options).expect("a Vulkan 1.3 device with validation layers"))
+            Arc::new(
+                Context::new(&ContextOptions::for_tests())
+                    .expect("a Vulkan 1.3 device with validation layers"),
+            )
         })
         .clone()
 }
 
 /// Fails the test if the validation layer has reported anything so far in this binary.
+#[track_caller]
 pub fn assert_no_validation_messages(ctx: &Context) {
-    let messages = ctx.validation_messages();
-    assert!(
-        messages.is_empty(),
-        "{} validation message(s):\n{}",
-        messages.len(),
-        messages.join("\n")
-    );
+    ctx.assert_no_validation_messages();
 }
 
 /// The f64 reference image of `scene` at time `t`, in the scene's own shading.

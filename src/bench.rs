@@ -1,0 +1,227 @@
+//! Timing a scene's frames: what `lampa bench` measures and prints (`--json` prints
+//! [`BenchReport`] as it is), for programs of your own.
+//!
+//! ```no_run
+//! # fn main() -> Result<(), lampa::Error> {
+//! let ctx = std::sync::Arc::new(lampa::Context::new(&lampa::ContextOptions::from_env())?);
+//! let report = lampa::bench::bench(&ctx, lampa::Scene::room()?, "room", &Default::default())?;
+//! println!("median wall time per frame: {:.2} ms", report.wall_ms.median);
+//! # Ok(()) }
+//! ```
+
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use crate::gpu::Context;
+use crate::renderer::FrameTiming;
+use crate::{capture, Error, Renderer, Scene};
+
+/// What [`bench`] does.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// Frames to time (at least 1), after the warm-up frames; times go round the scene's
+    /// animation.
+    pub frames: u32,
+    /// Untimed frames first: lavapipe compiles shaders at the first draw, not at pipeline
+    /// creation.
+    pub warm_up: u32,
+    /// Encode each frame to PNG in the scene's encoding, as `render` would (`--no-encode`: false,
+    /// the render loop alone; `encode_ms` is then null).
+    pub encode: bool,
+}
+
+impl Default for BenchOptions {
+    /// 50 frames after 2 warm-up frames, encoded: `lampa bench`'s defaults.
+    fn default() -> Self {
+        BenchOptions {
+            frames: 50,
+            warm_up: 2,
+            encode: true,
+        }
+    }
+}
+
+/// The median and 90th percentile of a set of milliseconds (nearest rank; NaN when empty).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Stats {
+    /// The middle value.
+    pub median: f64,
+    /// The value 90 % of the way up.
+    pub p90: f64,
+}
+
+impl Stats {
+    /// The statistics of the finite ones of `values`.
+    pub fn of(values: &[f64]) -> Stats {
+        let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        let pick = |q: f64| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v[((v.len() - 1) as f64 * q).round() as usize]
+            }
+        };
+        Stats {
+            median: pick(0.5),
+            p90: pick(0.9),
+        }
+    }
+}
+
+/// One pass of the plan over the timed frames.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BenchPass {
+    /// The pass's name in the plan.
+    pub name: String,
+    /// GPU milliseconds per frame (its jittered passes together).
+    pub gpu_ms: Stats,
+    /// Rays the pass traced per second of its GPU time; `None` for passes that trace none.
+    pub rays_per_second: Option<f64>,
+}
+
+/// One timed frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BenchFrame {
+    /// The renderer's own timing of it (index, time, GPU and readback).
+    #[serde(flatten)]
+    pub timing: FrameTiming,
+    /// Milliseconds to encode it as PNG; `None` without encoding.
+    pub encode_ms: Option<f64>,
+    /// Milliseconds since the frame before it was handed out (the first: since the timed
+    /// sequence began, so it includes the pipeline filling up).
+    pub wall_ms: f64,
+}
+
+/// What `lampa bench --json` prints (SPEC section 5's fields, and the frames themselves).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BenchReport {
+    /// The device's name.
+    pub device: String,
+    /// What was timed: the scene file, or a label.
+    pub scene: String,
+    /// Frame width in pixels.
+    pub width: u32,
+    /// Frame height in pixels.
+    pub height: u32,
+    /// Samples per pixel asked for.
+    pub samples: u32,
+    /// Frames timed.
+    pub frames: u32,
+    /// Triangles drawn per frame.
+    pub triangles: u64,
+    /// Milliseconds to create the renderer (plan, upload, pipelines).
+    pub setup_ms: f64,
+    /// Wall milliseconds per frame, steady state: gaps between finished frames.
+    pub wall_ms: Stats,
+    /// Per pass of the plan, in order.
+    pub passes: Vec<BenchPass>,
+    /// GPU milliseconds per frame, all passes.
+    pub gpu_ms_per_frame: Stats,
+    /// Host milliseconds per frame copying it out of the readback buffer.
+    pub readback_ms: Stats,
+    /// PNG encoding milliseconds per frame; `None` without encoding.
+    pub encode_ms: Option<Stats>,
+    /// Median wall time over median (GPU + encoding): 1 or less means frames overlap, with no
+    /// per-frame setup cost.
+    pub wall_over_gpu_plus_encode: f64,
+    /// Milliseconds to build the BVH; `None` for plans that trace nothing.
+    pub bvh_build_ms: Option<f64>,
+    /// Every timed frame, in order.
+    pub per_frame: Vec<BenchFrame>,
+}
+
+/// Renders `scene` for `options.frames` frames after a warm-up and reports their timings;
+/// `label` names the scene in the report.
+pub fn bench(
+    ctx: &Arc<Context>,
+    scene: Scene,
+    label: &str,
+    options: &BenchOptions,
+) -> Result<BenchReport, Error> {
+    if options.frames == 0 {
+        return Err(Error::Usage("--frames must be at least 1".into()));
+    }
+    let anim = scene.animation.clone();
+    let encoding = scene.output.encoding;
+    let (width, height) = (scene.output.width, scene.output.height);
+    let setup_start = std::time::Instant::now();
+    let mut renderer = Renderer::new(ctx.clone(), scene)?;
+    let setup_ms = setup_start.elapsed().as_secs_f64() * 1e3;
+    let warm: Vec<f64> = (0..options.warm_up).map(|k| anim.frame_time(k)).collect();
+    renderer.render_sequence(&warm, |_, _| Ok(()))?;
+    renderer.take_timings();
+
+    let count = anim.frame_count();
+    let times: Vec<f64> = (0..options.frames)
+        .map(|k| anim.frame_time(k % count))
+        .collect();
+    let mut arrivals = Vec::with_capacity(times.len());
+    let mut encode_ms = Vec::with_capacity(times.len());
+    let start = std::time::Instant::now();
+    renderer.render_sequence(&times, |_, frame| {
+        if options.encode {
+            let t = std::time::Instant::now();
+            let png = capture::encode_png(&frame, encoding)?;
+            std::hint::black_box(png);
+            encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        arrivals.push(start.elapsed().as_secs_f64() * 1e3);
+        Ok(())
+    })?;
+    let wall: Vec<f64> = std::iter::once(arrivals[0])
+        .chain(arrivals.windows(2).map(|w| w[1] - w[0]))
+        .collect();
+    let timings = renderer.take_timings();
+    let gpu: Vec<f64> = timings.iter().map(|t| t.gpu_ms).collect();
+    let readback: Vec<f64> = timings.iter().map(|t| t.readback_ms).collect();
+    let passes = renderer
+        .plan()
+        .passes
+        .iter()
+        .enumerate()
+        .map(|(i, pass)| {
+            let ms: Vec<f64> = timings
+                .iter()
+                .filter_map(|t| t.passes.get(i))
+                .map(|p| p.gpu_ms)
+                .collect();
+            BenchPass {
+                name: pass.name.clone(),
+                gpu_ms: Stats::of(&ms),
+                rays_per_second: None,
+            }
+        })
+        .collect();
+    let encode = options.encode.then(|| Stats::of(&encode_ms));
+    let budget = Stats::of(&gpu).median + encode.map_or(0.0, |e| e.median);
+    let per_frame = timings
+        .into_iter()
+        .enumerate()
+        .map(|(k, timing)| BenchFrame {
+            timing,
+            encode_ms: encode_ms.get(k).copied(),
+            wall_ms: wall.get(k).copied().unwrap_or(f64::NAN),
+        })
+        .collect();
+    let plan = renderer.plan();
+    Ok(BenchReport {
+        device: ctx.info().name.clone(),
+        scene: label.to_string(),
+        width,
+        height,
+        samples: plan.sampling.requested,
+        frames: options.frames,
+        triangles: plan.triangles,
+        setup_ms,
+        wall_ms: Stats::of(&wall),
+        passes,
+        gpu_ms_per_frame: Stats::of(&gpu),
+        readback_ms: Stats::of(&readback),
+        encode_ms: encode,
+        wall_over_gpu_plus_encode: Stats::of(&wall).median / budget,
+        bvh_build_ms: None,
+        per_frame,
+    })
+}
