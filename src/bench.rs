@@ -140,6 +140,37 @@ pub fn bench(
     label: &str,
     options: &BenchOptions,
 ) -> Result<BenchReport, Error> {
+    bench_with(ctx, scene, label, options, || Ok(()))
+}
+
+/// Frames are rendered in batches of this many: the times of a long run are never listed at
+/// once (`--frames 4294967295` would ask for 34 GB), at the cost of one frame's overlap per batch.
+const BATCH: u32 = 256;
+
+/// Calls `work` on consecutive batches of `range` (at most 256 frames each), stopping at its
+/// first error: the frames of a range are never listed at once.
+fn in_batches(
+    range: std::ops::Range<u32>,
+    mut work: impl FnMut(std::ops::Range<u32>) -> Result<(), Error>,
+) -> Result<(), Error> {
+    let mut start = range.start;
+    while start < range.end {
+        let end = start.saturating_add(BATCH).min(range.end);
+        work(start..end)?;
+        start = end;
+    }
+    Ok(())
+}
+
+/// [`bench`], calling `on_frame` as each timed frame arrives (before it is encoded): an error
+/// from it (such as [`Error::Interrupted`]) stops the run and is returned.
+pub fn bench_with(
+    ctx: &Arc<Context>,
+    scene: Scene,
+    label: &str,
+    options: &BenchOptions,
+    mut on_frame: impl FnMut() -> Result<(), Error>,
+) -> Result<BenchReport, Error> {
     if options.frames == 0 {
         return Err(Error::Usage("--frames must be at least 1".into()));
     }
@@ -154,21 +185,23 @@ pub fn bench(
     renderer.take_timings();
 
     let count = anim.frame_count();
-    let times: Vec<f64> = (0..options.frames)
-        .map(|k| anim.frame_time(k % count))
-        .collect();
-    let mut arrivals = Vec::with_capacity(times.len());
-    let mut encode_ms = Vec::with_capacity(times.len());
+    // Grown as frames arrive, never sized up front.
+    let mut arrivals = Vec::new();
+    let mut encode_ms = Vec::new();
     let start = std::time::Instant::now();
-    renderer.render_sequence(&times, |_, frame| {
-        if options.encode {
-            let t = std::time::Instant::now();
-            let png = capture::encode_png(&frame, encoding)?;
-            std::hint::black_box(png);
-            encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-        arrivals.push(start.elapsed().as_secs_f64() * 1e3);
-        Ok(())
+    in_batches(0..options.frames, |batch| {
+        let times: Vec<f64> = batch.map(|k| anim.frame_time(k % count)).collect();
+        renderer.render_sequence(&times, |_, frame| {
+            on_frame()?;
+            if options.encode {
+                let t = std::time::Instant::now();
+                let png = capture::encode_png(&frame, encoding)?;
+                std::hint::black_box(png);
+                encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            arrivals.push(start.elapsed().as_secs_f64() * 1e3);
+            Ok(())
+        })
     })?;
     let wall: Vec<f64> = std::iter::once(arrivals[0])
         .chain(arrivals.windows(2).map(|w| w[1] - w[0]))
@@ -224,4 +257,34 @@ pub fn bench(
         bvh_build_ms: None,
         per_frame,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batches_cover_a_range_in_order() {
+        let mut seen = Vec::new();
+        in_batches(10..600, |b| {
+            seen.push(b);
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(seen, [10..266, 266..522, 522..600]);
+        let mut top = Vec::new();
+        in_batches(u32::MAX - 3..u32::MAX, |b| {
+            top.push(b);
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(top, [u32::MAX - 3..u32::MAX]);
+    }
+
+    #[test]
+    fn stats_take_the_nearest_rank_of_finite_values() {
+        let s = Stats::of(&[5.0, 1.0, f64::NAN, 3.0, 2.0, 4.0]);
+        assert_eq!((s.median, s.p90), (3.0, 5.0));
+        assert!(Stats::of(&[]).median.is_nan());
+    }
 }

@@ -458,7 +458,7 @@ fn write_tagged_png(path: &Path, frame: &Frame, encoding: Encoding) -> Result<()
         format: "PNG",
         reason: e.to_string(),
     })?;
-    crate::capture::write_atomically(path, &bytes)?;
+    crate::capture::write_bytes(path, &bytes)?;
     Ok(())
 }
 

@@ -55,7 +55,8 @@ pub use scene::{
 };
 
 /// Everything that can stop lampa, sorted by whose fault it is: [`Error::exit_code`] is 2 for bad
-/// input or usage, 1 for runtime failures (device, memory, I/O).
+/// input or usage, 1 for runtime failures (device, memory, I/O), 128 + the signal when the user
+/// interrupted it.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A scene file, or a scene built in code, with a bad value (exit status 2).
@@ -79,12 +80,19 @@ pub enum Error {
     /// A command-line value that is not allowed.
     #[error("{0}")]
     Usage(String),
+    /// The user asked lampa to stop (SIGINT, SIGTERM or SIGHUP, numbered `signal`): a frame sink
+    /// returns it to end [`Renderer::render_sequence`] early, which then drains the GPU.
+    #[error("interrupted by {name}")]
+    Interrupted { signal: i32, name: &'static str },
 }
 
 impl Error {
     /// The process exit status this error calls for: 2 for bad input or usage, 1 otherwise.
     pub fn exit_code(&self) -> i32 {
         match self {
+            // The shell's convention for a process ended by a signal: 130 for SIGINT, 143 for
+            // SIGTERM, 129 for SIGHUP.
+            Error::Interrupted { signal, .. } => 128 + signal,
             Error::Plan(e) => e.exit_code(),
             Error::Scene(_) | Error::Usage(_) => 2,
             Error::Capture(e) if e.is_usage() => 2,
