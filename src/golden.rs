@@ -3,15 +3,18 @@
 //! distinct outcome for a newly written reference; failure images under `target/`, never in the
 //! source tree; the encoding and lampa's version recorded in the reference itself.
 //!
-//! ```no_run
-//! use lampa::{Golden, GoldenOutcome, Metric};
-//! # fn frame() -> lampa::Frame { lampa::Frame::new(4, 4) }
-//! let frame = frame(); // from Renderer::render
-//! let outcome = Golden::new("sphere-on-plane")
+//! ```
+//! use lampa::{Bless, Frame, Golden, GoldenOutcome, Metric};
+//! let frame = Frame::new(8, 8); // from Renderer::render in a real test
+//! let dir = tempfile::tempdir()?; // tests/golden/ by default
+//! let golden = Golden::new("black-square")
+//!     .folder(dir.path())
 //!     .metric(Metric::Flip { max_mean: 0.01 })
-//!     .pixel_tolerance(2, 0.001) // and at most 0.1 % of pixels more than 2 levels off
-//!     .assert(&frame);
-//! assert!(!matches!(outcome, GoldenOutcome::Replaced { .. }));
+//!     .pixel_tolerance(2, 0.001); // and at most 0.1 % of pixels more than 2 levels off
+//! let first = golden.clone().bless(Bless::New).check(&frame)?;
+//! assert!(matches!(first, GoldenOutcome::WroteNew { .. }));
+//! assert!(matches!(golden.assert(&frame), GoldenOutcome::Matched(_)));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
 //! References live in `tests/golden/<name>.png` under the crate being tested (the folder of

@@ -85,7 +85,8 @@ pub struct FrameTiming {
     pub jitter_passes: u32,
     /// GPU milliseconds over all of the frame's passes and jittered passes.
     pub gpu_ms: f64,
-    /// Host milliseconds spent copying the frame out of the readback buffer (and averaging).
+    /// Host milliseconds spent copying the frame out of the mapped readback buffer (after its
+    /// fence), all jittered passes together.
     pub readback_ms: f64,
     /// Per pass of the plan, in order.
     pub passes: Vec<PassTiming>,
@@ -334,7 +335,6 @@ impl Renderer {
         // hands the frame on after its last pass.
         let mut finish = |this: &mut Self, job: usize, sum: &mut Frame, pass: &mut Frame| {
             let target = if passes == 1 { &mut *sum } else { &mut *pass };
-            let started = std::time::Instant::now();
             this.collect(job % slots, target)?;
             if passes > 1 {
                 if job % passes == 0 {
@@ -346,17 +346,12 @@ impl Renderer {
                         .for_each(|(s, p)| *s += *p);
                 }
             }
-            if job % passes != passes - 1 {
-                if let Some(timing) = &mut this.partial {
-                    timing.readback_ms += started.elapsed().as_secs_f64() * 1e3;
-                }
-            } else {
+            if job % passes == passes - 1 {
                 if passes > 1 {
                     let n = passes as f32;
                     sum.pixels.iter_mut().for_each(|s| *s /= n);
                 }
                 let mut timing = this.partial.take().unwrap_or_default();
-                timing.readback_ms += started.elapsed().as_secs_f64() * 1e3;
                 timing.frame = this.frames_done;
                 timing.time = times[job / passes];
                 this.frames_done += 1;
@@ -455,11 +450,15 @@ impl Renderer {
             width: self.plan.width,
             height: self.plan.height,
         };
+        let started = std::time::Instant::now();
         readback::read_rgb(
             self.resources.buffer(ResourceId::Readback, slot),
             extent,
             &mut frame.pixels,
         )?;
+        if let Some(timing) = &mut self.partial {
+            timing.readback_ms += started.elapsed().as_secs_f64() * 1e3;
+        }
         Ok(())
     }
 }

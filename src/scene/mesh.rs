@@ -5,7 +5,9 @@ use glam::DVec3;
 /// An indexed triangle mesh. `normals` has one unit normal per position.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TriangleMesh {
+    /// Vertex positions.
     pub positions: Vec<DVec3>,
+    /// One unit normal per position.
     pub normals: Vec<DVec3>,
     /// Counter-clockwise seen from the front (OpenGL's default `glFrontFace(GL_CCW)`).
     pub triangles: Vec<[u32; 3]>,

@@ -13,6 +13,7 @@ mod faults;
 mod fuzz_replay;
 mod gpu_foundation;
 mod interrupted;
+mod library;
 mod lighting_model;
 mod opengl_fixed_function;
 mod output_faults;
