@@ -81,6 +81,17 @@ pub struct BenchPass {
     pub rays_per_second: Option<f64>,
 }
 
+/// Rays per frame, by kind (SPEC section 5's `rays`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RayStats {
+    /// Camera rays.
+    pub primary: f64,
+    /// Reflected and refracted rays.
+    pub secondary: f64,
+    /// Shadow rays.
+    pub shadow: f64,
+}
+
 /// One timed frame.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct BenchFrame {
@@ -126,6 +137,9 @@ pub struct BenchReport {
     /// Median wall time over median (GPU + encoding): 1 or less means frames overlap, with no
     /// per-frame setup cost.
     pub wall_over_gpu_plus_encode: f64,
+    /// Rays per frame by kind (each kind's median over the frames); `None` for plans that
+    /// trace nothing.
+    pub rays: Option<RayStats>,
     /// Milliseconds to build the BVH; `None` for plans that trace nothing.
     pub bvh_build_ms: Option<f64>,
     /// Every timed frame, in order.
@@ -220,13 +234,35 @@ pub fn bench_with(
                 .filter_map(|t| t.passes.get(i))
                 .map(|p| p.gpu_ms)
                 .collect();
+            // Every ray a trace pass cast, per second of that pass's GPU time, frame by frame.
+            let rays_per_second: Vec<f64> = timings
+                .iter()
+                .filter(|_| pass.kind == crate::plan::PassKind::Trace)
+                .filter_map(|t| Some(t.rays?.total() as f64 / (t.passes.get(i)?.gpu_ms * 1e-3)))
+                .collect();
             BenchPass {
                 name: pass.name.clone(),
                 gpu_ms: Stats::of(&ms),
-                rays_per_second: None,
+                rays_per_second: (!rays_per_second.is_empty())
+                    .then(|| Stats::of(&rays_per_second).median),
             }
         })
         .collect();
+    let rays = timings.iter().any(|t| t.rays.is_some()).then(|| {
+        let kind = |f: fn(&crate::passes::trace::RayCounts) -> u64| {
+            let v: Vec<f64> = timings
+                .iter()
+                .filter_map(|t| t.rays.as_ref())
+                .map(|r| f(r) as f64)
+                .collect();
+            Stats::of(&v).median
+        };
+        RayStats {
+            primary: kind(|r| r.primary),
+            secondary: kind(|r| r.secondary),
+            shadow: kind(|r| r.shadow),
+        }
+    });
     let encode = options.encode.then(|| Stats::of(&encode_ms));
     let budget = Stats::of(&gpu).median + encode.map_or(0.0, |e| e.median);
     let per_frame = timings
@@ -254,7 +290,8 @@ pub fn bench_with(
         readback_ms: Stats::of(&readback),
         encode_ms: encode,
         wall_over_gpu_plus_encode: Stats::of(&wall).median / budget,
-        bvh_build_ms: None,
+        rays,
+        bvh_build_ms: plan.bvh_build_ms,
         per_frame,
     })
 }

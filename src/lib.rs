@@ -25,9 +25,8 @@
 //! (passes, specialisation constants, buffers, and what was left out) -> GPU resources, uploaded
 //! once -> per frame, only the light buffer is written -> readback -> encoders.
 
-#![warn(missing_docs)]
-
 pub mod bench;
+pub mod bvh;
 pub mod capture;
 pub mod compare;
 pub mod frame;
@@ -86,6 +85,8 @@ pub enum Error {
     /// returns it to end [`Renderer::render_sequence`] early, which then drains the GPU.
     #[error("interrupted by {name}")]
     Interrupted { signal: i32, name: &'static str },
+    #[error(transparent)]
+    HostMemory(#[from] frame::HostMemoryError),
 }
 
 impl Error {
@@ -98,7 +99,11 @@ impl Error {
             Error::Plan(e) => e.exit_code(),
             Error::Scene(_) | Error::Usage(_) => 2,
             Error::Capture(e) if e.is_usage() => 2,
-            Error::Gpu(_) | Error::Capture(_) | Error::Compare(_) | Error::Golden(_) => 1,
+            Error::Gpu(_)
+            | Error::Capture(_)
+            | Error::HostMemory(_)
+            | Error::Compare(_)
+            | Error::Golden(_) => 1,
         }
     }
 }

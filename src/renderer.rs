@@ -36,7 +36,7 @@ pub fn device_caps(ctx: &Context) -> DeviceCaps {
 /// Sub-pixel offsets of the jittered passes: the standard Vulkan sample positions for `passes`
 /// samples, relative to the pixel centre, shrunk to the cell of one MSAA sample so the passes
 /// interleave with the hardware pattern.
-fn jitter_offsets(passes: u32, msaa: u32) -> Vec<(f64, f64)> {
+pub(crate) fn jitter_offsets(passes: u32, msaa: u32) -> Vec<(f64, f64)> {
     let standard: &[(f64, f64)] = match passes {
         2 => &[(0.75, 0.75), (0.25, 0.25)],
         4 => &[
@@ -90,6 +90,8 @@ pub struct FrameTiming {
     pub readback_ms: f64,
     /// Per pass of the plan, in order.
     pub passes: Vec<PassTiming>,
+    /// The rays the frame's trace pass cast; `None` without one.
+    pub rays: Option<passes::trace::RayCounts>,
 }
 
 /// Field order is drop order: the command buffers (whose drop waits for the GPU) go first, then
@@ -149,11 +151,17 @@ impl Renderer {
             })
             .collect();
         let material_data = gpu_materials(&scene, &plan.materials, &gpu_index);
+        let camera_data = passes::trace::camera(&scene, &jitter_offsets(scene.output.samples, 1));
+        let bvh = plan.bvh.clone();
         let initial = |id: ResourceId| -> Option<&[u8]> {
             match id {
                 ResourceId::Vertices => Some(bytemuck::cast_slice(&vertex_data)),
                 ResourceId::Indices => Some(bytemuck::cast_slice(&index_data)),
                 ResourceId::Materials => Some(bytemuck::cast_slice(&material_data)),
+                ResourceId::TraceCamera => Some(bytemuck::bytes_of(&camera_data)),
+                ResourceId::BvhNodes => Some(bytemuck::cast_slice(&bvh.as_ref()?.nodes)),
+                ResourceId::BvhPrimitives => Some(bytemuck::cast_slice(&bvh.as_ref()?.primitives)),
+                ResourceId::BvhNormals => Some(bytemuck::cast_slice(&bvh.as_ref()?.normals)),
                 _ => None,
             }
         };
@@ -308,6 +316,13 @@ impl Renderer {
         times: &[f64],
         mut sink: impl FnMut(usize, Frame) -> Result<(), Error>,
     ) -> Result<(), Error> {
+        // Refused before any work: a damped pendulum cannot be simulated without bound (issue 15).
+        // The latest time is the one to check: each pendulum reaches every time up to its horizon.
+        let latest = times.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        crate::scene::animation::check_time(&self.scene.lights, latest).map_err(|e| {
+            let file = self.scene.source.as_deref().unwrap_or("scene".as_ref());
+            Error::Usage(format!("{}: {e}", file.display()))
+        })?;
         let result = self.render_sequence_inner(times, &mut sink);
         if result.is_err() {
             // Leave no submission pending on resources the caller may drop.
@@ -329,8 +344,9 @@ impl Renderer {
         let passes = self.jitter.len();
         let jobs = times.len() * passes;
         let (width, height) = (self.scene.output.width, self.scene.output.height);
-        let mut sum = Frame::new(width, height);
-        let mut pass = Frame::new(width, height);
+        let mut sum = Frame::try_new(width, height)?;
+        // Only jittered anti-aliasing needs a second frame to average into.
+        let mut pass = Frame::try_new(width, if passes > 1 { height } else { 0 })?;
         // Reads back job `job` (in slot `job % slots`), adds it to the frame being averaged, and
         // hands the frame on after its last pass.
         let mut finish = |this: &mut Self, job: usize, sum: &mut Frame, pass: &mut Frame| {
@@ -358,7 +374,7 @@ impl Renderer {
                 this.timings.push(timing);
                 sink(
                     job / passes,
-                    std::mem::replace(sum, Frame::new(width, height)),
+                    std::mem::replace(sum, Frame::try_new(width, height)?),
                 )?;
             }
             Ok::<(), Error>(())
@@ -428,6 +444,7 @@ impl Renderer {
         let t = self
             .timestamps
             .read_ms(self.resources.buffer(ResourceId::Timestamps, slot))?;
+        let rays = self.ray_counts(slot)?;
         let timing = self.partial.get_or_insert_with(|| FrameTiming {
             passes: self
                 .plan
@@ -441,6 +458,13 @@ impl Renderer {
             ..FrameTiming::default()
         });
         timing.jitter_passes += 1;
+        if let Some(r) = rays {
+            // Summed over the frame's jittered passes, as its GPU time is.
+            let sum = timing.rays.get_or_insert_with(Default::default);
+            sum.primary += r.primary;
+            sum.secondary += r.secondary;
+            sum.shadow += r.shadow;
+        }
         for (i, pass) in timing.passes.iter_mut().enumerate() {
             let ms = t[2 * i + 1] - t[2 * i];
             pass.gpu_ms += ms;
@@ -460,6 +484,22 @@ impl Renderer {
             timing.readback_ms += started.elapsed().as_secs_f64() * 1e3;
         }
         Ok(())
+    }
+}
+
+impl Renderer {
+    /// The rays slot `slot`'s trace pass counted, after its fence; `None` without a trace pass.
+    fn ray_counts(&self, slot: usize) -> Result<Option<passes::trace::RayCounts>, Error> {
+        if self.plan.bvh.is_none() {
+            return Ok(None);
+        }
+        let bytes = self.resources.buffer(ResourceId::RayCounts, slot).read()?;
+        let c: [u32; 4] = bytemuck::pod_read_unaligned(&bytes[..16]);
+        Ok(Some(passes::trace::RayCounts {
+            primary: u64::from(c[0]),
+            secondary: u64::from(c[1]),
+            shadow: u64::from(c[2]),
+        }))
     }
 }
 
@@ -547,6 +587,36 @@ pub fn gpu_material(m: &Material, back: u32) -> GpuMaterial {
         specular: v4(m.specular, m.shininess as f32),
         emission: v4(m.emission, 0.0),
         back: glam::UVec4::new(back, 0, 0, 0),
+        ..gpu_traced_terms(m)
+    }
+}
+
+/// The ray-traced terms of a material (SPEC 2) as types.glsl lays them out: flags for which of
+/// reflectance, Fresnel and transparency apply, and their values (n = 1 and kappa = 0 where not
+/// given, as src/reference/trace.rs takes them).
+fn gpu_traced_terms(m: &Material) -> GpuMaterial {
+    use crate::gpu::types::{
+        MATERIAL_EXACT, MATERIAL_FRESNEL, MATERIAL_MIRROR, MATERIAL_TRANSPARENT,
+    };
+    let mut flags = 0;
+    if m.reflectance.is_some() {
+        flags |= MATERIAL_MIRROR;
+    } else if m.ior.is_some() || m.kappa.is_some() {
+        flags |= MATERIAL_FRESNEL;
+    }
+    if m.transparent {
+        flags |= MATERIAL_TRANSPARENT;
+    }
+    if m.fresnel == crate::scene::Fresnel::Exact {
+        flags |= MATERIAL_EXACT;
+    }
+    GpuMaterial {
+        reflectance: v4(m.reflectance.unwrap_or(DVec3::ZERO), 0.0),
+        ior: v4(m.ior.unwrap_or(DVec3::ONE), 0.0),
+        kappa: v4(m.kappa.unwrap_or(DVec3::ZERO), 0.0),
+        transmittance: v4(m.transmittance, 0.0),
+        trace: glam::UVec4::new(flags, 0, 0, 0),
+        ..GpuMaterial::default()
     }
 }
 

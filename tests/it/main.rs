@@ -7,6 +7,7 @@ mod gl;
 
 mod animation;
 mod bad_input;
+mod bvh_traversal;
 mod cli;
 mod exercise_scenes;
 mod faults;
@@ -18,3 +19,6 @@ mod lighting_model;
 mod opengl_fixed_function;
 mod output_faults;
 mod passes;
+mod raytrace;
+mod trace_glsl;
+mod valid_input_limits;
