@@ -315,7 +315,8 @@ mod tests {
             Ok(())
         })
         .unwrap();
-        assert_eq!(top, [u32::MAX - 3..u32::MAX]);
+        assert_eq!(top.len(), 1);
+        assert_eq!(top[0], u32::MAX - 3..u32::MAX);
     }
 
     #[test]

@@ -459,7 +459,8 @@ mod tests {
             (|s| s.objects[0].material = Some(7), "object[0].material", "object[0].material = 7 names no material: the scene has 1 materials (indices 0 to 0)"),
             (|s| s.lights[1].cutoff = 120.0, "light[1].cutoff", "is out of range: allowed 0 to 90 (degrees)"),
             (|s| s.lights[0].position.y = f64::NAN, "light[0].position[1]", "not a finite number"),
-            (|s| s.camera.fov_y = 0.0, "camera.fov_y", "allowed more than 0 and less than 180 (degrees)"),
+            (|s| s.camera.fov_y = 0.0, "camera.fov_y", "camera.fov_y = 0.0 is out of range: allowed 0.01 or more, less than 180"),
+            (|s| s.lights[0].position.x = 1e38, "light[0].position[0]", "single precision"),
             (|s| s.lights[0].attenuation = DVec3::ZERO, "light[0].attenuation", ""),
             (|s| s.camera.target = s.camera.eye, "camera.target", "the same point as camera.eye"),
             (|s| s.lights[2].direction = DVec3::new(0.0, -2.0, 0.0), "light[2].direction", "must be unit length"),
@@ -493,7 +494,8 @@ mod tests {
         let mut scene = sphere_on_plane();
         scene.objects.push(Object::mesh(triangle.clone()));
         scene.validate().expect("a good mesh");
-        let cases: &[(fn(&mut TriangleMesh), &str)] = &[
+        type Edit = fn(&mut TriangleMesh);
+        let cases: &[(Edit, &str)] = &[
             (
                 |m| m.triangles[0] = [0, 1, 3],
                 "object[2].triangles.triangles",
