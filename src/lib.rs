@@ -25,12 +25,14 @@
 //! (passes, specialisation constants, buffers, and what was left out) -> GPU resources, uploaded
 //! once -> per frame, only the light buffer is written -> readback -> encoders.
 
+pub mod bench;
 pub mod bvh;
 pub mod capture;
 pub mod compare;
 pub mod frame;
 #[doc(hidden)]
 pub mod fuzzing;
+pub mod golden;
 pub mod gpu;
 pub mod passes;
 pub mod plan;
@@ -40,23 +42,42 @@ pub mod report;
 pub mod scene;
 pub mod shaders;
 
+pub use compare::{CompareError, Comparison, Metric};
 pub use frame::Frame;
-pub use renderer::Renderer;
+pub use glam;
+pub use golden::{Bless, Golden, GoldenError, GoldenOutcome};
+pub use gpu::{Context, ContextOptions};
+pub use renderer::{FrameTiming, PassTiming, Renderer};
 pub use scene::Scene;
+pub use scene::{
+    Animation, Camera, Encoding, Fresnel, Geometry, Interpolation, Light, LightKind, LightModel,
+    Material, Mode, Motion, Object, Output, PosedLight, RenderSettings, SceneError, Shading,
+    Transform, TriangleMesh,
+};
 
 /// Everything that can stop lampa, sorted by whose fault it is: [`Error::exit_code`] is 2 for bad
 /// input or usage, 1 for runtime failures (device, memory, I/O), 128 + the signal when the user
 /// interrupted it.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
+    /// A scene file, or a scene built in code, with a bad value (exit status 2).
     #[error(transparent)]
     Scene(#[from] scene::SceneError),
+    /// The scene cannot be planned for the device.
     #[error(transparent)]
     Plan(#[from] plan::PlanError),
+    /// The Vulkan device failed or lacks what lampa needs (exit status 1).
     #[error(transparent)]
     Gpu(#[from] gpu::GpuError),
+    /// Writing or encoding an image failed.
     #[error(transparent)]
     Capture(#[from] capture::CaptureError),
+    /// A comparison failed or could not be made.
+    #[error(transparent)]
+    Compare(#[from] compare::CompareError),
+    /// A golden-image check failed.
+    #[error(transparent)]
+    Golden(#[from] golden::GoldenError),
     /// A command-line value that is not allowed.
     #[error("{0}")]
     Usage(String),
@@ -69,6 +90,7 @@ pub enum Error {
 }
 
 impl Error {
+    /// The process exit status this error calls for: 2 for bad input or usage, 1 otherwise.
     pub fn exit_code(&self) -> i32 {
         match self {
             // The shell's convention for a process ended by a signal: 130 for SIGINT, 143 for
@@ -77,7 +99,11 @@ impl Error {
             Error::Plan(e) => e.exit_code(),
             Error::Scene(_) | Error::Usage(_) => 2,
             Error::Capture(e) if e.is_usage() => 2,
-            Error::Gpu(_) | Error::Capture(_) | Error::HostMemory(_) => 1,
+            Error::Gpu(_)
+            | Error::Capture(_)
+            | Error::HostMemory(_)
+            | Error::Compare(_)
+            | Error::Golden(_) => 1,
         }
     }
 }

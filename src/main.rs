@@ -443,195 +443,89 @@ fn progress_bar(count: usize, unit: &str, quiet: bool) -> indicatif::ProgressBar
     bar
 }
 
-/// Median and 90th percentile of `values` (milliseconds).
-fn stats(values: &[f64]) -> serde_json::Value {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    v.sort_by(f64::total_cmp);
-    let pick = |q: f64| {
-        if v.is_empty() {
-            f64::NAN
-        } else {
-            v[((v.len() - 1) as f64 * q).round() as usize]
-        }
-    };
-    serde_json::json!({ "median": pick(0.5), "p90": pick(0.9) })
-}
-
 fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
-    if args.frames == 0 {
-        return Err(Error::Usage("--frames must be at least 1".into()).into());
-    }
     let mut scene = load(args.scene.as_deref())?;
     apply_overrides(&mut scene, &args.overrides)?;
     let ctx = open_context(args.overrides.device.clone())?;
-    let anim = scene.animation.clone();
-    let encoding = scene.output.encoding;
-    let (width, height) = (scene.output.width, scene.output.height);
-    let setup_start = std::time::Instant::now();
-    let mut renderer = Renderer::with_options(ctx.clone(), scene, args.overrides.plan_options())?;
-    let setup_ms = setup_start.elapsed().as_secs_f64() * 1e3;
-    // Lavapipe compiles shaders at the first draw, not at pipeline creation: warm up first.
-    renderer.render_sequence(&[0.0, anim.frame_time(1)], |_, _| Ok(()))?;
-    renderer.take_timings();
-
-    let count = anim.frame_count();
-    // Grown as frames arrive, never sized up front: `--frames 4294967295` would ask for 34 GB.
-    let mut arrivals = Vec::new();
-    let mut encode_ms = Vec::new();
+    let label = args
+        .scene
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| "(built-in room)".into());
+    let options = lampa::bench::BenchOptions {
+        frames: args.frames,
+        encode: !args.no_encode,
+        plan: args.overrides.plan_options(),
+        ..Default::default()
+    };
     cli::interrupt::graceful(true);
     log::info!("timing {} frame(s)", args.frames);
-    let start = std::time::Instant::now();
-    let timed = cli::sequence::in_batches(0..args.frames, |batch| {
-        let times: Vec<f64> = batch.map(|k| anim.frame_time(k % count)).collect();
-        renderer.render_sequence(&times, |_, frame| {
-            cli::interrupt::check()?;
-            if args.no_encode {
-                std::hint::black_box(frame);
-            } else {
-                let t = std::time::Instant::now();
-                let png = capture::encode_png(&frame, encoding)?;
-                std::hint::black_box(png);
-                encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
-            }
-            arrivals.push(start.elapsed().as_secs_f64() * 1e3);
-            Ok(())
-        })
+    let mut timed = 0u32;
+    let outcome = lampa::bench::bench_with(&ctx, scene, &label, &options, || {
+        cli::interrupt::check()?;
+        timed += 1;
+        Ok(())
     });
-    if let Err(Error::Interrupted { signal, name }) = timed {
-        drop(renderer);
-        let line = format!(
-            "lampa: interrupted by {name} after {} of {} timed frames; no timings printed",
-            arrivals.len(),
-            args.frames
-        );
-        return Ok(interrupted_verdict(&ctx, signal, &line));
-    }
-    timed?;
-    // Steady-state wall time per frame: the gaps between consecutive finished frames (the first
-    // frame's gap includes the pipeline filling up).
-    let wall: Vec<f64> = std::iter::once(arrivals[0])
-        .chain(arrivals.windows(2).map(|w| w[1] - w[0]))
-        .collect();
-    let timings = renderer.take_timings();
-    let median = |v: &[f64]| stats(v)["median"].as_f64().unwrap_or(f64::NAN);
-    // Rays per frame by kind (the median frame's, per kind), for a plan that traces.
-    let rays = timings.iter().any(|t| t.rays.is_some()).then(|| {
-        let kind = |f: fn(&lampa::passes::trace::RayCounts) -> u64| {
-            median(
-                &timings
-                    .iter()
-                    .filter_map(|t| t.rays.as_ref())
-                    .map(|r| f(r) as f64)
-                    .collect::<Vec<_>>(),
-            )
-        };
-        serde_json::json!({
-            "primary": kind(|r| r.primary),
-            "secondary": kind(|r| r.secondary),
-            "shadow": kind(|r| r.shadow),
-        })
-    });
-    let gpu: Vec<f64> = timings.iter().map(|t| t.total_ms()).collect();
-    // One entry per planned pass, in the plan's order.
-    let passes: Vec<serde_json::Value> = renderer
-        .plan()
-        .passes
-        .iter()
-        .enumerate()
-        .map(|(i, pass)| {
-            let ms: Vec<f64> = timings
-                .iter()
-                .filter_map(|t| t.passes.get(i))
-                .map(|p| p.gpu_ms)
-                .collect();
-            // Every ray a trace pass cast, per second of that pass's GPU time, frame by frame.
-            let rays_per_second: Vec<f64> = timings
-                .iter()
-                .filter(|_| {
-                    matches!(
-                        pass.kind,
-                        lampa::plan::PassKind::Trace | lampa::plan::PassKind::HybridTrace
-                    )
-                })
-                .filter_map(|t| Some(t.rays?.total() as f64 / (t.passes.get(i)?.gpu_ms * 1e-3)))
-                .collect();
-            let rays_per_second = (!rays_per_second.is_empty()).then(|| median(&rays_per_second));
-            serde_json::json!({ "name": pass.name, "gpu_ms": stats(&ms), "rays_per_second": rays_per_second })
-        })
-        .collect();
-    let passes_per_frame = renderer.plan().sampling.jitter_passes as f64;
-    let encode_median = if args.no_encode {
-        0.0
-    } else {
-        median(&encode_ms)
+    let report = match outcome {
+        Err(Error::Interrupted { signal, name }) => {
+            let line = format!(
+                "lampa: interrupted by {name} after {} of {} timed frames; no timings printed",
+                timed, args.frames
+            );
+            return Ok(interrupted_verdict(&ctx, signal, &line));
+        }
+        other => other?,
     };
-    let budget = median(&gpu) * passes_per_frame + encode_median;
-    let report = serde_json::json!({
-        "device": ctx.info().name,
-        "scene": args.scene.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "(built-in room)".into()),
-        "width": width,
-        "height": height,
-        "samples": renderer.plan().sampling.requested,
-        "frames": args.frames,
-        "triangles": renderer.plan().triangles,
-        "setup_ms": setup_ms,
-        "wall_ms": stats(&wall),
-        "passes": passes,
-        "gpu_ms_per_frame": stats(&gpu.iter().map(|g| g * passes_per_frame).collect::<Vec<_>>()),
-        "encode_ms": if args.no_encode { serde_json::Value::Null } else { stats(&encode_ms) },
-        "wall_over_gpu_plus_encode": median(&wall) / budget,
-        "rays": rays,
-        "bvh_build_ms": renderer.plan().bvh_build_ms,
-    });
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
         outln!(
             "{} on {}: {}x{}, {} frames, {} triangles",
-            report["scene"].as_str().unwrap_or(""),
-            ctx.info().name,
-            width,
-            height,
-            args.frames,
-            renderer.plan().triangles
+            report.scene,
+            report.device,
+            report.width,
+            report.height,
+            report.frames,
+            report.triangles
         )?;
-        outln!("  setup (upload, pipelines): {setup_ms:.1} ms")?;
-        for (name, key) in [
-            ("wall per frame", "wall_ms"),
-            ("GPU per frame", "gpu_ms_per_frame"),
-            ("PNG encoding", "encode_ms"),
-        ] {
-            if report[key].is_null() {
-                outln!("  {name:<16} (not encoded: --no-encode)")?;
-                continue;
+        outln!("  setup (upload, pipelines): {:.1} ms", report.setup_ms)?;
+        let rows = [
+            ("wall per frame", Some(report.wall_ms)),
+            ("GPU per frame", Some(report.gpu_ms_per_frame)),
+            ("readback", Some(report.readback_ms)),
+            ("PNG encoding", report.encode_ms),
+        ];
+        for (name, stats) in rows {
+            if let Some(s) = stats {
+                outln!(
+                    "  {name:<16} median {:8.3} ms, p90 {:8.3} ms",
+                    s.median,
+                    s.p90
+                )?;
             }
-            outln!(
-                "  {name:<16} median {:8.3} ms, p90 {:8.3} ms",
-                report[key]["median"].as_f64().unwrap_or(f64::NAN),
-                report[key]["p90"].as_f64().unwrap_or(f64::NAN)
-            )?;
         }
-        for pass in report["passes"].as_array().into_iter().flatten() {
+        for pass in &report.passes {
             outln!(
                 "    pass {:<10} median {:8.3} ms, p90 {:8.3} ms",
-                pass["name"].as_str().unwrap_or(""),
-                pass["gpu_ms"]["median"].as_f64().unwrap_or(f64::NAN),
-                pass["gpu_ms"]["p90"].as_f64().unwrap_or(f64::NAN)
+                pass.name,
+                pass.gpu_ms.median,
+                pass.gpu_ms.p90
             )?;
-            if let Some(r) = pass["rays_per_second"].as_f64() {
+            if let (Some(r), Some(rays)) = (pass.rays_per_second, &report.rays) {
                 outln!(
-                    "         {:.2} Mrays/s, rays per frame {}",
+                    "         {:.2} Mrays/s, rays per frame: {} primary, {} secondary, {} shadow",
                     r / 1e6,
-                    report["rays"]
+                    rays.primary,
+                    rays.secondary,
+                    rays.shadow
                 )?;
             }
         }
         outln!(
             "  wall / (GPU + encoding) = {:.3} (frames overlap: 1 or less means no per-frame setup cost)",
-            median(&wall) / budget
+            report.wall_over_gpu_plus_encode
         )?;
     }
-    drop(renderer);
     Ok(validation_verdict(&ctx))
 }
 

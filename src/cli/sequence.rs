@@ -7,27 +7,11 @@ use super::interrupt;
 use lampa::capture::{self, GifWriter};
 use lampa::scene::Encoding;
 use lampa::{Error, Renderer};
-use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 /// Frames handed to the renderer at once. Its two frame slots overlap within a batch; between
 /// batches they drain once, which costs one frame's overlap in 256.
 const BATCH: usize = 256;
-
-/// Calls `work` on consecutive batches of `range` (at most [`BATCH`] frames each), stopping at
-/// its first error: the frames of a range are never listed at once.
-pub fn in_batches(
-    range: Range<u32>,
-    mut work: impl FnMut(Range<u32>) -> Result<(), Error>,
-) -> Result<(), Error> {
-    let mut start = range.start;
-    while start < range.end {
-        let end = start.saturating_add(BATCH as u32).min(range.end);
-        work(start..end)?;
-        start = end;
-    }
-    Ok(())
-}
 
 /// What a render did, for the message an interrupt prints.
 #[derive(Default)]
@@ -291,25 +275,6 @@ mod tests {
         assert_eq!(batch[1].1, dir.path().join("f_0001.png"));
         assert_eq!((tally.skipped, progress.position()), (0, 0));
         assert!(!dir.path().join(".f_0005.png.Ab3dE4.tmp").exists());
-    }
-
-    #[test]
-    fn batches_cover_a_range_in_order() {
-        let mut seen = Vec::new();
-        in_batches(10..600, |b| {
-            seen.push(b);
-            Ok(())
-        })
-        .unwrap();
-        assert_eq!(seen, [10..266, 266..522, 522..600]);
-        let mut top = Vec::new();
-        in_batches(u32::MAX - 3..u32::MAX, |b| {
-            top.push(b);
-            Ok(())
-        })
-        .unwrap();
-        assert_eq!(top.len(), 1);
-        assert_eq!(top[0], u32::MAX - 3..u32::MAX);
     }
 
     #[test]

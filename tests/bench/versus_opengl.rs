@@ -220,7 +220,7 @@ fn run(
                 .map(|p| p.gpu_ms)
                 .sum();
             s.raster.push(raster);
-            s.raster_copy.push(t.total_ms());
+            s.raster_copy.push(t.gpu_ms);
         }
 
         // Captured frames: each encoded to PNG as it arrives.
