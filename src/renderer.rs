@@ -38,30 +38,11 @@ pub fn device_caps(ctx: &Context) -> DeviceCaps {
 /// samples, relative to the pixel centre, shrunk to the cell of one MSAA sample so the passes
 /// interleave with the hardware pattern.
 pub(crate) fn jitter_offsets(passes: u32, msaa: u32) -> Vec<(f64, f64)> {
-    let standard: &[(f64, f64)] = match passes {
-        2 => &[(0.75, 0.75), (0.25, 0.25)],
-        4 => &[
-            (0.375, 0.125),
-            (0.875, 0.375),
-            (0.125, 0.625),
-            (0.625, 0.875),
-        ],
-        8 => &[
-            (0.5625, 0.3125),
-            (0.4375, 0.6875),
-            (0.8125, 0.5625),
-            (0.3125, 0.1875),
-            (0.1875, 0.8125),
-            (0.0625, 0.4375),
-            (0.6875, 0.9375),
-            (0.9375, 0.0625),
-        ],
-        _ => &[(0.5, 0.5)],
-    };
+    // One table of the standard positions, shared with the reference tracer's primary rays.
     let cell = 1.0 / f64::from(msaa).sqrt();
-    standard
-        .iter()
-        .map(|&(x, y)| ((x - 0.5) * cell, (y - 0.5) * cell))
+    crate::reference::sample_offsets(passes)
+        .into_iter()
+        .map(|(x, y)| (x * cell, y * cell))
         .collect()
 }
 
