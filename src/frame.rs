@@ -6,8 +6,11 @@ use glam::Vec3;
 /// Linear RGB radiance, row-major, top row first, `width * height` pixels.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
+    /// Pixels per row.
     pub width: u32,
+    /// Rows of pixels.
     pub height: u32,
+    /// Linear RGB radiance (not clamped, not encoded), `width * height` entries, top row first.
     pub pixels: Vec<Vec3>,
 }
 
@@ -16,8 +19,11 @@ pub struct Frame {
 #[derive(Debug, thiserror::Error)]
 #[error("out of host memory: cannot allocate a {width}x{height} frame ({bytes} bytes)")]
 pub struct HostMemoryError {
+    /// Width of the frame that could not be allocated, in pixels.
     pub width: u32,
+    /// Height of the frame that could not be allocated, in pixels.
     pub height: u32,
+    /// Bytes the allocation asked for.
     pub bytes: u64,
 }
 
@@ -50,10 +56,12 @@ impl Frame {
         })
     }
 
+    /// The radiance at column `x`, row `y` (row 0 at the top). Panics out of bounds, like slice indexing.
     pub fn get(&self, x: u32, y: u32) -> Vec3 {
         self.pixels[y as usize * self.width as usize + x as usize]
     }
 
+    /// Sets the radiance at column `x`, row `y` (row 0 at the top). Panics out of bounds.
     pub fn set(&mut self, x: u32, y: u32, value: Vec3) {
         let w = self.width as usize;
         self.pixels[y as usize * w + x as usize] = value;

@@ -25,6 +25,8 @@
 //! (passes, specialisation constants, buffers, and what was left out) -> GPU resources, uploaded
 //! once -> per frame, only the light buffer is written -> readback -> encoders.
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod bvh;
 pub mod capture;
@@ -84,7 +86,13 @@ pub enum Error {
     /// The user asked lampa to stop (SIGINT, SIGTERM or SIGHUP, numbered `signal`): a frame sink
     /// returns it to end [`Renderer::render_sequence`] early, which then drains the GPU.
     #[error("interrupted by {name}")]
-    Interrupted { signal: i32, name: &'static str },
+    Interrupted {
+        /// The signal's number (2 for SIGINT), from which the exit status 128 + `signal` follows.
+        signal: i32,
+        /// The signal's name, as the message shows it.
+        name: &'static str,
+    },
+    /// A frame-sized host buffer could not be allocated.
     #[error(transparent)]
     HostMemory(#[from] frame::HostMemoryError),
 }

@@ -228,14 +228,17 @@ impl Renderer {
         })
     }
 
+    /// The plan this renderer was built from: its passes, specialisation constants and what was left out.
     pub fn plan(&self) -> &Plan {
         &self.plan
     }
 
+    /// The validated scene being rendered (lights move per frame; the rest is fixed at construction).
     pub fn scene(&self) -> &Scene {
         &self.scene
     }
 
+    /// The Vulkan context shared with any other renderer or capture on the same device.
     pub fn context(&self) -> &Arc<Context> {
         &self.ctx
     }

@@ -13,19 +13,25 @@ use obvhs::cwbvh::node::CwBvhNode;
 /// same value.
 pub const MIN_DIRECTION: f32 = 1e-20;
 
+/// The nearest intersection of a ray with the BVH's triangles.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hit {
+    /// Ray parameter of the hit: the point is `origin + t * direction`.
     pub t: f64,
     /// Index into `Bvh::primitives` (leaf order).
     pub primitive: u32,
+    /// First barycentric coordinate of the hit (weight of the triangle's second vertex).
     pub u: f64,
+    /// Second barycentric coordinate of the hit (weight of the triangle's third vertex).
     pub v: f64,
 }
 
 /// Per-ray work, for tests and for the traversal report.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Work {
+    /// Nodes whose bounds the ray was tested against.
     pub nodes: u32,
+    /// Triangles the ray was tested against.
     pub primitives: u32,
 }
 

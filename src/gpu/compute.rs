@@ -12,6 +12,7 @@ use std::sync::Arc;
 /// What one binding of set 0 holds; a binding's number is its index in [`ComputeDesc::bindings`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Binding {
+    /// Read or written through an SSBO (`buffer` block), whole buffer bound.
     StorageBuffer,
     /// Read or written with `imageLoad` / `imageStore`, in GENERAL layout.
     StorageImage,
@@ -30,11 +31,15 @@ impl Binding {
     }
 }
 
+/// Everything needed to build a [`ComputePipeline`]: its SPIR-V, constants, bindings and sets.
 pub struct ComputeDesc<'a> {
     /// For object names in validation messages.
     pub name: &'a str,
+    /// SPIR-V words of the compute shader (from [`crate::shaders`]).
     pub code: &'a [u32],
+    /// Specialisation constants the shader is built with.
     pub spec: &'a SpecConstants,
+    /// The bindings of set 0, in binding-number order.
     pub bindings: &'a [Binding],
     /// Bytes of the push-constant block (0 for none).
     pub push_constant_bytes: u32,
@@ -42,6 +47,7 @@ pub struct ComputeDesc<'a> {
     pub sets: usize,
 }
 
+/// A compute pipeline with its own set layout, pipeline layout and descriptor sets; destroyed on drop.
 pub struct ComputePipeline {
     ctx: Arc<Context>,
     bindings: Vec<Binding>,
@@ -55,6 +61,7 @@ pub struct ComputePipeline {
 }
 
 impl ComputePipeline {
+    /// Builds the pipeline and allocates `desc.sets` descriptor sets of its layout.
     pub fn new(ctx: &Arc<Context>, desc: &ComputeDesc<'_>) -> Result<ComputePipeline> {
         let mut this = ComputePipeline {
             ctx: ctx.clone(),

@@ -45,14 +45,19 @@ fn free(ctx: &Context, allocation: Allocation) {
     }
 }
 
+/// A Vulkan buffer with its gpu-allocator memory, both freed on drop.
 pub struct Buffer {
     ctx: Arc<Context>,
+    /// The Vulkan handle, for binding and copies; valid as long as this `Buffer` lives.
     pub raw: vk::Buffer,
+    /// Size in bytes, as asked for (the allocation may be larger).
     pub size: u64,
     allocation: Option<Allocation>,
 }
 
 impl Buffer {
+    /// Creates a buffer of `size` bytes with `usage`, named `name` in validation messages, in memory
+    /// of the given location (host-visible for uploads and readback, device-local otherwise).
     pub fn new(
         ctx: &Arc<Context>,
         name: &str,
@@ -187,12 +192,18 @@ impl Drop for Buffer {
     }
 }
 
+/// A 2D Vulkan image with one view and its gpu-allocator memory, all freed on drop.
 pub struct Image {
     ctx: Arc<Context>,
+    /// The Vulkan image handle, for barriers and copies.
     pub raw: vk::Image,
+    /// A view of the whole image (one mip level, one layer), for attachments and descriptors.
     pub view: vk::ImageView,
+    /// The image's format.
     pub format: vk::Format,
+    /// Size in pixels.
     pub extent: vk::Extent2D,
+    /// Samples per pixel (more than one for a multisampled attachment).
     pub samples: vk::SampleCountFlags,
     /// The bytes the device asked for (vkGetImageMemoryRequirements), alignment padding included.
     pub memory_bytes: u64,
@@ -294,6 +305,7 @@ impl Drop for Image {
     }
 }
 
+/// The range of one mip level and one layer of `aspect`: all lampa's images have.
 pub fn subresource_range(aspect: vk::ImageAspectFlags) -> vk::ImageSubresourceRange {
     vk::ImageSubresourceRange {
         aspect_mask: aspect,

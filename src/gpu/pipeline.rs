@@ -3,6 +3,7 @@
 use super::{vk_err, Context, GpuError, Result};
 use ash::vk;
 
+/// Creates a shader module from SPIR-V words; the caller destroys it once the pipeline is built.
 pub fn shader_module(ctx: &Context, code: &[u32]) -> Result<vk::ShaderModule> {
     let info = vk::ShaderModuleCreateInfo::default().code(code);
     // SAFETY: `code` is SPIR-V produced by build.rs.
@@ -15,10 +16,12 @@ pub fn shader_module(ctx: &Context, code: &[u32]) -> Result<vk::ShaderModule> {
 pub struct SpecConstants {
     entries: Vec<vk::SpecializationMapEntry>,
     data: Vec<u8>,
+    /// Each constant's name and value, for the plan's report and for debugging a pipeline.
     pub named: Vec<(String, u32)>,
 }
 
 impl SpecConstants {
+    /// Adds the 32-bit constant `id` (`layout(constant_id = id)` in GLSL), named `name` in reports.
     pub fn u32(mut self, id: u32, name: &str, value: u32) -> Self {
         self.entries.push(vk::SpecializationMapEntry {
             constant_id: id,
@@ -42,16 +45,25 @@ impl SpecConstants {
     }
 }
 
+/// Everything needed to build the raster pass's graphics pipeline (dynamic rendering, no render pass).
 pub struct GraphicsDesc<'a> {
+    /// SPIR-V words of the vertex shader.
     pub vertex: &'a [u32],
+    /// SPIR-V words of the fragment shader.
     pub fragment: &'a [u32],
+    /// Specialisation constants, given to both stages.
     pub spec: &'a SpecConstants,
+    /// The pipeline layout (descriptor sets and push constants).
     pub layout: vk::PipelineLayout,
     /// One per colour attachment, in location order.
     pub colour_formats: &'a [vk::Format],
+    /// Format of the depth attachment.
     pub depth_format: vk::Format,
+    /// Samples per pixel of every attachment.
     pub samples: vk::SampleCountFlags,
+    /// Bytes from one vertex to the next in the vertex buffer.
     pub vertex_stride: u32,
+    /// Where each vertex attribute lies within a vertex, binding 0.
     pub vertex_attributes: &'a [vk::VertexInputAttributeDescription],
 }
 

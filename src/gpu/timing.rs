@@ -8,6 +8,8 @@ use super::{vk_err, Buffer, Context, Result};
 use ash::vk;
 use std::sync::Arc;
 
+/// A timestamp query pool, one range of `per_slot` queries per frame slot, so a slot's timings can be
+/// read once its fence has signalled without stalling the frames in flight.
 pub struct Timestamps {
     ctx: Arc<Context>,
     pool: vk::QueryPool,
@@ -18,6 +20,7 @@ pub struct Timestamps {
 pub const TIMESTAMP_BYTES: u64 = 8;
 
 impl Timestamps {
+    /// Creates the pool for `slots` frame slots of `per_slot` timestamps each.
     pub fn new(ctx: &Arc<Context>, slots: usize, per_slot: u32) -> Result<Timestamps> {
         let info = vk::QueryPoolCreateInfo::default()
             .query_type(vk::QueryType::TIMESTAMP)
@@ -33,6 +36,7 @@ impl Timestamps {
         })
     }
 
+    /// Timestamps each frame slot holds (two per timed pass: its start and end).
     pub fn per_slot(&self) -> u32 {
         self.per_slot
     }

@@ -8,17 +8,23 @@ use ash::vk;
 /// What one access means to Vulkan.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct AccessInfo {
+    /// The pipeline stages that perform the access (a barrier's stage mask).
     pub stage: vk::PipelineStageFlags2,
+    /// The memory accesses made (a barrier's access mask).
     pub access: vk::AccessFlags2,
     /// The layout an image must be in for this access (UNDEFINED for buffer-only accesses).
     pub layout: vk::ImageLayout,
+    /// Image usage flags an image needs to allow this access.
     pub image_usage: vk::ImageUsageFlags,
+    /// Buffer usage flags a buffer needs to allow this access.
     pub buffer_usage: vk::BufferUsageFlags,
     /// Whether the access writes: a later access must wait for it, and a barrier's source access
     /// mask carries it.
     pub writes: bool,
 }
 
+/// The Vulkan stage, access, layout and usage of a planned access: the one table that barriers and
+/// resource creation both read, so they cannot disagree.
 pub fn info(access: Access) -> AccessInfo {
     use vk::PipelineStageFlags2 as S;
     use vk::{AccessFlags2 as A, BufferUsageFlags as B, ImageLayout as L, ImageUsageFlags as I};
@@ -163,6 +169,7 @@ pub fn image_usage(accesses: &[Access]) -> vk::ImageUsageFlags {
     })
 }
 
+/// The Vulkan format of a planned image format.
 pub fn vk_format(format: Format) -> vk::Format {
     match format {
         Format::Rgba32Float => vk::Format::R32G32B32A32_SFLOAT,
@@ -172,6 +179,7 @@ pub fn vk_format(format: Format) -> vk::Format {
     }
 }
 
+/// The image aspect a view or barrier of `format` covers: depth for depth formats, colour otherwise.
 pub fn aspect(format: Format) -> vk::ImageAspectFlags {
     if format.is_depth() {
         vk::ImageAspectFlags::DEPTH

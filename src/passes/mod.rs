@@ -19,7 +19,9 @@ use std::sync::Arc;
 
 /// What changes from frame to frame, besides the light buffer.
 pub struct FrameInput<'a> {
+    /// The GPU frame slot this frame records into and reads back from.
     pub frame: &'a GpuFrame,
+    /// Linear RGB the colour image is cleared to where no geometry is hit.
     pub background: [f32; 3],
 }
 
@@ -68,10 +70,12 @@ pub struct Resources {
 }
 
 impl Resources {
+    /// Registers the per-slot copies of buffer `id` (one copy if it is shared by all slots).
     pub fn insert_buffers(&mut self, id: ResourceId, copies: Vec<Buffer>) {
         self.buffers.insert(id, copies);
     }
 
+    /// Registers image `id` with its format, which decides its aspect and barrier layouts.
     pub fn insert_image(&mut self, id: ResourceId, image: Image, format: Format) {
         self.images.insert(id, (image, format));
     }
@@ -86,6 +90,7 @@ impl Resources {
         &copies[slot % copies.len()]
     }
 
+    /// Buffer `id` of frame slot `slot`, for writing (as [`Resources::buffer`]).
     pub fn buffer_mut(&mut self, id: ResourceId, slot: usize) -> &mut Buffer {
         let copies = self
             .buffers
@@ -95,6 +100,7 @@ impl Resources {
         &mut copies[slot % n]
     }
 
+    /// Image `id`. The plan allocated every image the passes use, so a missing one is a bug.
     pub fn image(&self, id: ResourceId) -> &Image {
         &self
             .images
@@ -144,6 +150,8 @@ pub struct Tracker {
 }
 
 impl Tracker {
+    /// Starts a frame: every image's previous contents are treated as undefined, so its first barrier
+    /// may discard them.
     pub fn begin_frame(&mut self, resources: &Resources) {
         self.fresh = resources.images.keys().copied().collect();
         self.buffers.clear();

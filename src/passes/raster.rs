@@ -16,7 +16,9 @@ use ash::vk;
 use std::mem::{offset_of, size_of};
 use std::sync::Arc;
 
+/// Format of the colour attachment: linear float, so radiance above 1 survives to the readback.
 pub const COLOUR_FORMAT: Format = Format::Rgba32Float;
+/// Format of the depth attachment.
 pub const DEPTH_FORMAT: Format = Format::D32Float;
 
 /// The descriptor type of each binding, by binding number: the lights are a uniform buffer
@@ -36,9 +38,12 @@ fn format_of(plan: &Plan, id: ResourceId) -> Format {
         .map_or(COLOUR_FORMAT, |i| i.format)
 }
 
+/// The graphics pass that rasterises the scene and shades it with the OpenGL light model, per
+/// vertex or per pixel as the plan's specialisation constants say.
 pub struct RasterPass {
     ctx: Arc<Context>,
     set_layout: vk::DescriptorSetLayout,
+    /// The pipeline layout, for pushing constants and binding the pass's descriptor sets.
     pub layout: vk::PipelineLayout,
     pipeline: vk::Pipeline,
     pool: vk::DescriptorPool,
@@ -53,6 +58,7 @@ pub struct RasterPass {
 }
 
 impl RasterPass {
+    /// Builds the pipeline and descriptor sets for `plan`'s raster pass.
     pub fn new(
         ctx: &Arc<Context>,
         plan: &Plan,

@@ -7,6 +7,8 @@ use crate::gpu::readback;
 use crate::passes::{FrameInput, Pass, Resources};
 use crate::plan::{Access, PassPlan, ResourceId};
 
+/// Copies the resolved colour image into the host-visible readback buffer of the frame slot, so the
+/// host can read the frame once the slot's fence has signalled.
 pub struct ReadbackPass {
     source: ResourceId,
     target: ResourceId,

@@ -22,6 +22,7 @@ use std::sync::Arc;
 /// The kernel's workgroup: 8 x 8 pixels (trace.comp's local size).
 const TILE: u32 = 8;
 
+/// The compute pass that ray-traces reflections, refractions and shadows over the BVH.
 pub struct TracePass {
     ctx: Arc<Context>,
     compute: ComputePipeline,
@@ -29,6 +30,7 @@ pub struct TracePass {
 }
 
 impl TracePass {
+    /// Builds the compute pipeline and descriptor sets for `plan`'s trace pass.
     pub fn new(
         ctx: &Arc<Context>,
         plan: &Plan,
@@ -159,13 +161,16 @@ pub fn camera(scene: &crate::Scene, offsets: &[(f64, f64)]) -> GpuTraceCamera {
 /// Rays one frame cast, by kind (SPEC 5's `rays`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RayCounts {
+    /// Camera rays, one per pixel sample.
     pub primary: u64,
     /// Reflected and refracted.
     pub secondary: u64,
+    /// Rays cast towards a light to test whether a hit point is shadowed.
     pub shadow: u64,
 }
 
 impl RayCounts {
+    /// All rays of the frame, of every kind.
     pub fn total(&self) -> u64 {
         self.primary + self.secondary + self.shadow
     }

@@ -37,6 +37,7 @@ use glam::DVec3;
 /// projection matrices use them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CameraBasis {
+    /// The camera position, in world space.
     pub eye: DVec3,
     /// Unit, from the eye toward the target.
     pub forward: DVec3,
@@ -104,6 +105,7 @@ pub struct SurfaceHit {
 /// from one centre ray.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PixelInfo {
+    /// The first surface the pixel's centre ray hits, or `None` for a miss (background).
     pub hit: Option<SurfaceHit>,
     /// One of the eight neighbouring centre rays misses where this one hits (or hits where it
     /// misses), hits another object, hits the other face, or hits a surface at a depth the plane
@@ -115,9 +117,13 @@ pub struct PixelInfo {
 /// A reference image: linear radiance, row-major, top row first.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReferenceImage {
+    /// Pixels per row.
     pub width: u32,
+    /// Rows of pixels.
     pub height: u32,
+    /// Linear RGB radiance, `width * height` entries.
     pub radiance: Vec<DVec3>,
+    /// Per pixel, the hit and its edge flag, same order as `radiance`.
     pub coverage: Vec<PixelInfo>,
 }
 

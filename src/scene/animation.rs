@@ -320,7 +320,9 @@ pub const MIN_PENDULUM_PERIOD: f64 = 1e-6;
 /// The angle from the rest direction (radians) and its rate (radians per second).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PendulumState {
+    /// Radians from the rest direction, positive toward the swing's side vector.
     pub theta: f64,
+    /// Angular velocity, radians per second.
     pub omega: f64,
 }
 
@@ -539,6 +541,7 @@ impl Pendulum {
         self.h
     }
 
+    /// The integration scheme this pendulum steps with.
     pub fn scheme(&self) -> Scheme {
         self.scheme
     }
@@ -561,6 +564,7 @@ impl Pendulum {
         0.5 * s.omega * s.omega + self.w2 * (1.0 - s.theta.cos())
     }
 
+    /// The light's position when the rod is at `theta` radians from rest.
     pub fn position_at_angle(&self, theta: f64) -> DVec3 {
         self.pivot + self.length * self.rod_direction(theta)
     }
@@ -571,6 +575,7 @@ impl Pendulum {
         c * self.rest + s * self.side
     }
 
+    /// The light's position at `t` seconds after release (integrated, from the cache where it can be).
     pub fn position(&self, t: f64) -> DVec3 {
         self.position_at_angle(self.state(t).theta)
     }
@@ -795,6 +800,7 @@ pub fn check_time(lights: &[Light], t: f64) -> Result<(), TimeOutOfReach> {
 pub struct TimeOutOfReach {
     /// Index of the light in the scene's light list.
     pub light: usize,
+    /// The time asked for, in seconds.
     pub time: f64,
     /// The latest time it can be posed at.
     pub horizon: f64,
@@ -848,7 +854,9 @@ fn lock_cache() -> std::sync::MutexGuard<'static, Cache> {
 /// One row of [`integrator_study`].
 #[derive(Clone, Debug)]
 pub struct StudyRow {
+    /// Which pendulum setup the row measures.
     pub case: String,
+    /// The integration scheme measured.
     pub scheme: Scheme,
     /// Steps per small-angle period T0.
     pub steps_per_t0: f64,

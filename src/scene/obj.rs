@@ -68,7 +68,9 @@ use std::path::{Path, PathBuf};
 /// `mesh.materials[t]` indexes `materials`; `None` where a face has no MTL material.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObjMesh {
+    /// The triangles, with per-face material indices into `materials`.
     pub mesh: TriangleMesh,
+    /// The MTL materials, in definition order.
     pub materials: Vec<Material>,
 }
 
@@ -87,6 +89,7 @@ pub enum NormalMode {
 /// An object's `normals` and `crease_angle`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NormalOptions {
+    /// Whether normals come from the file, are faceted, or are smoothed within the crease angle.
     pub mode: NormalMode,
     /// Degrees, 0 to 180: faces whose normals differ by more are not smoothed together.
     pub crease_angle: f64,
@@ -111,8 +114,11 @@ pub const MAX_CREASE_WORK: u64 = 1 << 28;
 /// 1-based number.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ObjError {
+    /// The OBJ or MTL file at fault.
     pub file: PathBuf,
+    /// The 1-based line to blame, where one is.
     pub line: Option<usize>,
+    /// What is wrong, for the user.
     pub message: String,
 }
 

@@ -29,6 +29,8 @@ pub fn sphere_triangle_count(segments: u32) -> u64 {
     2 * slices * (stacks - 1)
 }
 
+/// A UV sphere around `center` of `radius` (scene units), with `segments` slices and half as many
+/// stacks (at least the minimum); normals point outward and have unit length.
 pub fn sphere(center: DVec3, radius: f64, segments: u32) -> TriangleMesh {
     let slices = segments.max(MIN_SLICES);
     let stacks = (segments / 2).max(MIN_STACKS);
@@ -141,6 +143,7 @@ pub fn plane_triangle_count(segments: u32) -> u64 {
 /// Every object of a scene, in world space, in one indexed mesh.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct WorldMesh {
+    /// World-space vertex positions, indexed by the triangles.
     pub positions: Vec<DVec3>,
     /// Unit length, one per position.
     pub normals: Vec<DVec3>,

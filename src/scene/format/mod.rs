@@ -117,9 +117,15 @@ pub enum SceneErrorKind {
     /// The file is not valid TOML (the position is toml_edit's).
     Syntax,
     /// A key the format does not know; `suggestion` is the closest valid key, if any is close.
-    UnknownKey { suggestion: Option<String> },
+    UnknownKey {
+        /// The closest valid name, if one is close enough to be a likely typo.
+        suggestion: Option<String>,
+    },
     /// A string that is not one of the allowed values of an enumerated setting.
-    UnknownValue { suggestion: Option<String> },
+    UnknownValue {
+        /// The closest valid name, if one is close enough to be a likely typo.
+        suggestion: Option<String>,
+    },
     /// A value of the wrong TOML type or shape (a string for a number, 2 numbers for a vector).
     WrongType,
     /// `nan` or `inf`.
@@ -129,7 +135,10 @@ pub enum SceneErrorKind {
     /// Two `[[material]]` tables with the same `name`.
     DuplicateMaterial,
     /// A `material` or `back` that names no `[[material]]`.
-    UndefinedMaterial { suggestion: Option<String> },
+    UndefinedMaterial {
+        /// The closest valid name, if one is close enough to be a likely typo.
+        suggestion: Option<String>,
+    },
     /// A direction (or an aim) of zero length.
     ZeroVector,
     /// `camera.up` parallel to the view direction.
@@ -200,6 +209,7 @@ impl SceneError {
         }))
     }
 
+    /// What went wrong, without the location: for tests and callers that branch on the kind.
     pub fn kind(&self) -> &SceneErrorKind {
         &self.0.kind
     }
