@@ -28,7 +28,9 @@ use std::time::Instant;
 
 /// Primitive kinds, in the top two bits of a primitive's header word (bvh.glsl's `PRIM_*`).
 pub const PRIM_TRIANGLE: u32 = 0;
+/// Header kind of a sphere: rows 0-2 hold its world-to-unit-sphere matrix.
 pub const PRIM_SPHERE: u32 = 1;
+/// Header kind of a rectangle: centre, normal and dual axes.
 pub const PRIM_RECTANGLE: u32 = 2;
 /// The header's low 30 bits hold the GPU material index.
 pub const MATERIAL_MASK: u32 = (1 << 30) - 1;
@@ -48,16 +50,20 @@ pub const STACK_SIZE: u32 = 32;
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuPrimitive {
+    /// The four rows, laid out as bvh.glsl reads them (see the type's description).
     pub rows: [[f32; 4]; 4],
 }
 
 impl GpuPrimitive {
+    /// The header word (`kind << 30 | material`), stored as the bits of `rows[3][3]`.
     pub fn header(&self) -> u32 {
         self.rows[3][3].to_bits()
     }
+    /// The primitive's kind: one of the `PRIM_*` constants.
     pub fn kind(&self) -> u32 {
         self.header() >> 30
     }
+    /// The GPU material index (the header's low 30 bits).
     pub fn material(&self) -> u32 {
         self.header() & MATERIAL_MASK
     }
@@ -74,6 +80,7 @@ impl GpuPrimitive {
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuNormals {
+    /// Row `i`'s xyz is the unit shading normal of corner `i`; w is padding.
     pub rows: [[f32; 4]; 3],
 }
 
@@ -81,15 +88,22 @@ pub struct GpuNormals {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Preset {
+    /// obvhs's fastest build: the quickest tree to build, the most expensive to traverse.
     Fastest,
+    /// obvhs's very fast build.
     VeryFast,
+    /// obvhs's fast build: lampa's default ([`DEFAULT_PRESET`]).
     Fast,
+    /// obvhs's medium build.
     Medium,
+    /// obvhs's slow build.
     Slow,
+    /// obvhs's slowest build: the best tree by SAH cost, for static scenes rendered many times.
     VerySlow,
 }
 
 impl Preset {
+    /// Every preset, fastest build first: what the `bvh` bench sweeps.
     pub const ALL: [Preset; 6] = [
         Preset::Fastest,
         Preset::VeryFast,
@@ -99,6 +113,7 @@ impl Preset {
         Preset::VerySlow,
     ];
 
+    /// The preset's snake_case name, as reports and the bench print it.
     pub fn name(self) -> &'static str {
         match self {
             Preset::Fastest => "fastest",
@@ -125,14 +140,20 @@ impl Preset {
 /// The preset lampa builds with: see the `bvh` bench for the build rate and SAH cost of each.
 pub const DEFAULT_PRESET: Preset = Preset::Fast;
 
+/// Why a scene's BVH cannot be handed to the GPU traversal.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum BvhError {
+    /// The tree is deeper than [`STACK_SIZE`].
     #[error(
         "the scene's BVH is {depth} levels deep, deeper than the GPU traversal's stack of \
          {STACK_SIZE}: the geometry is degenerate (many coincident or nested primitives)"
     )]
-    TooDeep { depth: u32 },
+    TooDeep {
+        /// Levels of the built tree.
+        depth: u32,
+    },
     #[error("the scene has {0} traced primitives, more than the GPU's 32-bit indices can address")]
+    /// More primitives (the count) than a `u32` index addresses.
     TooMany(usize),
 }
 
@@ -156,6 +177,7 @@ pub struct Bvh {
 }
 
 impl Bvh {
+    /// Whether the scene has no traced primitive (the tree is then a single empty root).
     pub fn is_empty(&self) -> bool {
         self.source.is_empty()
     }

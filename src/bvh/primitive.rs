@@ -8,24 +8,37 @@ use crate::scene::tessellate::{plane_axes, WorldMesh};
 use crate::scene::{Geometry, Scene};
 use glam::{DMat3, DMat4, DVec3};
 
+/// One traced primitive in world space, as the BVH is built over and the CPU reference intersects.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Primitive {
     /// Counter-clockwise seen from the front, with one unit shading normal per corner.
     Triangle {
+        /// The corners, in world space.
         positions: [DVec3; 3],
+        /// Unit shading normals, one per corner.
         normals: [DVec3; 3],
         /// Index into `Scene::materials`.
         material: u32,
     },
     /// The unit sphere carried to the world by `unit_to_world` (affine, invertible).
-    Sphere { unit_to_world: DMat4, material: u32 },
+    Sphere {
+        /// Carries the unit sphere to the world.
+        unit_to_world: DMat4,
+        /// Index into `Scene::materials`.
+        material: u32,
+    },
     /// The points `center + a * half_u + b * half_v` with `|a|, |b| <= 1`; `normal` is unit, the
     /// plane's normal carried by the object's normal matrix (both faces are the same surface).
     Rectangle {
+        /// The rectangle's centre, in world space.
         center: DVec3,
+        /// Half the first side: from the centre to the middle of an edge.
         half_u: DVec3,
+        /// Half the second side.
         half_v: DVec3,
+        /// Unit normal of the rectangle's plane.
         normal: DVec3,
+        /// Index into `Scene::materials`.
         material: u32,
     },
 }
@@ -36,6 +49,7 @@ pub enum Primitive {
 const MIN_RELATIVE_THICKNESS: f64 = 1e-12;
 
 impl Primitive {
+    /// The primitive's index into `Scene::materials`.
     pub fn material(&self) -> u32 {
         match self {
             Primitive::Triangle { material, .. }

@@ -4,16 +4,23 @@
 use bytemuck::{Pod, Zeroable};
 use glam::{Mat4, UVec4, Vec4};
 
+/// `GpuLight::kind.x` of a directional light (at infinity, `position` unused).
 pub const LIGHT_DIRECTIONAL: u32 = 0;
+/// `GpuLight::kind.x` of a point light.
 pub const LIGHT_POINT: u32 = 1;
+/// `GpuLight::kind.x` of a spot light.
 pub const LIGHT_SPOT: u32 = 2;
 
 /// `GpuMaterial::trace.x` flags, as types.glsl's `MATERIAL_*`.
 pub const MATERIAL_MIRROR: u32 = 1;
+/// Reflectance from the Fresnel equations of `ior` and `kappa`, not a constant.
 pub const MATERIAL_FRESNEL: u32 = 2;
+/// The material refracts, with `transmittance`.
 pub const MATERIAL_TRANSPARENT: u32 = 4;
+/// `fresnel = "exact"`: the full Fresnel equations rather than Schlick's approximation.
 pub const MATERIAL_EXACT: u32 = 8;
 
+/// One light as the shaders read it (types.glsl's `Light`): per frame, the one buffer written.
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuLight {
@@ -23,7 +30,9 @@ pub struct GpuLight {
     pub direction: Vec4,
     /// xyz: ambient; w: spot exponent.
     pub ambient: Vec4,
+    /// xyz: diffuse colour.
     pub diffuse: Vec4,
+    /// xyz: specular colour.
     pub specular: Vec4,
     /// xyz: k0, k1, k2.
     pub attenuation: Vec4,
@@ -31,13 +40,17 @@ pub struct GpuLight {
     pub kind: UVec4,
 }
 
+/// One material as the shaders read it (types.glsl's `Material`).
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuMaterial {
+    /// xyz: ambient reflectance.
     pub ambient: Vec4,
+    /// xyz: diffuse reflectance; w: alpha.
     pub diffuse: Vec4,
     /// xyz: ks; w: shininess.
     pub specular: Vec4,
+    /// xyz: emitted colour.
     pub emission: Vec4,
     /// x: the back material's index (its own when it has none).
     pub back: UVec4,
@@ -47,6 +60,7 @@ pub struct GpuMaterial {
     pub ior: Vec4,
     /// xyz: extinction coefficient per channel (0 where not given).
     pub kappa: Vec4,
+    /// xyz: transmittance per channel (`MATERIAL_TRANSPARENT`).
     pub transmittance: Vec4,
     /// x: `MATERIAL_*` flags.
     pub trace: UVec4,
@@ -56,8 +70,11 @@ pub struct GpuMaterial {
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuFrame {
+    /// World (camera-relative) to clip space.
     pub view_proj: Mat4,
+    /// xyz: the camera's backward axis, the view vector of OpenGL's infinite viewer.
     pub view_back: Vec4,
+    /// xyz: the scene's global ambient light.
     pub global_ambient: Vec4,
 }
 
@@ -65,8 +82,11 @@ pub struct GpuFrame {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuVertex {
+    /// Camera-relative position.
     pub position: [f32; 3],
+    /// Unit shading normal.
     pub normal: [f32; 3],
+    /// Index into the material buffer.
     pub material: u32,
 }
 

@@ -103,16 +103,22 @@ pub fn sample_offsets(samples: u32) -> Vec<(f64, f64)> {
 /// refracted rays cast; those dropped or past `max_depth` are not cast) and shadow.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RayCounts {
+    /// Camera rays, one per sample.
     pub primary: u64,
+    /// Reflected and refracted rays cast.
     pub secondary: u64,
+    /// Rays cast towards lights to test for shadow.
     pub shadow: u64,
 }
 
 /// What a ray is for: [`RayCounts`]'s three kinds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RayKind {
+    /// A camera ray through a pixel sample.
     Primary,
+    /// A reflected or refracted ray.
     Secondary,
+    /// A ray towards a light, to test whether the point it leaves is in shadow.
     Shadow,
 }
 
@@ -120,9 +126,11 @@ pub enum RayKind {
 /// (tests/benches/embree.c) traces again for a comparison on the same rays.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CastRay {
+    /// What the ray is for.
     pub kind: RayKind,
     /// 0 for primary rays; a shadow ray has the depth of the ray whose hit it leaves.
     pub depth: u32,
+    /// Start of the ray, camera-relative.
     pub origin: DVec3,
     /// Unit length.
     pub dir: DVec3,
@@ -134,6 +142,7 @@ pub struct CastRay {
 
 /// Where the tracer reports each ray it casts: [`RayCounts`] counts them, a `Vec` keeps them.
 pub trait RaySink {
+    /// Called once for every ray cast, in the order the tracer casts them.
     fn cast(&mut self, ray: CastRay);
 }
 
@@ -173,14 +182,18 @@ pub struct TraceOptions {
 /// A traced image in `f64`, with the rays it took.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TracedImage {
+    /// Pixels per row.
     pub width: u32,
+    /// Rows of pixels.
     pub height: u32,
     /// Linear radiance, row-major, top row first.
     pub radiance: Vec<DVec3>,
+    /// The rays the image took, by kind.
     pub rays: RayCounts,
 }
 
 impl TracedImage {
+    /// The image in `f32`, for the encoders and comparisons the GPU's frames go through.
     pub fn to_frame(&self) -> Frame {
         Frame {
             width: self.width,
@@ -226,6 +239,7 @@ pub struct TraceHit {
     pub shading_normal: DVec3,
     /// Index into `Scene::materials` of the front material (out of range: the OpenGL default).
     pub material: usize,
+    /// Which surface was hit.
     pub primitive: Primitive,
 }
 
@@ -242,8 +256,11 @@ pub enum Primitive {
 /// rays. See [`scatter`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Scatter {
+    /// Factor of the reflected radiance, per channel (the mirror's kr or Fresnel's).
     pub kr: DVec3,
+    /// Unit direction of the reflected ray.
     pub reflected: DVec3,
+    /// Factor of the refracted radiance, per channel (zero where there is none).
     pub kt: DVec3,
     /// `None` where the material is opaque or the ray is totally internally reflected.
     pub refracted: Option<DVec3>,
