@@ -47,21 +47,35 @@ pub fn validation_requested() -> bool {
 /// What `lampa info` prints of one device.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct DeviceInfo {
+    /// The device's index in the instance's list: what `ContextOptions::device` may name.
     pub index: usize,
+    /// The device's name, as the driver reports it.
     pub name: String,
+    /// Integrated, discrete, virtual, CPU or other.
     pub kind: String,
+    /// The highest Vulkan version the device supports, as `major.minor.patch`.
     pub api_version: String,
+    /// The driver's name (VK_KHR_driver_properties).
     pub driver: String,
+    /// The driver's version details, free text.
     pub driver_info: String,
+    /// The widest and tallest 2D image, in pixels: the largest frame the device renders.
     pub max_image_dimension_2d: u32,
+    /// The sample counts a colour attachment may have.
     pub max_color_samples: Vec<u32>,
+    /// The largest storage buffer one descriptor may bind, in bytes.
     pub max_storage_buffer_range: u32,
+    /// Bytes of push constants a pipeline may use.
     pub max_push_constants_size: u32,
+    /// The most invocations one compute work group may have.
     pub max_compute_work_group_invocations: u32,
+    /// Total bytes of the device-local memory heaps.
     pub device_local_memory_bytes: u64,
     /// The largest single allocation the device allows (maxMemoryAllocationSize).
     pub max_allocation_bytes: u64,
+    /// Nanoseconds per timestamp tick, for turning query results into times.
     pub timestamp_period_ns: f32,
+    /// Whether lampa can use the device: Vulkan 1.3, the features it needs, and a graphics+compute queue.
     pub suitable: bool,
 }
 
@@ -72,6 +86,7 @@ pub struct ValidationLog {
 }
 
 impl ValidationLog {
+    /// Every message recorded so far, oldest first; empty when validation found nothing.
     pub fn messages(&self) -> Vec<String> {
         self.messages.lock().map(|m| m.clone()).unwrap_or_default()
     }
@@ -348,6 +363,8 @@ pub fn list_devices() -> Result<Vec<DeviceInfo>> {
 }
 
 impl Context {
+    /// Opens the device `options` choose (the first suitable one by kind if none is named), with
+    /// validation if asked for.
     pub fn new(options: &ContextOptions) -> Result<Context> {
         let entry = load_entry()?;
         let instance = create_instance(&entry, options.validation)?;
@@ -495,10 +512,12 @@ impl Context {
         })
     }
 
+    /// The Vulkan instance, for extension loaders.
     pub fn instance(&self) -> &ash::Instance {
         &self.instance
     }
 
+    /// The physical device in use, for queries of its properties and formats.
     pub fn physical_device(&self) -> vk::PhysicalDevice {
         self.physical_device
     }
@@ -509,14 +528,17 @@ impl Context {
         &self.device
     }
 
+    /// The queue family every submission goes to (graphics and compute).
     pub fn queue_family(&self) -> u32 {
         self.queue_family
     }
 
+    /// What `lampa info` reports of this device.
     pub fn info(&self) -> &DeviceInfo {
         &self.info
     }
 
+    /// The device's limits, for checking a plan (image size, samples, buffer ranges) before building.
     pub fn limits(&self) -> &vk::PhysicalDeviceLimits {
         &self.limits
     }
