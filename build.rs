@@ -44,6 +44,8 @@ fn main() {
         match compile(compiler, &shader_dir, file, rel, stage) {
             Ok(words) => {
                 let name = const_name(file.strip_prefix(&shader_dir).unwrap_or(file));
+                // The crate denies missing docs, and generated items are public items too.
+                writeln!(generated, "/// SPIR-V words of `{}`.", rel.display()).unwrap();
                 writeln!(generated, "pub static {name}: &[u32] = &{words:?};").unwrap();
             }
             Err(message) => failures.push(message),

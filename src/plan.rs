@@ -10,10 +10,13 @@ use serde::Serialize;
 /// What the planner needs to know of the device.
 #[derive(Clone, Debug)]
 pub struct DeviceCaps {
+    /// The device's name, for the plan's report and error messages.
     pub name: String,
+    /// The widest or tallest image the device renders, in pixels.
     pub max_image_dimension: u32,
     /// Sample counts usable for both colour and depth attachments.
     pub sample_counts: Vec<u32>,
+    /// The largest storage buffer one binding may see, in bytes: caps the vertex and BVH buffers.
     pub max_storage_buffer_range: u64,
     /// The largest uniform buffer a shader sees whole (maxUniformBufferRange): the lights'.
     pub max_uniform_buffer_range: u64,
@@ -41,8 +44,11 @@ impl DeviceCaps {
 /// One specialisation constant: the shader's `constant_id`, its name there, and its value.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct SpecConstant {
+    /// The constant's name in the shader, as reports print it.
     pub name: String,
+    /// The shader's `constant_id`.
     pub id: u32,
+    /// The value the pipeline is specialised with (booleans as 0 or 1).
     pub value: u32,
 }
 
@@ -51,18 +57,29 @@ pub struct SpecConstant {
 #[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[serde(rename_all = "snake_case")]
 pub enum ResourceId {
+    /// The raster pass's vertex buffer ([`GpuVertex`]).
     Vertices,
+    /// The raster pass's index buffer (`u32`).
     Indices,
+    /// The uploaded materials ([`GpuMaterial`]).
     Materials,
+    /// Per frame slot, the lights ([`GpuLight`]): the one buffer written every frame.
     Lights,
+    /// Per frame slot, the host-visible buffer the final image is copied into.
     Readback,
+    /// Per frame slot, the timestamps of each timed pass.
     Timestamps,
+    /// The colour target the passes render into (multisampled with MSAA).
     Colour,
+    /// The single-sample colour image MSAA resolves into, and the one read back.
     Resolve,
+    /// The raster pass's depth attachment.
     Depth,
     /// The traced world's BVH (src/bvh): CWBVH8 nodes, primitives in leaf order, their normals.
     BvhNodes,
+    /// The BVH's primitives ([`crate::bvh::GpuPrimitive`]), in leaf order.
     BvhPrimitives,
+    /// The BVH's triangle normals ([`crate::bvh::GpuNormals`]), one entry per primitive.
     BvhNormals,
     /// The trace kernel's camera: basis, image size and sub-pixel sample offsets.
     TraceCamera,
@@ -71,6 +88,7 @@ pub enum ResourceId {
     /// Hybrid mode's G-buffer: the primary hit's camera-relative position and material, and its
     /// shading and geometric normals (see shaders/include/gbuffer.glsl).
     GBufferHit,
+    /// The G-buffer's shading and geometric normals of the primary hit.
     GBufferNormals,
 }
 
@@ -80,28 +98,42 @@ pub enum ResourceId {
 #[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq, Hash)]
 #[serde(rename_all = "snake_case")]
 pub enum Access {
+    /// Read by the vertex input stage as vertices.
     VertexInput,
+    /// Read by the vertex input stage as indices.
     IndexInput,
     /// Read as a storage buffer by the vertex and fragment shaders.
     GraphicsStorageRead,
     /// Read as a uniform buffer by the vertex and fragment shaders.
     GraphicsUniformRead,
+    /// Written as a colour attachment (cleared, rendered, resolved).
     ColourAttachmentWrite,
+    /// Written as the depth attachment (and tested against).
     DepthAttachmentWrite,
+    /// Read as a storage buffer or image by a compute shader.
     ComputeStorageRead,
+    /// Written as a storage buffer or image by a compute shader.
     ComputeStorageWrite,
+    /// Read and written as a storage buffer or image by a compute shader.
     ComputeStorageReadWrite,
+    /// Sampled by a compute shader (`texelFetch` through a sampler).
     ComputeSampledRead,
+    /// The source of a copy.
     TransferRead,
+    /// The destination of a copy (an upload from a staging buffer).
     TransferWrite,
+    /// Read by the host once the frame slot's fence has signalled.
     HostRead,
+    /// Written by the host through a mapping (uploads, the per-frame lights).
     HostWrite,
 }
 
 /// One resource a pass uses, and how.
 #[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
 pub struct Use {
+    /// The resource used.
     pub resource: ResourceId,
+    /// How the pass uses it.
     pub access: Access,
 }
 
@@ -109,20 +141,28 @@ pub struct Use {
 #[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum PassKind {
+    /// Rasterises and shades the scene (raster mode).
     Raster,
     /// The raster pass writing hybrid mode's G-buffer (and the Gouraud colour with vertex shading).
     GBuffer,
+    /// Ray-traces every pixel from the camera (trace mode).
     Trace,
     /// Hybrid mode's compute pass: from the G-buffer's primary hits.
     HybridTrace,
+    /// Copies the final image to the host-visible readback buffer.
     Readback,
 }
 
+/// One pass the renderer records every frame, in order.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct PassPlan {
+    /// The pass's name in reports and timings.
     pub name: String,
+    /// Which implementation records it.
     pub kind: PassKind,
+    /// Its shaders, as paths under `shaders/` (a description of the copy for a readback pass).
     pub pipeline: String,
+    /// The specialisation constants its pipeline is built with.
     pub specialisation: Vec<SpecConstant>,
     /// What the pass reads and writes, in the order it does: the barriers before it follow.
     pub uses: Vec<Use>,
@@ -143,28 +183,38 @@ pub enum Memory {
 /// One buffer (or one per frame slot), as the renderer allocates it.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct BufferPlan {
+    /// Which resource this is.
     pub id: ResourceId,
+    /// Its name in reports and validation messages.
     pub name: String,
     /// All copies together.
     pub bytes: u64,
+    /// Bytes of one copy.
     pub bytes_each: u64,
     /// 1, or [`FRAME_SLOTS`] for a buffer each frame in flight has its own of.
     pub copies: u32,
+    /// Which memory it lives in.
     pub memory: Memory,
     /// Every access any pass, the upload or the host makes; the usage flags follow from these.
     pub accesses: Vec<Access>,
 }
 
+/// The texel format of a planned image, without Vulkan's names (see `passes::access::vk_format`).
 #[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum Format {
+    /// Four 32-bit floats: colour targets in linear radiance.
     Rgba32Float,
+    /// One 32-bit float depth.
     D32Float,
+    /// Four 32-bit unsigned integers: G-buffer hit data.
     Rgba32Uint,
+    /// Two 32-bit unsigned integers: packed G-buffer normals.
     Rg32Uint,
 }
 
 impl Format {
+    /// Bytes per texel (per sample, for multisampled images).
     pub fn texel_bytes(self) -> u64 {
         match self {
             Format::Rgba32Float | Format::Rgba32Uint => 16,
@@ -173,6 +223,7 @@ impl Format {
         }
     }
 
+    /// Whether this is a depth format (aspect DEPTH rather than COLOR).
     pub fn is_depth(self) -> bool {
         matches!(self, Format::D32Float)
     }
@@ -181,19 +232,30 @@ impl Format {
 /// One render target, as the renderer allocates it.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct ImagePlan {
+    /// Which resource this is.
     pub id: ResourceId,
+    /// Its name in reports and validation messages.
     pub name: String,
+    /// Its texel format.
     pub format: Format,
+    /// Width in pixels.
     pub width: u32,
+    /// Height in pixels.
     pub height: u32,
+    /// Samples per pixel (1 unless MSAA).
     pub samples: u32,
+    /// Bytes of texel data, all samples together.
     pub bytes: u64,
+    /// Every access any pass makes; the usage flags follow from these.
     pub accesses: Vec<Access>,
 }
 
+/// Something the scene has that the plan does not render or upload, and why: `lampa check` prints these.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct LeftOut {
+    /// What was left out (a light, a material, a pass).
     pub what: String,
+    /// Why it changes nothing in the image (or why the device cannot do it).
     pub reason: String,
 }
 
@@ -201,19 +263,31 @@ pub struct LeftOut {
 /// `jitter_passes` sub-pixel-shifted renders that are averaged (for counts the device lacks).
 #[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
 pub struct Sampling {
+    /// Samples per pixel the scene asks for (`output.samples`).
     pub requested: u32,
+    /// Hardware MSAA samples per render (1 for none).
     pub msaa: u32,
+    /// Renders averaged per frame, each shifted by a sub-pixel offset (1 for no jitter).
     pub jitter_passes: u32,
 }
 
+/// Everything the renderer builds for a scene on a device, decided before any Vulkan object exists:
+/// what `lampa check` prints and what plan tests hold.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Plan {
+    /// The device planned for.
     pub device: String,
+    /// The render mode (`raster`, `trace` or `hybrid`).
     pub mode: String,
+    /// The shading (`vertex` or `pixel`).
     pub shading: String,
+    /// Frame width in pixels.
     pub width: u32,
+    /// Frame height in pixels.
     pub height: u32,
+    /// How the requested samples are reached.
     pub sampling: Sampling,
+    /// The passes recorded each frame, in order.
     pub passes: Vec<PassPlan>,
     /// Indices into `Scene::lights` of the lights kept, in the order of the GPU's light buffer:
     /// grouped by kind (directional, point, spot; each in scene order), so that the shaders know
@@ -222,9 +296,13 @@ pub struct Plan {
     /// Indices into `Scene::materials` of the materials uploaded: those some triangle uses, and
     /// their back materials with two-sided lighting. The GPU's material `i` is `materials[i]`.
     pub materials: Vec<usize>,
+    /// What the scene has that is not rendered, and why.
     pub left_out: Vec<LeftOut>,
+    /// The buffers to allocate.
     pub buffers: Vec<BufferPlan>,
+    /// The images to allocate.
     pub images: Vec<ImagePlan>,
+    /// Triangles uploaded to the raster pass.
     pub triangles: u64,
     /// Vertices as uploaded: a vertex shared by triangles of different materials counts once per
     /// material.
@@ -237,6 +315,7 @@ pub struct Plan {
     pub bvh_build_ms: Option<f64>,
 }
 
+/// Why a scene cannot be planned for a device.
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
     /// The scene asks for what this device cannot do at all (an input error).
@@ -248,9 +327,13 @@ pub enum PlanError {
          available on {device}; use fewer --samples or a smaller --width/--height"
     )]
     OutOfMemory {
+        /// What did not fit.
         what: String,
+        /// Device memory the plan needs, in MiB.
         needed_mib: f64,
+        /// Device memory there is, in MiB.
         available_mib: f64,
+        /// The device's name.
         device: String,
     },
 }
@@ -314,10 +397,12 @@ fn too_far_to_light(
 
 /// The raster pass's shaders for each shading, as the plan names them.
 pub const RASTER_VERTEX_SHADING: &str = "raster/gouraud.vert + raster/gouraud.frag";
+/// The raster pass's shaders with per-pixel (Phong) shading.
 pub const RASTER_PIXEL_SHADING: &str = "raster/mesh.vert + raster/mesh.frag";
 /// Hybrid's G-buffer pass: the primary hit, and with vertex shading the Gouraud colour too.
 pub const RASTER_GBUFFER_VERTEX_SHADING: &str =
     "raster/gbuffer_gouraud.vert + raster/gbuffer_gouraud.frag";
+/// Hybrid's G-buffer pass with per-pixel shading.
 pub const RASTER_GBUFFER_PIXEL_SHADING: &str = "raster/mesh.vert + raster/gbuffer.frag";
 
 /// Frames in flight: the light, readback and timestamp buffers exist once per slot.
@@ -337,10 +422,13 @@ pub struct PlanOptions {
     pub keep_everything: bool,
 }
 
+/// Plans `scene` for a device with `caps`, over the scene's world mesh, leaving out what changes
+/// nothing in the image (see [`PlanOptions`]).
 pub fn plan(scene: &Scene, caps: &DeviceCaps, world: &WorldMesh) -> Result<Plan, PlanError> {
     plan_with(scene, caps, world, PlanOptions::default())
 }
 
+/// As [`plan`], with the planner's options (`--no-plan`'s `keep_everything`).
 pub fn plan_with(
     scene: &Scene,
     caps: &DeviceCaps,
