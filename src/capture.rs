@@ -30,53 +30,117 @@ const ALLOWED_OUTPUTS: &str = ".png (8-bit, encoded), .exr (linear float) or .gi
 /// Why a frame could not be written. Each message names the file and says what to do about it.
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureError {
+    /// The output's folder does not exist (lampa creates no folders).
     #[error("cannot write {}: the folder {} does not exist; create it first or choose another output path", .path.display(), .folder.display())]
-    MissingFolder { path: PathBuf, folder: PathBuf },
+    MissingFolder {
+        /// The file to be written.
+        path: PathBuf,
+        /// Its parent folder, which is missing.
+        folder: PathBuf,
+    },
 
+    /// A component of the output's folder is a file.
     #[error("cannot write {}: {} is a file, not a folder; choose an output path inside a folder", .path.display(), .folder.display())]
-    NotAFolder { path: PathBuf, folder: PathBuf },
+    NotAFolder {
+        /// The file to be written.
+        path: PathBuf,
+        /// The parent that is a file.
+        folder: PathBuf,
+    },
 
+    /// The output path names a folder.
     #[error("cannot write {}: it is a folder; give a file name ending in .png, .exr or .gif", .path.display())]
-    IsAFolder { path: PathBuf },
+    IsAFolder {
+        /// The folder given as output.
+        path: PathBuf,
+    },
 
+    /// The output's folder does not allow writing.
     #[error("cannot write {}: permission denied ({source}); choose a folder you can write to", .path.display())]
-    NotWritable { path: PathBuf, source: io::Error },
+    NotWritable {
+        /// The file to be written.
+        path: PathBuf,
+        /// The operating system's error.
+        source: io::Error,
+    },
 
+    /// The file system ran out of space while writing.
     #[error("cannot write {}: the disk is full ({source}); free some space or write somewhere else", .path.display())]
-    DiskFull { path: PathBuf, source: io::Error },
+    DiskFull {
+        /// The file being written (its temporary file is removed).
+        path: PathBuf,
+        /// The operating system's error.
+        source: io::Error,
+    },
 
+    /// Any other I/O failure while writing.
     #[error("cannot write {}: {source}", .path.display())]
-    Io { path: PathBuf, source: io::Error },
+    Io {
+        /// The file being written.
+        path: PathBuf,
+        /// The operating system's error.
+        source: io::Error,
+    },
 
+    /// The encoder refused the frame.
     #[error("cannot encode {} as {format}: {reason}", .path.display())]
     Encode {
+        /// The file being written.
         path: PathBuf,
+        /// The format encoded to, as messages name it (`PNG`, `GIF`).
         format: &'static str,
+        /// The encoder's message.
         reason: String,
     },
 
     /// Issue 15: an encoding buffer the host could not allocate aborted the process.
     #[error("cannot write {}: out of host memory for its {bytes}-byte encoding buffer; try a smaller image", .path.display())]
-    OutOfMemory { path: PathBuf, bytes: u64 },
+    OutOfMemory {
+        /// The file being written.
+        path: PathBuf,
+        /// Bytes of the buffer that could not be allocated.
+        bytes: u64,
+    },
 
+    /// The output's extension is not one lampa writes.
     #[error("cannot write {}: {what}; use {ALLOWED_OUTPUTS}", .path.display())]
-    UnsupportedFormat { path: PathBuf, what: String },
+    UnsupportedFormat {
+        /// The output path.
+        path: PathBuf,
+        /// Why it cannot be written as one image (no extension, an unknown one, or a GIF).
+        what: String,
+    },
 
+    /// A GIF frame's sides are 16-bit: the frame is too large (or empty) for GIF.
     #[error("cannot write {}: a GIF frame must be 1 to 65535 pixels on each side, not {width}x{height}; choose a smaller --width/--height or write PNG frames", .path.display())]
     GifSize {
+        /// The GIF being written.
         path: PathBuf,
+        /// The frame's width in pixels.
         width: u32,
+        /// The frame's height in pixels.
         height: u32,
     },
 
+    /// An output path's `{frame}` placeholder is malformed.
     #[error("output path {template:?}: {reason}; write {{frame}} or {{frame:0N}} (N digits, zero-padded), e.g. frames/room_{{frame:04}}.png")]
-    BadTemplate { template: String, reason: String },
+    BadTemplate {
+        /// The output path as given.
+        template: String,
+        /// What is wrong with its placeholder.
+        reason: String,
+    },
 
+    /// A file name (or one component of the path) is longer than file systems allow, counting the temporary file's suffix.
     #[error("cannot write {}: {what} is {bytes} bytes long; allowed are {max} (file systems allow {NAME_MAX} bytes a name, and lampa writes through a temporary file whose name is {TEMP_NAME_EXTRA} bytes longer than the file's); choose a shorter name", .path.display())]
     NameTooLong {
+        /// The file to be written.
         path: PathBuf,
+        /// Which part is too long (the file name, or a folder's).
         what: &'static str,
+        /// Its length in bytes.
         bytes: usize,
+        /// The most bytes it may have.
         max: usize,
     },
 }

@@ -78,12 +78,23 @@ pub const BLESS_VAR: &str = "LAMPA_BLESS";
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Metric {
     /// Mean ꟻLIP error of the sRGB-encoded 8-bit images, in [0, 1], at most `max_mean`.
-    Flip { max_mean: f32 },
+    Flip {
+        /// The largest mean error that passes.
+        max_mean: f32,
+    },
     /// The `percentile`-th percentile (in (0, 100]; nearest rank) of the per-pixel ꟻLIP map, at
     /// most `max`. A percentile outside (0, 100] measures NaN, which never passes.
-    FlipPercentile { percentile: f32, max: f32 },
+    FlipPercentile {
+        /// Which percentile is held, in (0, 100].
+        percentile: f32,
+        /// The largest error at that percentile that passes.
+        max: f32,
+    },
     /// Root-mean-square error over all channels in linear radiance, at most `max`.
-    Rmse { max: f32 },
+    Rmse {
+        /// The largest RMSE that passes, in radiance units.
+        max: f32,
+    },
 }
 
 impl Metric {
@@ -209,8 +220,11 @@ impl Comparison {
 /// A per-pixel ꟻLIP error map, values in [0, 1], row-major, top row first.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FlipErrorMap {
+    /// Pixels per row.
     pub width: u32,
+    /// Rows of pixels.
     pub height: u32,
+    /// The error of each pixel, `width * height` entries.
     pub values: Vec<f32>,
     mean: f32,
 }
@@ -256,47 +270,78 @@ impl FlipErrorMap {
 /// Why a comparison could not be made, or why a golden check failed.
 #[derive(Debug, thiserror::Error)]
 pub enum CompareError {
+    /// A frame whose pixel count is not its width times its height.
     #[error("cannot compare: the {which} frame holds {len} pixels but {width}x{height} needs {}", *.width as u64 * *.height as u64)]
     InvalidFrame {
+        /// Which frame (`actual` or `reference`).
         which: &'static str,
+        /// Its stated width.
         width: u32,
+        /// Its stated height.
         height: u32,
+        /// Pixels it holds.
         len: usize,
     },
 
+    /// The two frames differ in size.
     #[error("cannot compare: the image is {}x{} but the reference is {}x{}", .actual.0, .actual.1, .reference.0, .reference.1)]
     SizeMismatch {
+        /// Width and height of the frame under test.
         actual: (u32, u32),
+        /// Width and height of the reference.
         reference: (u32, u32),
     },
 
+    /// The golden image does not exist and blessing is off.
     #[error("golden image {} does not exist; to create it from this run's image, run once with {BLESS_VAR}=1 (e.g. `{BLESS_VAR}=1 cargo test`), look at the image it writes and commit it", .path.display())]
-    MissingReference { path: PathBuf },
+    MissingReference {
+        /// Where the golden image was looked for.
+        path: PathBuf,
+    },
 
+    /// The golden image could not be read or decoded.
     #[error("cannot read golden image {}: {source}; it must be a PNG (delete it and run with {BLESS_VAR}=1 to write a new one)", .path.display())]
     ReadReference {
+        /// The golden image.
         path: PathBuf,
+        /// The decoder's error.
         source: image::ImageError,
     },
 
+    /// This run's image differs in size from the golden image; the image was written beside it.
     #[error("golden image {} is {}x{} but this run's image is {}x{}; wrote {}; if the new size is intended, run with {BLESS_VAR}=1 to replace the reference", .reference.display(), .reference_size.0, .reference_size.1, .actual_size.0, .actual_size.1, .actual_path.display())]
     GoldenSizeMismatch {
+        /// The golden image.
         reference: PathBuf,
+        /// Its width and height.
         reference_size: (u32, u32),
+        /// Width and height of this run's image.
         actual_size: (u32, u32),
+        /// Where this run's image was written.
         actual_path: PathBuf,
     },
 
+    /// This run's image is not within the metric of the golden image; the image and a difference map were written beside it.
     #[error("golden image {} does not match: {}; wrote {} and {}; if the new image is right, run with {BLESS_VAR}=1 to make it the reference", .reference.display(), .comparison.summary(), .actual_path.display(), .difference_path.display())]
     Mismatch {
+        /// The golden image.
         reference: PathBuf,
+        /// The measured comparison, for the numbers.
         comparison: Box<Comparison>,
+        /// Where this run's image was written.
         actual_path: PathBuf,
+        /// Where the difference map was written.
         difference_path: PathBuf,
     },
 
+    /// Blessing refused: the image has NaN or infinite pixels.
     #[error("refusing to bless {}: this run's image has {count} NaN or infinite pixels, which the PNG would hide as black; fix the render first", .path.display())]
-    NonFiniteBless { path: PathBuf, count: usize },
+    NonFiniteBless {
+        /// The golden image that was not written.
+        path: PathBuf,
+        /// How many pixels are not finite.
+        count: usize,
+    },
 
     /// Writing the reference (blessing) or the failure images failed.
     #[error(transparent)]

@@ -25,8 +25,6 @@
 //! (passes, specialisation constants, buffers, and what was left out) -> GPU resources, uploaded
 //! once -> per frame, only the light buffer is written -> readback -> encoders.
 
-#![warn(missing_docs)]
-
 pub mod bench;
 pub mod bvh;
 pub mod capture;
