@@ -17,7 +17,7 @@ use crate::gpu::Context;
 use crate::renderer::FrameTiming;
 use crate::{capture, Error, Renderer, Scene};
 
-/// What [`bench`] does.
+/// What [`bench()`] does.
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
     /// Frames to time (at least 1), after the warm-up frames; times go round the scene's
@@ -179,7 +179,7 @@ fn in_batches(
     Ok(())
 }
 
-/// [`bench`], calling `on_frame` as each timed frame arrives (before it is encoded): an error
+/// [`bench()`], calling `on_frame` as each timed frame arrives (before it is encoded): an error
 /// from it (such as [`Error::Interrupted`]) stops the run and is returned.
 pub fn bench_with(
     ctx: &Arc<Context>,

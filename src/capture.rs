@@ -247,7 +247,7 @@ pub(crate) fn decode_channel(value: u8, encoding: Encoding) -> f32 {
 /// wrong length (the writers below check for that and report it).
 ///
 /// The result is exactly what the f64 rule above gives for every f32, at the cost of two table
-/// reads per channel rather than an f64 power ([`Encoder8`] says how).
+/// reads per channel rather than an f64 power (the private `Encoder8` says how).
 pub fn encode_rgb8(frame: &Frame, encoding: Encoding) -> Vec<u8> {
     let encoder = Encoder8::get(encoding);
     let mut out = vec![0u8; frame.pixels.len() * 3];

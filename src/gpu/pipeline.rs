@@ -199,7 +199,7 @@ pub fn storage_buffer_layout(
     buffer_layout(ctx, &types, stages)
 }
 
-/// A descriptor set layout of buffers at bindings 0..types.len(), binding i of type types[i],
+/// A descriptor set layout of buffers at bindings `0..types.len()`, binding `i` of type `types[i]`,
 /// visible to `stages`.
 pub fn buffer_layout(
     ctx: &Context,
