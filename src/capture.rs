@@ -131,7 +131,8 @@ pub enum CaptureError {
         reason: String,
     },
 
-    /// A file name (or one component of the path) is longer than file systems allow, counting the temporary file's suffix.
+    /// A file name (or one component of the path) is longer than file systems allow, counting the
+    /// temporary file's suffix.
     #[error("cannot write {}: {what} is {bytes} bytes long; allowed are {max} (file systems allow {NAME_MAX} bytes a name, and lampa writes through a temporary file whose name is {TEMP_NAME_EXTRA} bytes longer than the file's); choose a shorter name", .path.display())]
     NameTooLong {
         /// The file to be written.

@@ -321,7 +321,8 @@ pub enum CompareError {
         actual_path: PathBuf,
     },
 
-    /// This run's image is not within the metric of the golden image; the image and a difference map were written beside it.
+    /// This run's image is not within the metric of the golden image; the image and a difference
+    /// map were written beside it.
     #[error("golden image {} does not match: {}; wrote {} and {}; if the new image is right, run with {BLESS_VAR}=1 to make it the reference", .reference.display(), .comparison.summary(), .actual_path.display(), .difference_path.display())]
     Mismatch {
         /// The golden image.

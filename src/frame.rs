@@ -56,7 +56,8 @@ impl Frame {
         })
     }
 
-    /// The radiance at column `x`, row `y` (row 0 at the top). Panics out of bounds, like slice indexing.
+    /// The radiance at column `x`, row `y` (row 0 at the top). Panics out of bounds, like slice
+    /// indexing.
     pub fn get(&self, x: u32, y: u32) -> Vec3 {
         self.pixels[y as usize * self.width as usize + x as usize]
     }

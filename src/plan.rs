@@ -250,7 +250,8 @@ pub struct ImagePlan {
     pub accesses: Vec<Access>,
 }
 
-/// Something the scene has that the plan does not render or upload, and why: `lampa check` prints these.
+/// Something the scene has that the plan does not render or upload, and why: `lampa check` prints
+/// these.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct LeftOut {
     /// What was left out (a light, a material, a pass).

@@ -228,12 +228,14 @@ impl Renderer {
         })
     }
 
-    /// The plan this renderer was built from: its passes, specialisation constants and what was left out.
+    /// The plan this renderer was built from: its passes, specialisation constants and what was
+    /// left out.
     pub fn plan(&self) -> &Plan {
         &self.plan
     }
 
-    /// The validated scene being rendered (lights move per frame; the rest is fixed at construction).
+    /// The validated scene being rendered (lights move per frame; the rest is fixed at
+    /// construction).
     pub fn scene(&self) -> &Scene {
         &self.scene
     }

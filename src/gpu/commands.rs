@@ -98,13 +98,15 @@ pub struct Commands {
     /// Per slot, what was replaced while that slot's last submission may still use it: dropped
     /// once the slot's fence has signalled.
     retired: Vec<Vec<Box<dyn Send>>>,
-    /// How long a wait on a slot's fence may take before it is reported as a lost device rather than
+    /// How long a wait on a slot's fence may take before it is reported as a lost device rather
+    /// than
     /// hanging the process.
     pub timeout: Duration,
 }
 
 impl Commands {
-    /// Creates a command pool with one primary command buffer and one signalled fence per frame slot.
+    /// Creates a command pool with one primary command buffer and one signalled fence per frame
+    /// slot.
     pub fn new(ctx: &Arc<Context>, slots: usize) -> Result<Commands> {
         let info = vk::CommandPoolCreateInfo::default()
             .queue_family_index(ctx.queue_family())

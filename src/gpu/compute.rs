@@ -47,7 +47,8 @@ pub struct ComputeDesc<'a> {
     pub sets: usize,
 }
 
-/// A compute pipeline with its own set layout, pipeline layout and descriptor sets; destroyed on drop.
+/// A compute pipeline with its own set layout, pipeline layout and descriptor sets; destroyed on
+/// drop.
 pub struct ComputePipeline {
     ctx: Arc<Context>,
     bindings: Vec<Binding>,

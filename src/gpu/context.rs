@@ -75,7 +75,8 @@ pub struct DeviceInfo {
     pub max_allocation_bytes: u64,
     /// Nanoseconds per timestamp tick, for turning query results into times.
     pub timestamp_period_ns: f32,
-    /// Whether lampa can use the device: Vulkan 1.3, the features it needs, and a graphics+compute queue.
+    /// Whether lampa can use the device: Vulkan 1.3, the features it needs, and a graphics+compute
+    /// queue.
     pub suitable: bool,
 }
 
@@ -538,7 +539,8 @@ impl Context {
         &self.info
     }
 
-    /// The device's limits, for checking a plan (image size, samples, buffer ranges) before building.
+    /// The device's limits, for checking a plan (image size, samples, buffer ranges) before
+    /// building.
     pub fn limits(&self) -> &vk::PhysicalDeviceLimits {
         &self.limits
     }

@@ -45,7 +45,8 @@ impl SpecConstants {
     }
 }
 
-/// Everything needed to build the raster pass's graphics pipeline (dynamic rendering, no render pass).
+/// Everything needed to build the raster pass's graphics pipeline (dynamic rendering, no render
+/// pass).
 pub struct GraphicsDesc<'a> {
     /// SPIR-V words of the vertex shader.
     pub vertex: &'a [u32],

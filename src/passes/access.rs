@@ -179,7 +179,8 @@ pub fn vk_format(format: Format) -> vk::Format {
     }
 }
 
-/// The image aspect a view or barrier of `format` covers: depth for depth formats, colour otherwise.
+/// The image aspect a view or barrier of `format` covers: depth for depth formats, colour
+/// otherwise.
 pub fn aspect(format: Format) -> vk::ImageAspectFlags {
     if format.is_depth() {
         vk::ImageAspectFlags::DEPTH

@@ -575,7 +575,8 @@ impl Pendulum {
         c * self.rest + s * self.side
     }
 
-    /// The light's position at `t` seconds after release (integrated, from the cache where it can be).
+    /// The light's position at `t` seconds after release (integrated, from the cache where it can
+    /// be).
     pub fn position(&self, t: f64) -> DVec3 {
         self.position_at_angle(self.state(t).theta)
     }
