@@ -56,13 +56,14 @@ impl Frame {
         })
     }
 
-    /// The radiance at column `x`, row `y` (row 0 at the top). Panics out of bounds, like slice
-    /// indexing.
+    /// The radiance at column `x` (below `width`), row `y` (row 0 at the top). Only the pixel index
+    /// is checked: it panics past the last pixel, like slice indexing.
     pub fn get(&self, x: u32, y: u32) -> Vec3 {
         self.pixels[y as usize * self.width as usize + x as usize]
     }
 
-    /// Sets the radiance at column `x`, row `y` (row 0 at the top). Panics out of bounds.
+    /// Sets the radiance at column `x` (below `width`), row `y` (row 0 at the top); panics past the
+    /// last pixel.
     pub fn set(&mut self, x: u32, y: u32, value: Vec3) {
         let w = self.width as usize;
         self.pixels[y as usize * w + x as usize] = value;

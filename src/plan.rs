@@ -71,9 +71,10 @@ pub enum ResourceId {
     Timestamps,
     /// The colour target the passes render into (multisampled with MSAA).
     Colour,
-    /// The single-sample colour image MSAA resolves into, and the one read back.
+    /// With MSAA only: the single-sample colour image the colour target resolves into, and the one
+    /// read back.
     Resolve,
-    /// The raster pass's depth attachment.
+    /// The raster pass's depth attachment (reversed Z: 1 is near, so the clear value is 0).
     Depth,
     /// The traced world's BVH (src/bvh): CWBVH8 nodes, primitives in leaf order, their normals.
     BvhNodes,

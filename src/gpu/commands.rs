@@ -98,9 +98,8 @@ pub struct Commands {
     /// Per slot, what was replaced while that slot's last submission may still use it: dropped
     /// once the slot's fence has signalled.
     retired: Vec<Vec<Box<dyn Send>>>,
-    /// How long a wait on a slot's fence may take before it is reported as a lost device rather
-    /// than
-    /// hanging the process.
+    /// How long a wait on a slot's fence may take before it fails with [`GpuError::Timeout`] rather
+    /// than hanging the process (`LAMPA_FENCE_TIMEOUT_MS`).
     pub timeout: Duration,
 }
 

@@ -57,8 +57,8 @@ pub struct Buffer {
 
 impl Buffer {
     /// Creates a buffer of `size` bytes with `usage`, named `name` in validation messages, in
-    /// memory
-    /// of the given location (host-visible for uploads and readback, device-local otherwise).
+    /// memory of the given location (host-visible for uploads and readback, device-local
+    /// otherwise).
     pub fn new(
         ctx: &Arc<Context>,
         name: &str,

@@ -9,8 +9,7 @@ use ash::vk;
 use std::sync::Arc;
 
 /// A timestamp query pool, one range of `per_slot` queries per frame slot, so a slot's timings can
-/// be
-/// read once its fence has signalled without stalling the frames in flight.
+/// be read once its fence has signalled without stalling the frames in flight.
 pub struct Timestamps {
     ctx: Arc<Context>,
     pool: vk::QueryPool,

@@ -151,8 +151,7 @@ pub struct Tracker {
 
 impl Tracker {
     /// Starts a frame: every image's previous contents are treated as undefined, so its first
-    /// barrier
-    /// may discard them.
+    /// barrier may discard them.
     pub fn begin_frame(&mut self, resources: &Resources) {
         self.fresh = resources.images.keys().copied().collect();
         self.buffers.clear();

@@ -39,7 +39,7 @@ fn format_of(plan: &Plan, id: ResourceId) -> Format {
 }
 
 /// The graphics pass that rasterises the scene and shades it with the OpenGL light model, per
-/// vertex or per pixel as the plan's specialisation constants say.
+/// vertex or per pixel as the plan's shaders say.
 pub struct RasterPass {
     ctx: Arc<Context>,
     set_layout: vk::DescriptorSetLayout,

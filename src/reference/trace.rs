@@ -367,8 +367,7 @@ impl RayTracer {
 
     /// Hybrid mode's semantics: every surface as the raster pass draws it (spheres tessellated,
     /// for the primary hits and the traced rays alike), the primary surface lit as the raster
-    /// pass lights it (see the private `Primary`); primary rays through the pixel centres as the
-    /// raster
+    /// pass lights it (the private `Primary`); primary rays through the pixel centres as the raster
     /// pass samples them.
     pub fn new_hybrid(scene: &Scene, t: f64) -> RayTracer {
         let world = crate::scene::tessellate::build_world(scene);
