@@ -6,16 +6,20 @@
 //! ([`crate::reference::render_exact`]). Errors are the RMSE and the largest absolute error in
 //! linear radiance, the PSNR of the encoded 8-bit image and the mean ꟻLIP of it.
 //!
-//! The knobs a raster scene has: `shading`, sphere `segments` and `samples`. The traced knobs of
-//! SPEC's ladder (`max_depth`, `fresnel`, `mode`) need the trace pass, which lampa does not have
-//! yet; the report lists them as not measured rather than pretend.
+//! The knobs every scene has: `shading`, sphere `segments` and `samples`. A traced scene (a
+//! material that reflects or refracts, `shadows`, or mode hybrid or raytrace) also has the traced
+//! knobs: `max_depth` 0 to 8 and `fresnel` schlick or exact (both in the scene's traced mode, hybrid
+//! where the file says raster or auto, since raster ignores them), and `mode` raster, hybrid and
+//! raytrace. Its truth is then the f64 reference tracer at the highest quality of the ladder:
+//! raytrace semantics over exact spheres, `max_depth` 8 (or the scene's, if deeper), exact Fresnel,
+//! no weight cut-off, and the same k x k supersampling per pixel as the raster truth.
 
 use crate::capture::{self, encode_rgb8};
 use crate::compare;
 use crate::frame::Frame;
 use crate::gpu::Context;
-use crate::reference::{self, ExactOptions};
-use crate::scene::{animation, Geometry, Scene, Shading};
+use crate::reference::{self, trace, ExactOptions};
+use crate::scene::{animation, Fresnel, Geometry, Mode, Scene, Shading};
 use crate::{Error, Renderer};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -114,11 +118,54 @@ pub fn ladder(scene: &Scene) -> Vec<Setting> {
     for n in [1u32, 2, 4, 8] {
         rungs.push(rung("samples", n.to_string(), &|s| s.output.samples = n));
     }
+    if traces(scene) {
+        // Raster ignores depth and Fresnel: measure them where they act, in auto's traced mode.
+        let traced_mode = match scene.render.mode {
+            Mode::Raytrace => Mode::Raytrace,
+            _ => Mode::Hybrid,
+        };
+        for d in 0..=MAX_DEPTH {
+            rungs.push(rung("max_depth", d.to_string(), &|s| {
+                s.render.mode = traced_mode;
+                s.render.max_depth = d;
+            }));
+        }
+        for (value, fresnel) in [("schlick", Fresnel::Schlick), ("exact", Fresnel::Exact)] {
+            rungs.push(rung("fresnel", value.into(), &|s| {
+                s.render.mode = traced_mode;
+                for m in &mut s.materials {
+                    m.fresnel = fresnel;
+                }
+            }));
+        }
+        for (value, mode) in [
+            ("raster", Mode::Raster),
+            ("hybrid", Mode::Hybrid),
+            ("raytrace", Mode::Raytrace),
+        ] {
+            rungs.push(rung("mode", value.into(), &|s| s.render.mode = mode));
+        }
+    }
     rungs
 }
 
-/// The truth every setting is measured against.
+/// The deepest `max_depth` rung, and the least depth of a traced truth.
+const MAX_DEPTH: u32 = 8;
+
+/// Whether the scene has traced knobs: what the plan traces for (a reflecting or refracting
+/// material, shadow rays), or a traced mode asked for outright.
+pub fn traces(scene: &Scene) -> bool {
+    scene.materials.iter().any(|m| m.is_traced())
+        || scene.render.shadows
+        || matches!(scene.render.mode, Mode::Hybrid | Mode::Raytrace)
+}
+
+/// The truth every setting is measured against: for a traced scene [`traced_truth`], else the
+/// rasteriser's semantics with exact spheres, per pixel, supersampled.
 pub fn truth(scene: &Scene, options: &ReportOptions) -> Frame {
+    if traces(scene) {
+        return traced_truth(scene, options);
+    }
     let lights: Vec<_> = scene
         .lights
         .iter()
@@ -132,6 +179,50 @@ pub fn truth(scene: &Scene, options: &ReportOptions) -> Frame {
         },
     )
     .to_frame()
+}
+
+/// The reference tracer at the ladder's highest quality (see the module notes). The tracer's
+/// sample table stops at Vulkan's 8 standard positions, so the k x k grid comes from tracing a k
+/// times larger image, one ray per pixel centre, and averaging each k x k block: a block's
+/// centres are exactly the stratified grid of the small pixel (the projection depends only on the
+/// aspect ratio, which is kept).
+pub fn traced_truth(scene: &Scene, options: &ReportOptions) -> Frame {
+    let k = options.truth_samples_per_axis.max(1);
+    let mut best = scene.clone();
+    best.render.mode = Mode::Raytrace;
+    best.render.shading = Shading::Pixel;
+    best.render.max_depth = scene.render.max_depth.max(MAX_DEPTH);
+    best.render.min_weight = 0.0;
+    for m in &mut best.materials {
+        m.fresnel = Fresnel::Exact;
+    }
+    let (w, h) = (scene.output.width, scene.output.height);
+    best.output.width = w * k;
+    best.output.height = h * k;
+    best.output.samples = 1;
+    let big = trace::trace_image(
+        &best,
+        options.time,
+        &trace::TraceOptions { samples: Some(1) },
+    );
+    let mut pixels = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let mut sum = glam::DVec3::ZERO;
+            for j in 0..k {
+                for i in 0..k {
+                    let p = big.pixels[((y * k + j) * w * k + x * k + i) as usize];
+                    sum += p.as_dvec3();
+                }
+            }
+            pixels.push((sum / f64::from(k * k)).as_vec3());
+        }
+    }
+    Frame {
+        width: w,
+        height: h,
+        pixels,
+    }
 }
 
 /// Errors of `frame` against `truth`, both linear radiance of the same size.
@@ -212,20 +303,21 @@ pub fn run(
         width: scene.output.width,
         height: scene.output.height,
         time: options.time,
-        truth: format!(
-            "CPU reference in f64: exact spheres, pixel shading, {0}x{0} rays per pixel",
-            options.truth_samples_per_axis
-        ),
+        truth: if traces(scene) {
+            format!(
+                "CPU reference tracer in f64: raytrace mode, exact spheres, max_depth {}, exact \
+                 Fresnel, no weight cut-off, {1}x{1} rays per pixel",
+                scene.render.max_depth.max(MAX_DEPTH),
+                options.truth_samples_per_axis
+            )
+        } else {
+            format!(
+                "CPU reference in f64: exact spheres, pixel shading, {0}x{0} rays per pixel",
+                options.truth_samples_per_axis
+            )
+        },
         rows,
-        not_measured: ["max_depth", "fresnel", "mode"]
-            .iter()
-            .map(|k| {
-                (
-                    k.to_string(),
-                    "needs the trace pass, which this version of lampa does not have".to_string(),
-                )
-            })
-            .collect(),
+        not_measured: Vec::new(),
     })
 }
 
@@ -335,6 +427,10 @@ impl Report {
                 .x_desc("GPU ms per frame (median)")
                 .y_desc("RMSE against the f64 reference (linear)")
                 .label_style(("sans-serif", 14))
+                // A log axis over a decade or two otherwise labels every 1..9 x 10^k step, and
+                // the labels run into each other: a few ticks, two significant digits.
+                .x_labels(6)
+                .x_label_formatter(&|v| tick_label(*v))
                 .draw()
                 .map_err(e)?;
             let mut front: Vec<(f64, f64)> = finite
@@ -409,6 +505,20 @@ impl Report {
 
 use image::ImageEncoder as _;
 
+/// A short label for a log-axis tick: two significant digits, no trailing zeros.
+fn tick_label(v: f64) -> String {
+    if !v.is_finite() || v <= 0.0 {
+        return format!("{v}");
+    }
+    let digits = (1 - v.log10().floor() as i32).max(0) as usize;
+    let s = format!("{v:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -438,6 +548,98 @@ mod tests {
         mark_pareto(&mut rows);
         let front: Vec<bool> = rows.iter().map(|r| r.pareto).collect();
         assert_eq!(front, vec![true, true, false, true, true]);
+    }
+
+    /// A diffuse sphere off the axis, lit from the side, in front of a mirror wall that fills the
+    /// view (on the axis the sphere itself would hide its reflection from the camera).
+    fn mirror_scene() -> Scene {
+        use crate::scene::{fixtures, Light, Material, Object};
+        let mut s = fixtures::scene(
+            24,
+            16,
+            vec![fixtures::lambert(0.8), Material::mirror("mirror", [0.9; 3])],
+        );
+        s.objects = vec![
+            Object::sphere([1.0, 0.0, 0.0], 0.6).with_material(0),
+            Object::plane([0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [20.0, 20.0]).with_material(1),
+        ];
+        s.lights = vec![Light::point([3.0, 1.0, 1.0])];
+        s
+    }
+
+    #[test]
+    fn a_traced_scene_has_the_traced_rungs_and_a_raster_scene_none() {
+        let traced = mirror_scene();
+        let rungs = ladder(&traced);
+        let values = |knob: &str| -> Vec<String> {
+            rungs
+                .iter()
+                .filter(|r| r.knob == knob)
+                .map(|r| r.value.clone())
+                .collect()
+        };
+        let depths: Vec<String> = (0..=8).map(|d: u32| d.to_string()).collect();
+        assert_eq!(values("max_depth"), depths);
+        assert_eq!(values("fresnel"), ["schlick", "exact"]);
+        assert_eq!(values("mode"), ["raster", "hybrid", "raytrace"]);
+        // The file is in raster mode, which ignores depth: the depth rungs trace (hybrid).
+        for r in rungs.iter().filter(|r| r.knob == "max_depth") {
+            assert_eq!(r.scene.render.mode, Mode::Hybrid);
+            assert_eq!(r.scene.render.max_depth.to_string(), r.value);
+        }
+
+        let mut raster = mirror_scene();
+        raster.materials[1] = crate::scene::Material::diffuse("grey", [0.5; 3]);
+        assert!(!traces(&raster));
+        let rungs = ladder(&raster);
+        assert!(!rungs.is_empty());
+        assert!(rungs
+            .iter()
+            .all(|r| !matches!(r.knob, "max_depth" | "fresnel" | "mode")));
+    }
+
+    #[test]
+    fn a_deep_rung_is_closer_to_the_traced_truth_than_depth_zero_on_a_mirror() {
+        // In raytrace mode the rung differs from the truth only by depth, Fresnel and sampling;
+        // hybrid adds its raster viewer's highlights (SPEC 4), which would drown the depth term.
+        let mut scene = mirror_scene();
+        scene.render.mode = Mode::Raytrace;
+        let options = ReportOptions {
+            truth_samples_per_axis: 2,
+            ..ReportOptions::default()
+        };
+        let truth_frame = truth(&scene, &options);
+        let rungs = ladder(&scene);
+        let rmse_at = |depth: &str| {
+            let rung = rungs
+                .iter()
+                .find(|r| r.knob == "max_depth" && r.value == depth)
+                .unwrap();
+            // The rung's own reference image; the GPU is held to it by the trace-pass tests.
+            assert_eq!(rung.scene.render.mode, Mode::Raytrace);
+            let frame = trace::trace_image(&rung.scene, 0.0, &trace::TraceOptions::default());
+            let (rmse, max_abs, psnr, flip) = errors(&frame, &truth_frame, &rung.scene);
+            assert!(rmse.is_finite() && max_abs.is_finite() && flip.is_finite());
+            assert!(!psnr.is_nan());
+            rmse
+        };
+        let (shallow, deep) = (rmse_at("0"), rmse_at("8"));
+        // What stays at depth 8 is the one ray per pixel against the truth's 2 x 2, the same at
+        // both depths; the reflections depth 0 leaves out are a quarter of the error here (0.017
+        // against 0.0126): 10% is a margin well clear of that and of any rounding.
+        assert!(
+            deep < shallow * 0.9,
+            "depth 8: RMSE {deep}, depth 0: {shallow}"
+        );
+    }
+
+    #[test]
+    fn log_ticks_are_short() {
+        assert_eq!(tick_label(0.5), "0.5");
+        assert_eq!(tick_label(20.0), "20");
+        assert_eq!(tick_label(200.0), "200");
+        assert_eq!(tick_label(1.26), "1.3");
+        assert_eq!(tick_label(0.031), "0.031");
     }
 
     #[test]
