@@ -412,6 +412,7 @@ impl Report {
             }
             let x = (t0 / 1.5)..(t1 * 1.5);
             let y = (e0 / 2.0)..(e1 * 2.0);
+            let (x_ticks, y_ticks) = (log_ticks(&x), log_ticks(&y));
             let mut chart = ChartBuilder::on(&root)
                 .caption(
                     format!("error against GPU time: {}", self.scene),
@@ -420,17 +421,20 @@ impl Report {
                 .margin(16)
                 .x_label_area_size(48)
                 .y_label_area_size(80)
-                .build_cartesian_2d(x.log_scale(), y.log_scale())
+                .build_cartesian_2d(
+                    x.log_scale().with_key_points(x_ticks),
+                    y.log_scale().with_key_points(y_ticks),
+                )
                 .map_err(e)?;
             chart
                 .configure_mesh()
                 .x_desc("GPU ms per frame (median)")
                 .y_desc("RMSE against the f64 reference (linear)")
                 .label_style(("sans-serif", 14))
-                // A log axis over a decade or two otherwise labels every 1..9 x 10^k step, and
-                // the labels run into each other: a few ticks, two significant digits.
-                .x_labels(6)
+                // A log axis otherwise labels every 1..9 x 10^k step and the labels run into
+                // each other: ticks at 1, 2, 5 x 10^k only (see `log_ticks`), short labels.
                 .x_label_formatter(&|v| tick_label(*v))
+                .y_label_formatter(&|v| tick_label(*v))
                 .draw()
                 .map_err(e)?;
             let mut front: Vec<(f64, f64)> = finite
@@ -504,6 +508,28 @@ impl Report {
 }
 
 use image::ImageEncoder as _;
+
+/// Ticks for a log axis over `range`: 1, 2 and 5 x 10^k inside it, or the decades alone where
+/// those would be more than 8.
+fn log_ticks(range: &std::ops::Range<f64>) -> Vec<f64> {
+    let (lo, hi) = (
+        range.start.max(f64::MIN_POSITIVE),
+        range.end.max(f64::MIN_POSITIVE),
+    );
+    let (k0, k1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let pick = |steps: &[f64]| -> Vec<f64> {
+        (k0..=k1)
+            .flat_map(|k| steps.iter().map(move |m| m * 10f64.powi(k)))
+            .filter(|v| (lo..=hi).contains(v))
+            .collect()
+    };
+    let fine = pick(&[1.0, 2.0, 5.0]);
+    if fine.len() > 8 {
+        pick(&[1.0])
+    } else {
+        fine
+    }
+}
 
 /// A short label for a log-axis tick: two significant digits, no trailing zeros.
 fn tick_label(v: f64) -> String {
@@ -640,6 +666,8 @@ mod tests {
         assert_eq!(tick_label(200.0), "200");
         assert_eq!(tick_label(1.26), "1.3");
         assert_eq!(tick_label(0.031), "0.031");
+        assert_eq!(log_ticks(&(3.0..60.0)), [5.0, 10.0, 20.0, 50.0]);
+        assert_eq!(log_ticks(&(0.5..2000.0)), [1.0, 10.0, 100.0, 1000.0]);
     }
 
     #[test]
