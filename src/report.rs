@@ -317,7 +317,21 @@ pub fn run(
             )
         },
         rows,
-        not_measured: Vec::new(),
+        not_measured: if traces(scene) {
+            Vec::new()
+        } else {
+            ["max_depth", "fresnel", "mode"]
+                .iter()
+                .map(|k| {
+                    (
+                        k.to_string(),
+                        "the scene traces nothing (no mirror, refractor or shadows, raster or \
+                         auto mode); `--mode hybrid` or `raytrace` adds the traced knobs"
+                            .to_string(),
+                    )
+                })
+                .collect()
+        },
     })
 }
 
