@@ -24,6 +24,7 @@
 //! The data flows one way: scene file -> [`Scene`] (validated, every error located) -> [`plan::Plan`]
 //! (passes, specialisation constants, buffers, and what was left out) -> GPU resources, uploaded
 //! once -> per frame, only the light buffer is written -> readback -> encoders.
+#![warn(missing_docs)]
 
 pub mod bench;
 pub mod bvh;

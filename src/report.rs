@@ -28,28 +28,36 @@ use std::sync::Arc;
 /// One rung of the ladder: the scene with one knob changed.
 #[derive(Clone, Debug)]
 pub struct Setting {
+    /// The knob this rung changes (`shading`, `samples`, `max_depth`, `mode`, ...).
     pub knob: &'static str,
+    /// Its value on this rung, as written in the report.
     pub value: String,
+    /// The scene with that one knob set; everything else as the file has it.
     pub scene: Scene,
 }
 
 /// One measured setting.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Row {
+    /// The knob of the rung measured.
     pub knob: String,
+    /// Its value on that rung.
     pub value: String,
     /// Median GPU milliseconds per frame (all jittered passes of a frame together).
     pub gpu_ms: f64,
     /// In linear radiance, over every channel of every pixel.
     pub rmse: f64,
+    /// The largest absolute error in linear radiance over every channel of every pixel.
     pub max_abs: f64,
     /// Of the 8-bit image as written (the scene's encoding); infinite for an exact match.
     pub psnr_db: f64,
+    /// Mean ꟻLIP of the 8-bit image as written against the truth encoded the same way.
     pub flip_mean: f64,
     /// No other setting is both at least as fast and more accurate (by RMSE).
     pub pareto: bool,
 }
 
+/// How much work a report does: frames timed per rung, the time rendered, the truth's sampling.
 #[derive(Clone, Debug)]
 pub struct ReportOptions {
     /// Frames timed per setting, after two warm-up frames.
@@ -70,14 +78,22 @@ impl Default for ReportOptions {
     }
 }
 
+/// A measured ladder: what `report.csv`, `report.md` and `report.png` are written from.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
+    /// The scene's path (or the built-in room's name).
     pub scene: String,
+    /// The Vulkan device the rungs were timed on.
     pub device: String,
+    /// The image size every rung and the truth were rendered at.
     pub width: u32,
+    /// See `width`.
     pub height: u32,
+    /// The animation time rendered, seconds.
     pub time: f64,
+    /// How the truth was made (which reference, how many rays per pixel).
     pub truth: String,
+    /// One row per rung, in ladder order.
     pub rows: Vec<Row>,
     /// Knobs of SPEC's ladder this report could not measure, and why.
     pub not_measured: Vec<(String, String)>,
@@ -349,6 +365,7 @@ fn mark_pareto(rows: &mut [Row]) {
 }
 
 impl Report {
+    /// The rows as CSV (`report.csv`): one line per rung, full precision.
     pub fn csv(&self) -> String {
         let mut s = String::from("knob,value,gpu_ms,rmse,max_abs,psnr_db,flip_mean,pareto\n");
         for r in &self.rows {
@@ -361,6 +378,7 @@ impl Report {
         s
     }
 
+    /// The report as Markdown (`report.md`): the table, the Pareto front and what was not measured.
     pub fn markdown(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(s, "# Error against run time: {}\n", self.scene);
