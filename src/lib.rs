@@ -42,6 +42,7 @@ pub mod renderer;
 pub mod report;
 pub mod scene;
 pub mod shaders;
+pub mod view;
 
 pub use compare::{CompareError, Comparison, Metric};
 pub use frame::Frame;
@@ -94,6 +95,9 @@ pub enum Error {
     /// A frame-sized host buffer could not be allocated.
     #[error(transparent)]
     HostMemory(#[from] frame::HostMemoryError),
+    /// `lampa view`: no window could be opened (no display, or the window system refused).
+    #[error("{0}")]
+    Window(String),
 }
 
 impl Error {
@@ -110,7 +114,8 @@ impl Error {
             | Error::Capture(_)
             | Error::HostMemory(_)
             | Error::Compare(_)
-            | Error::Golden(_) => 1,
+            | Error::Golden(_)
+            | Error::Window(_) => 1,
         }
     }
 }

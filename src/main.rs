@@ -45,6 +45,8 @@ enum Command {
     Bench(BenchArgs),
     /// Error against run time for a ladder of quality settings: report.csv, report.md, report.png.
     Report(ReportArgs),
+    /// A live window on the same renderer: moving lights, mouse camera, keys, hot reload.
+    View(ViewArgs),
     /// List the Vulkan devices, their drivers and key limits.
     Info {
         #[arg(long)]
@@ -160,6 +162,40 @@ struct ReportArgs {
     quiet: bool,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum PresentArg {
+    Fifo,
+    Mailbox,
+    Immediate,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ShotFormatArg {
+    Png,
+    Exr,
+}
+
+#[derive(Args)]
+struct ViewArgs {
+    /// The scene file (TOML) or a model file (.obj); omitted: the built-in default scene.
+    scene: Option<PathBuf>,
+    /// --width and --height size the window at first.
+    #[command(flatten)]
+    overrides: Overrides,
+    /// How frames reach the display: fifo (vsync), mailbox or immediate.
+    #[arg(long, value_enum, default_value = "fifo")]
+    present: PresentArg,
+    /// What F12 (or P) writes: png (encoded per the scene) or exr (linear float).
+    #[arg(long, value_enum, default_value = "png")]
+    screenshot_format: ShotFormatArg,
+    /// Timed input to play, one event a line (`4 key M`, `8 screenshot a.png`, `9 quit`).
+    #[arg(long)]
+    script: Option<PathBuf>,
+    /// Render this many frames (after two warm-up frames), print the frame rate, and end.
+    #[arg(long)]
+    bench_frames: Option<u32>,
+}
+
 #[derive(Args)]
 struct BenchArgs {
     /// The scene file (TOML) or a model file (.obj); omitted: the built-in default scene.
@@ -255,6 +291,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
             no_plan,
         } => check(&scene, json, no_plan),
+        Command::View(args) => view(args),
         Command::Info { json } => info(json),
     }
 }
@@ -576,6 +613,38 @@ fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
     if !args.quiet {
         cli::output::print(&report.markdown())?;
     }
+    Ok(validation_verdict(&ctx))
+}
+
+fn view(args: ViewArgs) -> anyhow::Result<ExitCode> {
+    use lampa::view::{swapchain::PresentMode, ShotFormat, ViewOptions};
+    cli::check_environment()?;
+    if args.bench_frames == Some(0) {
+        return Err(Error::Usage("--bench-frames must be at least 1".into()).into());
+    }
+    let plan = args.overrides.plan_options();
+    let device = args.overrides.device.clone();
+    let overrides = args.overrides;
+    let options = ViewOptions {
+        scene: args.scene,
+        overrides: Box::new(move |scene| apply_overrides(scene, &overrides)),
+        plan,
+        present: match args.present {
+            PresentArg::Fifo => PresentMode::Fifo,
+            PresentArg::Mailbox => PresentMode::Mailbox,
+            PresentArg::Immediate => PresentMode::Immediate,
+        },
+        screenshot_format: match args.screenshot_format {
+            ShotFormatArg::Png => ShotFormat::Png,
+            ShotFormatArg::Exr => ShotFormat::Exr,
+        },
+        script: args.script,
+        bench_frames: args.bench_frames,
+        device,
+        validation: gpu::context::validation_requested(),
+        report: Box::new(|e| errln!("lampa: {}", cli::error_text(&anyhow::Error::from(e)))),
+    };
+    let ctx = lampa::view::run(options)?;
     Ok(validation_verdict(&ctx))
 }
 

@@ -76,6 +76,20 @@ pub struct FrameTiming {
     pub rays: Option<passes::trace::RayCounts>,
 }
 
+/// What a window records after a frame's passes, in the same submission: the copy of the
+/// finished image into its swapchain image, and the semaphores that order it with acquire and
+/// present. The image stays the renderer's; the window only reads it.
+pub trait Present {
+    /// Records the copy out of `source`, the frame's finished single-sample image (the one the
+    /// readback pass copies), which is in `TRANSFER_SRC_OPTIMAL` after a `COPY`-stage read.
+    /// The recording must leave `source` as it found it.
+    fn record(&mut self, rec: &mut crate::gpu::Recording, source: &Image);
+    /// Semaphores the submission waits on before it runs.
+    fn waits(&self) -> Vec<vk::SemaphoreSubmitInfo<'static>>;
+    /// Semaphores the submission signals when it is done.
+    fn signals(&self) -> Vec<vk::SemaphoreSubmitInfo<'static>>;
+}
+
 /// Field order is drop order: the command buffers (whose drop waits for the GPU) go first, then
 /// the passes (pipelines and descriptor sets), then the resources they point at.
 pub struct Renderer {
@@ -277,6 +291,21 @@ impl Renderer {
         Ok(out.expect("one frame was rendered"))
     }
 
+    /// [`Renderer::render`], and hands the finished image to `present` in the same submission
+    /// (after its last jittered pass): what a window shows is exactly the frame returned.
+    pub fn render_presenting(&mut self, t: f64, present: &mut dyn Present) -> Result<Frame, Error> {
+        let mut out = None;
+        self.render_sequence_presenting(
+            &[t],
+            |_, frame| {
+                out = Some(frame);
+                Ok(())
+            },
+            Some(present),
+        )?;
+        Ok(out.expect("one frame was rendered"))
+    }
+
     /// Renders one frame lit by `lights`, posed by the caller, instead of the scene's lights at a
     /// time: one [`PosedLight`] per light of the scene, in order (start from
     /// [`Scene::lights_at`]). Everything else is as [`Renderer::render`] at time `t`.
@@ -310,7 +339,16 @@ impl Renderer {
     pub fn render_sequence(
         &mut self,
         times: &[f64],
+        sink: impl FnMut(usize, Frame) -> Result<(), Error>,
+    ) -> Result<(), Error> {
+        self.render_sequence_presenting(times, sink, None)
+    }
+
+    fn render_sequence_presenting(
+        &mut self,
+        times: &[f64],
         mut sink: impl FnMut(usize, Frame) -> Result<(), Error>,
+        present: Option<&mut dyn Present>,
     ) -> Result<(), Error> {
         // Refused before any work: a damped pendulum cannot be simulated without bound (issue 15).
         // The latest time is the one to check: each pendulum reaches every time up to its horizon.
@@ -319,7 +357,7 @@ impl Renderer {
             let file = self.scene.source.as_deref().unwrap_or("scene".as_ref());
             Error::Usage(format!("{}: {e}", file.display()))
         })?;
-        let result = self.render_sequence_inner(times, &mut sink);
+        let result = self.render_sequence_inner(times, &mut sink, present);
         if result.is_err() {
             // Leave no submission pending on resources the caller may drop.
             let _ = self.commands.drain();
@@ -335,6 +373,7 @@ impl Renderer {
         &mut self,
         times: &[f64],
         sink: &mut impl FnMut(usize, Frame) -> Result<(), Error>,
+        mut present: Option<&mut dyn Present>,
     ) -> Result<(), Error> {
         let slots = self.pending.len();
         let passes = self.jitter.len();
@@ -380,7 +419,12 @@ impl Renderer {
             if let Some(previous) = self.pending[slot] {
                 finish(self, previous, &mut sum, &mut pass)?;
             }
-            self.submit(slot, times[job / passes], self.jitter[job % passes])?;
+            // The window gets the frame's last jittered pass, the image complete.
+            let hook: Option<&mut dyn Present> = match present {
+                Some(ref mut p) if job % passes == passes - 1 => Some(&mut **p),
+                _ => None,
+            };
+            self.submit(slot, times[job / passes], self.jitter[job % passes], hook)?;
             self.pending[slot] = Some(job);
         }
         // The last jobs, in submission order.
@@ -394,7 +438,13 @@ impl Renderer {
 
     /// Writes the lights at time `t` into slot `slot` and records the plan's passes: before each,
     /// the barriers its declared uses need, a debug label and a timestamp pair around it.
-    fn submit(&mut self, slot: usize, t: f64, jitter: (f64, f64)) -> Result<(), Error> {
+    fn submit(
+        &mut self,
+        slot: usize,
+        t: f64,
+        jitter: (f64, f64),
+        present: Option<&mut dyn Present>,
+    ) -> Result<(), Error> {
         // Waiting for the slot's fence first: its light buffer may still be read by the GPU.
         let mut rec = self.commands.begin(slot)?;
         let lights = match &self.posed {
@@ -429,7 +479,14 @@ impl Renderer {
             &mut rec,
             self.resources.buffer(ResourceId::Timestamps, slot),
         );
-        self.commands.submit(rec)?;
+        match present {
+            Some(present) => {
+                present.record(&mut rec, self.resources.image(self.presented_image()));
+                let (waits, signals) = (present.waits(), present.signals());
+                self.commands.submit_with(rec, &waits, &signals)?;
+            }
+            None => self.commands.submit(rec)?,
+        }
         Ok(())
     }
 
@@ -484,6 +541,17 @@ impl Renderer {
 }
 
 impl Renderer {
+    /// The image the readback pass copies out: the frame as it is read back.
+    fn presented_image(&self) -> ResourceId {
+        self.plan
+            .passes
+            .iter()
+            .filter(|p| p.kind == plan::PassKind::Readback)
+            .flat_map(|p| &p.uses)
+            .find(|u| u.access == plan::Access::TransferRead)
+            .map_or(ResourceId::Colour, |u| u.resource)
+    }
+
     /// The rays slot `slot`'s trace pass counted, after its fence; `None` without a trace pass.
     fn ray_counts(&self, slot: usize) -> Result<Option<passes::trace::RayCounts>, Error> {
         if self.plan.bvh.is_none() {

@@ -185,6 +185,17 @@ impl Commands {
 
     /// Ends `recording` and submits it; its slot's fence signals when the GPU is done.
     pub fn submit(&self, recording: Recording) -> Result<()> {
+        self.submit_with(recording, &[], &[])
+    }
+
+    /// [`Commands::submit`], waiting on `waits` first and signalling `signals` when done (a
+    /// window's acquire and present semaphores).
+    pub fn submit_with(
+        &self,
+        recording: Recording,
+        waits: &[vk::SemaphoreSubmitInfo<'_>],
+        signals: &[vk::SemaphoreSubmitInfo<'_>],
+    ) -> Result<()> {
         assert!(
             recording.pool == self.pool,
             "a recording is submitted through the Commands that began it"
@@ -203,7 +214,10 @@ impl Commands {
                 .map_err(vk_err("vkResetFences"))?;
         }
         let buffers = [vk::CommandBufferSubmitInfo::default().command_buffer(cmd)];
-        let submit = vk::SubmitInfo2::default().command_buffer_infos(&buffers);
+        let submit = vk::SubmitInfo2::default()
+            .wait_semaphore_infos(waits)
+            .command_buffer_infos(&buffers)
+            .signal_semaphore_infos(signals);
         ctx.submit(&[submit], fence)
     }
 

@@ -17,6 +17,10 @@ pub struct ContextOptions {
     pub validation: bool,
     /// A device index (as `lampa info` lists them) or a case-insensitive part of its name.
     pub device: Option<String>,
+    /// For a window (`lampa view`): the instance extensions its surface needs
+    /// (`ash_window::enumerate_required_extensions`). Non-empty also enables `VK_KHR_swapchain`
+    /// on the device. Empty (offscreen): no window-system extension is enabled.
+    pub surface_extensions: Vec<&'static CStr>,
 }
 
 impl ContextOptions {
@@ -26,7 +30,7 @@ impl ContextOptions {
     pub fn for_tests() -> Self {
         ContextOptions {
             validation: true,
-            device: None,
+            ..ContextOptions::default()
         }
     }
 
@@ -34,7 +38,7 @@ impl ContextOptions {
     pub fn from_env() -> Self {
         ContextOptions {
             validation: validation_requested(),
-            device: None,
+            ..ContextOptions::default()
         }
     }
 }
@@ -241,13 +245,17 @@ fn load_entry() -> Result<ash::Entry> {
     Ok(entry)
 }
 
-fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+fn create_instance(
+    entry: &ash::Entry,
+    validation: bool,
+    surface_extensions: &[&CStr],
+) -> Result<ash::Instance> {
     let app = vk::ApplicationInfo::default()
         .application_name(c"lampa")
         .engine_name(c"lampa")
         .api_version(vk::API_VERSION_1_3);
     let mut layers = Vec::new();
-    let mut extensions = Vec::new();
+    let mut extensions: Vec<_> = surface_extensions.iter().map(|e| e.as_ptr()).collect();
     if validation {
         // SAFETY: plain query of the loader.
         let available = unsafe { entry.enumerate_instance_layer_properties() }
@@ -347,7 +355,7 @@ fn describe(
 /// Every Vulkan device the loader sees, for `lampa info`. Opens an instance without a device.
 pub fn list_devices() -> Result<Vec<DeviceInfo>> {
     let entry = load_entry()?;
-    let instance = create_instance(&entry, false)?;
+    let instance = create_instance(&entry, false, &[])?;
     // SAFETY: a valid instance; it is destroyed below whatever the result.
     let devices = unsafe { instance.enumerate_physical_devices() }
         .map_err(vk_err("vkEnumeratePhysicalDevices"));
@@ -368,7 +376,7 @@ impl Context {
     /// validation if asked for.
     pub fn new(options: &ContextOptions) -> Result<Context> {
         let entry = load_entry()?;
-        let instance = create_instance(&entry, options.validation)?;
+        let instance = create_instance(&entry, options.validation, &options.surface_extensions)?;
         // From here on a failure must destroy what was made: `Partial` does it on drop.
         let mut partial = Partial {
             instance: Some(instance),
@@ -463,8 +471,15 @@ impl Context {
         let mut features2 = vk::PhysicalDeviceFeatures2::default()
             .push_next(&mut f12)
             .push_next(&mut f13);
+        // Only a window's context presents: offscreen contexts stay free of WSI extensions.
+        let device_extensions = if options.surface_extensions.is_empty() {
+            vec![]
+        } else {
+            vec![ash::khr::swapchain::NAME.as_ptr()]
+        };
         let device_info = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queues)
+            .enabled_extension_names(&device_extensions)
             .push_next(&mut features2);
         // SAFETY: the physical device belongs to the instance; all pointers are to locals.
         let device = unsafe { instance.create_device(physical_device, &device_info, None) }
@@ -511,6 +526,25 @@ impl Context {
             limits,
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
         })
+    }
+
+    /// The Vulkan entry points, for extension loaders that need them (surfaces).
+    pub fn entry(&self) -> &ash::Entry {
+        &self._entry
+    }
+
+    /// Presents on the one queue, holding its lock as [`Context::submit`] does. Returns whether
+    /// the swapchain is suboptimal; `ERROR_OUT_OF_DATE_KHR` comes back as the error it is, for
+    /// the caller to recreate the swapchain.
+    pub fn present(
+        &self,
+        loader: &ash::khr::swapchain::Device,
+        info: &vk::PresentInfoKHR<'_>,
+    ) -> std::result::Result<bool, vk::Result> {
+        let _queue = self.queue_lock.lock().unwrap_or_else(|p| p.into_inner());
+        // SAFETY: the queue belongs to this device and is held exclusively under the lock; the
+        // caller passes a swapchain of this device and semaphores its submission signals.
+        unsafe { loader.queue_present(self.queue, info) }
     }
 
     /// The Vulkan instance, for extension loaders.

@@ -28,6 +28,11 @@ fn embedded_mesh(path: &Path, normals: &NormalOptions) -> Result<ObjMesh, ObjErr
     }
 }
 
+/// The embedded room's scene file, as text, and the path it pretends to live at.
+pub fn default_scene_text() -> (&'static str, PathBuf) {
+    (ROOM, room_path())
+}
+
 /// The room with the teapot, lit by moving point and spot lights.
 pub fn default_scene() -> Result<Scene, SceneError> {
     parse_scene(ROOM, &room_path(), &embedded_mesh)

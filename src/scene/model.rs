@@ -43,6 +43,13 @@ pub fn load_model(path: &Path) -> Result<Scene, SceneError> {
     model_scene(model, path)
 }
 
+/// The scene file [`load_model`] parses for the model at `path`, as text (its mesh path relative
+/// to the model's folder): what `lampa view` edits to write a screenshot's scene.
+pub fn model_scene_text(path: &Path) -> Result<String, SceneError> {
+    let model = obj::load(path).map_err(model_error)?;
+    Ok(scene_text(&model.mesh.positions, path))
+}
+
 /// The scene around an OBJ already loaded (with the default normals) from `path`.
 pub fn model_scene(model: ObjMesh, path: &Path) -> Result<Scene, SceneError> {
     let text = scene_text(&model.mesh.positions, path);

@@ -263,6 +263,7 @@ fn bench() -> Result<(), String> {
         Context::new(&ContextOptions {
             validation: false,
             device: None,
+            ..Default::default()
         })
         .map_err(|e| e.to_string())?,
     );

@@ -126,6 +126,7 @@ fn teardown_leaks_nothing() {
     let options = ContextOptions {
         validation: true,
         device: None,
+        ..Default::default()
     };
     let ctx = Arc::new(Context::new(&options).unwrap());
     let log = ctx.validation_log().expect("validation is on");

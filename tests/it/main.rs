@@ -24,3 +24,4 @@ mod passes;
 mod raytrace;
 mod trace_glsl;
 mod valid_input_limits;
+mod view;

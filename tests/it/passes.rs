@@ -158,6 +158,7 @@ fn validation_messages_name_objects_and_passes() {
     let options = lampa::gpu::ContextOptions {
         validation: true,
         device: None,
+        ..Default::default()
     };
     let ctx = Arc::new(lampa::gpu::Context::new(&options).unwrap());
     let log = ctx.validation_log().expect("validation is on");

@@ -1,0 +1,747 @@
+//! `lampa view`: a live window on the same renderer. The offscreen [`Renderer`] makes every
+//! frame, as it does for `render`; the window is one more consumer of its frames: the renderer's
+//! finished image is blitted into a swapchain image in the frame's own submission
+//! ([`swapchain::Blit`]), and the frame read back with it is what a screenshot writes.
+//!
+//! - The animation runs in real time (space pauses; `,` and `.` step a frame; `[` and `]` halve
+//!   and double the speed); the left button orbits, the right or middle button pans, the wheel
+//!   zooms, R resets the camera; M, V and S switch mode, shading and shadows.
+//! - A change of camera, size, mode, shading or shadows re-plans the renderer (planning and
+//!   uploading the room takes 10 to 180 ms on lavapipe, less than one of its frames); the device,
+//!   window and swapchain stay. A resize recreates the swapchain first.
+//! - The scene file and its meshes are watched ([`watch`]); an edit reloads, and a bad edit
+//!   prints the same located error `render` prints and keeps the last good scene on screen.
+//! - F12 or P writes a screenshot ([`shot`]); `--script` plays timed input ([`script`]).
+
+pub mod controls;
+pub mod script;
+pub mod shot;
+pub mod swapchain;
+pub mod watch;
+
+use crate::frame::Frame;
+use crate::gpu::{Context, ContextOptions};
+use crate::plan::PassKind;
+use crate::renderer::FrameTiming;
+use crate::scene::{self, Mode, Scene, Shading};
+use crate::{Error, Renderer};
+use controls::{Action, Clock, Orbit};
+use raw_window_handle::{HasDisplayHandle as _, HasWindowHandle as _};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+use swapchain::{PresentMode, Surface, Swapchain};
+use winit::application::ApplicationHandler;
+use winit::dpi::PhysicalSize;
+use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
+use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
+use winit::keyboard::{Key, NamedKey};
+use winit::window::{Window, WindowId};
+
+/// The file format F12 writes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ShotFormat {
+    /// 8-bit PNG, encoded as the scene's `output.encoding` says.
+    #[default]
+    Png,
+    /// Linear 32-bit float EXR.
+    Exr,
+}
+
+/// What `lampa view` was asked for.
+pub struct ViewOptions {
+    /// The scene file or model file; `None`: the built-in room.
+    pub scene: Option<PathBuf>,
+    /// The command line's overrides of the scene file (`--width`, `--mode`, ...), applied to
+    /// every load, reloads included.
+    pub overrides: Box<dyn Fn(&mut Scene) -> Result<(), Error>>,
+    /// What the planner may leave out (`--no-plan`).
+    pub plan: crate::plan::PlanOptions,
+    /// FIFO, MAILBOX or IMMEDIATE.
+    pub present: PresentMode,
+    /// What F12 writes.
+    pub screenshot_format: ShotFormat,
+    /// Timed input to play (`--script`).
+    pub script: Option<PathBuf>,
+    /// Render this many frames after two warm-up frames, print the frame rate and end.
+    pub bench_frames: Option<u32>,
+    /// The device to open, as `render --device`.
+    pub device: Option<String>,
+    /// The validation layer with synchronisation validation (`LAMPA_VALIDATION=1`).
+    pub validation: bool,
+    /// Prints an error that does not end the session (a bad edit of the scene), in the words
+    /// `render` would use.
+    pub report: Box<dyn Fn(Error)>,
+}
+
+/// Opens the window and runs the session until it is closed, quit or the script ends it.
+/// Returns the context, whose validation log the caller holds the run to.
+pub fn run(options: ViewOptions) -> Result<Arc<Context>, Error> {
+    let (base, source) = load(options.scene.as_deref(), &*options.overrides)?;
+    let player = match &options.script {
+        Some(path) => Some(script::Player::new(script::load(path)?)),
+        None => None,
+    };
+    let window_error = |e: &dyn std::fmt::Display| {
+        Error::Window(format!(
+            "cannot open a window: {e}. lampa view needs a display: DISPLAY (X11) or \
+             WAYLAND_DISPLAY (Wayland); without one, run it under `xvfb-run -a`"
+        ))
+    };
+    let event_loop = EventLoop::new().map_err(|e| window_error(&e))?;
+    let display = event_loop
+        .display_handle()
+        .map_err(|e| window_error(&e))?
+        .as_raw();
+    let required = ash_window::enumerate_required_extensions(display)
+        .map_err(|e| crate::gpu::GpuError::from_vk("vkEnumerateInstanceExtensionProperties", e))?;
+    let surface_extensions = required
+        .iter()
+        // SAFETY: ash-window returns pointers to the extension names' static C strings.
+        .map(|&p| unsafe { std::ffi::CStr::from_ptr(p) })
+        .collect();
+    let ctx = Arc::new(Context::new(&ContextOptions {
+        validation: options.validation,
+        device: options.device.clone(),
+        surface_extensions,
+    })?);
+    let watch = match &options.scene {
+        Some(path) => match watch::Watch::new(watch::scene_files(path, &base)) {
+            Ok(w) => Some(w),
+            Err(e) => {
+                log::warn!("not watching the scene's files (no hot reload): {e}");
+                None
+            }
+        },
+        None => None,
+    };
+    let clock = Clock::new(base.animation.fps, base.animation.duration);
+    let settings = Settings::of(&base);
+    let mut app = App {
+        orbit: Orbit::new(&base.camera),
+        clock,
+        settings,
+        base,
+        source,
+        generation: 0,
+        scripted: player.is_some(),
+        player,
+        bench: options.bench_frames.map(|n| Bench {
+            frames: n,
+            wall_ms: Vec::new(),
+            gpu_ms: Vec::new(),
+        }),
+        options,
+        ctx: ctx.clone(),
+        window: None,
+        surface: None,
+        swapchain: None,
+        created_for: (0, 0),
+        swapchain_dirty: false,
+        renderer: None,
+        built: None,
+        single_sample_note: false,
+        last: None,
+        watch,
+        tick: 0,
+        started: Instant::now(),
+        last_render: None,
+        cursor: None,
+        buttons: Buttons::default(),
+        stats: String::new(),
+        error: None,
+    };
+    event_loop.set_control_flow(ControlFlow::Poll);
+    let outcome = event_loop.run_app(&mut app);
+    let error = app.error.take();
+    app.teardown();
+    drop(app);
+    if let Some(e) = error {
+        return Err(e);
+    }
+    outcome.map_err(|e| Error::Window(format!("the window's event loop failed: {e}")))?;
+    Ok(ctx)
+}
+
+/// Loads the scene (or the built-in room) with the command line's overrides, and the text a
+/// screenshot's scene file is written from.
+fn load(
+    path: Option<&Path>,
+    overrides: &dyn Fn(&mut Scene) -> Result<(), Error>,
+) -> Result<(Scene, shot::SourceText), Error> {
+    let (mut scene, source) = match path {
+        Some(path) => {
+            let scene = scene::load_scene(path)?;
+            let text = if scene::model::is_model_file(path) {
+                scene::model::model_scene_text(path)?
+            } else {
+                // Read after a clean parse: the text of the scene that loaded.
+                std::fs::read_to_string(path).map_err(|e| {
+                    Error::Usage(format!(
+                        "{}: cannot read the scene file: {e}",
+                        path.display()
+                    ))
+                })?
+            };
+            (
+                scene,
+                shot::SourceText {
+                    text,
+                    path: path.to_path_buf(),
+                },
+            )
+        }
+        None => {
+            let (text, path) = scene::builtin::default_scene_text();
+            (
+                scene::builtin::default_scene()?,
+                shot::SourceText {
+                    text: text.into(),
+                    path,
+                },
+            )
+        }
+    };
+    overrides(&mut scene)?;
+    scene.validate()?;
+    Ok((scene, source))
+}
+
+/// The render settings the keys switch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Settings {
+    mode: Mode,
+    shading: Shading,
+    shadows: bool,
+}
+
+impl Settings {
+    fn of(scene: &Scene) -> Settings {
+        Settings {
+            mode: scene.render.mode,
+            shading: scene.render.shading,
+            shadows: scene.render.shadows,
+        }
+    }
+}
+
+/// What the renderer was built for; a change of any of it re-plans.
+#[derive(Clone, Debug, PartialEq)]
+struct Built {
+    extent: (u32, u32),
+    camera: scene::Camera,
+    settings: Settings,
+    generation: u64,
+}
+
+#[derive(Default)]
+struct Buttons {
+    left: bool,
+    pan: bool,
+}
+
+struct Bench {
+    frames: u32,
+    wall_ms: Vec<f64>,
+    gpu_ms: Vec<f64>,
+}
+
+/// The frame on screen, with what made it.
+struct OnScreen {
+    frame: Frame,
+    scene: Scene,
+    time: f64,
+}
+
+struct App {
+    options: ViewOptions,
+    ctx: Arc<Context>,
+    /// The last scene that loaded cleanly, with the command line's overrides.
+    base: Scene,
+    source: shot::SourceText,
+    generation: u64,
+    settings: Settings,
+    orbit: Orbit,
+    clock: Clock,
+    player: Option<script::Player>,
+    scripted: bool,
+    bench: Option<Bench>,
+    // Teardown order (see `teardown`): renderer, swapchain, surface, window.
+    renderer: Option<Renderer>,
+    built: Option<Built>,
+    single_sample_note: bool,
+    swapchain: Option<Swapchain>,
+    created_for: (u32, u32),
+    swapchain_dirty: bool,
+    surface: Option<Surface>,
+    window: Option<Arc<Window>>,
+    last: Option<OnScreen>,
+    watch: Option<watch::Watch>,
+    tick: u64,
+    started: Instant,
+    last_render: Option<Instant>,
+    cursor: Option<(f64, f64)>,
+    buttons: Buttons,
+    stats: String,
+    error: Option<Error>,
+}
+
+impl App {
+    fn teardown(&mut self) {
+        self.renderer = None;
+        self.swapchain = None;
+        self.surface = None;
+        self.window = None;
+    }
+
+    fn fail(&mut self, event_loop: &ActiveEventLoop, e: Error) {
+        if self.error.is_none() {
+            self.error = Some(e);
+        }
+        event_loop.exit();
+    }
+
+    fn open_window(&mut self, event_loop: &ActiveEventLoop) -> Result<(), Error> {
+        let size = PhysicalSize::new(self.base.output.width, self.base.output.height);
+        let attributes = Window::default_attributes()
+            .with_title("lampa view")
+            .with_inner_size(size);
+        let window = event_loop
+            .create_window(attributes)
+            .map_err(|e| Error::Window(format!("cannot create the window: {e}")))?;
+        let window = Arc::new(window);
+        let handle_error = |e: raw_window_handle::HandleError| {
+            Error::Window(format!("the window has no handle Vulkan can use: {e}"))
+        };
+        let display = window.display_handle().map_err(handle_error)?.as_raw();
+        let raw = window.window_handle().map_err(handle_error)?.as_raw();
+        self.surface = Some(Surface::new(&self.ctx, display, raw)?);
+        self.window = Some(window);
+        self.swapchain_dirty = true;
+        Ok(())
+    }
+
+    /// The scene the renderer renders now: the loaded one with the view's size, camera and keys.
+    fn viewed_scene(&self, extent: (u32, u32)) -> Scene {
+        let mut s = self.base.clone();
+        s.output.width = extent.0;
+        s.output.height = extent.1;
+        s.camera = self.orbit.camera.clone();
+        s.render.mode = self.settings.mode;
+        s.render.shading = self.settings.shading;
+        s.render.shadows = self.settings.shadows;
+        s
+    }
+
+    fn ensure_swapchain(&mut self, size: (u32, u32)) -> Result<(), Error> {
+        let encoding = self.base.output.encoding;
+        let stale = self
+            .swapchain
+            .as_ref()
+            .is_none_or(|s| s.encoding != encoding);
+        if !(stale || self.swapchain_dirty || size != self.created_for) {
+            return Ok(());
+        }
+        let surface = self.surface.as_ref().expect("the window is open");
+        // Nothing may use the old swapchain's images or semaphores while it is replaced.
+        self.ctx.wait_idle()?;
+        let old = self.swapchain.take();
+        let frames_in_flight = crate::plan::FRAME_SLOTS as usize;
+        self.swapchain = Some(Swapchain::new(
+            &self.ctx,
+            surface,
+            size,
+            self.options.present,
+            encoding,
+            old,
+            frames_in_flight,
+        )?);
+        self.created_for = size;
+        self.swapchain_dirty = false;
+        Ok(())
+    }
+
+    /// Re-plans the renderer if what it was built for changed. A failure on a reloaded scene is
+    /// reported, and the last good scene comes back.
+    fn ensure_renderer(&mut self, extent: (u32, u32)) -> Result<(), Error> {
+        let wanted = Built {
+            extent,
+            camera: self.orbit.camera.clone(),
+            settings: self.settings,
+            generation: self.generation,
+        };
+        if self.built.as_ref() == Some(&wanted) && self.renderer.is_some() {
+            return Ok(());
+        }
+        let mut scene = self.viewed_scene(extent);
+        // Drop the old one first: on lavapipe device memory is host memory.
+        self.renderer = None;
+        let plan = self.options.plan;
+        let mut renderer = Renderer::with_options(self.ctx.clone(), scene.clone(), plan)?;
+        if renderer.plan().sampling.jitter_passes > 1 {
+            // The jittered passes are averaged on the host; the blit sees one of them. One
+            // sample keeps the window, the screenshot and its scene file the same image.
+            if !self.single_sample_note {
+                log::warn!(
+                    "{} samples in {:?} mode are {} jittered renders averaged on the host; the \
+                     view renders 1 sample per pixel (screenshots and their scene files too)",
+                    scene.output.samples,
+                    mode_of(&renderer),
+                    renderer.plan().sampling.jitter_passes
+                );
+                self.single_sample_note = true;
+            }
+            drop(renderer);
+            scene.output.samples = 1;
+            renderer = Renderer::with_options(self.ctx.clone(), scene, plan)?;
+        }
+        self.renderer = Some(renderer);
+        self.built = Some(wanted);
+        Ok(())
+    }
+
+    fn redraw(&mut self) -> Result<(), Error> {
+        self.tick += 1;
+        let Some(window) = self.window.clone() else {
+            return Ok(());
+        };
+        let size = window.inner_size();
+        // Minimised (or not yet mapped): nothing to show, nothing rendered.
+        if size.width == 0 || size.height == 0 {
+            return Ok(());
+        }
+        self.ensure_swapchain((size.width, size.height))?;
+        let extent = {
+            let s = self.swapchain.as_ref().expect("just made");
+            (s.extent.width, s.extent.height)
+        };
+        if extent.0 == 0 || extent.1 == 0 {
+            return Ok(());
+        }
+        if let Err(e) = self.ensure_renderer(extent) {
+            if self.generation == 0 || !matches!(e, Error::Scene(_) | Error::Plan(_)) {
+                return Err(e);
+            }
+            return Ok(());
+        }
+        let Some(acquired) = self.swapchain.as_mut().expect("made").acquire()? else {
+            self.swapchain_dirty = true;
+            return Ok(());
+        };
+        let now = Instant::now();
+        let dt = if self.scripted || self.bench.is_some() {
+            self.last_render.map_or(0.0, |_| self.clock.frame_seconds())
+        } else {
+            self.last_render
+                .map_or(0.0, |t| now.duration_since(t).as_secs_f64())
+        };
+        self.last_render = Some(now);
+        self.clock.advance(dt);
+        let time = self.clock.time;
+        let swapchain = self.swapchain.as_ref().expect("made");
+        let mut blit = swapchain.blit(&acquired);
+        let renderer = self.renderer.as_mut().expect("just built");
+        let frame = renderer.render_presenting(time, &mut blit)?;
+        if !swapchain.present(&acquired)? {
+            self.swapchain_dirty = true;
+        }
+        let wall_ms = now.elapsed().as_secs_f64() * 1e3;
+        let timing = renderer.take_timings().pop().unwrap_or_default();
+        self.stats = title_stats(&timing, wall_ms);
+        let mode = mode_of(renderer);
+        let scene = renderer.scene().clone();
+        window.set_title(&format!(
+            "lampa view: {} | {mode:?} {:?}{} | t {:.2} s{}{} | {}",
+            self.source
+                .path
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+            scene.render.shading,
+            if scene.render.shadows { " shadows" } else { "" },
+            time,
+            if self.clock.paused { " (paused)" } else { "" },
+            if self.clock.speed == 1.0 {
+                String::new()
+            } else {
+                format!(" x{}", self.clock.speed)
+            },
+            self.stats
+        ));
+        if let Some(bench) = &mut self.bench {
+            bench.wall_ms.push(wall_ms);
+            bench.gpu_ms.push(timing.gpu_ms);
+        }
+        self.last = Some(OnScreen { frame, scene, time });
+        Ok(())
+    }
+
+    fn apply(&mut self, action: Action, event_loop: &ActiveEventLoop) -> Result<(), Error> {
+        if self.clock.apply(action) {
+            return Ok(());
+        }
+        match action {
+            Action::ResetCamera => self.orbit.reset(),
+            Action::CycleMode => {
+                let current = self.renderer.as_ref().map_or(self.settings.mode, mode_of);
+                self.settings.mode = controls::next_mode(current);
+            }
+            Action::ToggleShading => {
+                self.settings.shading = controls::other_shading(self.settings.shading)
+            }
+            Action::ToggleShadows => self.settings.shadows = !self.settings.shadows,
+            Action::Screenshot => {
+                let ext = match self.options.screenshot_format {
+                    ShotFormat::Png => "png",
+                    ShotFormat::Exr => "exr",
+                };
+                self.screenshot(&shot::next_free_name(ext))?;
+            }
+            Action::Quit => event_loop.exit(),
+            Action::TogglePause | Action::Step(_) | Action::Faster | Action::Slower => {}
+        }
+        Ok(())
+    }
+
+    fn screenshot(&mut self, path: &Path) -> Result<(), Error> {
+        let Some(on) = &self.last else {
+            log::warn!("no frame on screen yet: no screenshot written");
+            return Ok(());
+        };
+        let line = shot::write(path, &on.frame, &on.scene, &self.source, on.time)?;
+        println!("{line}");
+        Ok(())
+    }
+
+    fn play(&mut self, event_loop: &ActiveEventLoop) -> Result<(), Error> {
+        let seconds = self.started.elapsed().as_secs_f64();
+        while let Some(command) = self
+            .player
+            .as_mut()
+            .and_then(|p| p.next_due(self.tick, seconds))
+        {
+            match command {
+                script::Command::Resize(w, h) => {
+                    if let Some(window) = &self.window {
+                        if w == 0 || h == 0 {
+                            window.set_minimized(true);
+                        } else {
+                            window.set_minimized(false);
+                            let _ = window.request_inner_size(PhysicalSize::new(w, h));
+                        }
+                    }
+                }
+                script::Command::Key(name) => {
+                    if let Some(action) = controls::key_action(&name) {
+                        self.apply(action, event_loop)?;
+                    }
+                }
+                script::Command::Drag(button, dx, dy) => match button {
+                    script::Button::Left => self.orbit.orbit(dx, dy),
+                    script::Button::Right | script::Button::Middle => {
+                        self.orbit.pan(dx, dy, self.created_for.1)
+                    }
+                },
+                script::Command::Wheel(lines) => self.orbit.zoom(lines),
+                script::Command::Screenshot(path) => self.screenshot(&path)?,
+                script::Command::Quit => event_loop.exit(),
+            }
+        }
+        Ok(())
+    }
+
+    fn reload(&mut self) {
+        let Some(path) = self.options.scene.clone() else {
+            return;
+        };
+        match load(Some(&path), &*self.options.overrides) {
+            Ok((scene, source)) => {
+                // Keys pressed stay, unless the file's own render settings changed.
+                if Settings::of(&scene) != Settings::of(&self.base) {
+                    self.settings = Settings::of(&scene);
+                }
+                self.orbit.rebase(&scene.camera);
+                self.clock
+                    .retime(scene.animation.fps, scene.animation.duration);
+                if let Some(watch) = &mut self.watch {
+                    if let Err(e) = watch.follow(watch::scene_files(&path, &scene)) {
+                        log::warn!("the watch on the scene's files failed: {e}");
+                    }
+                }
+                // Planned now, so a scene that loads but cannot be planned is reported as a
+                // bad edit too, and the last good one stays.
+                let previous = (
+                    std::mem::replace(&mut self.base, scene),
+                    self.generation,
+                    self.renderer.take(),
+                    self.built.take(),
+                );
+                self.generation += 1;
+                let extent = previous.3.as_ref().map(|b| b.extent);
+                let planned = match extent {
+                    Some(extent) => self.ensure_renderer(extent),
+                    None => Ok(()),
+                };
+                match planned {
+                    Ok(()) => {
+                        self.source = source;
+                        eprintln!("lampa: reloaded {}", path.display());
+                    }
+                    Err(e) => {
+                        (self.options.report)(e);
+                        self.base = previous.0;
+                        self.generation = previous.1;
+                        self.renderer = previous.2;
+                        self.built = previous.3;
+                    }
+                }
+            }
+            Err(e) => (self.options.report)(e),
+        }
+    }
+}
+
+/// The mode the renderer's plan is in (`auto` resolved).
+fn mode_of(renderer: &Renderer) -> Mode {
+    let kinds: Vec<PassKind> = renderer.plan().passes.iter().map(|p| p.kind).collect();
+    if kinds.contains(&PassKind::HybridTrace) || kinds.contains(&PassKind::GBuffer) {
+        Mode::Hybrid
+    } else if kinds.contains(&PassKind::Trace) {
+        Mode::Raytrace
+    } else {
+        Mode::Raster
+    }
+}
+
+/// Frame time and the traced pass's rays per second, for the title.
+fn title_stats(t: &FrameTiming, wall_ms: f64) -> String {
+    let mut s = format!("{wall_ms:.1} ms/frame (GPU {:.1} ms)", t.gpu_ms);
+    if let Some(rays) = &t.rays {
+        let trace_ms: f64 = t
+            .passes
+            .iter()
+            .filter(|p| p.name.contains("trace"))
+            .map(|p| p.gpu_ms)
+            .sum();
+        if trace_ms > 0.0 {
+            let total = (rays.primary + rays.secondary + rays.shadow) as f64;
+            s.push_str(&format!(", {:.2} Mrays/s", total / (trace_ms * 1e-3) / 1e6));
+        }
+    }
+    s
+}
+
+fn key_name(key: &Key) -> Option<String> {
+    match key {
+        Key::Character(c) => Some(c.to_string()),
+        Key::Named(NamedKey::Space) => Some("space".into()),
+        Key::Named(NamedKey::F12) => Some("f12".into()),
+        Key::Named(NamedKey::Escape) => Some("escape".into()),
+        _ => None,
+    }
+}
+
+fn median_p90(values: &mut [f64]) -> (f64, f64) {
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.9))
+}
+
+impl ApplicationHandler for App {
+    fn resumed(&mut self, event_loop: &ActiveEventLoop) {
+        if self.window.is_none() {
+            if let Err(e) = self.open_window(event_loop) {
+                self.fail(event_loop, e);
+            }
+        }
+    }
+
+    fn window_event(&mut self, event_loop: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
+        let result = match event {
+            WindowEvent::CloseRequested => {
+                event_loop.exit();
+                Ok(())
+            }
+            WindowEvent::Resized(_) => {
+                self.swapchain_dirty = true;
+                Ok(())
+            }
+            WindowEvent::RedrawRequested => self.redraw(),
+            WindowEvent::KeyboardInput { event, .. } if event.state == ElementState::Pressed => {
+                match key_name(&event.logical_key).and_then(|n| controls::key_action(&n)) {
+                    Some(action) => self.apply(action, event_loop),
+                    None => Ok(()),
+                }
+            }
+            WindowEvent::MouseInput { state, button, .. } => {
+                let down = state == ElementState::Pressed;
+                match button {
+                    MouseButton::Left => self.buttons.left = down,
+                    MouseButton::Right | MouseButton::Middle => self.buttons.pan = down,
+                    _ => {}
+                }
+                Ok(())
+            }
+            WindowEvent::CursorMoved { position, .. } => {
+                if let Some((x, y)) = self.cursor {
+                    let (dx, dy) = (position.x - x, position.y - y);
+                    if self.buttons.left {
+                        self.orbit.orbit(dx, dy);
+                    } else if self.buttons.pan {
+                        self.orbit.pan(dx, dy, self.created_for.1);
+                    }
+                }
+                self.cursor = Some((position.x, position.y));
+                Ok(())
+            }
+            WindowEvent::MouseWheel { delta, .. } => {
+                let lines = match delta {
+                    MouseScrollDelta::LineDelta(_, y) => f64::from(y),
+                    // A touchpad's pixels: about 50 to a line, as browsers take them.
+                    MouseScrollDelta::PixelDelta(p) => p.y / 50.0,
+                };
+                self.orbit.zoom(lines);
+                Ok(())
+            }
+            _ => Ok(()),
+        };
+        if let Err(e) = result {
+            self.fail(event_loop, e);
+        }
+    }
+
+    fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
+        if self.watch.as_mut().is_some_and(|w| w.due()) {
+            self.reload();
+        }
+        if let Err(e) = self.play(event_loop) {
+            self.fail(event_loop, e);
+            return;
+        }
+        if let Some(bench) = &mut self.bench {
+            // Two warm-up frames: lavapipe compiles its shaders at the first draw.
+            if bench.wall_ms.len() as u32 >= bench.frames + 2 {
+                let mut wall = bench.wall_ms.split_off(2);
+                let mut gpu = bench.gpu_ms.split_off(2);
+                let (wall_median, wall_p90) = median_p90(&mut wall);
+                let (gpu_median, _) = median_p90(&mut gpu);
+                let (w, h) = self.created_for;
+                let mode = self.renderer.as_ref().map_or(self.settings.mode, mode_of);
+                println!(
+                    "{} {mode:?} {w}x{h} on {}, present {:?}: {} frames, {:.2} fps, wall per \
+                     frame median {wall_median:.1} ms (p90 {wall_p90:.1}), GPU median \
+                     {gpu_median:.1} ms",
+                    self.source.path.display(),
+                    self.ctx.info().name,
+                    self.options.present,
+                    bench.frames,
+                    1e3 / wall_median,
+                );
+                event_loop.exit();
+                return;
+            }
+        }
+        if let Some(window) = &self.window {
+            window.request_redraw();
+        }
+    }
+}

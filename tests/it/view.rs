@@ -1,0 +1,307 @@
+//! `lampa view` in an X server (issue 13): scripted sessions run validation-clean through a
+//! resize, keys, a drag and a screenshot, and the screenshot is the offscreen render of the
+//! scene file written beside it; a bad edit of the scene is reported and the last good scene
+//! stays, a good one is shown.
+//!
+//! The display: `DISPLAY` where one is set, else an `Xvfb` this test starts (`-displayfd`
+//! picks a free display). With neither, the test says why and skips, except under `CI=true`,
+//! where it fails: CI must run it (`.ci/run` installs xvfb).
+
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// An X display for the session; the Xvfb it started, if any, ends with it.
+struct Display {
+    name: String,
+    xvfb: Option<Child>,
+}
+
+impl Drop for Display {
+    fn drop(&mut self) {
+        if let Some(x) = &mut self.xvfb {
+            let _ = x.kill();
+            let _ = x.wait();
+        }
+    }
+}
+
+fn display() -> Option<Display> {
+    if let Some(name) = std::env::var("DISPLAY").ok().filter(|d| !d.is_empty()) {
+        return Some(Display { name, xvfb: None });
+    }
+    let started = Command::new("Xvfb")
+        .args([
+            "-displayfd",
+            "1",
+            "-screen",
+            "0",
+            "1024x768x24",
+            "-nolisten",
+            "tcp",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn();
+    let reason = match started {
+        Ok(mut xvfb) => {
+            // Xvfb writes the display number it took once it accepts connections.
+            let mut line = String::new();
+            let stdout = xvfb.stdout.take().expect("piped");
+            let _ = BufReader::new(stdout).read_line(&mut line);
+            match line.trim().parse::<u32>() {
+                Ok(n) => {
+                    return Some(Display {
+                        name: format!(":{n}"),
+                        xvfb: Some(xvfb),
+                    })
+                }
+                Err(_) => {
+                    let _ = xvfb.kill();
+                    let _ = xvfb.wait();
+                    "Xvfb started but reported no display".to_string()
+                }
+            }
+        }
+        Err(e) => format!("no DISPLAY is set and Xvfb cannot be started ({e})"),
+    };
+    assert!(
+        std::env::var("CI").ok().as_deref() != Some("true"),
+        "CI=true: the view test must run, but {reason}; install xvfb (.ci/run does)"
+    );
+    eprintln!("skipping the lampa view test: {reason} (apt-get install xvfb to run it)");
+    None
+}
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+/// Starts `lampa view` on `display` in `dir` with validation, stdout and stderr piped.
+fn view(display: &Display, dir: &Path, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_lampa"))
+        .arg("view")
+        .args(args)
+        .current_dir(dir)
+        .env("DISPLAY", &display.name)
+        // winit would prefer a Wayland compositor where one runs: the test's server is X.
+        .env_remove("WAYLAND_DISPLAY")
+        .env("LAMPA_VALIDATION", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("lampa runs")
+}
+
+/// Lines of a child's stream as they come, on a channel, so a test can wait for one.
+fn lines(stream: impl Read + Send + 'static) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stream).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+/// Waits up to `limit` for the child to end; kills it past that.
+fn finish(mut child: Child, limit: Duration) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            return status;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("lampa view did not end within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// The `--time` of a screenshot's scene file, from its header.
+fn shot_time(toml: &str) -> f64 {
+    let line = toml
+        .lines()
+        .find(|l| l.starts_with("# lampa render"))
+        .expect("the header says how to render it");
+    line.rsplit("--time ")
+        .next()
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn a_scripted_session_is_validation_clean_and_its_screenshot_is_the_offscreen_render() {
+    let Some(display) = display() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    // Frames, not seconds: the animation advances one scene frame per redraw, so the session
+    // is the same however fast the machine is. The room is raster; M makes it hybrid, whose
+    // 4 samples the view renders as 1 (and says so in the scene file it writes).
+    std::fs::write(
+        dir.path().join("session.txt"),
+        "2 resize 200 150\n4 key M\n5 drag left 30 -10\n6 wheel 1\n8 screenshot shot.png\n9 quit\n",
+    )
+    .unwrap();
+    let scene = repo("assets/scenes/room.toml");
+    let mut child = view(
+        &display,
+        dir.path(),
+        &[
+            scene.to_str().unwrap(),
+            "--width",
+            "160",
+            "--height",
+            "120",
+            "--script",
+            "session.txt",
+        ],
+    );
+    let stdout = lines(child.stdout.take().unwrap());
+    let stderr = lines(child.stderr.take().unwrap());
+    let status = finish(child, Duration::from_secs(240));
+    let err: Vec<String> = stderr.try_iter().collect();
+    let out: Vec<String> = stdout.try_iter().collect();
+    assert!(status.success(), "exit {status}: {}", err.join("\n"));
+    assert!(
+        !err.iter().any(|l| l.contains("validation")),
+        "validation messages:\n{}",
+        err.join("\n")
+    );
+    assert!(
+        out.iter()
+            .any(|l| l.contains("lampa render") && l.contains("shot.toml")),
+        "the screenshot line says how to reproduce it: {out:?}"
+    );
+
+    let toml_path = dir.path().join("shot.toml");
+    let toml = std::fs::read_to_string(&toml_path).unwrap();
+    let shot = lampa::scene::load_scene(&toml_path).expect("the screenshot's scene loads");
+    let room = lampa::scene::load_scene(&scene).unwrap();
+    assert_eq!(
+        (shot.output.width, shot.output.height),
+        (200, 150),
+        "the resize reached the swapchain and the renderer"
+    );
+    assert_eq!(shot.render.mode, lampa::scene::Mode::Hybrid, "M switched");
+    assert_ne!(
+        shot.camera.eye, room.camera.eye,
+        "the drag and wheel moved the eye"
+    );
+    assert_eq!(
+        shot.camera.target, room.camera.target,
+        "an orbit keeps the target"
+    );
+    let t = shot_time(&toml);
+    // Frame 8 is the 8th frame rendered after the first at t = 0 (the resize and the key take
+    // effect between frames and stop nothing): 7 frames of 1/25 s, at most one fewer if a
+    // recreation left a redraw out.
+    assert!((0.2..=0.28 + 1e-9).contains(&t), "t = {t}");
+
+    let ctx = crate::common::context();
+    let mut renderer = lampa::Renderer::new(ctx.clone(), shot.clone()).unwrap();
+    let frame = renderer.render(t).unwrap();
+    let offscreen = lampa::capture::encode_rgb8(&frame, shot.output.encoding);
+    let png = image::open(dir.path().join("shot.png")).unwrap().to_rgb8();
+    assert_eq!(png.dimensions(), (200, 150));
+    // The same renderer on the same device, at the same size, time and camera (the camera's
+    // numbers round-trip exactly through the scene file's shortest float text): the images
+    // should be equal. One 8-bit step is allowed, for lavapipe rounding a value differently
+    // between two runs; anything more is a difference in what was rendered.
+    let worst = png
+        .as_raw()
+        .iter()
+        .zip(&offscreen)
+        .map(|(a, b)| a.abs_diff(*b))
+        .max()
+        .unwrap();
+    assert!(
+        worst <= 1,
+        "the screenshot differs from `lampa render` by up to {worst} steps"
+    );
+    crate::common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn a_bad_edit_is_reported_and_the_last_good_scene_stays() {
+    let Some(display) = display() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let teapot = repo("assets/models/teapot.obj");
+    let good = std::fs::read_to_string(repo("assets/scenes/room.toml"))
+        .unwrap()
+        .replace("../models/teapot.obj", teapot.to_str().unwrap());
+    let scene = dir.path().join("room.toml");
+    std::fs::write(&scene, &good).unwrap();
+    // Seconds here: the edits come from this test, at the pace of the machine; the last lines
+    // end the session long after them.
+    std::fs::write(
+        dir.path().join("session.txt"),
+        "1 screenshot first.png\n15s screenshot last.png\n15s quit\n",
+    )
+    .unwrap();
+    let mut child = view(
+        &display,
+        dir.path(),
+        &[
+            "room.toml",
+            "--width",
+            "48",
+            "--height",
+            "36",
+            "--script",
+            "session.txt",
+        ],
+    );
+    let _stdout = lines(child.stdout.take().unwrap());
+    let stderr = lines(child.stderr.take().unwrap());
+    let wait_for = |what: &str, limit: Duration| -> Vec<String> {
+        let start = Instant::now();
+        let mut seen = Vec::new();
+        while start.elapsed() < limit {
+            if let Ok(line) = stderr.recv_timeout(Duration::from_millis(100)) {
+                seen.push(line.clone());
+                if line.contains(what) {
+                    return seen;
+                }
+            }
+        }
+        panic!("no `{what}` on stderr within {limit:?}: {seen:?}");
+    };
+    let start = Instant::now();
+    while !dir.path().join("first.toml").exists() {
+        assert!(start.elapsed() < Duration::from_secs(10), "no first frame");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let bad = good.replace("fov_y = 50", "fov_y = 500");
+    std::fs::write(&scene, &bad).unwrap();
+    let seen = wait_for("fov_y", Duration::from_secs(5));
+    // The same located text `lampa check` (and `render`) prints for the file.
+    let check = Command::new(env!("CARGO_BIN_EXE_lampa"))
+        .args(["check", "room.toml"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert_eq!(check.status.code(), Some(2));
+    let expected = String::from_utf8_lossy(&check.stderr).trim().to_string();
+    assert_eq!(seen.last().unwrap().trim(), expected);
+    let edited = good.replace("background = [0, 0, 0]", "background = [0.5, 0, 0]");
+    std::fs::write(&scene, &edited).unwrap();
+    wait_for("reloaded", Duration::from_secs(5));
+    let status = finish(child, Duration::from_secs(60));
+    let rest: Vec<String> = stderr.try_iter().collect();
+    assert!(status.success(), "exit {status}: {rest:?}");
+    assert!(!rest.iter().any(|l| l.contains("validation")), "{rest:?}");
+    let first = lampa::scene::load_scene(&dir.path().join("first.toml")).unwrap();
+    let last = lampa::scene::load_scene(&dir.path().join("last.toml")).unwrap();
+    assert_eq!(first.output.background, glam::DVec3::ZERO);
+    assert_eq!(last.output.background, glam::DVec3::new(0.5, 0.0, 0.0));
+    let png = image::open(dir.path().join("last.png")).unwrap().to_rgb8();
+    // A corner of the open room shows the background: the good edit is on screen.
+    assert!(png.get_pixel(0, 0)[0] > 100, "{:?}", png.get_pixel(0, 0));
+}
