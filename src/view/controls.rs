@@ -290,7 +290,7 @@ mod tests {
         assert!((o.camera.eye.y - 1.0).abs() < 1e-9, "yaw keeps the height");
         o.orbit(0.0, 10_000.0);
         let polar = (o.camera.eye - o.camera.target).angle_between(DVec3::Y);
-        assert!(polar >= POLE_MARGIN - 1e-9 && polar < 0.1, "{polar}");
+        assert!((POLE_MARGIN - 1e-9..0.1).contains(&polar), "{polar}");
         o.reset();
         assert_eq!(o.camera, camera());
     }

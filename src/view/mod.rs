@@ -48,13 +48,16 @@ pub enum ShotFormat {
     Exr,
 }
 
+/// The command line's overrides of a scene, applied to each load.
+pub type Overrides = Box<dyn Fn(&mut Scene) -> Result<(), Error>>;
+
 /// What `lampa view` was asked for.
 pub struct ViewOptions {
     /// The scene file or model file; `None`: the built-in room.
     pub scene: Option<PathBuf>,
     /// The command line's overrides of the scene file (`--width`, `--mode`, ...), applied to
     /// every load, reloads included.
-    pub overrides: Box<dyn Fn(&mut Scene) -> Result<(), Error>>,
+    pub overrides: Overrides,
     /// What the planner may leave out (`--no-plan`).
     pub plan: crate::plan::PlanOptions,
     /// FIFO, MAILBOX or IMMEDIATE.
@@ -141,6 +144,7 @@ pub fn run(options: ViewOptions) -> Result<Arc<Context>, Error> {
         renderer: None,
         built: None,
         single_sample_note: false,
+        jittered: Vec::new(),
         last: None,
         watch,
         tick: 0,
@@ -270,6 +274,8 @@ struct App {
     renderer: Option<Renderer>,
     built: Option<Built>,
     single_sample_note: bool,
+    /// The (mode, scene generation) pairs whose plan jittered: they are planned at 1 sample.
+    jittered: Vec<(Mode, u64)>,
     swapchain: Option<Swapchain>,
     created_for: (u32, u32),
     swapchain_dirty: bool,
@@ -374,8 +380,15 @@ impl App {
             return Ok(());
         }
         let mut scene = self.viewed_scene(extent);
+        // Known to jitter (a re-plan of the same scene and mode, such as a camera drag): one
+        // sample straight away rather than planning twice.
+        let jitter_key = (self.settings.mode, self.generation);
+        if self.jittered.contains(&jitter_key) {
+            scene.output.samples = 1;
+        }
         // Drop the old one first: on lavapipe device memory is host memory.
         self.renderer = None;
+        let started = Instant::now();
         let plan = self.options.plan;
         let mut renderer = Renderer::with_options(self.ctx.clone(), scene.clone(), plan)?;
         if renderer.plan().sampling.jitter_passes > 1 {
@@ -392,9 +405,17 @@ impl App {
                 self.single_sample_note = true;
             }
             drop(renderer);
+            self.jittered.push(jitter_key);
             scene.output.samples = 1;
             renderer = Renderer::with_options(self.ctx.clone(), scene, plan)?;
         }
+        log::info!(
+            "re-planned for {}x{}, {:?}: {:.1} ms",
+            extent.0,
+            extent.1,
+            mode_of(&renderer),
+            started.elapsed().as_secs_f64() * 1e3
+        );
         self.renderer = Some(renderer);
         self.built = Some(wanted);
         Ok(())

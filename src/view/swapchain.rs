@@ -136,7 +136,7 @@ impl Swapchain {
     ) -> Result<Swapchain, GpuError> {
         let pd = ctx.physical_device();
         let err = |call| move |e| GpuError::from_vk(call, e);
-        // SAFETY (all four): queries of a surface of this instance on its physical device.
+        // SAFETY: a query of a surface of this instance on its physical device.
         let caps = unsafe {
             surface
                 .loader
