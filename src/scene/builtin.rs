@@ -33,6 +33,11 @@ pub fn default_scene_text() -> (&'static str, PathBuf) {
     (ROOM, room_path())
 }
 
+/// The files the embedded room's meshes name, by file name, with their embedded text.
+pub fn embedded_meshes() -> &'static [(&'static str, &'static str)] {
+    &[("teapot.obj", TEAPOT_OBJ)]
+}
+
 /// The room with the teapot, lit by moving point and spot lights.
 pub fn default_scene() -> Result<Scene, SceneError> {
     parse_scene(ROOM, &room_path(), &embedded_mesh)

@@ -192,6 +192,7 @@ fn load(
                 shot::SourceText {
                     text,
                     path: path.to_path_buf(),
+                    embedded: &[],
                 },
             )
         }
@@ -202,6 +203,7 @@ fn load(
                 shot::SourceText {
                     text: text.into(),
                     path,
+                    embedded: scene::builtin::embedded_meshes(),
                 },
             )
         }

@@ -19,6 +19,9 @@ pub struct SourceText {
     pub text: String,
     /// Where relative mesh paths in it are resolved from (the scene file, or the model file).
     pub path: PathBuf,
+    /// Meshes that exist only inside lampa (the built-in room's teapot), by file name: a
+    /// screenshot writes them beside its scene file, which names them there.
+    pub embedded: &'static [(&'static str, &'static str)],
 }
 
 fn vec3(v: DVec3) -> Item {
@@ -43,7 +46,15 @@ fn shading_name(s: Shading) -> &'static str {
 
 /// The scene file that reproduces `scene` (the one the view rendered) at `time`: `source` with
 /// what the view changes written in.
-pub fn scene_toml(scene: &Scene, source: &SourceText, time: f64) -> Result<String, Error> {
+///
+/// `beside` names, for each mesh of [`SourceText::embedded`], the file written beside the scene
+/// file (a name relative to it).
+pub fn scene_toml(
+    scene: &Scene,
+    source: &SourceText,
+    time: f64,
+    beside: &dyn Fn(&str) -> Option<String>,
+) -> Result<String, Error> {
     let mut doc: DocumentMut = source.text.parse().map_err(|e| {
         Error::Usage(format!(
             "{}: the scene's text no longer parses as TOML: {e}",
@@ -91,8 +102,17 @@ pub fn scene_toml(scene: &Scene, source: &SourceText, time: f64) -> Result<Strin
                 continue;
             };
             let joined = folder.join(mesh);
-            let absolute = std::path::absolute(&joined).unwrap_or(joined);
-            object["mesh"] = value(absolute.to_string_lossy().into_owned());
+            let name = joined.file_name().map(|n| n.to_string_lossy().into_owned());
+            let embedded = name.filter(|_| !joined.exists()).and_then(|n| beside(&n));
+            let written = match embedded {
+                Some(file) => file,
+                None => std::fs::canonicalize(&joined)
+                    .or_else(|_| std::path::absolute(&joined))
+                    .unwrap_or(joined)
+                    .to_string_lossy()
+                    .into_owned(),
+            };
+            object["mesh"] = value(written);
         }
     }
     let header = format!(
@@ -117,9 +137,25 @@ pub fn write(
     source: &SourceText,
     time: f64,
 ) -> Result<String, Error> {
-    let text = scene_toml(scene, source, time)?;
     let toml = toml_path(image);
+    let stem = image
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let needed = std::cell::RefCell::new(Vec::new());
+    let beside = |name: &str| {
+        let (_, text) = source.embedded.iter().find(|(n, _)| *n == name)?;
+        let file = format!("{stem}.{name}");
+        needed
+            .borrow_mut()
+            .push((toml.with_file_name(&file), *text));
+        Some(file)
+    };
+    let text = scene_toml(scene, source, time, &beside)?;
     capture::write_image(image, frame, scene.output.encoding)?;
+    for (path, mesh) in needed.into_inner() {
+        capture::write_bytes(&path, mesh.as_bytes())?;
+    }
     capture::write_bytes(&toml, text.as_bytes())?;
     let ext = image
         .extension()
@@ -172,8 +208,9 @@ mod tests {
         let source = SourceText {
             text: text.into(),
             path: path.clone(),
+            embedded: &[],
         };
-        let out = scene_toml(&scene, &source, 0.1 + 0.7).unwrap();
+        let out = scene_toml(&scene, &source, 0.1 + 0.7, &|_| None).unwrap();
         assert!(out.contains("--time 0.7999999999999999"), "{out}");
         // Written elsewhere, its mesh still resolves.
         let elsewhere = tempfile::tempdir().unwrap();
@@ -199,13 +236,35 @@ mod tests {
         let source = SourceText {
             text: crate::scene::model::model_scene_text(&obj).unwrap(),
             path: obj.clone(),
+            embedded: &[],
         };
-        let out = scene_toml(&scene, &source, 0.0).unwrap();
+        let out = scene_toml(&scene, &source, 0.0, &|_| None).unwrap();
         let shot = dir.path().join("sub");
         std::fs::create_dir(&shot).unwrap();
         std::fs::write(shot.join("s.toml"), &out).unwrap();
         let back = crate::scene::load_scene(&shot.join("s.toml")).unwrap();
         assert_eq!(back.camera, scene.camera);
         assert_eq!(back.lights, scene.lights);
+    }
+
+    #[test]
+    fn the_built_in_rooms_screenshot_carries_its_teapot() {
+        let dir = tempfile::tempdir().unwrap();
+        // Run from a folder without the repository's assets: the teapot exists only embedded.
+        let scene = crate::scene::builtin::default_scene().unwrap();
+        let (text, path) = crate::scene::builtin::default_scene_text();
+        let source = SourceText {
+            text: text.into(),
+            path: dir.path().join(path),
+            embedded: crate::scene::builtin::embedded_meshes(),
+        };
+        let image = dir.path().join("shot.png");
+        let frame = Frame::new(scene.output.width, scene.output.height);
+        write(&image, &frame, &scene, &source, 0.5).unwrap();
+        assert!(dir.path().join("shot.teapot.obj").exists());
+        let back = crate::scene::load_scene(&dir.path().join("shot.toml")).unwrap();
+        assert_eq!(back.camera, scene.camera);
+        let world = crate::scene::tessellate::build_world;
+        assert_eq!(world(&back).positions, world(&scene).positions);
     }
 }
