@@ -642,10 +642,19 @@ fn view(args: ViewArgs) -> anyhow::Result<ExitCode> {
         bench_frames: args.bench_frames,
         device,
         validation: gpu::context::validation_requested(),
+        interrupted: Box::new(cli::interrupt::check),
         report: Box::new(|e| errln!("lampa: {}", cli::error_text(&anyhow::Error::from(e)))),
     };
-    let ctx = lampa::view::run(options)?;
-    Ok(validation_verdict(&ctx))
+    // Between frames a signal ends the session cleanly: the GPU drained, the window closed.
+    cli::interrupt::graceful(true);
+    match lampa::view::run(options) {
+        Ok(ctx) => Ok(validation_verdict(&ctx)),
+        Err(Error::Interrupted { signal, name }) => {
+            errln!("lampa: interrupted by {name}; the view closed");
+            Ok(ExitCode::from(u8::try_from(128 + signal).unwrap_or(1)))
+        }
+        Err(e) => Err(e.into()),
+    }
 }
 
 fn check(path: &Path, json: bool, no_plan: bool) -> anyhow::Result<ExitCode> {

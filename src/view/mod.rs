@@ -72,6 +72,9 @@ pub struct ViewOptions {
     pub device: Option<String>,
     /// The validation layer with synchronisation validation (`LAMPA_VALIDATION=1`).
     pub validation: bool,
+    /// Asked between frames: an error (such as [`Error::Interrupted`] after Ctrl-C) ends the
+    /// session cleanly, the GPU drained and the window closed, and is returned.
+    pub interrupted: Box<dyn Fn() -> Result<(), Error>>,
     /// Prints an error that does not end the session (a bad edit of the scene), in the words
     /// `render` would use.
     pub report: Box<dyn Fn(Error)>,
@@ -733,6 +736,10 @@ impl ApplicationHandler for App {
     }
 
     fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
+        if let Err(e) = (self.options.interrupted)() {
+            self.fail(event_loop, e);
+            return;
+        }
         if self.watch.as_mut().is_some_and(|w| w.due()) {
             self.reload();
         }
