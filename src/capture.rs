@@ -390,7 +390,13 @@ fn png_bytes(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>
             ),
         });
     }
-    let mut bytes = Vec::new();
+    // Room for the whole file up front, so running out of host memory is this error rather than
+    // an abort inside the encoder's growing Vec (a 4000x4000 render under `ulimit -v 2000000`
+    // aborted there). The bound: the filtered rows (one filter byte each), plus fast deflate's
+    // worst-case growth on incompressible data (5 bytes per 64 KiB stored block) and the PNG
+    // chunks' framing, both far below a sixteenth, plus the header.
+    let filtered = (rgb.len() as u64 + u64::from(height)) as usize;
+    let mut bytes = reserve(path, filtered + filtered / 16 + 4096)?;
     // Fast deflate with the Sub filter on every row. The default adaptive filter tries all five
     // filters per row to pick one: for a 1280x720 render here it took 12 ms where Sub takes 2.7
     // (Paeth 3.5), for a file 2.5% larger (345 904 against 354 449 bytes; Paeth 347 920).
