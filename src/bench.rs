@@ -198,22 +198,23 @@ pub fn bench_with(
     let mut renderer = Renderer::with_options(ctx.clone(), scene, options.plan)?;
     let setup_ms = setup_start.elapsed().as_secs_f64() * 1e3;
     let warm: Vec<f64> = (0..options.warm_up).map(|k| anim.frame_time(k)).collect();
-    renderer.render_sequence(&warm, |_, _| Ok(()))?;
+    renderer.render_each(&warm, |_, _| Ok(()))?;
     renderer.take_timings();
 
     let count = anim.frame_count();
     // Grown as frames arrive, never sized up front.
     let mut arrivals = Vec::new();
     let mut encode_ms = Vec::new();
+    // Kept across frames, as `lampa render` keeps them: no frame-sized allocation per frame.
+    let mut png = capture::PngBuffers::default();
     let start = std::time::Instant::now();
     in_batches(0..options.frames, |batch| {
         let times: Vec<f64> = batch.map(|k| anim.frame_time(k % count)).collect();
-        renderer.render_sequence(&times, |_, frame| {
+        renderer.render_each(&times, |_, frame| {
             on_frame()?;
             if options.encode {
                 let t = std::time::Instant::now();
-                let png = capture::encode_png(&frame, encoding)?;
-                std::hint::black_box(png);
+                std::hint::black_box(png.encode(frame, encoding)?);
                 encode_ms.push(t.elapsed().as_secs_f64() * 1e3);
             }
             arrivals.push(start.elapsed().as_secs_f64() * 1e3);

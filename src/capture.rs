@@ -235,6 +235,27 @@ pub(crate) fn decode_channel(value: u8, encoding: Encoding) -> f32 {
     linear as f32
 }
 
+/// One pixel encoded to 8-bit RGB as [`encode_rgb8`] encodes it.
+pub(crate) fn encode_pixel(value: glam::Vec3, encoding: Encoding) -> [u8; 3] {
+    let encoder = Encoder8::get(encoding);
+    [
+        encoder.encode(value.x),
+        encoder.encode(value.y),
+        encoder.encode(value.z),
+    ]
+}
+
+/// [`decode_channel`] for every 8-bit value, computed once per encoding.
+pub(crate) fn decode_table(encoding: Encoding) -> &'static [f32; 256] {
+    static SRGB: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    static LINEAR: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    let table = || std::array::from_fn(|v| decode_channel(v as u8, encoding));
+    match encoding {
+        Encoding::Srgb => SRGB.get_or_init(table),
+        Encoding::Linear => LINEAR.get_or_init(table),
+    }
+}
+
 /// Encodes a frame to tightly packed 8-bit RGB, top row first, as a PNG stores it.
 ///
 /// - [`Encoding::Srgb`]: each channel is clamped to [0, 1], passed through the exact piecewise sRGB
@@ -249,15 +270,36 @@ pub(crate) fn decode_channel(value: u8, encoding: Encoding) -> f32 {
 ///
 /// The result is exactly what the f64 rule above gives for every f32, at the cost of two table
 /// reads per channel rather than an f64 power (the private `Encoder8` says how).
+///
+/// An 8-bit frame in `encoding` gives its own bytes; in the other encoding, its pixels are
+/// decoded and encoded again.
 pub fn encode_rgb8(frame: &Frame, encoding: Encoding) -> Vec<u8> {
+    let mut out = Vec::new();
+    encode_rgb8_into(frame, encoding, &mut out);
+    out
+}
+
+/// [`encode_rgb8`] into `out`, which is cleared first and keeps its allocation.
+fn encode_rgb8_into(frame: &Frame, encoding: Encoding, out: &mut Vec<u8>) {
+    out.clear();
+    match frame.rgb8() {
+        Some((e, bytes)) if e == encoding => out.extend_from_slice(bytes),
+        Some(_) => {
+            let linear = frame.linear();
+            encode_pixels_into(&linear, encoding, out);
+        }
+        None => encode_pixels_into(&frame.pixels, encoding, out),
+    }
+}
+
+fn encode_pixels_into(pixels: &[glam::Vec3], encoding: Encoding, out: &mut Vec<u8>) {
     let encoder = Encoder8::get(encoding);
-    let mut out = vec![0u8; frame.pixels.len() * 3];
-    for (rgb, p) in out.chunks_exact_mut(3).zip(&frame.pixels) {
+    out.resize(pixels.len() * 3, 0);
+    for (rgb, p) in out.chunks_exact_mut(3).zip(pixels) {
         rgb[0] = encoder.encode(p.x);
         rgb[1] = encoder.encode(p.y);
         rgb[2] = encoder.encode(p.z);
     }
-    out
 }
 
 /// [`encode_channel`] without evaluating it. The encoding is a non-decreasing step function of the
@@ -328,26 +370,68 @@ impl Encoder8 {
 
 /// Writes `frame` as an 8-bit RGB PNG, encoded per `encoding`, whole or not at all.
 pub fn write_png(path: &Path, frame: &Frame, encoding: Encoding) -> Result<(), CaptureError> {
-    write_atomically(path, &frame_png(path, frame, encoding)?)
+    PngBuffers::default().write(path, frame, encoding)
 }
 
 /// The bytes `write_png` would write, kept in memory (for callers that store or time them).
 pub fn encode_png(frame: &Frame, encoding: Encoding) -> Result<Vec<u8>, CaptureError> {
-    frame_png(Path::new("(in memory)"), frame, encoding)
+    let mut buffers = PngBuffers::default();
+    buffers.encode(frame, encoding)?;
+    Ok(buffers.png)
 }
 
-/// `frame` as PNG bytes; `path` names the target in errors.
-fn frame_png(path: &Path, frame: &Frame, encoding: Encoding) -> Result<Vec<u8>, CaptureError> {
-    check_frame(path, "PNG", frame)?;
-    let mut rgb = reserve(path, frame.pixels.len() * 3)?;
-    rgb.extend(
-        frame
-            .pixels
-            .iter()
-            .flat_map(|p| p.to_array())
-            .map(|c| encode_channel(c, encoding)),
-    );
-    png_bytes(path, frame.width, frame.height, &rgb)
+/// PNG encoding that keeps its frame-sized buffers (the packed RGB of a float frame, the encoded
+/// file) from one frame to the next, so a frame loop allocates them once: `lampa render`'s and
+/// `lampa bench`'s. An 8-bit frame in the output's encoding is compressed straight from its
+/// bytes.
+#[derive(Default)]
+pub struct PngBuffers {
+    rgb: Vec<u8>,
+    png: Vec<u8>,
+}
+
+impl PngBuffers {
+    /// Encodes `frame` (per `encoding`) and returns the PNG's bytes, valid until the next call.
+    pub fn encode(&mut self, frame: &Frame, encoding: Encoding) -> Result<&[u8], CaptureError> {
+        self.encode_for(Path::new("(in memory)"), frame, encoding)?;
+        Ok(&self.png)
+    }
+
+    /// Writes `frame` as [`write_png`] does, reusing the buffers.
+    pub fn write(
+        &mut self,
+        path: &Path,
+        frame: &Frame,
+        encoding: Encoding,
+    ) -> Result<(), CaptureError> {
+        self.encode_for(path, frame, encoding)?;
+        write_atomically(path, &self.png)
+    }
+
+    /// `path` names the target in errors.
+    fn encode_for(
+        &mut self,
+        path: &Path,
+        frame: &Frame,
+        encoding: Encoding,
+    ) -> Result<(), CaptureError> {
+        check_frame(path, "PNG", frame)?;
+        let rgb = match frame.rgb8() {
+            Some((e, bytes)) if e == encoding => bytes,
+            _ => {
+                let needed = frame.pixel_count() * 3;
+                self.rgb
+                    .try_reserve_exact(needed.saturating_sub(self.rgb.len()))
+                    .map_err(|_| CaptureError::OutOfMemory {
+                        path: path.to_path_buf(),
+                        bytes: needed as u64,
+                    })?;
+                encode_rgb8_into(frame, encoding, &mut self.rgb);
+                &self.rgb
+            }
+        };
+        png_into(path, frame.width, frame.height, rgb, &mut self.png)
+    }
 }
 
 /// An empty buffer with room for `count` elements, or the error that says the host has none.
@@ -364,7 +448,9 @@ fn reserve<T>(path: &Path, count: usize) -> Result<Vec<T>, CaptureError> {
 
 /// Tightly packed 8-bit RGB (top row first) as PNG bytes, compressed as [`write_png`] compresses.
 pub fn encode_png_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, CaptureError> {
-    png_bytes(Path::new("(in memory)"), width, height, rgb)
+    let mut bytes = Vec::new();
+    png_into(Path::new("(in memory)"), width, height, rgb, &mut bytes)?;
+    Ok(bytes)
 }
 
 /// Writes already-encoded, tightly packed 8-bit RGB as a PNG, whole or not at all: for images that
@@ -375,11 +461,19 @@ pub(crate) fn write_png_rgb8(
     height: u32,
     rgb: &[u8],
 ) -> Result<(), CaptureError> {
-    let bytes = png_bytes(path, width, height, rgb)?;
+    let mut bytes = Vec::new();
+    png_into(path, width, height, rgb, &mut bytes)?;
     write_atomically(path, &bytes)
 }
 
-fn png_bytes(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, CaptureError> {
+/// Compresses `rgb` as a PNG into `bytes` (cleared first; its allocation is kept).
+fn png_into(
+    path: &Path,
+    width: u32,
+    height: u32,
+    rgb: &[u8],
+    bytes: &mut Vec<u8>,
+) -> Result<(), CaptureError> {
     if width == 0 || height == 0 || rgb.len() as u64 != u64::from(width) * u64::from(height) * 3 {
         return Err(CaptureError::Encode {
             path: path.to_path_buf(),
@@ -390,18 +484,17 @@ fn png_bytes(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>
             ),
         });
     }
-    let mut bytes = Vec::new();
+    bytes.clear();
     // Fast deflate with the Sub filter on every row. The default adaptive filter tries all five
     // filters per row to pick one: for a 1280x720 render here it took 12 ms where Sub takes 2.7
     // (Paeth 3.5), for a file 2.5% larger (345 904 against 354 449 bytes; Paeth 347 920).
     image::codecs::png::PngEncoder::new_with_quality(
-        &mut bytes,
+        &mut *bytes,
         image::codecs::png::CompressionType::Fast,
         image::codecs::png::FilterType::Sub,
     )
     .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
-    .map_err(|e| encode_error(path, "PNG", e))?;
-    Ok(bytes)
+    .map_err(|e| encode_error(path, "PNG", e))
 }
 
 /// Writes `frame` as an OpenEXR file of linear 32-bit float RGB: the radiance exactly as computed,
@@ -409,10 +502,10 @@ fn png_bytes(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>
 /// are stored as they are), whole or not at all.
 pub fn write_exr(path: &Path, frame: &Frame) -> Result<(), CaptureError> {
     check_frame(path, "EXR", frame)?;
-    let mut floats: Vec<u8> = reserve(path, frame.pixels.len() * 12)?;
+    let pixels = frame.linear();
+    let mut floats: Vec<u8> = reserve(path, pixels.len() * 12)?;
     floats.extend(
-        frame
-            .pixels
+        pixels
             .iter()
             .flat_map(|p| p.to_array())
             .flat_map(f32::to_ne_bytes),
@@ -536,7 +629,7 @@ impl GifWriter {
                 ),
             });
         }
-        let rgb = encode_rgb8(frame, encoding);
+        let rgb = frame.encoded_rgb8(encoding);
         let mut gif_frame =
             gif::Frame::from_rgb_speed(self.width, self.height, &rgb, GIF_QUANTISER_SPEED);
         gif_frame.delay = self.delay;
@@ -628,10 +721,10 @@ fn check_frame(path: &Path, format: &'static str, frame: &Frame) -> Result<(), C
     let expected = frame.width as usize * frame.height as usize;
     let reason = if frame.width == 0 || frame.height == 0 {
         format!("the frame is empty ({}x{})", frame.width, frame.height)
-    } else if frame.pixels.len() != expected {
+    } else if frame.pixel_count() != expected {
         format!(
             "the frame holds {} pixels but {}x{} needs {expected}",
-            frame.pixels.len(),
+            frame.pixel_count(),
             frame.width,
             frame.height
         )
@@ -1008,11 +1101,7 @@ mod tests {
     }
 
     fn one_pixel(value: f32) -> Frame {
-        Frame {
-            width: 1,
-            height: 1,
-            pixels: vec![Vec3::splat(value)],
-        }
+        Frame::from_pixels(1, 1, vec![Vec3::splat(value)])
     }
 
     fn entries(dir: &Path) -> Vec<String> {
@@ -1054,10 +1143,10 @@ mod tests {
 
     #[test]
     fn nan_and_out_of_range_values_do_not_panic() {
-        let frame = Frame {
-            width: 3,
-            height: 2,
-            pixels: vec![
+        let frame = Frame::from_pixels(
+            3,
+            2,
+            vec![
                 Vec3::NAN,
                 Vec3::new(f32::INFINITY, f32::NEG_INFINITY, -1.0),
                 Vec3::new(1e30, -0.0, f32::MIN_POSITIVE),
@@ -1065,7 +1154,7 @@ mod tests {
                 Vec3::splat(f32::MAX),
                 Vec3::splat(f32::MIN),
             ],
-        };
+        );
         for encoding in [Encoding::Srgb, Encoding::Linear] {
             let bytes = encode_rgb8(&frame, encoding);
             assert_eq!(&bytes[..3], &[0, 0, 0]);
@@ -1228,11 +1317,7 @@ mod tests {
             .add_frame(&gradient(9, 8), Encoding::Srgb)
             .unwrap_err();
         assert!(err.to_string().contains("same size"), "{err}");
-        let short = Frame {
-            width: 8,
-            height: 8,
-            pixels: vec![Vec3::ZERO; 10],
-        };
+        let short = Frame::from_pixels(8, 8, vec![Vec3::ZERO; 10]);
         assert!(writer.add_frame(&short, Encoding::Srgb).is_err());
         // With no frame added, finishing is an error and leaves nothing behind.
         assert!(writer.finish().is_err());
@@ -1286,11 +1371,7 @@ mod tests {
         write_png(&path, &gradient(5, 5), Encoding::Srgb).unwrap();
         let before = std::fs::read(&path).unwrap();
         // A frame whose pixel count disagrees with its size cannot be encoded.
-        let bad = Frame {
-            width: 5,
-            height: 5,
-            pixels: vec![Vec3::ONE; 3],
-        };
+        let bad = Frame::from_pixels(5, 5, vec![Vec3::ONE; 3]);
         assert!(matches!(
             write_png(&path, &bad, Encoding::Srgb),
             Err(CaptureError::Encode { .. })

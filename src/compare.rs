@@ -356,6 +356,8 @@ pub fn compare_frames(
     reference: &Frame,
     metric: Metric,
 ) -> Result<Comparison, CompareError> {
+    // An 8-bit frame (an 8-bit target's) is compared as the radiance its bytes decode to.
+    let (actual, reference) = (&*actual.to_linear(), &*reference.to_linear());
     check_frame("actual", actual)?;
     check_frame("reference", reference)?;
     if (actual.width, actual.height) != (reference.width, reference.height) {
@@ -541,6 +543,7 @@ fn check_golden_with(
     metric: Metric,
     bless: bool,
 ) -> Result<Comparison, CompareError> {
+    let actual = &*actual.to_linear();
     check_frame("actual", actual)?;
     let artifacts = Artifacts::beside(reference_png);
 
@@ -650,6 +653,7 @@ pub(crate) fn compare_quantised(
     encoding: Encoding,
     metric: Metric,
 ) -> Result<Quantised, CompareError> {
+    let actual = &*actual.to_linear();
     check_frame("actual", actual)?;
     let reference = decode_rgb8(width, height, reference_rgb, encoding);
     check_frame("reference", &reference)?;
@@ -748,11 +752,7 @@ fn decode_rgb8(width: u32, height: u32, rgb: &[u8], encoding: Encoding) -> Frame
             )
         })
         .collect();
-    Frame {
-        width,
-        height,
-        pixels,
-    }
+    Frame::from_pixels(width, height, pixels)
 }
 
 /// |actual - reference| per channel, scaled so the largest difference is 1 (small differences
@@ -777,11 +777,7 @@ fn amplified_difference(
             }
         })
         .collect();
-    Frame {
-        width: actual.width,
-        height: actual.height,
-        pixels,
-    }
+    Frame::from_pixels(actual.width, actual.height, pixels)
 }
 
 fn check_frame(which: &'static str, frame: &Frame) -> Result<(), CompareError> {
@@ -971,11 +967,7 @@ mod tests {
             compare_frames(&a, &sphere(16, 15, 0.0), FLIP),
             Err(CompareError::SizeMismatch { .. })
         ));
-        let broken = Frame {
-            width: 16,
-            height: 16,
-            pixels: vec![Vec3::ZERO; 3],
-        };
+        let broken = Frame::from_pixels(16, 16, vec![Vec3::ZERO; 3]);
         assert!(compare_frames(&broken, &a, FLIP).is_err());
         assert!(flip_mean(&[0; 9], &[0; 12], 2, 2).is_nan());
         assert!(flip_error_map(&[0; 12], &[0; 12], 2, 2).is_ok());

@@ -173,6 +173,8 @@ impl Golden {
     /// Compares `frame` with the reference, writing it or failure images as the module
     /// documentation says.
     pub fn check(&self, frame: &Frame) -> Result<GoldenOutcome, GoldenError> {
+        // An 8-bit frame (an 8-bit target's) is held as the radiance its bytes decode to.
+        let frame = &*frame.to_linear();
         let bless = self.bless.unwrap_or_else(Bless::from_env);
         let reference = self.reference();
         let missing = matches!(

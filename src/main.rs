@@ -40,6 +40,10 @@ enum Command {
         /// Debugging: the plan that leaves nothing out (see render --no-plan).
         #[arg(long)]
         no_plan: bool,
+        /// The output the plan is for, as `render -o` takes it: its kind (.png, .gif or .exr)
+        /// decides the colour target's format.
+        #[arg(short, long, default_value = "lampa.png")]
+        output: PathBuf,
     },
     /// Time the frames of an animation: wall time, GPU time per pass, encoding time.
     Bench(BenchArgs),
@@ -100,9 +104,10 @@ struct Overrides {
 }
 
 impl Overrides {
-    fn plan_options(&self) -> lampa::plan::PlanOptions {
+    fn plan_options(&self, output: lampa::plan::FrameOutput) -> lampa::plan::PlanOptions {
         lampa::plan::PlanOptions {
             keep_everything: self.no_plan,
+            output,
         }
     }
 }
@@ -254,7 +259,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             scene,
             json,
             no_plan,
-        } => check(&scene, json, no_plan),
+            output,
+        } => check(&scene, json, no_plan, &output),
         Command::Info { json } => info(json),
     }
 }
@@ -381,7 +387,8 @@ fn render(args: RenderArgs) -> anyhow::Result<ExitCode> {
     let ctx = open_context(args.overrides.device.clone())?;
     let fps = scene.animation.fps;
     let encoding = scene.output.encoding;
-    let mut renderer = Renderer::with_options(ctx.clone(), scene, args.overrides.plan_options())?;
+    let mut renderer =
+        Renderer::with_options(ctx.clone(), scene, args.overrides.plan_options(kind.into()))?;
     if args.explain {
         cli::output::eprint(&renderer.plan().describe());
     }
@@ -455,7 +462,8 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let options = lampa::bench::BenchOptions {
         frames: args.frames,
         encode: !args.no_encode,
-        plan: args.overrides.plan_options(),
+        // Frames are timed as `render` captures them by default: to PNG.
+        plan: args.overrides.plan_options(lampa::plan::FrameOutput::Png),
         ..Default::default()
     };
     cli::interrupt::graceful(true);
@@ -579,11 +587,13 @@ fn report(args: ReportArgs) -> anyhow::Result<ExitCode> {
     Ok(validation_verdict(&ctx))
 }
 
-fn check(path: &Path, json: bool, no_plan: bool) -> anyhow::Result<ExitCode> {
+fn check(path: &Path, json: bool, no_plan: bool, output: &Path) -> anyhow::Result<ExitCode> {
+    let kind = capture::output_kind(output).map_err(Error::from)?;
     let scene = load(Some(path))?;
     let world = scene::tessellate::build_world(&scene);
     let options = lampa::plan::PlanOptions {
         keep_everything: no_plan,
+        output: kind.into(),
     };
     let plan = lampa::plan::plan_with(
         &scene,

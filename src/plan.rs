@@ -206,6 +206,11 @@ pub struct BufferPlan {
 pub enum Format {
     /// Four 32-bit floats: colour targets in linear radiance.
     Rgba32Float,
+    /// Four 8-bit unsigned normalised channels: a colour target that holds what an 8-bit linear
+    /// PNG or GIF stores (the store clamps to [0, 1] and rounds, as the f64 rule does).
+    Rgba8Unorm,
+    /// Four 8-bit channels sRGB-encoded by the store: what an 8-bit sRGB PNG or GIF stores.
+    Rgba8Srgb,
     /// One 32-bit float depth.
     D32Float,
     /// Four 32-bit unsigned integers: G-buffer hit data.
@@ -219,7 +224,7 @@ impl Format {
     pub fn texel_bytes(self) -> u64 {
         match self {
             Format::Rgba32Float | Format::Rgba32Uint => 16,
-            Format::D32Float => 4,
+            Format::D32Float | Format::Rgba8Unorm | Format::Rgba8Srgb => 4,
             Format::Rg32Uint => 8,
         }
     }
@@ -228,6 +233,59 @@ impl Format {
     pub fn is_depth(self) -> bool {
         matches!(self, Format::D32Float)
     }
+
+    /// Whether texels hold 8-bit encoded colour rather than linear floats.
+    pub fn is_8bit(self) -> bool {
+        matches!(self, Format::Rgba8Unorm | Format::Rgba8Srgb)
+    }
+}
+
+/// What consumes the renderer's frames: it decides the colour target's format ([`TargetPlan`]).
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameOutput {
+    /// Frames in full float precision: the library's default, and what EXR files, `report`,
+    /// `compare` and golden tests read.
+    #[default]
+    Float,
+    /// An 8-bit PNG, encoded per `output.encoding`.
+    Png,
+    /// An 8-bit GIF animation, encoded per `output.encoding`.
+    Gif,
+    /// A linear 32-bit float EXR.
+    Exr,
+}
+
+impl FrameOutput {
+    /// Whether the consumer stores 8 bits per channel.
+    pub fn is_8bit(self) -> bool {
+        matches!(self, FrameOutput::Png | FrameOutput::Gif)
+    }
+}
+
+impl From<crate::capture::OutputKind> for FrameOutput {
+    fn from(kind: crate::capture::OutputKind) -> Self {
+        match kind {
+            crate::capture::OutputKind::Png => FrameOutput::Png,
+            crate::capture::OutputKind::Gif => FrameOutput::Gif,
+            crate::capture::OutputKind::Exr => FrameOutput::Exr,
+        }
+    }
+}
+
+/// The colour target's format, what the host reads back, and why: `check` and `--explain` print
+/// it.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct TargetPlan {
+    /// The colour target's (and the MSAA resolve's) format.
+    pub format: Format,
+    /// What the frame loop hands on: `"rgb8"` (8-bit RGB packed straight from the readback, no
+    /// float round trip) or `"float"` (linear f32 radiance).
+    pub readback: String,
+    /// The output the plan was made for.
+    pub output: FrameOutput,
+    /// Why this format.
+    pub reason: String,
 }
 
 /// One render target, as the renderer allocates it.
@@ -289,6 +347,8 @@ pub struct Plan {
     pub height: u32,
     /// How the requested samples are reached.
     pub sampling: Sampling,
+    /// The colour target's format and why.
+    pub target: TargetPlan,
     /// The passes recorded each frame, in order.
     pub passes: Vec<PassPlan>,
     /// Indices into `Scene::lights` of the lights kept, in the order of the GPU's light buffer:
@@ -422,6 +482,10 @@ pub struct PlanOptions {
     /// is uploaded, and every light type and the refraction and exact-Fresnel code stay compiled
     /// in. The image is the same; only the cost differs.
     pub keep_everything: bool,
+    /// What consumes the frames, which decides the colour target's format: the default,
+    /// [`FrameOutput::Float`], keeps frames in full precision; an 8-bit output lets the plan
+    /// choose an 8-bit target where nothing averages (see [`colour_target`]).
+    pub output: FrameOutput,
 }
 
 /// Plans `scene` for a device with `caps`, over the scene's world mesh, leaving out what changes
@@ -614,6 +678,7 @@ pub fn plan_with(
         });
     }
 
+    let target = colour_target(options.output, scene.output.encoding, mode, sampling);
     let gpu_index = gpu_material_index(scene.materials.len(), &materials);
     let vertices = split_vertices(world, &gpu_index).0.len() as u64;
     let bvh = if raytrace || hybrid {
@@ -718,7 +783,11 @@ pub fn plan_with(
             per_slot(
                 ResourceId::Readback,
                 "readback",
-                crate::gpu::readback::buffer_bytes(out.width, out.height),
+                crate::gpu::readback::buffer_bytes(
+                    out.width,
+                    out.height,
+                    target.format.texel_bytes(),
+                ),
                 Memory::DeviceToHost,
             ),
             per_slot(
@@ -754,7 +823,7 @@ pub fn plan_with(
     let mut images = vec![image(
         ResourceId::Colour,
         "colour target",
-        Format::Rgba32Float,
+        target.format,
         sampling.msaa,
     )];
     if !raytrace {
@@ -783,7 +852,7 @@ pub fn plan_with(
         images.push(image(
             ResourceId::Resolve,
             "resolved colour",
-            Format::Rgba32Float,
+            target.format,
             1,
         ));
     }
@@ -860,6 +929,7 @@ pub fn plan_with(
         width: out.width,
         height: out.height,
         sampling,
+        target,
         passes,
         lights,
         materials,
@@ -871,6 +941,95 @@ pub fn plan_with(
         bvh_build_ms: bvh.as_ref().map(|b| b.build_ms),
         bvh,
     })
+}
+
+/// The colour target for frames that go to `output` in `encoding`, rendered in `mode` with
+/// `sampling`: 8 bits where the output stores 8 bits and nothing is averaged on the host, float
+/// everywhere else.
+///
+/// An 8-bit store is the encoder's rule only up to rounding: Vulkan converts a float to UNORM as
+/// `round(clamp(x) * 255)` in single precision, and an `_SRGB` store encodes through the
+/// driver's own sRGB curve. tests/it/target8.rs holds both to the f64 encoder
+/// (`capture::encode_rgb8`) over a dense ramp rendered through the real pass (442 368 channels,
+/// 161 437 distinct floats in [0, 1), all 256 codes). On lavapipe (Mesa 22.3.6, LLVM 15) the
+/// UNORM store matched on every channel; the `_SRGB` store (llvmpipe's approximate curve) was one
+/// step off on 23 898 (5.4 %) and never more: within the one step that lets it stand in for host
+/// encoding, so an sRGB PNG gets `_SRGB` too. An MSAA resolve averages 8-bit samples, each
+/// clamped first, as OpenGL's RGBA8 framebuffer does; that frame is within one step of the
+/// float path's except where a sample leaves [0, 1] (the test measures it, and
+/// opengl_fixed_function holds it to GL's own 4x frame).
+pub fn colour_target(
+    output: FrameOutput,
+    encoding: crate::scene::Encoding,
+    mode: Mode,
+    sampling: Sampling,
+) -> TargetPlan {
+    let float = |reason: String| TargetPlan {
+        format: Format::Rgba32Float,
+        readback: "float".into(),
+        output,
+        reason,
+    };
+    let kind = match output {
+        FrameOutput::Float => {
+            return float(
+                "frames are read as linear floats (the library's default; report, compare and \
+                 golden tests): full precision, values above 1 kept"
+                    .into(),
+            )
+        }
+        FrameOutput::Exr => {
+            return float("the output is EXR: linear 32-bit float radiance, not clamped".into())
+        }
+        FrameOutput::Png => "PNG",
+        FrameOutput::Gif => "GIF",
+    };
+    if mode != Mode::Raster {
+        return float(format!(
+            "mode is {}: the trace pass writes and composites the colour target as a float \
+             storage image",
+            if mode == Mode::Raytrace {
+                "raytrace"
+            } else {
+                "hybrid"
+            }
+        ));
+    }
+    if sampling.jitter_passes > 1 {
+        return float(format!(
+            "{} jittered renders are averaged on the host: each would be rounded to 8 bits \
+             before the average",
+            sampling.jitter_passes
+        ));
+    }
+    let (format, store) = match encoding {
+        crate::scene::Encoding::Linear => (
+            Format::Rgba8Unorm,
+            "the UNORM store clamps and rounds x * 255 as the encoder does",
+        ),
+        crate::scene::Encoding::Srgb => (
+            Format::Rgba8Srgb,
+            "the _SRGB store encodes within one step of the f64 sRGB curve (measured on \
+             lavapipe, tests/it/target8.rs)",
+        ),
+    };
+    let resolve = if sampling.msaa > 1 {
+        format!(
+            "; the {}x MSAA resolve averages 8-bit samples, within one step of a float average",
+            sampling.msaa
+        )
+    } else {
+        String::new()
+    };
+    TargetPlan {
+        format,
+        readback: "rgb8".into(),
+        output,
+        reason: format!(
+            "the output is an 8-bit {kind} and nothing is averaged on the host: {store}{resolve}; \
+             RGB8 is packed straight from the readback"
+        ),
+    }
 }
 
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
@@ -1253,6 +1412,11 @@ impl Plan {
             "geometry: {} triangles, {} vertices",
             self.triangles, self.vertices
         );
+        let _ = writeln!(
+            s,
+            "colour target: {:?}, read back as {} (for {:?} output): {}",
+            self.target.format, self.target.readback, self.target.output, self.target.reason
+        );
         let _ = writeln!(s, "passes:");
         for pass in &self.passes {
             let spec: Vec<String> = pass
@@ -1483,6 +1647,87 @@ mod tests {
             .unwrap();
         assert!(colour.accesses.contains(&Access::ColourAttachmentWrite));
         assert!(colour.accesses.contains(&Access::ComputeStorageReadWrite));
+    }
+
+    #[test]
+    fn the_colour_target_is_8bit_only_for_8bit_outputs_that_average_nothing_on_the_host() {
+        use crate::scene::Encoding;
+        let mut s = scene(SCENE);
+        let world = crate::scene::tessellate::build_world(&s);
+        let lavapipe = DeviceCaps {
+            sample_counts: vec![1, 4],
+            ..DeviceCaps::unlimited()
+        };
+        let with = |s: &Scene, output| {
+            let options = PlanOptions {
+                output,
+                ..Default::default()
+            };
+            plan_with(s, &lavapipe, &world, options).unwrap()
+        };
+        let colour = |p: &Plan| {
+            p.images
+                .iter()
+                .find(|i| i.id == ResourceId::Colour)
+                .unwrap()
+                .format
+        };
+        let readback = |p: &Plan| p.buffer(ResourceId::Readback).unwrap().bytes_each;
+        // The library's default keeps floats.
+        let p = plan(&s, &lavapipe, &world).unwrap();
+        assert_eq!(
+            (p.target.format, colour(&p)),
+            (Format::Rgba32Float, Format::Rgba32Float)
+        );
+        assert_eq!(p.target.readback, "float");
+        let float_bytes = readback(&p);
+        for (encoding, format) in [
+            (Encoding::Linear, Format::Rgba8Unorm),
+            (Encoding::Srgb, Format::Rgba8Srgb),
+        ] {
+            s.output.encoding = encoding;
+            for output in [FrameOutput::Png, FrameOutput::Gif] {
+                let p = with(&s, output);
+                assert_eq!(
+                    (p.target.format, colour(&p)),
+                    (format, format),
+                    "{output:?}"
+                );
+                assert_eq!(p.target.readback, "rgb8");
+                // 4 bytes a texel, rows still 256-byte aligned: about a quarter of the float
+                // readback (800 texels a row pad to 832).
+                assert_eq!(readback(&p), 832 * 600 * 4);
+                assert_eq!(float_bytes, 800 * 600 * 16);
+            }
+        }
+        // 4x MSAA resolves in hardware: the resolve image is 8-bit too.
+        s.output.samples = 4;
+        let p = with(&s, FrameOutput::Png);
+        let resolve = p
+            .images
+            .iter()
+            .find(|i| i.id == ResourceId::Resolve)
+            .unwrap();
+        assert_eq!(resolve.format, Format::Rgba8Srgb);
+        assert!(
+            p.target.reason.contains("4x MSAA resolve"),
+            "{}",
+            p.target.reason
+        );
+        // Two 1x renders averaged on the host keep floats.
+        s.output.samples = 2;
+        let p = with(&s, FrameOutput::Png);
+        assert_eq!(p.target.format, Format::Rgba32Float);
+        assert!(p.target.reason.contains("jittered"), "{}", p.target.reason);
+        s.output.samples = 1;
+        let p = with(&s, FrameOutput::Exr);
+        assert_eq!(p.target.format, Format::Rgba32Float);
+        // Traced modes write the target from the compute pass.
+        s.render.mode = Mode::Hybrid;
+        let p = with(&s, FrameOutput::Png);
+        assert_eq!(colour(&p), Format::Rgba32Float);
+        assert!(p.target.reason.contains("hybrid"), "{}", p.target.reason);
+        assert!(p.describe().contains("colour target: Rgba32Float"));
     }
 
     #[test]

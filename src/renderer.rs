@@ -109,7 +109,25 @@ impl Renderer {
         Renderer::with_options(ctx, scene, plan::PlanOptions::default())
     }
 
-    /// [`Renderer::new`] with a choice of what the planner may leave out (`--no-plan`).
+    /// [`Renderer::new`] with the planner's options: what it may leave out (`--no-plan`), and
+    /// what consumes the frames ([`plan::FrameOutput`]), which decides the colour target. The
+    /// default keeps float frames; `FrameOutput::Png` or `Gif` lets a raster plan that averages
+    /// nothing on the host render into an 8-bit target and hand over 8-bit frames
+    /// ([`Frame::rgb8`]), which every encoder of [`crate::capture`] takes as they are.
+    ///
+    /// ```no_run
+    /// # fn main() -> Result<(), lampa::Error> {
+    /// let ctx = std::sync::Arc::new(lampa::Context::new(&lampa::ContextOptions::from_env())?);
+    /// let options = lampa::plan::PlanOptions {
+    ///     output: lampa::plan::FrameOutput::Png,
+    ///     ..Default::default()
+    /// };
+    /// let mut renderer = lampa::Renderer::with_options(ctx, lampa::Scene::room()?, options)?;
+    /// println!("{}", renderer.plan().target.reason);
+    /// let frame = renderer.render(0.0)?;
+    /// lampa::capture::write_png("room.png".as_ref(), &frame, lampa::scene::Encoding::Srgb)?;
+    /// # Ok(()) }
+    /// ```
     pub fn with_options(
         ctx: Arc<Context>,
         scene: Scene,
@@ -307,10 +325,27 @@ impl Renderer {
     /// Renders a frame at each of `times`, handing each to `sink` in order. Frame k + 1 is
     /// recorded and submitted before frame k is read back and passed on, so the GPU works while
     /// the caller encodes.
+    ///
+    /// Each frame is the caller's to keep; [`Renderer::render_each`] lends them instead and
+    /// allocates no frame per frame.
     pub fn render_sequence(
         &mut self,
         times: &[f64],
         mut sink: impl FnMut(usize, Frame) -> Result<(), Error>,
+    ) -> Result<(), Error> {
+        self.render_each(times, |i, frame| sink(i, frame.clone()))
+    }
+
+    /// [`Renderer::render_sequence`], lending each frame to `sink`: the frame's buffer is
+    /// allocated once for the whole sequence and refilled by every frame's readback, so a frame
+    /// loop allocates nothing frame-sized (as `lampa render` and `lampa bench` run).
+    ///
+    /// A frame is an 8-bit frame ([`Frame::rgb8`]) when the plan's colour target is 8-bit
+    /// ([`Plan::target`]), else linear floats.
+    pub fn render_each(
+        &mut self,
+        times: &[f64],
+        mut sink: impl FnMut(usize, &Frame) -> Result<(), Error>,
     ) -> Result<(), Error> {
         // Refused before any work: a damped pendulum cannot be simulated without bound (issue 15).
         // The latest time is the one to check: each pendulum reaches every time up to its horizon.
@@ -334,13 +369,19 @@ impl Renderer {
     fn render_sequence_inner(
         &mut self,
         times: &[f64],
-        sink: &mut impl FnMut(usize, Frame) -> Result<(), Error>,
+        sink: &mut impl FnMut(usize, &Frame) -> Result<(), Error>,
     ) -> Result<(), Error> {
         let slots = self.pending.len();
         let passes = self.jitter.len();
         let jobs = times.len() * passes;
         let (width, height) = (self.scene.output.width, self.scene.output.height);
-        let mut sum = Frame::try_new(width, height)?;
+        // The plan gives an 8-bit target only without jittered passes, so an 8-bit frame is
+        // never averaged.
+        let mut sum = if self.plan.target.format.is_8bit() {
+            Frame::try_new_rgb8(width, height, self.scene.output.encoding)?
+        } else {
+            Frame::try_new(width, height)?
+        };
         // Only jittered anti-aliasing needs a second frame to average into.
         let mut pass = Frame::try_new(width, if passes > 1 { height } else { 0 })?;
         // Reads back job `job` (in slot `job % slots`), adds it to the frame being averaged, and
@@ -368,10 +409,7 @@ impl Renderer {
                 timing.time = times[job / passes];
                 this.frames_done += 1;
                 this.timings.push(timing);
-                sink(
-                    job / passes,
-                    std::mem::replace(sum, Frame::try_new(width, height)?),
-                )?;
+                sink(job / passes, &*sum)?;
             }
             Ok::<(), Error>(())
         };
@@ -471,11 +509,11 @@ impl Renderer {
             height: self.plan.height,
         };
         let started = std::time::Instant::now();
-        readback::read_rgb(
-            self.resources.buffer(ResourceId::Readback, slot),
-            extent,
-            &mut frame.pixels,
-        )?;
+        let buffer = self.resources.buffer(ResourceId::Readback, slot);
+        match frame.rgb8_mut() {
+            Some(rgb) => readback::read_rgb8(buffer, extent, rgb)?,
+            None => readback::read_rgb(buffer, extent, &mut frame.pixels)?,
+        }
         if let Some(timing) = &mut self.partial {
             timing.readback_ms += started.elapsed().as_secs_f64() * 1e3;
         }

@@ -234,11 +234,7 @@ pub fn traced_truth(scene: &Scene, options: &ReportOptions) -> Frame {
             pixels.push((sum / f64::from(k * k)).as_vec3());
         }
     }
-    Frame {
-        width: w,
-        height: h,
-        pixels,
-    }
+    Frame::from_pixels(w, h, pixels)
 }
 
 /// Errors of `frame` against `truth`, both linear radiance of the same size.

@@ -37,6 +37,8 @@ pub fn render_files(
     );
     let mut frames = selection.iter();
     let mut cleaned: Option<PathBuf> = None;
+    // The encoding buffers live as long as the whole render: no frame-sized allocation per frame.
+    let mut png = capture::PngBuffers::default();
     loop {
         let batch = next_batch(
             selection,
@@ -51,10 +53,14 @@ pub fn render_files(
         }
         interrupt::check()?;
         let times: Vec<f64> = batch.iter().map(|(t, _)| *t).collect();
-        renderer.render_sequence(&times, |i, frame| {
+        renderer.render_each(&times, |i, frame| {
             // A frame that arrives after the signal is discarded, not written.
             interrupt::check()?;
-            capture::write_image(&batch[i].1, &frame, encoding)?;
+            let path = &batch[i].1;
+            match capture::output_kind(path)? {
+                capture::OutputKind::Png => png.write(path, frame, encoding)?,
+                _ => capture::write_image(path, frame, encoding)?,
+            }
             tally.written += 1;
             interrupt::note_written();
             progress.inc(1);
@@ -128,9 +134,9 @@ pub fn render_gif(
             break;
         }
         interrupt::check()?;
-        renderer.render_sequence(&times, |_, frame| {
+        renderer.render_each(&times, |_, frame| {
             interrupt::check()?;
-            gif.add_frame(&frame, encoding)?;
+            gif.add_frame(frame, encoding)?;
             progress.inc(1);
             Ok(())
         })?;

@@ -173,6 +173,8 @@ pub fn image_usage(accesses: &[Access]) -> vk::ImageUsageFlags {
 pub fn vk_format(format: Format) -> vk::Format {
     match format {
         Format::Rgba32Float => vk::Format::R32G32B32A32_SFLOAT,
+        Format::Rgba8Unorm => vk::Format::R8G8B8A8_UNORM,
+        Format::Rgba8Srgb => vk::Format::R8G8B8A8_SRGB,
         Format::D32Float => vk::Format::D32_SFLOAT,
         Format::Rgba32Uint => vk::Format::R32G32B32A32_UINT,
         Format::Rg32Uint => vk::Format::R32G32_UINT,

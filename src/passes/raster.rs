@@ -1,5 +1,6 @@
-//! The forward pass: one draw of every triangle into an RGBA32F colour target (multisampled and
-//! resolved when asked) with reversed-Z depth, shaded per vertex or per pixel.
+//! The forward pass: one draw of every triangle into the plan's colour target (RGBA32F, or 8-bit
+//! for an 8-bit output: `plan::colour_target`; multisampled and resolved when asked) with
+//! reversed-Z depth, shaded per vertex or per pixel.
 //!
 //! Reads: vertices, indices, the lights (a uniform buffer) and materials (a storage buffer), the
 //! frame push constants.
@@ -16,7 +17,8 @@ use ash::vk;
 use std::mem::{offset_of, size_of};
 use std::sync::Arc;
 
-/// Format of the colour attachment: linear float, so radiance above 1 survives to the readback.
+/// Format of a colour attachment the plan lists no image for: linear float, so radiance above 1
+/// survives to the readback.
 pub const COLOUR_FORMAT: Format = Format::Rgba32Float;
 /// Format of the depth attachment.
 pub const DEPTH_FORMAT: Format = Format::D32Float;

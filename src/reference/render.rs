@@ -130,11 +130,11 @@ pub struct ReferenceImage {
 impl ReferenceImage {
     /// The image narrowed to the `f32` frame the encoders and comparisons take.
     pub fn to_frame(&self) -> Frame {
-        Frame {
-            width: self.width,
-            height: self.height,
-            pixels: self.radiance.iter().map(|c| c.as_vec3()).collect(),
-        }
+        Frame::from_pixels(
+            self.width,
+            self.height,
+            self.radiance.iter().map(|c| c.as_vec3()).collect(),
+        )
     }
 
     /// Radiance at pixel (`x`, `y`), `None` outside the image.

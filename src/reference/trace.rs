@@ -195,11 +195,11 @@ pub struct TracedImage {
 impl TracedImage {
     /// The image in `f32`, for the encoders and comparisons the GPU's frames go through.
     pub fn to_frame(&self) -> Frame {
-        Frame {
-            width: self.width,
-            height: self.height,
-            pixels: self.radiance.iter().map(|c| c.as_vec3()).collect(),
-        }
+        Frame::from_pixels(
+            self.width,
+            self.height,
+            self.radiance.iter().map(|c| c.as_vec3()).collect(),
+        )
     }
 }
 

@@ -17,6 +17,10 @@
 //! - frame: lampa's wall time per frame in that loop; PNG: per frame when each is also encoded
 //!   to PNG, as `lampa render` and `lampa bench` capture frames.
 //!
+//! each for lampa's two colour targets side by side: RGBA32F (the library's default, and every
+//! output's before issue 10) and the 8-bit target the plan picks for a PNG (frames packed to RGB8
+//! from the readback, no float round trip);
+//!
 //! and the ratios to GL's frame time (below 1: lampa is faster), and the CPU time per frame of
 //! both (all threads), which shows the work even while other processes load the machine. OpenGL 1.x has no per-pixel
 //! lighting, so pixel shading is set beside GL's Gouraud frame: the ratio is what lighting every
@@ -30,6 +34,7 @@
 mod gl;
 
 use lampa::gpu::{Context, ContextOptions};
+use lampa::plan::{FrameOutput, PlanOptions};
 use lampa::scene::{self, Shading};
 use lampa::{capture, Renderer, Scene};
 use std::sync::Arc;
@@ -138,8 +143,8 @@ fn run(
     ctx: &Arc<Context>,
     gl: &gl::Gl,
     base: &Scene,
-    shading: Shading,
-    samples: u32,
+    (shading, samples): (Shading, u32),
+    output: FrameOutput,
     o: &Options,
 ) -> Result<Samples, String> {
     let mut scene = base.clone();
@@ -156,7 +161,13 @@ fn run(
     let gl_frame = gl::scene::gl_frame(&scene, &world, &lights);
     let replay = gl.replay(&gl_frame, samples)?;
     let mut rgba = vec![0u8; width as usize * height as usize * 4];
-    let mut renderer = Renderer::new(ctx.clone(), scene).map_err(|e| e.to_string())?;
+    let options = PlanOptions {
+        output,
+        ..Default::default()
+    };
+    let mut renderer =
+        Renderer::with_options(ctx.clone(), scene, options).map_err(|e| e.to_string())?;
+    let format = renderer.plan().target.format;
     let times = vec![0.0; o.frames];
 
     // Warm-up (lavapipe compiles shaders at the first draw), and the check that both draw the
@@ -165,15 +176,15 @@ fn run(
         replay.frame(&mut rgba)?;
     }
     renderer
-        .render_sequence(&times[..3], |_, _| Ok(()))
+        .render_each(&times[..3], |_, _| Ok(()))
         .map_err(|e| e.to_string())?;
     if shading == Shading::Vertex {
         let frame = renderer.render(0.0).map_err(|e| e.to_string())?;
         let ours = capture::encode_rgb8(&frame, encoding);
         let (mean, far) = difference(&ours, &gl::top_down_rgb(&rgba, width));
         eprintln!(
-            "  vertex, {samples} sample(s): lampa against GL: mean {mean:.4} steps, \
-             {:.3}% of channels more than 2 steps apart (silhouettes)",
+            "  vertex, {samples} sample(s), {format:?} target: lampa against GL: mean {mean:.4} \
+             steps, {:.3}% of channels more than 2 steps apart (silhouettes)",
             far * 100.0
         );
         // Silhouettes and MSAA resolves differ a little; a wrong light or camera is far more.
@@ -186,6 +197,7 @@ fn run(
     renderer.take_timings();
 
     let mut s = Samples::default();
+    let mut png_buffers = capture::PngBuffers::default();
     for _ in 0..o.rounds {
         let cpu = cpu_ms();
         for _ in 0..o.frames {
@@ -204,7 +216,7 @@ fn run(
         let start = Instant::now();
         let mut arrivals = Vec::with_capacity(o.frames);
         renderer
-            .render_sequence(&times, |_, frame| {
+            .render_each(&times, |_, frame| {
                 std::hint::black_box(frame);
                 arrivals.push(start.elapsed().as_secs_f64() * 1e3);
                 Ok(())
@@ -223,12 +235,13 @@ fn run(
             s.raster_copy.push(t.gpu_ms);
         }
 
-        // Captured frames: each encoded to PNG as it arrives.
+        // Captured frames: each encoded to PNG as it arrives, into buffers kept from frame to
+        // frame as `lampa render` keeps them.
         let start = Instant::now();
         let mut arrivals = Vec::with_capacity(o.frames);
         renderer
-            .render_sequence(&times, |_, frame| {
-                std::hint::black_box(capture::encode_png(&frame, encoding)?);
+            .render_each(&times, |_, frame| {
+                std::hint::black_box(png_buffers.encode(frame, encoding)?);
                 arrivals.push(start.elapsed().as_secs_f64() * 1e3);
                 Ok(())
             })
@@ -283,7 +296,7 @@ fn bench() -> Result<(), String> {
     );
     println!();
     println!(
-        "| shading, samples | GL frame | raster | raster + copy | frame (no encode) | PNG frame | GL + PNG | raster + copy / GL | PNG frame / GL | CPU: GL, lampa (no encode) |"
+        "| shading, samples, target | GL frame | raster | raster + copy | frame (no encode) | PNG frame | GL + PNG | raster + copy / GL | PNG frame / GL | CPU: GL, lampa (no encode) |"
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for (shading, name) in [(Shading::Vertex, "vertex"), (Shading::Pixel, "pixel")] {
@@ -293,10 +306,18 @@ fn bench() -> Result<(), String> {
             {
                 continue;
             }
-            let s = run(&ctx, &gl, &scene, shading, samples, &o)?;
-            let gl_ms = median(&s.gl);
-            println!(
-                "| {name}, {samples} | {gl_ms:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1}, {:.1} |",
+            // Side by side: the float target every output had before issue 10 (the library's
+            // default), then the 8-bit target the plan now picks for a PNG.
+            for output in [FrameOutput::Float, FrameOutput::Png] {
+                let s = run(&ctx, &gl, &scene, (shading, samples), output, &o)?;
+                let target = if output == FrameOutput::Float {
+                    "RGBA32F"
+                } else {
+                    "8-bit"
+                };
+                let gl_ms = median(&s.gl);
+                println!(
+                "| {name}, {samples}, {target} | {gl_ms:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1}, {:.1} |",
                 median(&s.raster),
                 median(&s.raster_copy),
                 median(&s.frame),
@@ -307,6 +328,7 @@ fn bench() -> Result<(), String> {
                 median(&s.gl_cpu),
                 median(&s.cpu),
             );
+            }
         }
     }
     Ok(())

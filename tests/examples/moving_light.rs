@@ -25,7 +25,18 @@ fn main() -> Result<(), lampa::Error> {
         .push(Light::spot([3.0, 3.0, 0.0], [-1.0, -1.0, 0.0], 30.0).aimed_at([0.0; 3]));
 
     let ctx = Arc::new(Context::new(&ContextOptions::from_env())?);
-    let mut renderer = Renderer::new(ctx.clone(), scene.clone())?;
+    // The frames go to PNG: the plan may then render into an 8-bit target and hand over the
+    // 8-bit bytes a PNG stores (Renderer::new keeps full float frames).
+    let options = lampa::plan::PlanOptions {
+        output: lampa::plan::FrameOutput::Png,
+        ..Default::default()
+    };
+    let mut renderer = Renderer::with_options(ctx.clone(), scene.clone(), options)?;
+    println!(
+        "colour target: {:?} ({})",
+        renderer.plan().target.format,
+        renderer.plan().target.reason
+    );
     let mut lights = scene.lights_at(0.0);
     println!("frame  gpu_ms  readback_ms  encode_ms");
     for k in 0..10 {

@@ -117,6 +117,40 @@ fn check_prints_the_plan_as_json() {
     assert!(plan["buffers"].as_array().unwrap().len() >= 4);
 }
 
+/// Issue 10: the plan's colour target follows the output named with -o, with its reason, in
+/// --json and in the text.
+#[test]
+fn check_shows_the_colour_target_chosen_for_the_output() {
+    let scene = "tests/bench/eight_lights.toml";
+    let json = |args: &[&str]| -> serde_json::Value {
+        let out = lampa(&[&["check", scene, "--json"], args].concat(), &repo());
+        assert!(out.status.success(), "{}", stderr(&out));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    // A linear PNG by default (render's default output is lampa.png).
+    let png = json(&[]);
+    assert_eq!(png["target"]["format"], "rgba8_unorm");
+    assert_eq!(png["target"]["readback"], "rgb8");
+    let reason = png["target"]["reason"].as_str().unwrap();
+    assert!(reason.contains("8-bit PNG"), "{reason}");
+    let images = png["images"].as_array().unwrap();
+    assert_eq!(images[0]["format"], "rgba8_unorm");
+    let exr = json(&["-o", "frame.exr"]);
+    assert_eq!(exr["target"]["format"], "rgba32_float");
+    assert!(exr["target"]["reason"].as_str().unwrap().contains("EXR"));
+    let gif = json(&["-o", "anim.gif", "--no-plan"]);
+    assert_eq!(gif["target"]["format"], "rgba32_float");
+    assert!(gif["target"]["reason"].as_str().unwrap().contains("hybrid"));
+    let text = lampa(&["check", scene], &repo());
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("colour target: Rgba8Unorm, read back as rgb8"),
+        "{text}"
+    );
+    let bad = lampa(&["check", scene, "-o", "frame.tiff"], &repo());
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+}
+
 /// build.rs is run again (its compiled binary, from this very build) over a shader folder with a
 /// deliberate error: it must fail and name the file and line.
 #[test]

@@ -123,6 +123,7 @@ fn no_plan_builds_everything_and_renders_the_same_image() {
     let ctx = common::context();
     let keep = lampa::plan::PlanOptions {
         keep_everything: true,
+        ..Default::default()
     };
     for name in ["whitted", "glass"] {
         let (planned, _) = render(shipped(name, Mode::Hybrid, Shading::Pixel));

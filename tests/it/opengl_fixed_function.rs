@@ -463,10 +463,12 @@ fn vertex_shading_matches_mesa_fixed_function_opengl() {
 
     // The display-list replay the side-by-side benchmark times (tests/bench/versus_opengl.rs)
     // draws what the immediate-mode frames above draw: with one sample the frame lampa matched,
-    // with 4x MSAA (resolved by a blit) GL's own immediate-mode 4x frame. lampa's 4x frame is no
-    // yardstick here: GL clamps each sample to 8 bits before the resolve averages them, lampa
-    // averages the samples' unclamped values, and a sample outside its triangle takes the
-    // colour extrapolated to the pixel centre, which can leave [0, 1] under a highlight.
+    // with 4x MSAA (resolved by a blit) GL's own immediate-mode 4x frame. lampa's float 4x frame
+    // is no yardstick here: GL clamps each sample to 8 bits before the resolve averages them,
+    // the float target averages the samples' unclamped values, and a sample outside its triangle
+    // takes the colour extrapolated to the pixel centre, which can leave [0, 1] under a
+    // highlight. The 8-bit target a PNG gets (issue 10) clamps each sample as GL does: its 4x
+    // frame is held to GL's mean tolerance, and to be no further from GL's than the float one.
     let world = tessellate::build_world(&plain.scene);
     let lights: Vec<_> = plain
         .scene
@@ -485,6 +487,48 @@ fn vertex_shading_matches_mesa_fixed_function_opengl() {
         let mut rgba = vec![0u8; (frame.width * frame.height * 4) as usize];
         replay.frame(&mut rgba).expect("a replayed frame");
         let replayed = gl::top_down_rgb(&rgba, frame.width);
+        if samples > 1 {
+            let mut scene = plain.scene.clone();
+            scene.output.samples = samples;
+            let png = lampa::plan::PlanOptions {
+                output: lampa::plan::FrameOutput::Png,
+                ..Default::default()
+            };
+            let mut renderer = Renderer::with_options(ctx.clone(), scene, png).unwrap();
+            assert!(renderer.plan().target.format.is_8bit());
+            let eight = renderer.render(0.0).unwrap();
+            let d = compare(
+                &eight.encoded_rgb8(Encoding::Linear),
+                &expected,
+                frame.width,
+                &plain.mask,
+            );
+            let mut float_scene = plain.scene.clone();
+            float_scene.output.samples = samples;
+            let float = lampa_rgb8(&ctx, &float_scene);
+            let f = compare(&float, &expected, frame.width, &plain.mask);
+            eprintln!(
+                "{samples} samples against GL's: 8-bit target max {} steps, mean {:.4}; float \
+                 target max {} steps, mean {:.4}",
+                d.max,
+                d.mean(),
+                f.max,
+                f.mean()
+            );
+            // Both differ from GL where a pixel's samples fall on different triangles inside the
+            // surface (the mask leaves out only silhouettes; GL's and lavapipe's sample
+            // positions and coverage rules need not agree there), by the same amounts; where the
+            // float frame also averages unclamped samples, the 8-bit one is closer.
+            assert!(
+                d.max <= f.max && d.mean() <= f.mean() && d.mean() <= MAX_MEAN_DIFFERENCE,
+                "lampa's 8-bit {samples}x frame is further from GL's (max {}, mean {:.4}) than \
+                 its float frame (max {}, mean {:.4})",
+                d.max,
+                d.mean(),
+                f.max,
+                f.mean()
+            );
+        }
         let d = compare(&replayed, &expected, frame.width, &plain.mask);
         eprintln!(
             "display-list replay, {samples} sample(s): max {} steps, mean {:.4}",
