@@ -32,7 +32,7 @@ fn main() -> Result<(), lampa::Error> {
         ..Default::default()
     };
     let mut renderer = Renderer::with_options(ctx.clone(), scene.clone(), options)?;
-    println!(
+    eprintln!(
         "colour target: {:?} ({})",
         renderer.plan().target.format,
         renderer.plan().target.reason

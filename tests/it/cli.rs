@@ -138,9 +138,20 @@ fn check_shows_the_colour_target_chosen_for_the_output() {
     let exr = json(&["-o", "frame.exr"]);
     assert_eq!(exr["target"]["format"], "rgba32_float");
     assert!(exr["target"]["reason"].as_str().unwrap().contains("EXR"));
-    let gif = json(&["-o", "anim.gif", "--no-plan"]);
-    assert_eq!(gif["target"]["format"], "rgba32_float");
-    assert!(gif["target"]["reason"].as_str().unwrap().contains("hybrid"));
+    let gif = json(&["-o", "anim.gif"]);
+    assert_eq!(gif["target"]["format"], "rgba8_unorm");
+    assert!(gif["target"]["reason"]
+        .as_str()
+        .unwrap()
+        .contains("8-bit GIF"));
+    // A traced scene's compute pass writes the target: float, for a PNG too.
+    let out = lampa(&["check", "assets/scenes/whitted.toml", "--json"], &repo());
+    let traced: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(traced["target"]["format"], "rgba32_float");
+    assert!(traced["target"]["reason"]
+        .as_str()
+        .unwrap()
+        .contains("mode is"));
     let text = lampa(&["check", scene], &repo());
     let text = String::from_utf8_lossy(&text.stdout);
     assert!(

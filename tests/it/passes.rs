@@ -14,10 +14,10 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// `check --json`'s bytes per resource id, buffers and images together.
-fn checked_bytes(scene: &Path) -> BTreeMap<String, u64> {
+/// `check --json -o output`'s bytes per resource id, buffers and images together.
+fn checked_bytes(scene: &Path, output: &str) -> BTreeMap<String, u64> {
     let out = Command::new(env!("CARGO_BIN_EXE_lampa"))
-        .args(["check", "--json"])
+        .args(["check", "--json", "-o", output])
         .arg(scene)
         .output()
         .expect("the lampa binary runs");
@@ -69,10 +69,22 @@ fn check_json_bytes_equal_what_the_renderer_allocates() {
             &format!("\"{}/assets/models/", repo().display()),
         );
     std::fs::write(&odd, text).unwrap();
-    for scene_path in [room, odd] {
+    // A PNG's plan has an 8-bit target (issue 10), an EXR's the float one.
+    let outputs = [
+        ("out.png", lampa::plan::FrameOutput::Png),
+        ("out.exr", lampa::plan::FrameOutput::Exr),
+    ];
+    for (scene_path, (file, output)) in [room, odd]
+        .into_iter()
+        .flat_map(|p| outputs.map(|o| (p.clone(), o)))
+    {
         let scene = lampa::scene::load_scene(&scene_path).unwrap();
-        let renderer = Renderer::new(ctx.clone(), scene).unwrap();
-        let checked = checked_bytes(&scene_path);
+        let options = lampa::plan::PlanOptions {
+            output,
+            ..Default::default()
+        };
+        let renderer = Renderer::with_options(ctx.clone(), scene, options).unwrap();
+        let checked = checked_bytes(&scene_path, file);
         assert_eq!(
             checked,
             allocated_bytes(&renderer),
