@@ -97,6 +97,9 @@ pub struct Renderer {
     frames_done: u64,
     /// Lights the caller posed for the frames being rendered, instead of the scene's motion.
     posed: Option<Vec<PosedLight>>,
+    /// The frame [`Renderer::render_each`] lends out and the jittered pass it averages in,
+    /// allocated at the first frame and kept for every later one.
+    frames: Option<(Frame, Frame)>,
 }
 
 impl Renderer {
@@ -243,6 +246,7 @@ impl Renderer {
             partial: None,
             frames_done: 0,
             posed: None,
+            frames: None,
         })
     }
 
@@ -337,8 +341,9 @@ impl Renderer {
     }
 
     /// [`Renderer::render_sequence`], lending each frame to `sink`: the frame's buffer is
-    /// allocated once for the whole sequence and refilled by every frame's readback, so a frame
-    /// loop allocates nothing frame-sized (as `lampa render` and `lampa bench` run).
+    /// allocated at the renderer's first frame and refilled by every frame's readback, so a
+    /// frame loop allocates nothing frame-sized, however it splits its frames into calls (as
+    /// `lampa render` and `lampa bench` run).
     ///
     /// A frame is an 8-bit frame ([`Frame::rgb8`]) when the plan's colour target is 8-bit
     /// ([`Plan::target`]), else linear floats.
@@ -375,15 +380,20 @@ impl Renderer {
         let passes = self.jitter.len();
         let jobs = times.len() * passes;
         let (width, height) = (self.scene.output.width, self.scene.output.height);
-        // The plan gives an 8-bit target only without jittered passes, so an 8-bit frame is
-        // never averaged.
-        let mut sum = if self.plan.target.format.is_8bit() {
-            Frame::try_new_rgb8(width, height, self.scene.output.encoding)?
-        } else {
-            Frame::try_new(width, height)?
+        let (mut sum, mut pass) = match self.frames.take() {
+            Some(frames) => frames,
+            // The plan gives an 8-bit target only without jittered passes, so an 8-bit frame
+            // is never averaged; only jittered anti-aliasing needs a second frame to average
+            // into.
+            None => (
+                if self.plan.target.format.is_8bit() {
+                    Frame::try_new_rgb8(width, height, self.scene.output.encoding)?
+                } else {
+                    Frame::try_new(width, height)?
+                },
+                Frame::try_new(width, if passes > 1 { height } else { 0 })?,
+            ),
         };
-        // Only jittered anti-aliasing needs a second frame to average into.
-        let mut pass = Frame::try_new(width, if passes > 1 { height } else { 0 })?;
         // Reads back job `job` (in slot `job % slots`), adds it to the frame being averaged, and
         // hands the frame on after its last pass.
         let mut finish = |this: &mut Self, job: usize, sum: &mut Frame, pass: &mut Frame| {
@@ -427,6 +437,7 @@ impl Renderer {
                 finish(self, job, &mut sum, &mut pass)?;
             }
         }
+        self.frames = Some((sum, pass));
         Ok(())
     }
 

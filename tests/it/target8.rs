@@ -221,3 +221,36 @@ fn averaged_traced_and_float_outputs_keep_the_float_target() {
     assert!(r.plan().target.reason.contains("EXR"));
     common::assert_no_validation_messages(&ctx);
 }
+
+/// Issue 10: the frame loop allocates no frame-sized buffer per frame. The frame render_each
+/// lends is the same buffer for every frame, within a call and across calls, and the PNG
+/// buffers are reused as well.
+#[test]
+fn render_each_lends_the_same_frame_buffer_every_frame() {
+    let ctx = common::context();
+    let mut scene = lit(Shading::Vertex, 1, Encoding::Srgb);
+    scene.output.width = 32;
+    scene.output.height = 24;
+    for options in [png_options(), PlanOptions::default()] {
+        let mut renderer = Renderer::with_options(ctx.clone(), scene.clone(), options).unwrap();
+        let mut png = capture::PngBuffers::default();
+        let mut seen = Vec::new();
+        for times in [[0.0, 0.1, 0.2], [0.3, 0.4, 0.5]] {
+            renderer
+                .render_each(&times, |_, frame| {
+                    let data = match frame.rgb8() {
+                        Some((_, bytes)) => bytes.as_ptr() as usize,
+                        None => frame.pixels.as_ptr() as usize,
+                    };
+                    let encoded = png.encode(frame, Encoding::Srgb)?.as_ptr() as usize;
+                    seen.push((data, encoded));
+                    Ok(())
+                })
+                .unwrap();
+        }
+        assert_eq!(seen.len(), 6);
+        // The same still scene each time, so the same PNG size: its buffer is never regrown.
+        assert!(seen.iter().all(|s| *s == seen[0]), "{seen:?}");
+    }
+    common::assert_no_validation_messages(&ctx);
+}
