@@ -3,6 +3,7 @@
 #define LAMPA_BINDINGS_GLSL
 
 #include "types.glsl"
+#include "normalize.glsl"
 
 #ifdef LAMPA_LIGHTS_IN_UNIFORM_BUFFER
 // The raster pass reads its lights from a uniform buffer: every fragment reads the same light, and
@@ -15,12 +16,5 @@ layout(std430, set = 0, binding = 0) readonly buffer Lights { Light lights[]; };
 #endif
 layout(std430, set = 0, binding = 1) readonly buffer Materials { Material materials[]; };
 layout(push_constant) uniform PushFrame { Frame frame; };
-
-// normalize() of a zero vector is NaN, which would blacken whole triangles; zero stays zero here
-// and the light model treats a zero normal as lighting nothing but the ambient terms.
-vec3 safe_normalize(vec3 v) {
-    float len = length(v);
-    return len > 0.0 ? v / len : vec3(0.0);
-}
 
 #endif

@@ -10,6 +10,8 @@
 #ifndef LAMPA_BVH_GLSL
 #define LAMPA_BVH_GLSL
 
+#include "normalize.glsl"
+
 // The BVH's three storage buffers are bindings 2..4 of set 0, right after bindings.glsl's lights
 // (0) and materials (1); build.rs makes them `shaders::binding::BVH_*`.
 
@@ -313,11 +315,11 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
         vec3 p2 = bvh_prim_row(prim, 2u).xyz;
         // On the triangle's own plane, not the ray's rounding of it.
         hit.position = bary.x * p0 + bary.y * p1 + bary.z * p2;
-        vec3 g = cross(p1 - p0, p2 - p0);
-        float g_len = length(g);
-        // A hit triangle has a non-zero det, hence a non-zero area, but its cross product may
-        // still underflow in f32: fall back on the ray.
-        hit.geometric_normal = g_len > 0.0 ? g / g_len : -dir;
+        // safe_normalize: |g|^2 is an edge length to the fourth power, out of f32's range for
+        // edges of 4e9 or 1e-10 units. A hit triangle has a non-zero det, hence a non-zero
+        // area, but its cross product may still underflow in f32: fall back on the ray.
+        vec3 g = safe_normalize(cross(p1 - p0, p2 - p0));
+        hit.geometric_normal = g != vec3(0.0) ? g : -dir;
         vec3 s = bary.x * bvh_normals[3u * prim].xyz + bary.y * bvh_normals[3u * prim + 1u].xyz
                + bary.z * bvh_normals[3u * prim + 2u].xyz;
         float s_len = length(s);
@@ -330,9 +332,9 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
         vec3 q = vec3(dot(r0.xyz, hit.position), dot(r1.xyz, hit.position),
                       dot(r2.xyz, hit.position)) + vec3(r0.w, r1.w, r2.w);
         // The gradient of |W p + w|^2 is W^T q: outward whatever the transform's handedness.
-        vec3 g = q.x * r0.xyz + q.y * r1.xyz + q.z * r2.xyz;
-        float g_len = length(g);
-        hit.geometric_normal = g_len > 0.0 ? g / g_len : -dir;
+        // About 1 / radius long: safe_normalize keeps radii below 1e-19 from overflowing it.
+        vec3 g = safe_normalize(q.x * r0.xyz + q.y * r1.xyz + q.z * r2.xyz);
+        hit.geometric_normal = g != vec3(0.0) ? g : -dir;
         hit.shading_normal = hit.geometric_normal;
     } else {
         hit.position = origin + t * dir;
