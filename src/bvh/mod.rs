@@ -155,7 +155,27 @@ pub enum BvhError {
     #[error("the scene has {0} traced primitives, more than the GPU's 32-bit indices can address")]
     /// More primitives (the count) than a `u32` index addresses.
     TooMany(usize),
+    /// The traced geometry's box, relative to the eye, has a surface area past what the `f32`
+    /// build can sum ([`MAX_HALF_AREA`]).
+    #[error(
+        "the traced scene spans {extent:.3e} units from corner to corner around the camera eye, \
+         more than the f32 BVH build can measure (its box's surface area must stay well within \
+         f32, about {limit:.1e} units a side): scale the scene down, or render it in raster mode"
+    )]
+    TooLarge {
+        /// The length of the box's diagonal.
+        extent: f64,
+        /// The side of a cube whose half area is [`MAX_HALF_AREA`].
+        limit: f64,
+    },
 }
+
+/// The largest half surface area (`dx dy + dy dz + dz dx`) of the traced geometry's box that
+/// [`build`] takes: f32::MAX / 2^8. obvhs measures boxes by their area in `f32` and adds areas
+/// along the tree; past f32::MAX the sums are infinite, the costs NaN, and its CWBVH conversion
+/// indexed out of bounds (a panic, measured for the precision study's scene scaled by 1e19:
+/// the root's area about 1e40). 2^8 leaves room for sums of many areas at or below the root's.
+pub const MAX_HALF_AREA: f64 = f32::MAX as f64 / 256.0;
 
 /// The flattened BVH: what the trace pass uploads.
 #[derive(Clone, Debug, PartialEq)]
@@ -240,10 +260,14 @@ fn flatten_one(
             (record, n, conservative(lo, hi))
         }
         Primitive::Sphere { unit_to_world, .. } => {
-            let world_to_unit = unit_to_world.inverse();
-            let w = DMat3::from_mat4(world_to_unit);
-            // On camera-relative points p: unit = W (p + eye) + t = W p + (W eye + t).
-            let offset = w * eye + world_to_unit.w_axis.truncate();
+            // Moved to the eye before it is inverted: W eye + t (the world inverse's offset on
+            // camera-relative points) cancels two numbers the size of the sphere's distance from
+            // the origin, which left spheres 1e12 units off the origin 1e-4 of their radius
+            // astray (the precision study); centre - eye first cancels nothing the scene needs.
+            let relative = glam::DMat4::from_translation(-eye) * *unit_to_world;
+            let to_unit = relative.inverse();
+            let w = DMat3::from_mat4(to_unit);
+            let offset = to_unit.w_axis.truncate();
             let rows_of_w = w.transpose();
             let (lo, hi) = p.bounds();
             let record = GpuPrimitive {
@@ -317,6 +341,19 @@ pub fn build(
         });
     }
     let boxes: Vec<Aabb> = flat.iter().map(|f| f.2).collect();
+    let (lo, hi) = boxes.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), b| (lo.min(b.min.as_dvec3()), hi.max(b.max.as_dvec3())),
+    );
+    let d = hi - lo;
+    let half_area = d.x * d.y + d.y * d.z + d.z * d.x;
+    // NaN (a box with an infinite corner) is refused as well.
+    if half_area.is_nan() || half_area > MAX_HALF_AREA {
+        return Err(BvhError::TooLarge {
+            extent: d.length(),
+            limit: (MAX_HALF_AREA / 3.0).sqrt(),
+        });
+    }
     let mut core = std::time::Duration::ZERO;
     let tree = obvhs::cwbvh::builder::build_cwbvh(&boxes, preset.params(), &mut core);
     let source = tree.primitive_indices.clone();
@@ -564,6 +601,63 @@ mod tests {
         assert!((t - 2f64.sqrt()).abs() < 1e-6, "{t}");
         let past = DVec3::new(0.0, -1.0, -4.0).normalize();
         assert!(intersect_f64(rect, DVec3::ZERO, past, f64::INFINITY).is_none());
+    }
+
+    /// A sphere far from the origin keeps its place relative to the eye: its record is built
+    /// from centre - eye, not from the world inverse's W eye + t, which cancelled 1e12-sized
+    /// numbers and moved the sphere by 1e-4 of its radius (the precision study, offset 1e12).
+    #[test]
+    fn spheres_far_from_the_origin_keep_their_camera_relative_place() {
+        for k in 1..=8 {
+            // Whole numbers near 1e12, so that centre - eye is exactly (0, 0, -10) in f64 and
+            // only the record's own arithmetic can move the sphere.
+            let eye = DVec3::new(7e11 + f64::from(k), -5e11 - 3.0 * f64::from(k), 9e11 + 17.0);
+            let prims = vec![Primitive::Sphere {
+                unit_to_world: glam::DMat4::from_translation(eye + DVec3::new(0.0, 0.0, -10.0))
+                    * glam::DMat4::from_scale(DVec3::splat(3.0)),
+                material: 0,
+            }];
+            let bvh = build(&prims, eye, &[0], Preset::Fast).unwrap();
+            let (t, _, _) =
+                intersect_f64(&bvh.primitives[0], DVec3::ZERO, DVec3::NEG_Z, f64::INFINITY)
+                    .unwrap();
+            // 10 - 3, up to the f32 rounding of the record (1e-7 of 3.3); the world inverse's
+            // W eye + t was off by up to 1e-4.
+            assert!((t - 7.0).abs() < 1e-5, "eye {eye}: t = {t}");
+        }
+    }
+
+    /// A traced scene too large for obvhs's f32 areas is refused with an error, not a panic
+    /// inside obvhs (the precision study's scene scaled by 1e19 panicked there).
+    #[test]
+    fn geometry_too_large_for_f32_areas_is_refused() {
+        let sphere = |c: f64, r: f64| Primitive::Sphere {
+            unit_to_world: glam::DMat4::from_translation(DVec3::new(c, 0.0, -c))
+                * glam::DMat4::from_scale(DVec3::splat(r)),
+            material: 0,
+        };
+        let rect = |s: f64| Primitive::Rectangle {
+            center: DVec3::new(0.0, -s, 0.0),
+            half_u: DVec3::new(5.0 * s, 0.0, 0.0),
+            half_v: DVec3::new(0.0, 0.0, -5.0 * s),
+            normal: DVec3::Y,
+            material: 0,
+        };
+        let s = 1e19;
+        let prims = vec![sphere(s, 0.7 * s), sphere(-s, 0.7 * s), rect(s)];
+        match build(&prims, DVec3::ZERO, &[0], Preset::Fast) {
+            Err(BvhError::TooLarge { extent, limit }) => {
+                assert!(
+                    extent > 1e19 && limit > 1e17 && limit < 1e19,
+                    "{extent} {limit}"
+                );
+            }
+            other => panic!("expected TooLarge, got {other:?}"),
+        }
+        // A scene 1e17 across builds.
+        let s = 1e16;
+        let prims = vec![sphere(s, 0.7 * s), sphere(-s, 0.7 * s), rect(s)];
+        assert!(build(&prims, DVec3::ZERO, &[0], Preset::Fast).is_ok());
     }
 
     #[test]
