@@ -21,6 +21,7 @@ mod models;
 mod opengl_fixed_function;
 mod output_faults;
 mod passes;
+mod precision;
 mod raytrace;
 mod trace_glsl;
 mod valid_input_limits;
