@@ -316,7 +316,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
         // On the triangle's own plane, not the ray's rounding of it.
         hit.position = bary.x * p0 + bary.y * p1 + bary.z * p2;
         // safe_normalize: |g|^2 is an edge length to the fourth power, out of f32's range for
-        // edges of 4e9 or 1e-10 units. A hit triangle has a non-zero det, hence a non-zero
+        // edges of 4e9 or 3e-10 units. A hit triangle has a non-zero det, hence a non-zero
         // area, but its cross product may still underflow in f32: fall back on the ray.
         vec3 g = safe_normalize(cross(p1 - p0, p2 - p0));
         hit.geometric_normal = g != vec3(0.0) ? g : -dir;
