@@ -31,7 +31,9 @@ pub fn basis(camera: &Camera) -> (DVec3, DVec3, DVec3) {
 /// plane to 0, which spreads float depth precision evenly. Y is flipped for Vulkan's downward
 /// framebuffer y, which keeps counter-clockwise fronts counter-clockwise on screen.
 ///
-/// `jitter` shifts the image by a fraction of a pixel (for jittered anti-aliasing passes).
+/// `jitter` (pixels, x right, y down) is the sub-pixel offset from each pixel centre at which the
+/// pass samples the scene, as the reference tracer's primary rays through `centre + jitter` do
+/// (for jittered anti-aliasing passes).
 pub fn view_proj_relative(camera: &Camera, width: u32, height: u32, jitter: (f64, f64)) -> DMat4 {
     let (forward, _, up) = basis(camera);
     let view = glam::dcamera::rh::view::look_to_mat4(DVec3::ZERO, forward, up);
@@ -44,10 +46,12 @@ pub fn view_proj_relative(camera: &Camera, width: u32, height: u32, jitter: (f64
         camera.near,
     );
     proj.y_axis.y = -proj.y_axis.y;
-    // A shift of one pixel is 2 / size in NDC, applied after the perspective divide.
+    // A shift of one pixel is 2 / size in NDC, applied after the perspective divide. The image
+    // moves by minus the offset, so that the point the ray through `centre + jitter` sees lands
+    // on the centre (moving it by plus the offset samples at `centre - jitter`).
     let shift = DMat4::from_translation(DVec3::new(
-        2.0 * jitter.0 / f64::from(width),
-        2.0 * jitter.1 / f64::from(height),
+        -2.0 * jitter.0 / f64::from(width),
+        -2.0 * jitter.1 / f64::from(height),
         0.0,
     ));
     shift * proj * view
@@ -76,6 +80,31 @@ mod tests {
         let ndc = clip / clip.w;
         assert!(ndc.x.abs() < 1e-12 && ndc.y.abs() < 1e-12);
         assert!(ndc.z > 0.0 && ndc.z < 1.0);
+    }
+
+    /// Issue 9 point 5: a jittered pass samples at the pixel centre plus the offset, where the
+    /// reference's rays go; it sampled at minus the offset.
+    #[test]
+    fn a_jittered_pass_samples_at_the_centre_plus_the_offset() {
+        let c = camera();
+        let (w, h) = (64, 48);
+        let pixel = |m: DMat4, p: DVec3| {
+            let clip = m * p.extend(1.0);
+            let ndc = clip / clip.w;
+            (
+                (ndc.x + 1.0) * 0.5 * f64::from(w),
+                (ndc.y + 1.0) * 0.5 * f64::from(h),
+            )
+        };
+        let (forward, right, up) = basis(&c);
+        let p = forward * 4.0 + right * 0.3 - up * 0.2;
+        let (x0, y0) = pixel(view_proj_relative(&c, w, h, (0.0, 0.0)), p);
+        let jitter = (0.3125, -0.1875);
+        let (x1, y1) = pixel(view_proj_relative(&c, w, h, jitter), p);
+        // The point seen at (x0, y0) unjittered is sampled by the pixel whose centre plus the
+        // offset is (x0, y0).
+        assert!((x1 - (x0 - jitter.0)).abs() < 1e-9, "{x1} against {x0}");
+        assert!((y1 - (y0 - jitter.1)).abs() < 1e-9, "{y1} against {y0}");
     }
 
     #[test]
