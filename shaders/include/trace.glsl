@@ -78,8 +78,13 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
                     t_max = TRACE_INFINITY;
                 } else {
                     vec3 to_light = light.position.xyz - o;
-                    t_max = length(to_light);
-                    dir = to_light / t_max;
+                    float len = length(to_light);
+                    dir = to_light / len;
+                    // The far end is pulled in as the near end is pushed out: a light placed on a
+                    // surface (a lamp on a ceiling) lies on it to the hit's rounding, which
+                    // shadowed a random half of the points it lights.
+                    vec3 a = abs(light.position.xyz);
+                    t_max = len - max(max(a.x, a.y), a.z) * SPAWN_OFFSET;
                 }
                 TRACE_COUNT_SHADOW();
                 if (t_max > 0.0 && scene_any(o, dir, t_max)) {

@@ -21,7 +21,9 @@
 //!   normal). The traced terms come from the same material.
 //! - **Shadows** (`render.shadows`): for each light whose term is non-zero and lies on the lit side
 //!   (`N . L > 0`, where the diffuse and specular terms live), a shadow ray from the offset point
-//!   toward the light (directional: `-direction`, unbounded; point and spot: up to the light); if
+//!   toward the light (directional: `-direction`, unbounded; point and spot: up to the light, less
+//!   [`SPAWN_OFFSET`] of the light's largest camera-relative coordinate, the spawn offset at the
+//!   far end, so a light placed on a surface is not shadowed by that surface); if
 //!   it hits anything, that light keeps only its ambient term. A light at the point itself casts
 //!   none.
 //! - **Scattering** ([`scatter`]): the normal the ray meets is the shading normal turned to the
@@ -743,7 +745,10 @@ impl RayTracer {
                     } else {
                         let to_light = light.position - o;
                         let d = to_light.length();
-                        (to_light / d, d)
+                        // trace.glsl's rule: the far end pulled in by the spawn offset of the
+                        // light's position, so a light on a surface is not shadowed by it.
+                        let end = light.position.abs().max_element() * SPAWN_OFFSET;
+                        (to_light / d, d - end)
                     };
                     let blocker = (t_max > 0.0).then(|| self.hit(o, dir, t_max)).flatten();
                     counts.cast(CastRay {
