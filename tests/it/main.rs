@@ -22,5 +22,6 @@ mod opengl_fixed_function;
 mod output_faults;
 mod passes;
 mod raytrace;
+mod stability_traced;
 mod trace_glsl;
 mod valid_input_limits;

@@ -1,0 +1,818 @@
+//! The traced modes' stability suite (issue 9 point 5), the cases hybrid.rs and raytrace.rs do not
+//! already cover: grazing rays, a light of 10^6 through the binary's EXR and PNG, 1024 lights with
+//! shadows, degenerate triangles and zero normals in an OBJ, hybrid's sub-pixel samples, and the
+//! traced rungs of `report`. Each image is rendered on the GPU under validation (synchronisation
+//! validation on), read back as f32, and held to the f64 reference of the same mode
+//! (`reference::trace_image` for raytrace, `reference::hybrid_image` for hybrid).
+
+use crate::common;
+
+use lampa::scene::{Mode, Scene};
+use lampa::Frame;
+
+/// Loads `text` as a scene file, with `files` (name, contents) written beside it.
+fn scene_with_files(text: &str, files: &[(&str, &str)]) -> Scene {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, contents) in files {
+        std::fs::write(dir.path().join(name), contents).unwrap();
+    }
+    let path = dir.path().join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    lampa::scene::load_scene(&path).unwrap()
+}
+
+fn with_mode(scene: &Scene, mode: Mode) -> Scene {
+    let mut s = scene.clone();
+    s.render.mode = mode;
+    s
+}
+
+/// The GPU's image of `scene` (in its own mode) under validation; fails on any non-finite pixel.
+fn gpu(scene: &Scene) -> Frame {
+    let ctx = common::context();
+    let mut renderer = lampa::Renderer::new(ctx.clone(), scene.clone()).unwrap();
+    let want = match scene.render.mode {
+        Mode::Hybrid => "gbuffer",
+        Mode::Raytrace => "trace",
+        m => panic!("not a traced mode: {m:?}"),
+    };
+    assert_eq!(renderer.plan().passes[0].name, want);
+    let frame = renderer.render(0.0).unwrap();
+    common::assert_no_validation_messages(&ctx);
+    for (i, p) in frame.pixels.iter().enumerate() {
+        assert!(p.is_finite(), "pixel {i} is {p:?}");
+    }
+    frame
+}
+
+/// The f64 reference image of `scene` in its own mode, checked finite.
+fn reference(scene: &Scene) -> Frame {
+    let options = lampa::reference::trace::TraceOptions::default();
+    let frame = match scene.render.mode {
+        Mode::Hybrid => lampa::reference::hybrid_image(scene, 0.0, &options),
+        Mode::Raytrace => lampa::reference::trace_image(scene, 0.0, &options),
+        m => panic!("not a traced mode: {m:?}"),
+    };
+    for (i, p) in frame.pixels.iter().enumerate() {
+        assert!(p.is_finite(), "reference pixel {i} is {p:?}");
+    }
+    frame
+}
+
+/// How far a GPU pixel is from its reference pixel: the largest channel difference, relative above
+/// 1 so that a bright light is judged by its own scale.
+fn error(got: glam::Vec3, want: glam::Vec3) -> f64 {
+    let (g, w) = (got.as_dvec3(), want.as_dvec3());
+    (g - w).abs().max_element() / w.abs().max_element().max(1.0)
+}
+
+/// What [`agreement`] measured.
+#[derive(Debug)]
+struct Agreement {
+    /// Mean of [`error`] over the image.
+    mean: f64,
+    /// Pixels whose [`error`] exceeds 0.01 (one sRGB step is about 0.004 at mid-grey).
+    off: usize,
+    /// Speckles: pixels off the reference by more than [`SPECKLE`] and off every one of their
+    /// eight neighbours (in the GPU image) by more than that too.
+    speckles: Vec<(u32, u32)>,
+    /// Pixels.
+    n: usize,
+}
+
+/// A speckle's size: a black or white dot (NaN path, acne, a ray through a crack) differs from
+/// its surroundings by a large part of the image's range. A tenth of it is far above the f32
+/// noise of these scenes (below 1e-3) and below any dot a viewer would see.
+const SPECKLE: f64 = 0.1;
+
+/// The pixels of `f` that differ from every one of their eight neighbours by more than
+/// [`SPECKLE`]: dots, where nothing in the scene is a pixel wide.
+fn isolated(f: &Frame) -> Vec<(u32, u32)> {
+    let (w, h) = (f.width as i64, f.height as i64);
+    let at = |x: i64, y: i64| f.pixels[(y * w + x) as usize];
+    let mut dots = Vec::new();
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let dot = (-1..=1)
+                .flat_map(|dy| (-1..=1).map(move |dx| (x + dx, y + dy)))
+                .filter(|&p| p != (x, y))
+                .all(|(nx, ny)| error(at(x, y), at(nx, ny)) > SPECKLE);
+            if dot {
+                dots.push((x as u32, y as u32));
+            }
+        }
+    }
+    dots
+}
+
+fn agreement(got: &Frame, want: &Frame) -> Agreement {
+    assert_eq!((got.width, got.height), (want.width, want.height));
+    let (w, h) = (got.width as i64, got.height as i64);
+    let at = |f: &Frame, x: i64, y: i64| f.pixels[(y * w + x) as usize];
+    let mut sum = 0.0;
+    let mut off = 0;
+    let mut speckles = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let e = error(at(got, x, y), at(want, x, y));
+            sum += e;
+            if e > 0.01 {
+                off += 1;
+            }
+            if e <= SPECKLE {
+                continue;
+            }
+            let isolated = (-1..=1)
+                .flat_map(|dy| (-1..=1).map(move |dx| (x + dx, y + dy)))
+                .filter(|&(nx, ny)| (nx, ny) != (x, y) && nx >= 0 && ny >= 0 && nx < w && ny < h)
+                .all(|(nx, ny)| error(at(got, x, y), at(got, nx, ny)) > SPECKLE);
+            if isolated {
+                speckles.push((x as u32, y as u32));
+            }
+        }
+    }
+    let n = got.pixels.len();
+    Agreement {
+        mean: sum / n as f64,
+        off,
+        speckles,
+        n,
+    }
+}
+
+/// Renders `scene` in hybrid and raytrace mode and holds each to its reference: no speckle, at
+/// most half a percent of the pixels off by more than 0.01, a mean error at most 1e-4.
+///
+/// Both sides trace the same surfaces along the same rays (hybrid's reference the tessellated
+/// spheres the raster pass draws), so they differ by f32 rounding carried through the bounces and
+/// by the G-buffer's 16-bit normals: measured means of 3e-8 to 3e-6 and no pixel off by 0.01 in
+/// these scenes. The half percent is hybrid.rs's room for a triangle-edge pixel where the
+/// rasteriser's coverage and the reference's ray test pick different triangles; a NaN path,
+/// acne, a missing reflection or a wrong Fresnel term moves whole regions and fails both bounds.
+fn check_both_modes(label: &str, scene: &Scene) {
+    for mode in [Mode::Hybrid, Mode::Raytrace] {
+        let s = with_mode(scene, mode);
+        let (got, want) = (gpu(&s), reference(&s));
+        let a = agreement(&got, &want);
+        eprintln!("{label} {mode:?}: {a:?}");
+        assert!(
+            a.speckles.is_empty(),
+            "{label} {mode:?}: speckles at {:?}",
+            a.speckles
+        );
+        assert!(
+            a.off * 200 <= a.n,
+            "{label} {mode:?}: {} of {} pixels off",
+            a.off,
+            a.n
+        );
+        assert!(a.mean <= 1e-4, "{label} {mode:?}: mean error {}", a.mean);
+    }
+}
+
+/// A camera 0.02 above a Fresnel floor (a dielectric of index 1.5, which reflects almost all of a
+/// ray that grazes it) looking 20 units ahead through a 2-degree view: every floor pixel meets
+/// it at 89 degrees or more, the centre row at 89.94 and the rows by the horizon beyond 89.99. A
+/// glass ball and a red ball stand on the floor, their silhouettes grazed by the rays beside
+/// them; a point light sits 0.01 above the floor far to the side and a directional light skims
+/// it at 0.06 degrees.
+const GRAZING: &str = r#"
+[output]
+width = 64
+height = 48
+background = [0.2, 0.3, 0.5]
+[camera]
+eye = [0, 0.02, 0]
+target = [0, 0, -20]
+fov_y = 2
+near = 0.001
+far = 1000
+[lighting]
+ambient = [0.1, 0.1, 0.1]
+[render]
+shadows = true
+max_depth = 6
+[[light]]
+type = "point"
+position = [30, 0.01, -25]
+[[light]]
+type = "directional"
+direction = [-1, -0.001, 0]
+diffuse = [0.5, 0.5, 0.5]
+[[material]]
+name = "floor"
+diffuse = [0.2, 0.2, 0.2]
+specular = [0.5, 0.5, 0.5]
+shininess = 50
+ior = 1.5
+[[material]]
+name = "glass"
+diffuse = [0, 0, 0]
+specular = [0.5, 0.5, 0.5]
+shininess = 100
+ior = 1.5
+transparent = true
+fresnel = "exact"
+[[material]]
+name = "red"
+diffuse = [0.8, 0.1, 0.1]
+[[object]]
+plane = { center = [0, 0, -200], normal = [0, 1, 0], size = [400, 400] }
+material = "floor"
+[[object]]
+sphere = { center = [-0.1, 0.3, -20], radius = 0.3 }
+material = "glass"
+[[object]]
+sphere = { center = [0.35, 0.2, -22], radius = 0.2 }
+material = "red"
+"#;
+
+#[test]
+fn grazing_rays_are_finite_without_speckle_and_match_the_reference() {
+    let scene = scene_with_files(GRAZING, &[]);
+    check_both_modes("grazing", &scene);
+}
+
+/// A bright ball on a dark background over a mirror floor: every silhouette pixel's value is the
+/// fraction of its samples that hit the ball, so a sample pattern mirrored about the pixel centre
+/// shows on every edge that is not axis-aligned (Vulkan's 8-sample pattern is not symmetric).
+const EDGES: &str = r#"
+[output]
+width = 48
+height = 36
+[camera]
+eye = [0, 1, 4]
+target = [0, 0.5, 0]
+[lighting]
+ambient = [0, 0, 0]
+[render]
+max_depth = 2
+[[light]]
+type = "point"
+position = [2, 4, 3]
+[[material]]
+name = "bright"
+diffuse = [0, 0, 0]
+emission = [1, 1, 1]
+[[material]]
+name = "mirror"
+diffuse = [0, 0, 0]
+reflectance = [0.5, 0.5, 0.5]
+[[object]]
+sphere = { center = [0, 0.8, 0], radius = 0.7, segments = 32 }
+material = "bright"
+[[object]]
+plane = { center = [0, 0, 0], normal = [0, 1, 0], size = [8, 8] }
+material = "mirror"
+"#;
+
+/// Issue 9 point 5: hybrid's samples are jittered G-buffer passes, and the reference traces the
+/// same sub-pixel positions (`reference::sample_offsets`). The G-buffer pass's projection moved
+/// the image by the offset, which samples the scene at minus the offset: the 2- and 4-sample
+/// patterns are symmetric about the pixel centre and hid it, the 8-sample one is not.
+#[test]
+fn hybrid_samples_are_the_references_sub_pixel_positions() {
+    let base = scene_with_files(EDGES, &[]);
+    for samples in [4, 8] {
+        let mut scene = with_mode(&base, Mode::Hybrid);
+        scene.output.samples = samples;
+        let got = gpu(&scene);
+        let want = reference(&scene);
+        let a = agreement(&got, &want);
+        eprintln!("samples {samples}: {a:?}");
+        // The same tessellated ball at the same sample points: only a sample that lands on a
+        // triangle edge can go either way (measured: identical images at 4 and 8 samples).
+        // Mirrored samples put 40 of the 48 x 36 pixels off by an eighth or more at 8.
+        assert!(
+            a.off * 200 <= a.n,
+            "samples {samples}: {} of {} pixels off",
+            a.off,
+            a.n
+        );
+        assert!(a.mean < 1e-3, "samples {samples}: mean error {}", a.mean);
+    }
+}
+
+/// A floor, a mirror wall and two balls under `count` lights with shadows: a 32-wide grid of
+/// point, spot and directional lights in turn, each 2/`count` of the light, so the sum stays near
+/// one and every light's term and shadow ray counts. The first row lies in the mirror's plane,
+/// along and beside its top edge (lights on a surface).
+fn many_lights(count: usize) -> Scene {
+    let mut text = String::from(
+        r#"
+[output]
+width = 24
+height = 16
+background = [0.2, 0.3, 0.5]
+[camera]
+eye = [0, 2, 5]
+target = [0, 0.5, 0]
+[lighting]
+ambient = [0.05, 0.05, 0.05]
+[render]
+shadows = true
+max_depth = 3
+[[material]]
+name = "floor"
+diffuse = [0.7, 0.7, 0.6]
+specular = [0.3, 0.3, 0.3]
+shininess = 20
+[[material]]
+name = "mirror"
+diffuse = [0.05, 0.05, 0.05]
+reflectance = [0.8, 0.8, 0.8]
+[[material]]
+name = "red"
+diffuse = [0.8, 0.1, 0.1]
+specular = [0.5, 0.5, 0.5]
+shininess = 40
+[[object]]
+plane = { center = [0, 0, 0], normal = [0, 1, 0], size = [10, 10] }
+material = "floor"
+[[object]]
+plane = { center = [0, 1.5, -2], normal = [0, 0, 1], size = [6, 3] }
+material = "mirror"
+[[object]]
+sphere = { center = [-0.7, 0.7, 0.3], radius = 0.7, segments = 16 }
+material = "red"
+[[object]]
+sphere = { center = [0.9, 0.5, -0.4], radius = 0.5, segments = 16 }
+material = "red"
+"#,
+    );
+    let share = 2.0 / count as f64;
+    for i in 0..count {
+        let (gx, gz) = ((i % 32) as f64, (i / 32) as f64);
+        let (x, z) = (gx * 0.25 - 4.0, gz * 0.25 - 2.0);
+        let colour = format!("[{share}, {share}, {share}]");
+        let kind = match i % 3 {
+            0 => format!("type = \"point\"\nposition = [{x}, 4, {z}]"),
+            1 => format!(
+                "type = \"spot\"\nposition = [{x}, 3, {z}]\naim_at = [0, 0, 0]\ncutoff = 40\n\
+                 exponent = 2"
+            ),
+            _ => format!(
+                "type = \"directional\"\ndirection = [{}, -1, {}]",
+                -x * 0.1,
+                -z * 0.1
+            ),
+        };
+        text += &format!("[[light]]\n{kind}\ndiffuse = {colour}\nspecular = {colour}\n");
+    }
+    scene_with_files(&text, &[])
+}
+
+#[test]
+fn a_thousand_lights_with_shadows_match_the_reference() {
+    // Raytrace reads its lights from a storage buffer: 1024 on any device.
+    let scene = with_mode(&many_lights(1024), Mode::Raytrace);
+    let (got, want) = (gpu(&scene), reference(&scene));
+    let a = agreement(&got, &want);
+    eprintln!("1024 lights Raytrace: {a:?}");
+    // The shadows are there to be got right: without them a tenth of the image or more changes.
+    let mut unshadowed = scene.clone();
+    unshadowed.render.shadows = false;
+    let lit = agreement(&want, &reference(&unshadowed)).off;
+    assert!(lit * 10 >= want.pixels.len(), "{lit} pixels shadowed");
+    // 1024 f32 terms summed against f64 ones (relative 1e-7 each) on the same exact spheres and
+    // planes (measured: mean 2.7e-7, no pixel off by 0.01); a lost or doubled light or shadow is
+    // 2e-3 a light, and a whole row of them moves pixels by several hundredths.
+    assert!(a.speckles.is_empty(), "speckles at {:?}", a.speckles);
+    assert_eq!(a.off, 0, "{a:?}");
+    assert!(a.mean < 1e-5, "{a:?}");
+
+    // Hybrid's G-buffer pass binds the lights as a uniform buffer, as the raster pass does (SPEC
+    // leaves the number to the device; README's Limits: maxUniformBufferRange / 112, 585 on
+    // lavapipe). 1024 is refused with a usage error where it does not fit; the most the device
+    // takes is rendered.
+    let ctx = common::context();
+    let light_bytes = std::mem::size_of::<lampa::gpu::types::GpuLight>();
+    let fits = ctx.limits().max_uniform_buffer_range as usize / light_bytes;
+    let count = fits.min(1024);
+    if count < 1024 {
+        let hybrid = with_mode(&many_lights(1024), Mode::Hybrid);
+        let err = lampa::Renderer::new(ctx.clone(), hybrid).err().unwrap();
+        assert_eq!(err.exit_code(), 2, "{err}");
+        assert!(err.to_string().contains("use fewer lights"), "{err}");
+    }
+    let scene = with_mode(&many_lights(count), Mode::Hybrid);
+    let (got, want) = (gpu(&scene), reference(&scene));
+    let a = agreement(&got, &want);
+    eprintln!("{count} lights Hybrid: {a:?}");
+    assert!(a.speckles.is_empty(), "speckles at {:?}", a.speckles);
+    // check_both_modes's bounds (measured: mean 1.4e-6, no pixel off by 0.01).
+    assert!(a.off * 200 <= a.n, "{a:?}");
+    assert!(a.mean < 1e-4, "{a:?}");
+}
+
+/// A mirror panel of two triangles whose vertex normals are partly `vn 0 0 0`, and in front of
+/// it: a triangle with a repeated vertex index, one with two vertices at the same position
+/// (zero area, a repeated vertex), a triangle 1e-7 high, a needle 1e-7 wide, and a triangle whose
+/// normals are all zero (its face normal stands in).
+const DEGENERATE_OBJ: &str = "\
+v -1 0 0
+v 1 0 0
+v 1 2 0
+v -1 2 0
+v 0 1 0.1
+v 0.5 1 0.1
+v 0 1 0.1
+v 0.3 0.5 0.2
+v 0.8 0.5 0.2
+v 0.55 0.5000001 0.2
+v 0.55 1.5 0.2
+v -0.5 0.1 0.3
+v -0.4999999 0.1 0.3
+v -0.2 1.9 0.3
+vn 0 0 1
+vn 0 0 0
+f 1//1 2//1 3//2
+f 1//1 3//2 4//2
+f 5//1 6//1 7//1
+f 5//2 5//2 6//2
+f 8//1 9//1 10//1
+f 12//1 13//1 14//1
+f 8//2 9//2 11//2
+";
+
+/// The OBJ twice, as a mirror and as glass, over a floor with a red ball, seen at an angle.
+const DEGENERATE_SCENE: &str = r#"
+[output]
+width = 64
+height = 48
+background = [0.2, 0.3, 0.5]
+[camera]
+eye = [1.5, 1.5, 4]
+target = [0.8, 0.9, 0]
+[lighting]
+ambient = [0.1, 0.1, 0.1]
+two_side = true
+[render]
+shadows = true
+max_depth = 5
+[[light]]
+type = "point"
+position = [2, 4, 3]
+[[material]]
+name = "floor"
+diffuse = [0.7, 0.7, 0.6]
+[[material]]
+name = "mirror"
+diffuse = [0.1, 0.1, 0.1]
+specular = [0.5, 0.5, 0.5]
+shininess = 30
+reflectance = [0.7, 0.7, 0.7]
+[[material]]
+name = "glass"
+diffuse = [0, 0, 0]
+specular = [0.5, 0.5, 0.5]
+shininess = 80
+ior = 1.5
+transparent = true
+[[material]]
+name = "red"
+diffuse = [0.8, 0.1, 0.1]
+[[object]]
+plane = { center = [0, 0, 0], normal = [0, 1, 0], size = [10, 10] }
+material = "floor"
+[[object]]
+mesh = "degenerate.obj"
+material = "mirror"
+translate = [0, 0, -1]
+[[object]]
+mesh = "degenerate.obj"
+material = "glass"
+translate = [2.2, 0, -0.5]
+rotate = [0, -30, 0]
+[[object]]
+sphere = { center = [0.9, 0.4, 1.2], radius = 0.4, segments = 32 }
+material = "red"
+"#;
+
+#[test]
+fn degenerate_triangles_and_zero_normals_trace_cleanly() {
+    let scene = scene_with_files(DEGENERATE_SCENE, &[("degenerate.obj", DEGENERATE_OBJ)]);
+    // The BVH is built over the zero-area and sliver triangles too.
+    let world = lampa::scene::tessellate::build_world(&scene);
+    let caps = lampa::plan::DeviceCaps::unlimited();
+    let plan = lampa::plan::plan(&with_mode(&scene, Mode::Raytrace), &caps, &world).unwrap();
+    assert!(plan.bvh.is_some());
+    check_both_modes("degenerate", &scene);
+}
+
+/// A floor, a mirror wall and a red ball under a point light of 10^6, in `mode`.
+fn bright_scene(mode: &str) -> String {
+    format!(
+        r#"
+[output]
+width = 32
+height = 24
+background = [0.2, 0.3, 0.5]
+[camera]
+eye = [0, 2, 5]
+target = [0, 0.6, 0]
+[lighting]
+ambient = [0.1, 0.1, 0.1]
+[render]
+mode = "{mode}"
+shadows = true
+max_depth = 4
+[[light]]
+type = "point"
+position = [2, 4, 3]
+diffuse = [1e6, 1e6, 1e6]
+specular = [1e6, 1e6, 1e6]
+[[material]]
+name = "floor"
+diffuse = [0.7, 0.7, 0.6]
+specular = [0.3, 0.3, 0.3]
+shininess = 20
+[[material]]
+name = "mirror"
+diffuse = [0.05, 0.05, 0.05]
+reflectance = [0.8, 0.8, 0.8]
+[[material]]
+name = "red"
+diffuse = [0.8, 0.1, 0.1]
+[[object]]
+plane = {{ center = [0, 0, 0], normal = [0, 1, 0], size = [10, 10] }}
+material = "floor"
+[[object]]
+plane = {{ center = [0, 1.5, -2], normal = [0, 0, 1], size = [6, 3] }}
+material = "mirror"
+[[object]]
+sphere = {{ center = [0.3, 0.6, 0], radius = 0.6, segments = 32 }}
+material = "red"
+"#
+    )
+}
+
+/// `lampa render` with validation on; fails unless it succeeds without a message.
+fn lampa_render(dir: &std::path::Path, out: &str) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lampa"))
+        .args(["render", "scene.toml", "-o", out, "--quiet"])
+        .current_dir(dir)
+        .env("LAMPA_VALIDATION", "1")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{out}: {stderr}");
+    assert!(!stderr.contains("validation"), "{out}: {stderr}");
+}
+
+#[test]
+fn a_light_of_a_million_keeps_its_value_in_exr_and_clamps_in_png() {
+    for mode in ["hybrid", "raytrace"] {
+        let dir = tempfile::tempdir().unwrap();
+        let text = bright_scene(mode);
+        std::fs::write(dir.path().join("scene.toml"), &text).unwrap();
+        let scene = scene_with_files(&text, &[]);
+        let want = reference(&scene);
+        let peak = want
+            .pixels
+            .iter()
+            .map(|p| p.max_element())
+            .fold(0.0, f32::max);
+        assert!(peak > 1e5, "{mode}: the reference peaks at {peak}");
+
+        lampa_render(dir.path(), "x.exr");
+        let exr = image::open(dir.path().join("x.exr")).unwrap().to_rgb32f();
+        let got = Frame {
+            width: exr.width(),
+            height: exr.height(),
+            pixels: exr.pixels().map(|p| glam::Vec3::from(p.0)).collect(),
+        };
+        for (i, p) in got.pixels.iter().enumerate() {
+            assert!(p.is_finite(), "{mode}: EXR pixel {i} is {p:?}");
+        }
+        let a = agreement(&got, &want);
+        eprintln!("1e6 light {mode}: {a:?}");
+        // Relative to the pixel's own brightness (see `error`): f32 keeps 1e6 to 7 digits and
+        // the EXR stores the f32 as computed (measured: mean 1e-7 raytrace, 8e-6 hybrid, no
+        // pixel off by 1%); check_both_modes's bounds.
+        assert!(
+            a.speckles.is_empty(),
+            "{mode}: speckles at {:?}",
+            a.speckles
+        );
+        assert!(a.off * 200 <= a.n, "{mode}: {a:?}");
+        assert!(a.mean < 1e-4, "{mode}: {a:?}");
+        let got_peak = got
+            .pixels
+            .iter()
+            .map(|p| p.max_element())
+            .fold(0.0, f32::max);
+        assert!(
+            (got_peak / peak - 1.0).abs() < 1e-3,
+            "{mode}: EXR peaks at {got_peak}, the reference at {peak}"
+        );
+
+        lampa_render(dir.path(), "x.png");
+        let png = image::open(dir.path().join("x.png")).unwrap().to_rgb8();
+        let encoded = lampa::capture::encode_rgb8(&want, scene.output.encoding);
+        let (mut clamped, mut dark) = (0, 0);
+        for (i, (p, w)) in png.pixels().zip(&want.pixels).enumerate() {
+            for c in 0..3 {
+                if w[c] >= 1.0 {
+                    // Above 1 sRGB encodes past the byte: clamped to 255, never wrapped.
+                    assert_eq!(p.0[c], 255, "{mode}: linear {} wrote {}", w[c], p.0[c]);
+                    clamped += 1;
+                } else if w[c] < 0.5 {
+                    // Away from the clamp the bytes are the reference's, to lavapipe's 1 LSB
+                    // and an edge pixel's coverage.
+                    let e = i32::from(encoded[3 * i + c]);
+                    assert!(
+                        (i32::from(p.0[c]) - e).abs() <= 2 || error(got.pixels[i], *w) > 0.01,
+                        "{mode}: linear {} wrote {}, not {e}",
+                        w[c],
+                        p.0[c]
+                    );
+                    dark += 1;
+                }
+            }
+        }
+        // The light floods the lit surfaces; the sky and the ball's blue and green stay below 1.
+        assert!(
+            clamped > 0 && dark > 0,
+            "{mode}: {clamped} clamped, {dark} dark"
+        );
+    }
+}
+
+/// Two facing mirrors with a lit card between them, over a floor, and a metal plate under exact
+/// Fresnel, in raytrace mode: the deeper the trace, the closer to the truth, and no sphere (the
+/// segment rungs would only add time).
+const REPORT_SCENE: &str = r#"
+[output]
+width = 16
+height = 12
+background = [0.1, 0.1, 0.2]
+[camera]
+eye = [0.4, 1.2, 1.9]
+target = [0, 0.8, 0]
+fov_y = 60
+[render]
+mode = "raytrace"
+max_depth = 3
+[[light]]
+type = "point"
+position = [0.5, 2.5, 1.5]
+[[material]]
+name = "floor"
+diffuse = [0.6, 0.6, 0.5]
+[[material]]
+name = "mirror"
+diffuse = [0.02, 0.02, 0.02]
+reflectance = [0.85, 0.85, 0.85]
+[[material]]
+name = "card"
+diffuse = [0.9, 0.3, 0.1]
+[[material]]
+name = "gold"
+diffuse = [0.1, 0.08, 0.02]
+ior = [0.17, 0.35, 1.5]
+kappa = [3.1, 2.7, 1.9]
+fresnel = "exact"
+[[object]]
+plane = { center = [0, 0, 0], normal = [0, 1, 0], size = [6, 6] }
+material = "floor"
+[[object]]
+plane = { center = [-1, 1, -3], normal = [1, 0, 0], size = [12, 2] }
+material = "mirror"
+[[object]]
+plane = { center = [1, 1, -3], normal = [-1, 0, 0], size = [12, 2] }
+material = "mirror"
+[[object]]
+plane = { center = [0, 0.9, -0.5], normal = [0, 0, 1], size = [0.5, 0.6] }
+material = "card"
+[[object]]
+plane = { center = [0, 0.01, 0.4], normal = [0, 1, 0], size = [1.4, 1.0] }
+material = "gold"
+"#;
+
+#[test]
+fn the_report_runs_its_traced_rungs_under_validation() {
+    let ctx = common::context();
+    let scene = scene_with_files(REPORT_SCENE, &[]);
+    let options = lampa::report::ReportOptions {
+        frames: 1,
+        time: 0.0,
+        truth_samples_per_axis: 2,
+    };
+    let report = lampa::report::run(&ctx, &scene, &options, |_, _| Ok(())).unwrap();
+    common::assert_no_validation_messages(&ctx);
+    for r in &report.rows {
+        eprintln!(
+            "{} {}: RMSE {} max {} FLIP {}",
+            r.knob, r.value, r.rmse, r.max_abs, r.flip_mean
+        );
+        assert!(
+            r.rmse.is_finite() && r.max_abs.is_finite() && r.flip_mean.is_finite(),
+            "{} {}: {r:?}",
+            r.knob,
+            r.value
+        );
+        assert!(
+            !r.psnr_db.is_nan() && r.gpu_ms.is_finite() && r.gpu_ms > 0.0,
+            "{r:?}"
+        );
+    }
+    let rmse = |knob: &str| -> Vec<(String, f64)> {
+        report
+            .rows
+            .iter()
+            .filter(|r| r.knob == knob)
+            .map(|r| (r.value.clone(), r.rmse))
+            .collect()
+    };
+    let values = |knob: &str| -> Vec<String> { rmse(knob).into_iter().map(|(v, _)| v).collect() };
+    let depths: Vec<String> = (0..=8u32).map(|d| d.to_string()).collect();
+    assert_eq!(values("max_depth"), depths);
+    assert_eq!(values("fresnel"), ["schlick", "exact"]);
+    assert_eq!(values("mode"), ["raster", "hybrid", "raytrace"]);
+    assert!(report.not_measured.is_empty(), "{:?}", report.not_measured);
+
+    // Each level of depth adds a bounce between the mirrors that the truth (depth 8) has, and
+    // the background is darker than anything a bounce brings: the error never grows with depth
+    // (the same one-ray-per-pixel against the truth's 2 x 2 at every depth; 1e-6 is f32 noise).
+    let depth = rmse("max_depth");
+    for w in depth.windows(2) {
+        assert!(w[1].1 <= w[0].1 + 1e-6, "max_depth: {depth:?}");
+    }
+    assert!(depth[8].1 < 0.5 * depth[0].1, "max_depth: {depth:?}");
+    // The truth's Fresnel is exact: the Schlick rung is further off on the gold plate.
+    let fresnel = rmse("fresnel");
+    assert!(fresnel[1].1 < fresnel[0].1, "fresnel: {fresnel:?}");
+    // Raster has no reflections at all.
+    let mode = rmse("mode");
+    assert!(
+        mode[2].1 < mode[0].1 && mode[1].1 < mode[0].1,
+        "mode: {mode:?}"
+    );
+    // The truth is supersampled: eight samples come closer than one.
+    let samples = rmse("samples");
+    assert!(samples[3].1 < samples[0].1, "samples: {samples:?}");
+}
+
+/// A grey room lit by a lamp set into its ceiling and another on its back wall (each light exactly
+/// on a surface), with shadows.
+const LAMPS_ON_SURFACES: &str = r#"
+[output]
+width = 48
+height = 36
+[camera]
+eye = [0, 1.5, 4]
+target = [0, 1, 0]
+fov_y = 60
+[render]
+shadows = true
+[[light]]
+type = "point"
+position = [0.3, 3, 0.2]
+[[light]]
+type = "spot"
+position = [-1.5, 1.2, -2]
+direction = [0.5, -0.3, 1]
+cutoff = 60
+diffuse = [0.5, 0.5, 0.5]
+[[material]]
+name = "grey"
+diffuse = [0.7, 0.7, 0.7]
+[[material]]
+name = "mirror"
+diffuse = [0.1, 0.1, 0.1]
+reflectance = [0.5, 0.5, 0.5]
+[[object]]
+plane = { center = [0, 0, 0], normal = [0, 1, 0], size = [6, 6] }
+material = "mirror"
+[[object]]
+plane = { center = [0, 3, 0], normal = [0, -1, 0], size = [6, 6] }
+material = "grey"
+[[object]]
+plane = { center = [0, 1.5, -2], normal = [0, 0, 1], size = [6, 3] }
+material = "grey"
+"#;
+
+/// Issue 9 point 5: a shadow ray toward a light that lies on a surface ended on that surface,
+/// and the hit's rounding decided whether it counted: about half the floor and walls were
+/// shadowed at random, black speckle on the GPU and in the reference alike.
+#[test]
+fn a_lamp_on_a_surface_is_not_shadowed_by_it() {
+    let scene = scene_with_files(LAMPS_ON_SURFACES, &[]);
+    // Nothing stands between the lamps and the room: shadows change nothing.
+    let mut unshadowed = scene.clone();
+    unshadowed.render.shadows = false;
+    for mode in [Mode::Hybrid, Mode::Raytrace] {
+        let s = with_mode(&scene, mode);
+        let got = gpu(&s);
+        let want = reference(&s);
+        assert_eq!(isolated(&got), [], "{mode:?}: GPU speckle");
+        assert_eq!(isolated(&want), [], "{mode:?}: reference speckle");
+        let open = reference(&with_mode(&unshadowed, mode));
+        for (label, f) in [("GPU", &got), ("reference", &want)] {
+            let a = agreement(f, &open);
+            // The same image but for the shadow test: f32 noise on the GPU, nothing in f64.
+            assert_eq!(a.off, 0, "{mode:?} {label} against no shadows: {a:?}");
+        }
+    }
+}
