@@ -85,49 +85,41 @@ struct Agreement {
 /// noise of these scenes (below 1e-3) and below any dot a viewer would see.
 const SPECKLE: f64 = 0.1;
 
-/// The pixels of `f` that differ from every one of their eight neighbours by more than
-/// [`SPECKLE`]: dots, where nothing in the scene is a pixel wide.
+/// Whether pixel (x, y) of `f` differs from every one of its neighbours (eight, fewer at the
+/// border) by more than [`SPECKLE`].
+fn stands_out(f: &Frame, x: u32, y: u32) -> bool {
+    let at = |x: u32, y: u32| f.pixels[(y * f.width + x) as usize];
+    let xs = x.saturating_sub(1)..=(x + 1).min(f.width - 1);
+    let ys = y.saturating_sub(1)..=(y + 1).min(f.height - 1);
+    ys.flat_map(|ny| xs.clone().map(move |nx| (nx, ny)))
+        .filter(|&p| p != (x, y))
+        .all(|(nx, ny)| error(at(x, y), at(nx, ny)) > SPECKLE)
+}
+
+/// The pixels of `f` that stand out from all their neighbours: dots, where nothing in the scene
+/// is a pixel wide.
 fn isolated(f: &Frame) -> Vec<(u32, u32)> {
-    let (w, h) = (f.width as i64, f.height as i64);
-    let at = |x: i64, y: i64| f.pixels[(y * w + x) as usize];
-    let mut dots = Vec::new();
-    for y in 1..h - 1 {
-        for x in 1..w - 1 {
-            let dot = (-1..=1)
-                .flat_map(|dy| (-1..=1).map(move |dx| (x + dx, y + dy)))
-                .filter(|&p| p != (x, y))
-                .all(|(nx, ny)| error(at(x, y), at(nx, ny)) > SPECKLE);
-            if dot {
-                dots.push((x as u32, y as u32));
-            }
-        }
-    }
-    dots
+    (0..f.height)
+        .flat_map(|y| (0..f.width).map(move |x| (x, y)))
+        .filter(|&(x, y)| stands_out(f, x, y))
+        .collect()
 }
 
 fn agreement(got: &Frame, want: &Frame) -> Agreement {
     assert_eq!((got.width, got.height), (want.width, want.height));
-    let (w, h) = (got.width as i64, got.height as i64);
-    let at = |f: &Frame, x: i64, y: i64| f.pixels[(y * w + x) as usize];
     let mut sum = 0.0;
     let mut off = 0;
     let mut speckles = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            let e = error(at(got, x, y), at(want, x, y));
+    for y in 0..got.height {
+        for x in 0..got.width {
+            let i = (y * got.width + x) as usize;
+            let e = error(got.pixels[i], want.pixels[i]);
             sum += e;
             if e > 0.01 {
                 off += 1;
             }
-            if e <= SPECKLE {
-                continue;
-            }
-            let isolated = (-1..=1)
-                .flat_map(|dy| (-1..=1).map(move |dx| (x + dx, y + dy)))
-                .filter(|&(nx, ny)| (nx, ny) != (x, y) && nx >= 0 && ny >= 0 && nx < w && ny < h)
-                .all(|(nx, ny)| error(at(got, x, y), at(got, nx, ny)) > SPECKLE);
-            if isolated {
-                speckles.push((x as u32, y as u32));
+            if e > SPECKLE && stands_out(got, x, y) {
+                speckles.push((x, y));
             }
         }
     }
