@@ -166,8 +166,9 @@ fn check_both_modes(label: &str, scene: &Scene) {
 /// ray that grazes it) looking 20 units ahead through a 2-degree view: every floor pixel meets
 /// it at 89 degrees or more, the centre row at 89.94 and the rows by the horizon beyond 89.99. A
 /// glass ball and a red ball stand on the floor, their silhouettes grazed by the rays beside
-/// them; a point light sits 0.01 above the floor far to the side and a directional light skims
-/// it at 0.06 degrees.
+/// them; a glass pane stands edge-on beside the view axis (the rays that cross it meet it at 88.7
+/// degrees and more); a point light sits 0.01 above the floor far to the side and a directional
+/// light skims it at 0.06 degrees.
 const GRAZING: &str = r#"
 [output]
 width = 64
@@ -208,12 +209,20 @@ fresnel = "exact"
 [[material]]
 name = "red"
 diffuse = [0.8, 0.1, 0.1]
+[[material]]
+name = "pane"
+diffuse = [0, 0, 0]
+ior = 1.5
+transparent = true
 [[object]]
 plane = { center = [0, 0, -200], normal = [0, 1, 0], size = [400, 400] }
 material = "floor"
 [[object]]
 sphere = { center = [-0.1, 0.3, -20], radius = 0.3 }
 material = "glass"
+[[object]]
+plane = { center = [0.08, 0.5, -16], normal = [1, 0, 0], size = [8, 1] }
+material = "pane"
 [[object]]
 sphere = { center = [0.35, 0.2, -22], radius = 0.2 }
 material = "red"
