@@ -166,7 +166,7 @@ fn check_both_modes(label: &str, scene: &Scene) {
 /// ray that grazes it) looking 20 units ahead through a 2-degree view: every floor pixel meets
 /// it at 89 degrees or more, the centre row at 89.94 and the rows by the horizon beyond 89.99. A
 /// glass ball and a red ball stand on the floor, their silhouettes grazed by the rays beside
-/// them; a glass pane stands edge-on beside the view axis (the rays that cross it meet it at 88.7
+/// them; a glass pane stands edge-on beside the view axis (the rays that cross it meet it at 89.6
 /// degrees and more); a point light sits 0.01 above the floor far to the side and a directional
 /// light skims it at 0.06 degrees.
 const GRAZING: &str = r#"
