@@ -23,5 +23,6 @@ mod output_faults;
 mod passes;
 mod precision;
 mod raytrace;
+mod stability_traced;
 mod trace_glsl;
 mod valid_input_limits;
