@@ -111,6 +111,9 @@ pub struct Renderer {
     frames_done: u64,
     /// Lights the caller posed for the frames being rendered, instead of the scene's motion.
     posed: Option<Vec<PosedLight>>,
+    /// The frame [`Renderer::render_each`] lends out and the jittered pass it averages in,
+    /// allocated at the first frame and kept for every later one.
+    frames: Option<(Frame, Frame)>,
 }
 
 impl Renderer {
@@ -123,7 +126,25 @@ impl Renderer {
         Renderer::with_options(ctx, scene, plan::PlanOptions::default())
     }
 
-    /// [`Renderer::new`] with a choice of what the planner may leave out (`--no-plan`).
+    /// [`Renderer::new`] with the planner's options: what it may leave out (`--no-plan`), and
+    /// what consumes the frames ([`plan::FrameOutput`]), which decides the colour target. The
+    /// default keeps float frames; `FrameOutput::Png` or `Gif` lets a raster plan that averages
+    /// nothing on the host render into an 8-bit target and hand over 8-bit frames
+    /// ([`Frame::rgb8`]), which every encoder of [`crate::capture`] takes as they are.
+    ///
+    /// ```no_run
+    /// # fn main() -> Result<(), lampa::Error> {
+    /// let ctx = std::sync::Arc::new(lampa::Context::new(&lampa::ContextOptions::from_env())?);
+    /// let options = lampa::plan::PlanOptions {
+    ///     output: lampa::plan::FrameOutput::Png,
+    ///     ..Default::default()
+    /// };
+    /// let mut renderer = lampa::Renderer::with_options(ctx, lampa::Scene::room()?, options)?;
+    /// println!("{}", renderer.plan().target.reason);
+    /// let frame = renderer.render(0.0)?;
+    /// lampa::capture::write_png("room.png".as_ref(), &frame, lampa::scene::Encoding::Srgb)?;
+    /// # Ok(()) }
+    /// ```
     pub fn with_options(
         ctx: Arc<Context>,
         scene: Scene,
@@ -239,6 +260,7 @@ impl Renderer {
             partial: None,
             frames_done: 0,
             posed: None,
+            frames: None,
         })
     }
 
@@ -295,10 +317,10 @@ impl Renderer {
     /// (after its last jittered pass): what a window shows is exactly the frame returned.
     pub fn render_presenting(&mut self, t: f64, present: &mut dyn Present) -> Result<Frame, Error> {
         let mut out = None;
-        self.render_sequence_presenting(
+        self.render_each_presenting(
             &[t],
-            |_, frame| {
-                out = Some(frame);
+            &mut |_, frame: &Frame| {
+                out = Some(frame.clone());
                 Ok(())
             },
             Some(present),
@@ -336,18 +358,36 @@ impl Renderer {
     /// Renders a frame at each of `times`, handing each to `sink` in order. Frame k + 1 is
     /// recorded and submitted before frame k is read back and passed on, so the GPU works while
     /// the caller encodes.
+    ///
+    /// Each frame is the caller's to keep; [`Renderer::render_each`] lends them instead and
+    /// allocates no frame per frame.
     pub fn render_sequence(
         &mut self,
         times: &[f64],
-        sink: impl FnMut(usize, Frame) -> Result<(), Error>,
+        mut sink: impl FnMut(usize, Frame) -> Result<(), Error>,
     ) -> Result<(), Error> {
-        self.render_sequence_presenting(times, sink, None)
+        self.render_each(times, |i, frame| sink(i, frame.clone()))
     }
 
-    fn render_sequence_presenting(
+    /// [`Renderer::render_sequence`], lending each frame to `sink`: the frame's buffer is
+    /// allocated at the renderer's first frame and refilled by every frame's readback, so a
+    /// frame loop allocates nothing frame-sized, however it splits its frames into calls (as
+    /// `lampa render` and `lampa bench` run).
+    ///
+    /// A frame is an 8-bit frame ([`Frame::rgb8`]) when the plan's colour target is 8-bit
+    /// ([`Plan::target`]), else linear floats.
+    pub fn render_each(
         &mut self,
         times: &[f64],
-        mut sink: impl FnMut(usize, Frame) -> Result<(), Error>,
+        mut sink: impl FnMut(usize, &Frame) -> Result<(), Error>,
+    ) -> Result<(), Error> {
+        self.render_each_presenting(times, &mut sink, None)
+    }
+
+    fn render_each_presenting(
+        &mut self,
+        times: &[f64],
+        sink: &mut impl FnMut(usize, &Frame) -> Result<(), Error>,
         present: Option<&mut dyn Present>,
     ) -> Result<(), Error> {
         // Refused before any work: a damped pendulum cannot be simulated without bound (issue 15).
@@ -357,7 +397,7 @@ impl Renderer {
             let file = self.scene.source.as_deref().unwrap_or("scene".as_ref());
             Error::Usage(format!("{}: {e}", file.display()))
         })?;
-        let result = self.render_sequence_inner(times, &mut sink, present);
+        let result = self.render_sequence_inner(times, sink, present);
         if result.is_err() {
             // Leave no submission pending on resources the caller may drop.
             let _ = self.commands.drain();
@@ -372,16 +412,27 @@ impl Renderer {
     fn render_sequence_inner(
         &mut self,
         times: &[f64],
-        sink: &mut impl FnMut(usize, Frame) -> Result<(), Error>,
+        sink: &mut impl FnMut(usize, &Frame) -> Result<(), Error>,
         mut present: Option<&mut dyn Present>,
     ) -> Result<(), Error> {
         let slots = self.pending.len();
         let passes = self.jitter.len();
         let jobs = times.len() * passes;
         let (width, height) = (self.scene.output.width, self.scene.output.height);
-        let mut sum = Frame::try_new(width, height)?;
-        // Only jittered anti-aliasing needs a second frame to average into.
-        let mut pass = Frame::try_new(width, if passes > 1 { height } else { 0 })?;
+        let (mut sum, mut pass) = match self.frames.take() {
+            Some(frames) => frames,
+            // The plan gives an 8-bit target only without jittered passes, so an 8-bit frame
+            // is never averaged; only jittered anti-aliasing needs a second frame to average
+            // into.
+            None => (
+                if self.plan.target.format.is_8bit() {
+                    Frame::try_new_rgb8(width, height, self.scene.output.encoding)?
+                } else {
+                    Frame::try_new(width, height)?
+                },
+                Frame::try_new(width, if passes > 1 { height } else { 0 })?,
+            ),
+        };
         // Reads back job `job` (in slot `job % slots`), adds it to the frame being averaged, and
         // hands the frame on after its last pass.
         let mut finish = |this: &mut Self, job: usize, sum: &mut Frame, pass: &mut Frame| {
@@ -407,10 +458,7 @@ impl Renderer {
                 timing.time = times[job / passes];
                 this.frames_done += 1;
                 this.timings.push(timing);
-                sink(
-                    job / passes,
-                    std::mem::replace(sum, Frame::try_new(width, height)?),
-                )?;
+                sink(job / passes, &*sum)?;
             }
             Ok::<(), Error>(())
         };
@@ -433,6 +481,7 @@ impl Renderer {
                 finish(self, job, &mut sum, &mut pass)?;
             }
         }
+        self.frames = Some((sum, pass));
         Ok(())
     }
 
@@ -528,11 +577,11 @@ impl Renderer {
             height: self.plan.height,
         };
         let started = std::time::Instant::now();
-        readback::read_rgb(
-            self.resources.buffer(ResourceId::Readback, slot),
-            extent,
-            &mut frame.pixels,
-        )?;
+        let buffer = self.resources.buffer(ResourceId::Readback, slot);
+        match frame.rgb8_mut() {
+            Some(rgb) => readback::read_rgb8(buffer, extent, rgb)?,
+            None => readback::read_rgb(buffer, extent, &mut frame.pixels)?,
+        }
         if let Some(timing) = &mut self.partial {
             timing.readback_ms += started.elapsed().as_secs_f64() * 1e3;
         }
