@@ -1170,16 +1170,24 @@ fn hybrid_passes(
     let mut gbuffer = vec![
         u(Vertices, VertexInput),
         u(Indices, IndexInput),
-        // A uniform buffer, as in the raster pass (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER).
-        u(Lights, GraphicsUniformRead),
-        u(Materials, GraphicsStorageRead),
         u(GBufferHit, ColourAttachmentWrite),
         u(GBufferNormals, ColourAttachmentWrite),
         u(Depth, DepthAttachmentWrite),
     ];
-    if vertex_shading {
-        gbuffer.push(u(Colour, ColourAttachmentWrite));
-    }
+    // With pixel shading the G-buffer pass only records the hit: the trace pass lights it, so
+    // the lights stay a storage buffer and their number is not bound by maxUniformBufferRange.
+    let gbuffer_specialisation = if vertex_shading {
+        gbuffer.extend([
+            // A uniform buffer, as in the raster pass (bindings.glsl's
+            // LAMPA_LIGHTS_IN_UNIFORM_BUFFER).
+            u(Lights, GraphicsUniformRead),
+            u(Materials, GraphicsStorageRead),
+            u(Colour, ColourAttachmentWrite),
+        ]);
+        lighting.clone()
+    } else {
+        Vec::new()
+    };
     let (pipeline, colour) = if vertex_shading {
         (RASTER_GBUFFER_VERTEX_SHADING, ComputeStorageReadWrite)
     } else {
@@ -1190,7 +1198,7 @@ fn hybrid_passes(
             name: "gbuffer".into(),
             kind: PassKind::GBuffer,
             pipeline: pipeline.into(),
-            specialisation: lighting.clone(),
+            specialisation: gbuffer_specialisation,
             uses: gbuffer,
         },
         PassPlan {

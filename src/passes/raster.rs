@@ -49,7 +49,8 @@ pub struct RasterPass {
     pub layout: vk::PipelineLayout,
     pipeline: vk::Pipeline,
     pool: vk::DescriptorPool,
-    /// One descriptor set per frame slot (each slot has its own light buffer).
+    /// One descriptor set per frame slot (each slot has its own light buffer); none when the
+    /// pass reads no buffer.
     sets: Vec<vk::DescriptorSet>,
     index_count: u32,
     /// The single-sample image MSAA resolves into, when the plan has one.
@@ -103,8 +104,18 @@ impl RasterPass {
             .map(|&id| access::vk_format(format_of(plan, id)))
             .collect();
         let slots = crate::plan::FRAME_SLOTS as usize;
-        let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
-        let set_layout = pipeline::buffer_layout(ctx, &descriptor_types(), stages)?;
+        // Hybrid's pixel-shading G-buffer pass reads no buffer (the plan lists none): it gets no
+        // descriptor set, so nothing binds the lights as a uniform buffer there.
+        let reads_buffers = pass_plan
+            .uses
+            .iter()
+            .any(|u| matches!(u.resource, ResourceId::Lights | ResourceId::Materials));
+        let set_layout = if reads_buffers {
+            let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
+            pipeline::buffer_layout(ctx, &descriptor_types(), stages)?
+        } else {
+            vk::DescriptorSetLayout::null()
+        };
         let mut pass = RasterPass {
             ctx: ctx.clone(),
             set_layout,
@@ -118,7 +129,7 @@ impl RasterPass {
         };
         // On failure, dropping `pass` frees whatever `build` made.
         pass.build(ctx, &spec, samples, slots, shaders, &formats)?;
-        for slot in 0..slots {
+        for slot in (0..slots).filter(|_| reads_buffers) {
             pass.bind_buffers(
                 slot,
                 resources.buffer(ResourceId::Lights, slot),
@@ -142,9 +153,14 @@ impl RasterPass {
             offset: 0,
             size: size_of::<GpuFrame>() as u32,
         }];
-        let set_layouts = [self.set_layout];
+        let set_layouts: &[vk::DescriptorSetLayout] =
+            if self.set_layout == vk::DescriptorSetLayout::null() {
+                &[]
+            } else {
+                std::slice::from_ref(&self.set_layout)
+            };
         let info = vk::PipelineLayoutCreateInfo::default()
-            .set_layouts(&set_layouts)
+            .set_layouts(set_layouts)
             .push_constant_ranges(&ranges);
         // SAFETY: valid device and set layout.
         self.layout = unsafe { ctx.device().create_pipeline_layout(&info, None) }
@@ -186,6 +202,9 @@ impl RasterPass {
         )?;
 
         ctx.name_object(self.pipeline, "raster pipeline");
+        if set_layouts.is_empty() {
+            return Ok(());
+        }
         let sizes = descriptor_types().map(|ty| vk::DescriptorPoolSize {
             ty,
             descriptor_count: slots as u32,
@@ -294,14 +313,16 @@ impl Pass for RasterPass {
             d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, self.pipeline);
             d.cmd_set_viewport(cmd, 0, &[viewport]);
             d.cmd_set_scissor(cmd, 0, &[area]);
-            d.cmd_bind_descriptor_sets(
-                cmd,
-                vk::PipelineBindPoint::GRAPHICS,
-                self.layout,
-                0,
-                &[self.sets[slot]],
-                &[],
-            );
+            if let Some(&set) = self.sets.get(slot) {
+                d.cmd_bind_descriptor_sets(
+                    cmd,
+                    vk::PipelineBindPoint::GRAPHICS,
+                    self.layout,
+                    0,
+                    &[set],
+                    &[],
+                );
+            }
             d.cmd_push_constants(
                 cmd,
                 self.layout,

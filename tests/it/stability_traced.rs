@@ -382,28 +382,31 @@ fn a_thousand_lights_with_shadows_match_the_reference() {
     assert_eq!(a.off, 0, "{a:?}");
     assert!(a.mean < 1e-5, "{a:?}");
 
-    // Hybrid's G-buffer pass binds the lights as a uniform buffer, as the raster pass does (SPEC
-    // leaves the number to the device; README's Limits: maxUniformBufferRange / 112, 585 on
-    // lavapipe). 1024 is refused with a usage error where it does not fit; the most the device
-    // takes is rendered.
-    let ctx = common::context();
-    let light_bytes = std::mem::size_of::<lampa::gpu::types::GpuLight>();
-    let fits = ctx.limits().max_uniform_buffer_range as usize / light_bytes;
-    let count = fits.min(1024);
-    if count < 1024 {
-        let hybrid = with_mode(&many_lights(1024), Mode::Hybrid);
-        let err = lampa::Renderer::new(ctx.clone(), hybrid).err().unwrap();
-        assert_eq!(err.exit_code(), 2, "{err}");
-        assert!(err.to_string().contains("use fewer lights"), "{err}");
-    }
-    let scene = with_mode(&many_lights(count), Mode::Hybrid);
+    // Hybrid with pixel shading: the G-buffer pass reads no lights, the trace pass reads them
+    // from a storage buffer, so 1024 renders on any device.
+    let scene = with_mode(&many_lights(1024), Mode::Hybrid);
+    assert_eq!(scene.render.shading, lampa::Shading::Pixel);
     let (got, want) = (gpu(&scene), reference(&scene));
     let a = agreement(&got, &want);
-    eprintln!("{count} lights Hybrid: {a:?}");
+    eprintln!("1024 lights Hybrid: {a:?}");
     assert!(a.speckles.is_empty(), "speckles at {:?}", a.speckles);
     // check_both_modes's bounds (measured: mean 1.4e-6, no pixel off by 0.01).
     assert!(a.off * 200 <= a.n, "{a:?}");
     assert!(a.mean < 1e-4, "{a:?}");
+
+    // With vertex shading the G-buffer pass lights the vertices from a uniform buffer, as the
+    // raster pass does (README's Limits: maxUniformBufferRange / 112, 585 on lavapipe): where
+    // 1024 does not fit it is refused with a usage error.
+    let ctx = common::context();
+    let light_bytes = std::mem::size_of::<lampa::gpu::types::GpuLight>();
+    let fits = ctx.limits().max_uniform_buffer_range as usize / light_bytes;
+    let mut gouraud = scene.clone();
+    gouraud.render.shading = lampa::Shading::Vertex;
+    if fits < 1024 {
+        let err = lampa::Renderer::new(ctx.clone(), gouraud).err().unwrap();
+        assert_eq!(err.exit_code(), 2, "{err}");
+        assert!(err.to_string().contains("use fewer lights"), "{err}");
+    }
 }
 
 /// A mirror panel of two triangles whose vertex normals are partly `vn 0 0 0`, and in front of
