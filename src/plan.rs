@@ -949,7 +949,7 @@ pub fn plan_with(
 ///
 /// An 8-bit store is the encoder's rule only up to rounding: Vulkan converts a float to UNORM as
 /// `round(clamp(x) * 255)` in single precision, and an `_SRGB` store encodes through the
-/// driver's own sRGB curve. tests/it/target8.rs holds both to the f64 encoder
+/// driver's own sRGB curve. tests/it/colour_target.rs holds both to the f64 encoder
 /// (`capture::encode_rgb8`) over a dense ramp rendered through the real pass (442 368 channels,
 /// 161 437 distinct floats in [0, 1), all 256 codes). On lavapipe (Mesa 22.3.6, LLVM 15) the
 /// UNORM store matched on every channel; the `_SRGB` store (llvmpipe's approximate curve) was one
@@ -1010,7 +1010,7 @@ pub fn colour_target(
         crate::scene::Encoding::Srgb => (
             Format::Rgba8Srgb,
             "the _SRGB store encodes within one step of the f64 sRGB curve (measured on \
-             lavapipe, tests/it/target8.rs)",
+             lavapipe, tests/it/colour_target.rs)",
         ),
     };
     let resolve = if sampling.msaa > 1 {
