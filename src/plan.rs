@@ -949,7 +949,7 @@ pub fn plan_with(
 ///
 /// An 8-bit store is the encoder's rule only up to rounding: Vulkan converts a float to UNORM as
 /// `round(clamp(x) * 255)` in single precision, and an `_SRGB` store encodes through the
-/// driver's own sRGB curve. tests/it/target8.rs holds both to the f64 encoder
+/// driver's own sRGB curve. tests/it/colour_target.rs holds both to the f64 encoder
 /// (`capture::encode_rgb8`) over a dense ramp rendered through the real pass (442 368 channels,
 /// 161 437 distinct floats in [0, 1), all 256 codes). On lavapipe (Mesa 22.3.6, LLVM 15) the
 /// UNORM store matched on every channel; the `_SRGB` store (llvmpipe's approximate curve) was one
@@ -1010,7 +1010,7 @@ pub fn colour_target(
         crate::scene::Encoding::Srgb => (
             Format::Rgba8Srgb,
             "the _SRGB store encodes within one step of the f64 sRGB curve (measured on \
-             lavapipe, tests/it/target8.rs)",
+             lavapipe, tests/it/colour_target.rs)",
         ),
     };
     let resolve = if sampling.msaa > 1 {
@@ -1170,16 +1170,24 @@ fn hybrid_passes(
     let mut gbuffer = vec![
         u(Vertices, VertexInput),
         u(Indices, IndexInput),
-        // A uniform buffer, as in the raster pass (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER).
-        u(Lights, GraphicsUniformRead),
-        u(Materials, GraphicsStorageRead),
         u(GBufferHit, ColourAttachmentWrite),
         u(GBufferNormals, ColourAttachmentWrite),
         u(Depth, DepthAttachmentWrite),
     ];
-    if vertex_shading {
-        gbuffer.push(u(Colour, ColourAttachmentWrite));
-    }
+    // With pixel shading the G-buffer pass only records the hit: the trace pass lights it, so
+    // the lights stay a storage buffer and their number is not bound by maxUniformBufferRange.
+    let gbuffer_specialisation = if vertex_shading {
+        gbuffer.extend([
+            // A uniform buffer, as in the raster pass (bindings.glsl's
+            // LAMPA_LIGHTS_IN_UNIFORM_BUFFER).
+            u(Lights, GraphicsUniformRead),
+            u(Materials, GraphicsStorageRead),
+            u(Colour, ColourAttachmentWrite),
+        ]);
+        lighting.clone()
+    } else {
+        Vec::new()
+    };
     let (pipeline, colour) = if vertex_shading {
         (RASTER_GBUFFER_VERTEX_SHADING, ComputeStorageReadWrite)
     } else {
@@ -1190,7 +1198,7 @@ fn hybrid_passes(
             name: "gbuffer".into(),
             kind: PassKind::GBuffer,
             pipeline: pipeline.into(),
-            specialisation: lighting.clone(),
+            specialisation: gbuffer_specialisation,
             uses: gbuffer,
         },
         PassPlan {
