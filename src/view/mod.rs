@@ -94,7 +94,25 @@ pub fn run(options: ViewOptions) -> Result<Arc<Context>, Error> {
              WAYLAND_DISPLAY (Wayland); without one, run it under `xvfb-run -a`"
         ))
     };
-    let event_loop = EventLoop::new().map_err(|e| window_error(&e))?;
+    let set = |v: &str| std::env::var_os(v).is_some_and(|v| !v.is_empty());
+    if !["DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"]
+        .into_iter()
+        .any(set)
+    {
+        return Err(window_error(&"no display is set"));
+    }
+    // winit's OS errors carry the place in its source ("os error at /..../mod.rs:765: ..."):
+    // the user needs only what failed.
+    let event_loop = EventLoop::new().map_err(|e| {
+        let text = e.to_string();
+        let reason = text
+            .split_once(".rs:")
+            .and_then(|(_, rest)| rest.split_once(": "))
+            .map_or(text.as_str(), |(_, reason)| reason)
+            .trim_end_matches('.')
+            .to_string();
+        window_error(&reason)
+    })?;
     let display = event_loop
         .display_handle()
         .map_err(|e| window_error(&e))?

@@ -305,3 +305,36 @@ fn a_bad_edit_is_reported_and_the_last_good_scene_stays() {
     // A corner of the open room shows the background: the good edit is on screen.
     assert!(png.get_pixel(0, 0)[0] > 100, "{:?}", png.get_pixel(0, 0));
 }
+
+#[test]
+fn without_a_display_or_with_a_bad_script_view_says_why_and_opens_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_lampa"))
+            .arg("view")
+            .args(args)
+            .current_dir(dir.path())
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .env_remove("WAYLAND_SOCKET")
+            .output()
+            .unwrap()
+    };
+    let out = run(&[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("no display is set") && err.contains("xvfb-run"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "one paragraph: {err}");
+    // A bad script is refused before any window, naming its file and line (exit 2).
+    std::fs::write(dir.path().join("s.txt"), "1 key M\n2 jump\n").unwrap();
+    let out = run(&["--script", "s.txt"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.starts_with("lampa: s.txt:2: `jump` is not a command"),
+        "{err}"
+    );
+}
