@@ -108,7 +108,10 @@ fn declared_ids(root: &Path, files: &[PathBuf]) -> Result<String, String> {
                         let memory = ["readonly", "writeonly", "coherent", "volatile", "restrict"];
                         let mut rest = words[i + 1..].iter().filter(|w| !memory.contains(w));
                         let after = rest.next()?;
-                        let opaque = ["image", "uimage", "iimage", "sampler", "texture"];
+                        let opaque = [
+                            "image", "uimage", "iimage", "sampler", "usampler", "isampler",
+                            "texture",
+                        ];
                         let name = if opaque.iter().any(|p| after.starts_with(p)) {
                             rest.next()?
                         } else {

@@ -85,13 +85,25 @@ pub struct BenchPass {
 }
 
 /// Rays per frame, by kind (SPEC section 5's `rays`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RayStats {
     /// Camera rays.
     pub primary: f64,
     /// Reflected and refracted rays.
     pub secondary: f64,
     /// Shadow rays.
+    pub shadow: f64,
+    /// Per depth of the ray tree from 0 (each count's median over the frames): closest-hit rays
+    /// of that depth (primary at 0) and the shadow rays cast from their hits.
+    pub levels: Vec<LevelStats>,
+}
+
+/// One level of [`RayStats::levels`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct LevelStats {
+    /// Closest-hit rays of this depth.
+    pub closest: f64,
+    /// Shadow rays from their hits.
     pub shadow: f64,
 }
 
@@ -246,7 +258,9 @@ pub fn bench_with(
                         crate::plan::PassKind::Trace | crate::plan::PassKind::HybridTrace
                     )
                 })
-                .filter_map(|t| Some(t.rays?.total() as f64 / (t.passes.get(i)?.gpu_ms * 1e-3)))
+                .filter_map(|t| {
+                    Some(t.rays.as_ref()?.total() as f64 / (t.passes.get(i)?.gpu_ms * 1e-3))
+                })
                 .collect();
             BenchPass {
                 name: pass.name.clone(),
@@ -265,10 +279,29 @@ pub fn bench_with(
                 .collect();
             Stats::of(&v).median
         };
+        let deepest = timings
+            .iter()
+            .filter_map(|t| Some(t.rays.as_ref()?.levels.len()))
+            .max()
+            .unwrap_or(0);
+        let level = |d: usize, f: fn(&crate::passes::trace::LevelRays) -> u64| {
+            let v: Vec<f64> = timings
+                .iter()
+                .filter_map(|t| t.rays.as_ref())
+                .map(|r| r.levels.get(d).map_or(0, f) as f64)
+                .collect();
+            Stats::of(&v).median
+        };
         RayStats {
             primary: kind(|r| r.primary),
             secondary: kind(|r| r.secondary),
             shadow: kind(|r| r.shadow),
+            levels: (0..deepest)
+                .map(|d| LevelStats {
+                    closest: level(d, |l| l.closest),
+                    shadow: level(d, |l| l.shadow),
+                })
+                .collect(),
         }
     });
     let encode = options.encode.then(|| Stats::of(&encode_ms));

@@ -119,6 +119,8 @@ pub enum Access {
     ComputeStorageReadWrite,
     /// Sampled by a compute shader (`texelFetch` through a sampler).
     ComputeSampledRead,
+    /// Read by a compute shader as a uniform texel buffer (`texelFetch` on a `usamplerBuffer`).
+    ComputeTexelRead,
     /// The source of a copy.
     TransferRead,
     /// The destination of a copy (an upload from a staging buffer).
@@ -696,7 +698,7 @@ pub fn plan_with(
         list.push(per_slot(
             ResourceId::RayCounts,
             "ray counts",
-            bytes_of::<[u32; 4]>(1),
+            bytes_of::<[u32; 2]>(crate::passes::trace::LEVELS as u64),
             Memory::DeviceToHost,
         ));
     }
@@ -975,8 +977,8 @@ fn trace_passes(
             uses: vec![
                 u(Lights, ComputeStorageRead),
                 u(Materials, ComputeStorageRead),
-                u(BvhNodes, ComputeStorageRead),
-                u(BvhPrimitives, ComputeStorageRead),
+                u(BvhNodes, ComputeTexelRead),
+                u(BvhPrimitives, ComputeTexelRead),
                 u(BvhNormals, ComputeStorageRead),
                 u(TraceCamera, ComputeStorageRead),
                 // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
@@ -1042,8 +1044,8 @@ fn hybrid_passes(
             uses: vec![
                 u(Lights, ComputeStorageRead),
                 u(Materials, ComputeStorageRead),
-                u(BvhNodes, ComputeStorageRead),
-                u(BvhPrimitives, ComputeStorageRead),
+                u(BvhNodes, ComputeTexelRead),
+                u(BvhPrimitives, ComputeTexelRead),
                 u(BvhNormals, ComputeStorageRead),
                 u(GBufferHit, ComputeStorageRead),
                 u(GBufferNormals, ComputeStorageRead),

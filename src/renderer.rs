@@ -457,9 +457,7 @@ impl Renderer {
         if let Some(r) = rays {
             // Summed over the frame's jittered passes, as its GPU time is.
             let sum = timing.rays.get_or_insert_with(Default::default);
-            sum.primary += r.primary;
-            sum.secondary += r.secondary;
-            sum.shadow += r.shadow;
+            *sum = sum.plus(&r);
         }
         for (i, pass) in timing.passes.iter_mut().enumerate() {
             let ms = t[2 * i + 1] - t[2 * i];
@@ -490,12 +488,12 @@ impl Renderer {
             return Ok(None);
         }
         let bytes = self.resources.buffer(ResourceId::RayCounts, slot).read()?;
-        let c: [u32; 4] = bytemuck::pod_read_unaligned(&bytes[..16]);
-        Ok(Some(passes::trace::RayCounts {
-            primary: u64::from(c[0]),
-            secondary: u64::from(c[1]),
-            shadow: u64::from(c[2]),
-        }))
+        let words: Vec<u32> = bytes
+            .chunks_exact(4)
+            .take(2 * passes::trace::LEVELS)
+            .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]))
+            .collect();
+        Ok(Some(passes::trace::RayCounts::from_levels(&words)))
     }
 }
 

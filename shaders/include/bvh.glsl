@@ -22,11 +22,14 @@
 // depth so lavapipe keeps a smaller stack per lane.
 layout(constant_id = 40) const uint BVH_STACK_SIZE = 32u;
 
-// 5 uvec4 per node: obvhs's CwBvhNode, 80 bytes, little-endian bytes.
-layout(std430, set = 0, binding = 2) readonly buffer BvhNodes { uvec4 bvh_nodes[]; };
-// 4 uvec4 per primitive (float bits): see GpuPrimitive in src/bvh/mod.rs; the last word is
+// Both read as uniform texel buffers of RGBA32UI texels, not SSBOs: lavapipe (Mesa 22.3) turns an
+// SSBO read at a per-lane index into a loop over the lanes with a bounds-checked branch per lane
+// and component (20 for a node), where a texel fetch is one 16-byte load per lane, unbranched.
+// 5 texels per node: obvhs's CwBvhNode, 80 bytes, little-endian bytes.
+layout(set = 0, binding = 2) uniform usamplerBuffer bvh_nodes;
+// 4 texels per primitive (float bits): see GpuPrimitive in src/bvh/mod.rs; the last word is
 // kind << 30 | material.
-layout(std430, set = 0, binding = 3) readonly buffer BvhPrimitives { uvec4 bvh_prims[]; };
+layout(set = 0, binding = 3) uniform usamplerBuffer bvh_primitives;
 // 3 vec4 per primitive: a triangle's corner shading normals.
 layout(std430, set = 0, binding = 4) readonly buffer BvhNormals { vec4 bvh_normals[]; };
 
@@ -88,11 +91,11 @@ BvhRay bvh_ray(vec3 origin, vec3 dir) {
 }
 
 vec4 bvh_prim_row(uint prim, uint row) {
-    return uintBitsToFloat(bvh_prims[4u * prim + row]);
+    return uintBitsToFloat(texelFetch(bvh_primitives, int(4u * prim + row)));
 }
 
 uint bvh_prim_header(uint prim) {
-    return bvh_prims[4u * prim + 3u].w;
+    return texelFetch(bvh_primitives, int(4u * prim + 3u)).w;
 }
 
 // Watertight ray/triangle: t in (0, t_max), barycentrics of the three corners in `bary`.
@@ -190,11 +193,11 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
 #ifdef BVH_COUNT_WORK
     bvh_work_nodes += 1u;
 #endif
-    uvec4 n0 = bvh_nodes[5u * node];
-    uvec4 n1 = bvh_nodes[5u * node + 1u];
-    uvec4 n2 = bvh_nodes[5u * node + 2u];
-    uvec4 n3 = bvh_nodes[5u * node + 3u];
-    uvec4 n4 = bvh_nodes[5u * node + 4u];
+    uvec4 n0 = texelFetch(bvh_nodes, int(5u * node));
+    uvec4 n1 = texelFetch(bvh_nodes, int(5u * node + 1u));
+    uvec4 n2 = texelFetch(bvh_nodes, int(5u * node + 2u));
+    uvec4 n3 = texelFetch(bvh_nodes, int(5u * node + 3u));
+    uvec4 n4 = texelFetch(bvh_nodes, int(5u * node + 4u));
     bases = n1.xy;
     imask = n0.w >> 24;
     vec3 p = uintBitsToFloat(n0.xyz);

@@ -6,8 +6,8 @@
 // kernel, a brute-force loop in shaders/test/trace_cases.comp). Positions are camera-relative,
 // directions unit length.
 //
-// A kernel may define TRACE_COUNT_SECONDARY() and TRACE_COUNT_SHADOW() before including this file
-// to count the rays it casts (bench's `rays`); they are called once per ray cast.
+// A kernel may define TRACE_COUNT_RAYS before including this file to count the rays it casts, per
+// level of the ray tree (bench's `rays` and their levels): see trace_level_rays.
 #ifndef LAMPA_TRACE_GLSL
 #define LAMPA_TRACE_GLSL
 
@@ -26,12 +26,21 @@ layout(constant_id = 21) const float BACKGROUND_B = 0.0;
 layout(constant_id = 22) const bool HAS_REFRACTION = true;
 layout(constant_id = 23) const bool HAS_EXACT_FRESNEL = true;
 
-#ifndef TRACE_COUNT_SECONDARY
-#define TRACE_COUNT_SECONDARY()
+#ifdef TRACE_COUNT_RAYS
+// This invocation's rays per level d (0..MAX_DEPTH), as the reference's ray tree counts them:
+// x the closest-hit rays of depth d (the primary ray at 0, reflected and refracted ones deeper), y
+// the shadow rays cast from hits of depth d. The kernel zeroes them first and sums them over its
+// subgroup at the end, one atomic per level and subgroup: a counter per ray would be an atomic
+// per lane, which lavapipe runs lane by lane.
+uvec2 trace_level_rays[MAX_DEPTH + 1u];
+#define TRACE_COUNT_CLOSEST(depth) trace_level_rays[depth].x += 1u
+#define TRACE_COUNT_SHADOW(depth) trace_level_rays[depth].y += 1u
+#else
+#define TRACE_COUNT_CLOSEST(depth)
+#define TRACE_COUNT_SHADOW(depth)
 #endif
-#ifndef TRACE_COUNT_SHADOW
-#define TRACE_COUNT_SHADOW()
-#endif
+// The depth of the hit being shaded: the level of the shadow rays it casts.
+uint trace_depth = 0u;
 
 // Spawned rays start this fraction of the hit point's largest coordinate off the surface: 2^-16,
 // 128 ulps of that coordinate in f32. The hit point's own rounding error is a few ulps of it (the
@@ -81,7 +90,7 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
                     t_max = length(to_light);
                     dir = to_light / t_max;
                 }
-                TRACE_COUNT_SHADOW();
+                TRACE_COUNT_SHADOW(trace_depth);
                 if (t_max > 0.0 && scene_any(o, dir, t_max)) {
                     Material ambient_only = m;
                     ambient_only.diffuse = vec4(0.0);
@@ -201,6 +210,7 @@ vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 p
     uint depth = 0u;
     bool first = true;
     for (;;) {
+        trace_depth = depth;
         TraceHitResult r = trace_hit(hit, dir, !(first && given_local));
         colour += weight * (first && given_local ? primary_local : r.local);
         first = false;
@@ -226,7 +236,7 @@ vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 p
         while (top > 0u && !found) {
             top -= 1u;
             TracePending p = stack[top];
-            TRACE_COUNT_SECONDARY();
+            TRACE_COUNT_CLOSEST(p.depth);
             if (scene_closest(p.origin, p.dir, TRACE_INFINITY, hit)) {
                 found = true;
                 dir = p.dir;
@@ -249,6 +259,7 @@ vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
 // The seed's Trace for a primary ray from origin along the unit dir.
 vec3 trace_ray(vec3 origin, vec3 dir) {
     SurfaceHit hit;
+    TRACE_COUNT_CLOSEST(0u);
     if (!scene_closest(origin, dir, TRACE_INFINITY, hit)) {
         return trace_background();
     }

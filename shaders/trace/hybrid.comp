@@ -4,13 +4,10 @@
 // hybrid mode: each pixel's primary hit from the G-buffer (gbuffer.glsl), rebuilt as bvh.glsl's
 // SurfaceHit, then the seed's Trace from it (trace.glsl's trace_secondary_with: reflected and
 // refracted rays over the BVH, shadow rays). The BVH holds the triangles the raster pass drew
-// (spheres tessellated), so no spawned ray starts inside a surface it was not drawn on. Rays are counted by
-// kind as in trace.comp (hybrid casts no primary rays).
+// (spheres tessellated), so no spawned ray starts inside a surface it was not drawn on. Rays are counted per
+// level as in trace.comp (hybrid casts no primary rays: its level 0 has only shadow rays).
 
-uint trace_secondary_rays = 0u;
-uint trace_shadow_rays = 0u;
-#define TRACE_COUNT_SECONDARY() trace_secondary_rays += 1u
-#define TRACE_COUNT_SHADOW() trace_shadow_rays += 1u
+#define TRACE_COUNT_RAYS
 
 #include "bvh.glsl"
 #include "trace.glsl"
@@ -21,11 +18,14 @@ layout(local_size_x = 8, local_size_y = 8) in;
 layout(constant_id = 6) const bool VERTEX_SHADING = false;
 
 layout(set = 0, binding = 5, rgba32ui) readonly uniform uimage2D gbuffer_hit;
-layout(std430, set = 0, binding = 6) buffer TraceRays { uvec4 ray_counts; };
+layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 layout(set = 0, binding = 7, rgba32f) uniform image2D colour_target;
 layout(set = 0, binding = 8, rg32ui) readonly uniform uimage2D gbuffer_normals;
 
 void main() {
+    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+        trace_level_rays[d] = uvec2(0u);
+    }
     ivec2 pixel = ivec2(gl_GlobalInvocationID.xy);
     if (all(lessThan(pixel, imageSize(colour_target)))) {
         uvec4 h = imageLoad(gbuffer_hit, pixel);
@@ -58,9 +58,15 @@ void main() {
         }
         imageStore(colour_target, pixel, vec4(colour, 1.0));
     }
-    uvec2 counts = subgroupAdd(uvec2(trace_secondary_rays, trace_shadow_rays));
-    if (subgroupElect() && any(notEqual(counts, uvec2(0u)))) {
-        atomicAdd(ray_counts.y, counts.x);
-        atomicAdd(ray_counts.z, counts.y);
+    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+        uvec2 c = subgroupAdd(trace_level_rays[d]);
+        if (subgroupElect()) {
+            if (c.x != 0u) {
+                atomicAdd(level_rays[d].x, c.x);
+            }
+            if (c.y != 0u) {
+                atomicAdd(level_rays[d].y, c.y);
+            }
+        }
     }
 }

@@ -3,12 +3,9 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 // raytrace mode: the primary rays from the camera through each pixel's samples, the seed's Trace
 // (trace.glsl) over the BVH (bvh.glsl), the samples' mean written to the colour target. Rays are
-// counted by kind (bench's `rays`): summed over the subgroup, then one atomic per subgroup.
+// counted per level of the ray tree (trace.glsl's trace_level_rays, bench's `rays`).
 
-uint trace_secondary_rays = 0u;
-uint trace_shadow_rays = 0u;
-#define TRACE_COUNT_SECONDARY() trace_secondary_rays += 1u
-#define TRACE_COUNT_SHADOW() trace_shadow_rays += 1u
+#define TRACE_COUNT_RAYS
 
 #include "bvh.glsl"
 #include "trace.glsl"
@@ -29,16 +26,19 @@ layout(std430, set = 0, binding = 5) readonly buffer TraceCamera {
     vec4 sample_offsets[8];  // xy: sub-pixel offsets from the pixel centre
 };
 
-// Per frame: x primary, y secondary (reflected and refracted), z shadow rays.
-layout(std430, set = 0, binding = 6) buffer TraceRays { uvec4 ray_counts; };
+// Per frame and level of the ray tree (trace.glsl's trace_level_rays): x closest-hit rays, y
+// shadow rays; sized on the host for the deepest max_depth the scene format allows.
+layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 
 layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
 
 void main() {
+    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+        trace_level_rays[d] = uvec2(0u);
+    }
     uvec2 pixel = gl_GlobalInvocationID.xy;
     vec2 size = camera_size.xy;
     bool inside = pixel.x < uint(size.x) && pixel.y < uint(size.y);
-    uint primary = 0u;
     if (inside) {
         vec3 sum = vec3(0.0);
         for (uint s = 0u; s < SAMPLES; ++s) {
@@ -49,14 +49,18 @@ void main() {
             float len = length(dir);
             dir = len > 0.0 ? dir / len : camera_forward.xyz;
             sum += trace_ray(vec3(0.0), dir);
-            primary += 1u;
         }
         imageStore(colour_target, ivec2(pixel), vec4(sum / float(SAMPLES), 1.0));
     }
-    uvec3 counts = subgroupAdd(uvec3(primary, trace_secondary_rays, trace_shadow_rays));
-    if (subgroupElect() && any(notEqual(counts, uvec3(0u)))) {
-        atomicAdd(ray_counts.x, counts.x);
-        atomicAdd(ray_counts.y, counts.y);
-        atomicAdd(ray_counts.z, counts.z);
+    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+        uvec2 c = subgroupAdd(trace_level_rays[d]);
+        if (subgroupElect()) {
+            if (c.x != 0u) {
+                atomicAdd(level_rays[d].x, c.x);
+            }
+            if (c.y != 0u) {
+                atomicAdd(level_rays[d].y, c.y);
+            }
+        }
     }
 }

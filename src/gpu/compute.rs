@@ -19,6 +19,10 @@ pub enum Binding {
     /// Read with `texture` / `texelFetch` through the pipeline's nearest, clamped sampler, in
     /// SHADER_READ_ONLY_OPTIMAL layout.
     SampledImage,
+    /// Read with `texelFetch` on a `usamplerBuffer` (a uniform texel buffer of RGBA32UI texels,
+    /// whole buffer viewed): lavapipe fetches a texel per lane in one vector load, where an SSBO
+    /// read of a non-constant index is a branchy scalar load per lane and component.
+    TexelBuffer,
 }
 
 impl Binding {
@@ -27,6 +31,7 @@ impl Binding {
             Binding::StorageBuffer => vk::DescriptorType::STORAGE_BUFFER,
             Binding::StorageImage => vk::DescriptorType::STORAGE_IMAGE,
             Binding::SampledImage => vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+            Binding::TexelBuffer => vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
         }
     }
 }
@@ -58,6 +63,8 @@ pub struct ComputePipeline {
     pool: vk::DescriptorPool,
     sampler: vk::Sampler,
     sets: Vec<vk::DescriptorSet>,
+    /// The views behind [`Binding::TexelBuffer`] bindings, destroyed with the pipeline.
+    views: Vec<vk::BufferView>,
     push_constant_bytes: u32,
 }
 
@@ -73,6 +80,7 @@ impl ComputePipeline {
             pool: vk::DescriptorPool::null(),
             sampler: vk::Sampler::null(),
             sets: Vec::new(),
+            views: Vec::new(),
             push_constant_bytes: desc.push_constant_bytes,
         };
         // On failure, dropping `this` destroys whatever was made (null handles are ignored).
@@ -129,6 +137,7 @@ impl ComputePipeline {
             Binding::StorageBuffer,
             Binding::StorageImage,
             Binding::SampledImage,
+            Binding::TexelBuffer,
         ]
         .into_iter()
         .map(|kind| {
@@ -224,6 +233,40 @@ impl ComputePipeline {
         );
     }
 
+    /// Points texel-buffer `binding` of set `set` at the whole of `buffer`, viewed as RGBA32UI
+    /// texels (the buffer's size a multiple of 16 bytes, created with UNIFORM_TEXEL_BUFFER).
+    /// Fails when the buffer holds more texels than the device's `maxTexelBufferElements`.
+    pub fn bind_texel_buffer(&mut self, set: usize, binding: u32, buffer: &Buffer) -> Result<()> {
+        self.expect(binding, Binding::TexelBuffer);
+        let texels = buffer.size / 16;
+        let limit = u64::from(self.ctx.limits().max_texel_buffer_elements);
+        if texels > limit {
+            return Err(super::GpuError::MissingFeature {
+                device: self.ctx.info().name.clone(),
+                feature: format!(
+                    "maxTexelBufferElements of at least {texels} (it has {limit}) for this \
+                     scene's BVH"
+                ),
+            });
+        }
+        let info = vk::BufferViewCreateInfo::default()
+            .buffer(buffer.raw)
+            .format(vk::Format::R32G32B32A32_UINT)
+            .offset(0)
+            .range(texels * 16);
+        // SAFETY: a valid device, and a live buffer created with UNIFORM_TEXEL_BUFFER usage.
+        let view = unsafe { self.ctx.device().create_buffer_view(&info, None) }
+            .map_err(vk_err("vkCreateBufferView"))?;
+        self.views.push(view);
+        let views = [view];
+        self.write(
+            set,
+            binding,
+            vk::WriteDescriptorSet::default().texel_buffer_view(&views),
+        );
+        Ok(())
+    }
+
     /// Records a dispatch of `groups` work groups with set `set` bound and `push` as the
     /// push constants (exactly the block's size, or empty when it has none).
     pub fn dispatch(&self, rec: &mut Recording, set: usize, push: &[u8], groups: [u32; 3]) {
@@ -263,6 +306,9 @@ impl Drop for ComputePipeline {
         // handles are ignored by Vulkan.
         unsafe {
             d.destroy_descriptor_pool(self.pool, None);
+            for &view in &self.views {
+                d.destroy_buffer_view(view, None);
+            }
             d.destroy_sampler(self.sampler, None);
             d.destroy_pipeline(self.pipeline, None);
             d.destroy_pipeline_layout(self.layout, None);

@@ -110,6 +110,14 @@ pub fn info(access: Access) -> AccessInfo {
             B::empty(),
             false,
         ),
+        Access::ComputeTexelRead => (
+            S::COMPUTE_SHADER,
+            A::SHADER_SAMPLED_READ,
+            L::UNDEFINED,
+            I::empty(),
+            B::UNIFORM_TEXEL_BUFFER,
+            false,
+        ),
         Access::TransferRead => (
             S::COPY,
             A::TRANSFER_READ,

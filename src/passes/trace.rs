@@ -48,8 +48,6 @@ impl TracePass {
         let mut buffers = vec![
             (binding::LIGHTS, ResourceId::Lights),
             (binding::MATERIALS, ResourceId::Materials),
-            (binding::BVH_NODES, ResourceId::BvhNodes),
-            (binding::BVH_PRIMITIVES, ResourceId::BvhPrimitives),
             (binding::BVH_NORMALS, ResourceId::BvhNormals),
             (binding::TRACE_RAYS, ResourceId::RayCounts),
         ];
@@ -60,9 +58,14 @@ impl TracePass {
         } else {
             buffers.push((binding::TRACE_CAMERA, ResourceId::TraceCamera));
         }
+        let texels = [
+            (binding::BVH_NODES, ResourceId::BvhNodes),
+            (binding::BVH_PRIMITIVES, ResourceId::BvhPrimitives),
+        ];
         let count = buffers
             .iter()
             .chain(&images)
+            .chain(&texels)
             .map(|b| b.0)
             .max()
             .unwrap_or(0)
@@ -70,6 +73,9 @@ impl TracePass {
         let mut bindings = vec![Binding::StorageBuffer; count as usize];
         for &(b, _) in &images {
             bindings[b as usize] = Binding::StorageImage;
+        }
+        for &(b, _) in &texels {
+            bindings[b as usize] = Binding::TexelBuffer;
         }
         let mut compute = ComputePipeline::new(
             ctx,
@@ -92,6 +98,9 @@ impl TracePass {
             }
             for &(b, id) in &images {
                 compute.bind_storage_image(slot, b, resources.image(id));
+            }
+            for &(b, id) in &texels {
+                compute.bind_texel_buffer(slot, b, resources.buffer(id, slot))?;
             }
         }
         Ok(TracePass {
@@ -158,8 +167,22 @@ pub fn camera(scene: &crate::Scene, offsets: &[(f64, f64)]) -> GpuTraceCamera {
     }
 }
 
-/// Rays one frame cast, by kind (SPEC 5's `rays`).
+/// Levels of the ray tree the ray-count buffer holds: depths 0 to 64, the deepest `max_depth` the
+/// scene format allows.
+pub const LEVELS: usize = 65;
+
+/// The rays of one level of a frame's ray tree.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LevelRays {
+    /// Closest-hit rays of this depth: primary rays at depth 0, reflected and refracted deeper.
+    pub closest: u64,
+    /// Shadow rays cast from the hits of this depth's rays.
+    pub shadow: u64,
+}
+
+/// Rays one frame cast, by kind (SPEC 5's `rays`) and by level of the ray tree, counted on the
+/// GPU (trace.glsl's `trace_level_rays`).
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RayCounts {
     /// Camera rays, one per pixel sample.
     pub primary: u64,
@@ -167,11 +190,73 @@ pub struct RayCounts {
     pub secondary: u64,
     /// Rays cast towards a light to test whether a hit point is shadowed.
     pub shadow: u64,
+    /// Per depth from 0, up to the deepest level that cast a ray (empty when none did); the
+    /// kinds above are its sums.
+    pub levels: Vec<LevelRays>,
 }
 
 impl RayCounts {
+    /// The counts of the ray-count buffer's words: two per level (closest, shadow), depth 0 first.
+    pub fn from_levels(words: &[u32]) -> RayCounts {
+        let mut levels: Vec<LevelRays> = words
+            .chunks_exact(2)
+            .map(|w| LevelRays {
+                closest: u64::from(w[0]),
+                shadow: u64::from(w[1]),
+            })
+            .collect();
+        while levels.last() == Some(&LevelRays::default()) {
+            levels.pop();
+        }
+        RayCounts::default().plus(&RayCounts {
+            levels,
+            ..RayCounts::default()
+        })
+    }
+
+    /// These counts and `other`'s, level by level (the jittered passes of one frame).
+    pub fn plus(&self, other: &RayCounts) -> RayCounts {
+        let n = self.levels.len().max(other.levels.len());
+        let at = |c: &RayCounts, d: usize| c.levels.get(d).copied().unwrap_or_default();
+        let levels: Vec<LevelRays> = (0..n)
+            .map(|d| LevelRays {
+                closest: at(self, d).closest + at(other, d).closest,
+                shadow: at(self, d).shadow + at(other, d).shadow,
+            })
+            .collect();
+        RayCounts {
+            primary: levels.first().map_or(0, |l| l.closest),
+            secondary: levels.iter().skip(1).map(|l| l.closest).sum(),
+            shadow: levels.iter().map(|l| l.shadow).sum(),
+            levels,
+        }
+    }
+
     /// All rays of the frame, of every kind.
     pub fn total(&self) -> u64 {
         self.primary + self.secondary + self.shadow
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_are_the_sums_of_the_levels() {
+        let words = [10, 7, 4, 3, 0, 1, 0, 0, 0, 0];
+        let c = RayCounts::from_levels(&words);
+        assert_eq!((c.primary, c.secondary, c.shadow), (10, 4, 11));
+        assert_eq!(c.levels.len(), 3, "trailing empty levels are dropped");
+        let twice = c.plus(&RayCounts::from_levels(&words[..4]));
+        assert_eq!((twice.primary, twice.secondary, twice.shadow), (20, 8, 21));
+        assert_eq!(
+            twice.levels[2],
+            LevelRays {
+                closest: 0,
+                shadow: 1
+            }
+        );
+        assert_eq!(RayCounts::from_levels(&[0; 8]), RayCounts::default());
     }
 }

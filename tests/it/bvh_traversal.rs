@@ -51,6 +51,7 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
         })
         .collect();
     let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+    let texels = vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER;
     let buffers = [
         Buffer::with_data(ctx, "rays", bytemuck::cast_slice(&gpu_rays), storage).unwrap(),
         Buffer::new(
@@ -61,12 +62,12 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
             MemoryLocation::GpuToCpu,
         )
         .unwrap(),
-        Buffer::with_data(ctx, "bvh nodes", bytemuck::cast_slice(&bvh.nodes), storage).unwrap(),
+        Buffer::with_data(ctx, "bvh nodes", bytemuck::cast_slice(&bvh.nodes), texels).unwrap(),
         Buffer::with_data(
             ctx,
             "bvh primitives",
             bytemuck::cast_slice(&bvh.primitives),
-            storage,
+            texels,
         )
         .unwrap(),
         Buffer::with_data(
@@ -85,7 +86,13 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
             name: "bvh rays",
             code: lampa::shaders::TEST_BVH_RAYS_COMP,
             spec: &spec,
-            bindings: &[Binding::StorageBuffer; 5],
+            bindings: &[
+                Binding::StorageBuffer,
+                Binding::StorageBuffer,
+                Binding::TexelBuffer,
+                Binding::TexelBuffer,
+                Binding::StorageBuffer,
+            ],
             push_constant_bytes: 0,
             sets: 1,
         },
@@ -101,7 +108,11 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
     .into_iter()
     .zip(&buffers)
     {
-        compute.bind_buffer(0, b, buffer);
+        if b == binding::BVH_NODES || b == binding::BVH_PRIMITIVES {
+            compute.bind_texel_buffer(0, b, buffer).unwrap();
+        } else {
+            compute.bind_buffer(0, b, buffer);
+        }
     }
     let mut commands = Commands::new(ctx, 1).unwrap();
     let mut rec = commands.begin(0).unwrap();

@@ -23,6 +23,7 @@ fn render(scene: Scene) -> lampa::Frame {
     common::assert_no_validation_messages(&ctx);
     let rays = renderer.timings()[0]
         .rays
+        .clone()
         .expect("the trace pass counts its rays");
     assert_eq!(
         rays.primary,
@@ -222,22 +223,42 @@ fn moved_and_scaled_scenes_render_the_same_without_acne_or_nan() {
     }
 }
 
+/// Rays per level of a ray tree, depth 0 first: (closest-hit rays, shadow rays).
+type Levels = Vec<(u64, u64)>;
+
 /// The GPU's image of a shipped traced scene at `width` x `height`, one sample, against the f64
 /// reference tracer's, with the rays each cast: (per-pixel largest channel differences, sorted;
-/// GPU rays; reference rays).
-fn against_reference(name: &str, width: u32, height: u32) -> (Vec<f32>, [u64; 3], [u64; 3]) {
+/// GPU rays; reference rays; GPU rays per level; the reference ray tree's rays per level).
+fn against_reference(
+    name: &str,
+    width: u32,
+    height: u32,
+) -> (Vec<f32>, [u64; 3], [u64; 3], Levels, Levels) {
     let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
     let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
     scene.output.width = width;
     scene.output.height = height;
     scene.output.samples = 1;
     scene.render.mode = Mode::Raytrace;
-    let expected = lampa::reference::trace::RayTracer::new(&scene, 0.0).image(&Default::default());
+    let tracer = lampa::reference::trace::RayTracer::new(&scene, 0.0);
+    let expected = tracer.image(&Default::default());
+    let mut cpu_levels = Levels::new();
+    for ray in tracer.ray_tree(&Default::default()) {
+        let d = ray.depth as usize;
+        if cpu_levels.len() <= d {
+            cpu_levels.resize(d + 1, (0, 0));
+        }
+        match ray.kind {
+            lampa::reference::RayKind::Shadow => cpu_levels[d].1 += 1,
+            _ => cpu_levels[d].0 += 1,
+        }
+    }
     let ctx = common::context();
     let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
     let frame = renderer.render(0.0).unwrap();
     common::assert_no_validation_messages(&ctx);
-    let rays = renderer.timings()[0].rays.unwrap();
+    let rays = renderer.timings()[0].rays.clone().unwrap();
+    let gpu_levels = rays.levels.iter().map(|l| (l.closest, l.shadow)).collect();
     let mut diffs: Vec<f32> = frame
         .pixels
         .iter()
@@ -253,11 +274,13 @@ fn against_reference(name: &str, width: u32, height: u32) -> (Vec<f32>, [u64; 3]
         diffs,
         [rays.primary, rays.secondary, rays.shadow],
         [r.primary, r.secondary, r.shadow],
+        gpu_levels,
+        cpu_levels,
     )
 }
 
 fn check_against_reference(name: &str) {
-    let (diffs, gpu, cpu) = against_reference(name, 128, 80);
+    let (diffs, gpu, cpu, gpu_levels, cpu_levels) = against_reference(name, 128, 80);
     let n = diffs.len();
     let mean = diffs.iter().map(|&d| f64::from(d)).sum::<f64>() / n as f64;
     let p99 = diffs[n * 99 / 100];
@@ -290,6 +313,31 @@ fn check_against_reference(name: &str) {
         gpu[1] > 0 && gpu[2] > 0,
         "{name} traces secondary and shadow rays"
     );
+    // Level by level: a ray cast one bounce too deep or too shallow, or a level lost (the
+    // counters indexed wrong), moves whole levels. Closest-hit rays with the totals' margin
+    // (measured: equal at every level of all three scenes). Shadow rays never more than the
+    // reference's; fewer by the f32 highlight underflow above, which weighs more in the deep,
+    // small levels inside glass (measured: at least 0.83 of the reference's at any level), so
+    // 0.75. The sums of the levels are the kinds' totals.
+    assert_eq!(gpu_levels.len(), cpu_levels.len(), "{name}: levels");
+    assert_eq!(gpu_levels[0].0, cpu_levels[0].0, "{name}: primary rays");
+    for (d, (&(g, gs), &(c, cs))) in gpu_levels.iter().zip(&cpu_levels).enumerate() {
+        let (g, c, gs, cs) = (g as f64, c as f64, gs as f64, cs as f64);
+        assert!(
+            (g - c).abs() <= 0.01 * c.max(100.0),
+            "{name}: depth {d}: rays per level {gpu_levels:?} against {cpu_levels:?}"
+        );
+        assert!(
+            gs <= cs * 1.01 + 1.0 && gs >= 0.75 * cs - 1.0,
+            "{name}: depth {d}: rays per level {gpu_levels:?} against {cpu_levels:?}"
+        );
+    }
+    let sums = [
+        gpu_levels[0].0,
+        gpu_levels[1..].iter().map(|l| l.0).sum(),
+        gpu_levels.iter().map(|l| l.1).sum(),
+    ];
+    assert_eq!(sums, gpu, "{name}: the levels sum to the kinds");
 }
 
 #[test]
