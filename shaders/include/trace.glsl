@@ -256,14 +256,21 @@ vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
     return trace_secondary_with(primary, dir, false, vec3(0.0));
 }
 
-// The seed's Trace for a primary ray from origin along the unit dir.
-vec3 trace_ray(vec3 origin, vec3 dir) {
+// The seed's Trace for a primary ray from origin along the unit dir, meeting surfaces with
+// t_min < t < t_max only (the camera's clip planes). The query starts at t_min (every provider
+// takes a t_max only); the hit's position is on its surface whatever the start.
+vec3 trace_ray_between(vec3 origin, vec3 dir, float t_min, float t_max) {
     SurfaceHit hit;
     TRACE_COUNT_CLOSEST(0u);
-    if (!scene_closest(origin, dir, TRACE_INFINITY, hit)) {
+    if (!scene_closest(origin + t_min * dir, dir, t_max - t_min, hit)) {
         return trace_background();
     }
     return trace_secondary(hit, dir);
+}
+
+// The seed's Trace for an unclipped primary ray from origin along the unit dir.
+vec3 trace_ray(vec3 origin, vec3 dir) {
+    return trace_ray_between(origin, dir, 0.0, TRACE_INFINITY);
 }
 
 #endif

@@ -22,7 +22,7 @@ layout(std430, set = 0, binding = 5) readonly buffer TraceCamera {
     vec4 camera_forward;     // xyz: unit
     vec4 camera_right;       // xyz: unit right * tan(fov_y / 2) * w / h
     vec4 camera_up;          // xyz: unit up * tan(fov_y / 2)
-    vec4 camera_size;        // xy: width, height
+    vec4 camera_size;        // xy: width, height; zw: near, far (distances along forward)
     vec4 sample_offsets[8];  // xy: sub-pixel offsets from the pixel centre
 };
 
@@ -48,7 +48,11 @@ void main() {
             vec3 dir = camera_forward.xyz + camera_right.xyz * sx + camera_up.xyz * sy;
             float len = length(dir);
             dir = len > 0.0 ? dir / len : camera_forward.xyz;
-            sum += trace_ray(vec3(0.0), dir);
+            // Clipped to near <= depth <= far along the forward axis, as the raster pass's
+            // clip volume: t from near / cos to far / cos (the reference's primary rays too).
+            float cos_forward = dot(dir, camera_forward.xyz);
+            sum += trace_ray_between(vec3(0.0), dir, camera_size.z / cos_forward,
+                                     camera_size.w / cos_forward);
         }
         imageStore(colour_target, ivec2(pixel), vec4(sum / float(SAMPLES), 1.0));
     }

@@ -101,7 +101,8 @@ pub struct GpuTraceCamera {
     pub right: Vec4,
     /// xyz: unit up times tan(fov_y / 2).
     pub up: Vec4,
-    /// xy: width and height in pixels.
+    /// xy: width and height in pixels; zw: the camera's near and far planes' distances (the
+    /// primary rays are clipped to them, as the raster pass's depth range).
     pub size: Vec4,
     /// xy: each sample's offset from the pixel centre, in pixels.
     pub sample_offsets: [Vec4; 8],

@@ -162,7 +162,12 @@ pub fn camera(scene: &crate::Scene, offsets: &[(f64, f64)]) -> GpuTraceCamera {
         forward: v4(basis.forward),
         right: v4(basis.right * basis.tan_half_fov_y * (w / h)),
         up: v4(basis.up * basis.tan_half_fov_y),
-        size: Vec4::new(w as f32, h as f32, 0.0, 0.0),
+        size: Vec4::new(
+            w as f32,
+            h as f32,
+            scene.camera.near as f32,
+            scene.camera.far as f32,
+        ),
         sample_offsets,
     }
 }

@@ -13,8 +13,11 @@
 //!   (planes as their flat triangles) through a watertight test. A hit has a geometric normal
 //!   (triangles: `(p1 - p0) x (p2 - p0)`, their counter-clockwise front; spheres: outward) and a
 //!   shading normal (triangles: the barycentric vertex normals renormalised, the geometric normal
-//!   where that is zero; spheres: outward). Rays find hits with `0 < t < t_max`; traced rays are
-//!   not clipped by the camera's near and far planes.
+//!   where that is zero; spheres: outward). Rays find hits with `0 < t < t_max`; an image's
+//!   primary rays are clipped by the camera's near and far planes as the raster pass's clip
+//!   volume (`near < depth < far` along the forward axis: `t` from `near / cos` to `far / cos`),
+//!   so raytrace and hybrid mode cut the scene at the same planes; secondary and shadow rays are
+//!   not.
 //! - **Faces and lighting**: the ray meets the front where `g . dir < 0`. The local colour is SPEC
 //!   3's with `V = -dir`, the raster pass's two-sided rule (with `two_side`, a back face takes the
 //!   back material and the negated shading normal; without, the front material and the unflipped
@@ -130,6 +133,9 @@ pub struct CastRay {
     pub kind: RayKind,
     /// 0 for primary rays; a shadow ray has the depth of the ray whose hit it leaves.
     pub depth: u32,
+    /// Hits count with `t_min < t` (a primary ray's near plane; the smallest positive `f64` for
+    /// the others).
+    pub t_min: f64,
     /// Start of the ray, camera-relative.
     pub origin: DVec3,
     /// Unit length.
@@ -338,6 +344,8 @@ struct Hit {
 pub struct RayTracer {
     eye: DVec3,
     basis: CameraBasis,
+    /// The camera's near and far planes' distances along `basis.forward`.
+    clip: (f64, f64),
     width: u32,
     height: u32,
     samples: u32,
@@ -406,6 +414,7 @@ impl RayTracer {
         RayTracer {
             eye,
             basis: camera_basis(&scene.camera),
+            clip: (scene.camera.near, scene.camera.far),
             width: scene.output.width,
             height: scene.output.height,
             samples: scene.output.samples,
@@ -475,8 +484,7 @@ impl RayTracer {
                                 f64::from(px) + 0.5 + ox,
                                 f64::from(py) + 0.5 + oy,
                             );
-                            sum +=
-                                self.trace_relative(DVec3::ZERO, dir, DVec3::ONE, 0, &mut counts);
+                            sum += self.trace_camera_ray(dir, &mut counts);
                         }
                         sum / offsets.len() as f64
                     })
@@ -517,7 +525,11 @@ impl RayTracer {
 
     fn hit(&self, origin: DVec3, dir: DVec3, t_max: f64) -> Option<Hit> {
         // 0 < t: the smallest positive t_min the inclusive tests accept.
-        let t_min = f64::MIN_POSITIVE;
+        self.hit_between(origin, dir, f64::MIN_POSITIVE, t_max)
+    }
+
+    /// The nearest hit with `t_min < t < t_max` (camera-relative).
+    fn hit_between(&self, origin: DVec3, dir: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
         let mut best = self
             .bvh
             .intersect(&self.world, &Ray::new(origin, dir), t_min, t_max)
@@ -582,7 +594,28 @@ impl RayTracer {
         depth: u32,
         counts: &mut impl RaySink,
     ) -> DVec3 {
-        let found = self.hit(origin, dir, f64::INFINITY);
+        let range = (f64::MIN_POSITIVE, f64::INFINITY);
+        self.trace_between(origin, dir, weight, depth, range, counts)
+    }
+
+    /// A camera ray's colour: the eye's ray along `dir`, clipped by the near and far planes.
+    fn trace_camera_ray(&self, dir: DVec3, counts: &mut impl RaySink) -> DVec3 {
+        let cos = dir.dot(self.basis.forward);
+        let range = (self.clip.0 / cos, self.clip.1 / cos);
+        self.trace_between(DVec3::ZERO, dir, DVec3::ONE, 0, range, counts)
+    }
+
+    /// [`Self::trace_relative`] meeting surfaces with `t_min < t < t_max` only.
+    fn trace_between(
+        &self,
+        origin: DVec3,
+        dir: DVec3,
+        weight: DVec3,
+        depth: u32,
+        (t_min, t_max): (f64, f64),
+        counts: &mut impl RaySink,
+    ) -> DVec3 {
+        let found = self.hit_between(origin, dir, t_min, t_max);
         counts.cast(CastRay {
             kind: if depth == 0 {
                 RayKind::Primary
@@ -590,9 +623,10 @@ impl RayTracer {
                 RayKind::Secondary
             },
             depth,
+            t_min,
             origin,
             dir,
-            t_max: f64::INFINITY,
+            t_max,
             hit_t: found.as_ref().map(|h| h.t),
         });
         let Some(hit) = found else {
@@ -749,6 +783,7 @@ impl RayTracer {
                     counts.cast(CastRay {
                         kind: RayKind::Shadow,
                         depth,
+                        t_min: f64::MIN_POSITIVE,
                         origin: o,
                         dir,
                         t_max,
@@ -1390,6 +1425,9 @@ mod tests {
             );
             s.camera.eye = at(DVec3::new(0.0, 1.0, 6.0));
             s.camera.target = at(DVec3::ZERO);
+            // The clip planes scale with the scene too: the primary rays are clipped by them.
+            s.camera.near *= scale;
+            s.camera.far *= scale;
             let mut l = point(at(DVec3::new(2.0, 4.0, 3.0)));
             // Quadratic attenuation scaled with the scene, so the lighting is the same.
             l.attenuation = DVec3::new(0.0, 0.0, 1.0 / (20.0 * scale * scale));

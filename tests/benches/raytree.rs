@@ -58,11 +58,19 @@ fn main() {
     }
     let mut levels = std::collections::BTreeMap::<(u32, u32), u64>::new();
     for r in &rays {
-        for x in r.origin.to_array().into_iter().chain(r.dir.to_array()) {
+        // A clipped primary ray starts at its near plane (the format has no t_min): the same
+        // segment, with t measured from there.
+        let skip = if r.kind == RayKind::Primary {
+            r.t_min
+        } else {
+            0.0
+        };
+        let origin = r.origin + skip * r.dir;
+        for x in origin.to_array().into_iter().chain(r.dir.to_array()) {
             f(&mut out, x);
         }
-        f(&mut out, r.t_max);
-        f(&mut out, r.hit_t.unwrap_or(-1.0));
+        f(&mut out, r.t_max - skip);
+        f(&mut out, r.hit_t.map_or(-1.0, |t| t - skip));
         let kind = match r.kind {
             RayKind::Primary => 0u32,
             RayKind::Secondary => 1,

@@ -354,3 +354,90 @@ fn glass_metal_and_mirror_match_the_reference_tracer() {
 fn the_whitted_spheres_match_the_reference_tracer() {
     check_against_reference("whitted");
 }
+
+/// Two walls facing the camera, red at depth 1 and green at depth 5, against a blue background,
+/// with the given clip planes, in `mode`; lit by ambient light alone, so every pixel is exactly
+/// one of the three colours.
+fn clipped_walls(near: f64, far: f64, mode: &str) -> Scene {
+    scene_from(&format!(
+        r#"
+[output]
+width = 16
+height = 12
+background = [0, 0, 1]
+
+[camera]
+eye = [0, 0, 0]
+target = [0, 0, -1]
+fov_y = 30
+near = {near}
+far = {far}
+
+[lighting]
+ambient = [1, 1, 1]
+
+[render]
+mode = "{mode}"
+
+[[material]]
+name = "red"
+ambient = [1, 0, 0]
+diffuse = [0, 0, 0]
+
+[[material]]
+name = "green"
+ambient = [0, 1, 0]
+diffuse = [0, 0, 0]
+
+[[object]]
+plane = {{ center = [0, 0, -1], normal = [0, 0, 1], size = [10, 10] }}
+material = "red"
+
+[[object]]
+plane = {{ center = [0, 0, -5], normal = [0, 0, 1], size = [40, 40] }}
+material = "green"
+"#
+    ))
+}
+
+#[test]
+fn primary_rays_are_clipped_by_the_near_and_far_planes_as_the_raster_pass() {
+    // (near, far, the colour every pixel shows). The walls are perpendicular to the view, so
+    // each lies at one depth; the corner rays meet them 1.095 times further along than the
+    // centre ray (fov 30 at 4:3), so a clip by distance instead of depth would show red corners at
+    // near 1.01 and blue corners at far 5.2.
+    let cases = [
+        (0.5, 10.0, 0),
+        (1.01, 10.0, 1),
+        (1.01, 5.2, 1),
+        (2.0, 4.0, 2),
+        (0.5, 0.9, 2),
+    ];
+    let ctx = common::context();
+    for (near, far, want) in cases {
+        for mode in ["raytrace", "hybrid"] {
+            let scene = clipped_walls(near, far, mode);
+            let reference = (mode == "raytrace").then(|| {
+                lampa::reference::trace::RayTracer::new(&scene, 0.0).image(&Default::default())
+            });
+            let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+            let frame = renderer.render(0.0).unwrap();
+            for (i, p) in frame.pixels.iter().enumerate() {
+                let colour = p.to_array();
+                assert!(
+                    (colour[want] - 1.0).abs() < 1e-3
+                        && (0..3).all(|c| c == want || colour[c].abs() < 1e-3),
+                    "{mode}, near {near}, far {far}: pixel {i} is {p:?}, not channel {want}"
+                );
+                if let Some(r) = &reference {
+                    let r = r.radiance[i].to_array();
+                    assert!(
+                        (r[want] - 1.0).abs() < 1e-9,
+                        "reference, near {near}, far {far}: pixel {i} is {r:?}"
+                    );
+                }
+            }
+        }
+    }
+    common::assert_no_validation_messages(&ctx);
+}
