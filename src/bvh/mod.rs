@@ -206,6 +206,23 @@ fn row(v: DVec3, w: f32) -> [f32; 4] {
     [v.x, v.y, v.z, w]
 }
 
+/// A primitive's conservative box, camera-relative: [`flatten_one`]'s, without the record.
+fn gpu_box(p: &Primitive, eye: DVec3) -> Aabb {
+    match p {
+        Primitive::Triangle { positions, .. } => {
+            let corners = positions.map(|q| (q - eye).as_vec3().as_dvec3());
+            conservative(
+                corners[0].min(corners[1]).min(corners[2]),
+                corners[0].max(corners[1]).max(corners[2]),
+            )
+        }
+        _ => {
+            let (lo, hi) = p.bounds();
+            conservative(lo - eye, hi - eye)
+        }
+    }
+}
+
 /// A primitive's GPU record, normals and conservative box, camera-relative.
 fn flatten_one(
     p: &Primitive,
@@ -301,11 +318,7 @@ pub fn build(
     if u32::try_from(primitives.len()).is_err() {
         return Err(BvhError::TooMany(primitives.len()));
     }
-    let flat: Vec<(GpuPrimitive, GpuNormals, Aabb)> = primitives
-        .par_iter()
-        .map(|p| flatten_one(p, eye, gpu_material))
-        .collect();
-    if flat.is_empty() {
+    if primitives.is_empty() {
         return Ok(Bvh {
             nodes: vec![CwBvhNode::zeroed()],
             primitives: vec![GpuPrimitive::zeroed()],
@@ -316,13 +329,19 @@ pub fn build(
             build_ms: start.elapsed().as_secs_f64() * 1e3,
         });
     }
-    let boxes: Vec<Aabb> = flat.iter().map(|f| f.2).collect();
+    // The boxes first and the records later, straight into leaf order: flattening everything up
+    // front and reordering it after wrote (and first touched) 144 more bytes per primitive.
+    let boxes: Vec<Aabb> = primitives.par_iter().map(|p| gpu_box(p, eye)).collect();
     let mut core = std::time::Duration::ZERO;
     let tree = obvhs::cwbvh::builder::build_cwbvh(&boxes, preset.params(), &mut core);
-    let source = tree.primitive_indices.clone();
+    drop(boxes);
+    let source = tree.primitive_indices;
     let (records, normals): (Vec<GpuPrimitive>, Vec<GpuNormals>) = source
         .par_iter()
-        .map(|&i| (flat[i as usize].0, flat[i as usize].1))
+        .map(|&i| {
+            let (record, normals, _) = flatten_one(&primitives[i as usize], eye, gpu_material);
+            (record, normals)
+        })
         .unzip();
     let depth = depth(&tree.nodes, 0);
     if depth > STACK_SIZE {
@@ -522,6 +541,28 @@ mod tests {
         assert_eq!(leaf_prims, prims.len());
         assert!(bvh.depth >= 2 && bvh.depth <= STACK_SIZE, "{}", bvh.depth);
         assert!(bvh.sah_cost > 1.0);
+    }
+
+    #[test]
+    fn the_box_pass_gives_the_records_boxes() {
+        let mut prims = soup(50, 11);
+        prims.push(Primitive::Sphere {
+            unit_to_world: glam::DMat4::from_translation(DVec3::new(3.0, 1.0, -2.0))
+                * glam::DMat4::from_rotation_y(0.4)
+                * glam::DMat4::from_scale(DVec3::new(2.0, 0.5, 1.0)),
+            material: 0,
+        });
+        prims.push(Primitive::Rectangle {
+            center: DVec3::new(0.0, -1.0, 0.0),
+            half_u: DVec3::new(3.0, 0.0, 1.0),
+            half_v: DVec3::new(0.0, 0.0, -3.0),
+            normal: DVec3::Y,
+            material: 0,
+        });
+        let eye = DVec3::new(1e4, 2.0, 30.0);
+        for p in &prims {
+            assert_eq!(gpu_box(p, eye), flatten_one(p, eye, &[0]).2, "{p:?}");
+        }
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The BVH build, from traced primitives to the GPU layout, for a 1M-triangle mesh (a finely
 //! tessellated sphere, 998,000 triangles): `cargo bench --bench bvh`. The goal is at least 5
 //! million triangles per second on the 2-core reference machine. Before the timed runs it prints,
-//! per obvhs preset, one build's time and the tree's SAH cost (lampa::bvh::sah_cost).
+//! per obvhs preset, the best of three builds' time (and its CPU time) and the tree's SAH cost (lampa::bvh::sah_cost).
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::DVec3;
@@ -20,18 +20,47 @@ fn mesh() -> Vec<Primitive> {
         .collect()
 }
 
+/// User and system CPU seconds of this process so far (Linux's /proc/self/stat, in clock ticks
+/// of 1/100 s; 0 where it cannot be read).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the command name (which may hold spaces) in parentheses: utime and stime are
+    // the 12th and 13th.
+    let rest = stat.rsplit(')').next().unwrap_or("");
+    let field = |i: usize| {
+        rest.split_whitespace()
+            .nth(i)
+            .and_then(|w| w.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    (field(11) + field(12)) / 100.0
+}
+
 fn bench(c: &mut Criterion) {
     let prims = mesh();
     let eye = DVec3::new(0.0, 1.0, 8.0);
     let n = prims.len() as f64;
+    // Best of three per preset, with the process's CPU time of that build: on a shared machine
+    // the wall time swings with the load, the CPU time (both cores' work) far less.
     for preset in Preset::ALL {
-        let start = Instant::now();
-        let bvh = build(&prims, eye, &[0], preset).unwrap();
-        let s = start.elapsed().as_secs_f64();
+        let mut best = (f64::INFINITY, 0.0);
+        let mut bvh = None;
+        for _ in 0..3 {
+            let (cpu0, start) = (cpu_seconds(), Instant::now());
+            let built = build(&prims, eye, &[0], preset).unwrap();
+            let wall = start.elapsed().as_secs_f64();
+            if wall < best.0 {
+                best = (wall, cpu_seconds() - cpu0);
+            }
+            bvh = Some(built);
+        }
+        let (s, cpu) = best;
+        let bvh = bvh.unwrap();
         println!(
-            "preset {:>9}: {:7.1} ms, {:5.2} Mtri/s, SAH cost {:7.2}, {} nodes, depth {}",
+            "preset {:>9}: {:7.1} ms ({:6.1} CPU-ms), {:5.2} Mtri/s, SAH cost {:7.2}, {} nodes, depth {}",
             preset.name(),
             s * 1e3,
+            cpu * 1e3,
             n / s / 1e6,
             bvh.sah_cost,
             bvh.nodes.len(),
