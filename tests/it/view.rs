@@ -239,10 +239,12 @@ fn a_bad_edit_is_reported_and_the_last_good_scene_stays() {
     let scene = dir.path().join("room.toml");
     std::fs::write(&scene, &good).unwrap();
     // Seconds here: the edits come from this test, at the pace of the machine; the last lines
-    // end the session long after them.
+    // end the session long after them. The limits below add up to less than those 30 s and
+    // leave room for a cold shader cache on a loaded 2-core machine, the other tests running
+    // beside this one.
     std::fs::write(
         dir.path().join("session.txt"),
-        "1 screenshot first.png\n15s screenshot last.png\n15s quit\n",
+        "1 screenshot first.png\n30s screenshot last.png\n30s quit\n",
     )
     .unwrap();
     let mut child = view(
@@ -275,12 +277,12 @@ fn a_bad_edit_is_reported_and_the_last_good_scene_stays() {
     };
     let start = Instant::now();
     while !dir.path().join("first.toml").exists() {
-        assert!(start.elapsed() < Duration::from_secs(10), "no first frame");
+        assert!(start.elapsed() < Duration::from_secs(15), "no first frame");
         std::thread::sleep(Duration::from_millis(20));
     }
     let bad = good.replace("fov_y = 50", "fov_y = 500");
     std::fs::write(&scene, &bad).unwrap();
-    let seen = wait_for("fov_y", Duration::from_secs(5));
+    let seen = wait_for("fov_y", Duration::from_secs(6));
     // The same located text `lampa check` (and `render`) prints for the file.
     let check = Command::new(env!("CARGO_BIN_EXE_lampa"))
         .args(["check", "room.toml"])
@@ -292,7 +294,7 @@ fn a_bad_edit_is_reported_and_the_last_good_scene_stays() {
     assert_eq!(seen.last().unwrap().trim(), expected);
     let edited = good.replace("background = [0, 0, 0]", "background = [0.5, 0, 0]");
     std::fs::write(&scene, &edited).unwrap();
-    wait_for("reloaded", Duration::from_secs(5));
+    wait_for("reloaded", Duration::from_secs(6));
     let status = finish(child, Duration::from_secs(60));
     let rest: Vec<String> = stderr.try_iter().collect();
     assert!(status.success(), "exit {status}: {rest:?}");
