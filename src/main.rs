@@ -564,6 +564,19 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                     rays.secondary,
                     rays.shadow
                 )?;
+                // The ray tree level by level, so a traversal or pruning change shows as a count.
+                let levels: Vec<String> = rays
+                    .levels
+                    .iter()
+                    .enumerate()
+                    .map(|(depth, l)| format!("{depth}: {} + {}", l.closest, l.shadow))
+                    .collect();
+                if !levels.is_empty() {
+                    outln!(
+                        "         by depth (closest + shadow): {}",
+                        levels.join(", ")
+                    )?;
+                }
             }
         }
         outln!(

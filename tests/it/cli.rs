@@ -312,3 +312,55 @@ fn bench_json_with_and_without_encoding() {
         "bench writes no file"
     );
 }
+
+/// `bench`'s text output gives the traced pass's ray tree level by level, and the levels add up
+/// to the totals by kind (primary is depth 0's closest-hit rays, secondary the deeper ones).
+#[test]
+fn bench_text_prints_the_ray_tree_by_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = repo().join("assets/scenes/whitted.toml");
+    let args = [
+        "bench",
+        scene.to_str().unwrap(),
+        "--frames",
+        "1",
+        "--width",
+        "32",
+        "--height",
+        "24",
+    ];
+    let out = lampa(&args, dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let number = |s: &str| s.trim().parse::<u64>().unwrap();
+    let totals = text
+        .lines()
+        .find_map(|l| l.split_once("rays per frame: "))
+        .map(|(_, r)| {
+            r.split(", ")
+                .map(|kind| number(kind.split_whitespace().next().unwrap()))
+                .collect::<Vec<_>>()
+        })
+        .unwrap_or_else(|| panic!("no ray counts in {text}"));
+    let levels: Vec<(u64, u64)> = text
+        .lines()
+        .find_map(|l| l.split_once("by depth (closest + shadow): "))
+        .unwrap_or_else(|| panic!("no ray tree in {text}"))
+        .1
+        .split(", ")
+        .map(|level| {
+            let (_, counts) = level.split_once(": ").unwrap();
+            let (closest, shadow) = counts.split_once(" + ").unwrap();
+            (number(closest), number(shadow))
+        })
+        .collect();
+    // Whitted's spheres reflect and refract: the tree is deeper than the primary level.
+    assert!(levels.len() > 1, "{levels:?}");
+    assert_eq!(levels[0].0, totals[0], "primary: {text}");
+    assert_eq!(
+        levels[1..].iter().map(|l| l.0).sum::<u64>(),
+        totals[1],
+        "{text}"
+    );
+    assert_eq!(levels.iter().map(|l| l.1).sum::<u64>(), totals[2], "{text}");
+}
