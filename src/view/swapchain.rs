@@ -360,6 +360,23 @@ fn colour_range() -> vk::ImageSubresourceRange {
     crate::gpu::memory::subresource_range(vk::ImageAspectFlags::COLOR)
 }
 
+/// A barrier on the whole colour image `image`: from `(stage, access, layout)` to the second.
+fn barrier(
+    image: vk::Image,
+    (src_stage, src_access, old): (vk::PipelineStageFlags2, vk::AccessFlags2, vk::ImageLayout),
+    (dst_stage, dst_access, new): (vk::PipelineStageFlags2, vk::AccessFlags2, vk::ImageLayout),
+) -> vk::ImageMemoryBarrier2<'static> {
+    vk::ImageMemoryBarrier2::default()
+        .src_stage_mask(src_stage)
+        .src_access_mask(src_access)
+        .dst_stage_mask(dst_stage)
+        .dst_access_mask(dst_access)
+        .old_layout(old)
+        .new_layout(new)
+        .image(image)
+        .subresource_range(colour_range())
+}
+
 impl Present for Blit {
     fn record(&mut self, rec: &mut Recording, source: &Image) {
         use vk::{AccessFlags2 as A, ImageLayout as L, PipelineStageFlags2 as S};
@@ -368,24 +385,16 @@ impl Present for Blit {
         // dependency on everything before it. The swapchain image's contents are discarded
         // (UNDEFINED): its wait on the acquire semaphore is at BLIT, which this barrier chains.
         let before = [
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(S::ALL_COMMANDS)
-                .src_access_mask(A::MEMORY_WRITE)
-                .dst_stage_mask(S::BLIT)
-                .dst_access_mask(A::TRANSFER_READ)
-                .old_layout(L::TRANSFER_SRC_OPTIMAL)
-                .new_layout(L::TRANSFER_SRC_OPTIMAL)
-                .image(source.raw)
-                .subresource_range(colour_range()),
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(S::BLIT)
-                .src_access_mask(A::NONE)
-                .dst_stage_mask(S::BLIT)
-                .dst_access_mask(A::TRANSFER_WRITE)
-                .old_layout(L::UNDEFINED)
-                .new_layout(L::TRANSFER_DST_OPTIMAL)
-                .image(self.image)
-                .subresource_range(colour_range()),
+            barrier(
+                source.raw,
+                (S::ALL_COMMANDS, A::MEMORY_WRITE, L::TRANSFER_SRC_OPTIMAL),
+                (S::BLIT, A::TRANSFER_READ, L::TRANSFER_SRC_OPTIMAL),
+            ),
+            barrier(
+                self.image,
+                (S::BLIT, A::NONE, L::UNDEFINED),
+                (S::BLIT, A::TRANSFER_WRITE, L::TRANSFER_DST_OPTIMAL),
+            ),
         ];
         rec.barrier(&vk::DependencyInfo::default().image_memory_barriers(&before));
         let layers = vk::ImageSubresourceLayers {
@@ -427,24 +436,16 @@ impl Present for Blit {
         // of the readback, and this chains the blit's read into that wait. The swapchain image
         // goes to the presentation engine, ordered by the signalled semaphore.
         let after = [
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(S::BLIT)
-                .src_access_mask(A::NONE)
-                .dst_stage_mask(S::ALL_COMMANDS)
-                .dst_access_mask(A::NONE)
-                .old_layout(L::TRANSFER_SRC_OPTIMAL)
-                .new_layout(L::TRANSFER_SRC_OPTIMAL)
-                .image(source.raw)
-                .subresource_range(colour_range()),
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(S::BLIT)
-                .src_access_mask(A::TRANSFER_WRITE)
-                .dst_stage_mask(S::NONE)
-                .dst_access_mask(A::NONE)
-                .old_layout(L::TRANSFER_DST_OPTIMAL)
-                .new_layout(L::PRESENT_SRC_KHR)
-                .image(self.image)
-                .subresource_range(colour_range()),
+            barrier(
+                source.raw,
+                (S::BLIT, A::NONE, L::TRANSFER_SRC_OPTIMAL),
+                (S::ALL_COMMANDS, A::NONE, L::TRANSFER_SRC_OPTIMAL),
+            ),
+            barrier(
+                self.image,
+                (S::BLIT, A::TRANSFER_WRITE, L::TRANSFER_DST_OPTIMAL),
+                (S::NONE, A::NONE, L::PRESENT_SRC_KHR),
+            ),
         ];
         rec.barrier(&vk::DependencyInfo::default().image_memory_barriers(&after));
     }
