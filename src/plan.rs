@@ -1017,7 +1017,9 @@ pub fn colour_target(
     };
     let resolve = if sampling.msaa > 1 {
         format!(
-            "; the {}x MSAA resolve averages 8-bit samples, within one step of a float average",
+            "; the {}x MSAA resolve averages samples clamped to [0, 1], as OpenGL's RGBA8 \
+             framebuffer does (within one step of a float average except where a sample is \
+             above 1 or below 0)",
             sampling.msaa
         )
     } else {
