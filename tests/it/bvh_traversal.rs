@@ -5,6 +5,7 @@
 
 use crate::common;
 
+use crate::common::rng::{Draw, XorShift as Rng};
 use ash::vk;
 use glam::{DVec3, Vec3, Vec4};
 use gpu_allocator::MemoryLocation;
@@ -142,28 +143,6 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
             }
         })
         .collect()
-}
-
-/// xorshift64*, so a failing ray is reproducible by its index.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.next()
-    }
-    fn point(&mut self, lo: DVec3, hi: DVec3) -> DVec3 {
-        DVec3::new(
-            self.range(lo.x, hi.x),
-            self.range(lo.y, hi.y),
-            self.range(lo.z, hi.z),
-        )
-    }
 }
 
 /// The shipped spheres scene (tessellated meshes are not in it: its spheres are exact), plus the

@@ -4,6 +4,7 @@
 
 use crate::common;
 
+use crate::common::rng::{Draw, XorShift as Rng};
 use ash::vk;
 use glam::{DVec3, Vec4};
 use gpu_allocator::MemoryLocation;
@@ -163,37 +164,6 @@ fn run_on_gpu(ctx: &Arc<Context>, cases: &[Case]) -> Vec<DVec3> {
         .take(cases.len())
         .map(|r| r.truncate().as_dvec3())
         .collect()
-}
-
-/// xorshift64*: deterministic, so a failing case can be reproduced by its index.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.next()
-    }
-    fn colour(&mut self) -> DVec3 {
-        DVec3::new(self.next(), self.next(), self.next())
-    }
-    fn unit(&mut self) -> DVec3 {
-        loop {
-            let v = DVec3::new(
-                self.range(-1.0, 1.0),
-                self.range(-1.0, 1.0),
-                self.range(-1.0, 1.0),
-            );
-            let len = v.length();
-            if len > 0.1 && len <= 1.0 {
-                return v / len;
-            }
-        }
-    }
 }
 
 fn random_case(rng: &mut Rng) -> Case {

@@ -6,6 +6,7 @@
 
 use crate::common;
 
+use crate::common::rng::{Draw, SplitMix as Rng};
 use ash::vk;
 use glam::{DVec3, UVec4, Vec4};
 use gpu_allocator::MemoryLocation;
@@ -331,35 +332,6 @@ fn run_on_gpu(ctx: &Arc<Context>, t: &TestScene, rays: &[Ray], mode: u32) -> Vec
         .take(rays.len())
         .map(|r| r.to_array().map(f64::from))
         .collect()
-}
-
-/// SplitMix64: deterministic, so a failing case reproduces by its index.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.next()
-    }
-    fn unit(&mut self) -> DVec3 {
-        loop {
-            let v = DVec3::new(
-                self.range(-1.0, 1.0),
-                self.range(-1.0, 1.0),
-                self.range(-1.0, 1.0),
-            );
-            let len = v.length();
-            if len > 0.1 && len <= 1.0 {
-                return v / len;
-            }
-        }
-    }
 }
 
 /// `count` rays from random points within `from_radius` of `from` toward random points within

@@ -2,6 +2,8 @@
 //! layer costs about a second), and the check that the layer said nothing.
 #![allow(dead_code)]
 
+pub mod rng;
+
 use lampa::gpu::{Context, ContextOptions};
 use std::sync::{Arc, OnceLock};
 
