@@ -368,8 +368,7 @@ pub struct Plan {
     pub images: Vec<ImagePlan>,
     /// Triangles uploaded to the raster pass.
     pub triangles: u64,
-    /// Vertices as uploaded: a vertex shared by triangles of different materials counts once per
-    /// material.
+    /// Vertices uploaded to the raster pass.
     pub vertices: u64,
     /// The BVH the trace pass uploads, built while planning (its sizes are the plan's); `None`
     /// when nothing is traced.
@@ -505,8 +504,7 @@ pub fn plan_with(
 ) -> Result<Plan, PlanError> {
     let keep = options.keep_everything;
     let triangles = world.triangles.len() as u64;
-    // Indices are 32-bit, and a vertex shared by triangles of different materials is duplicated
-    // (at most three per triangle).
+    // Indices are 32-bit.
     if triangles.saturating_mul(3) > u64::from(u32::MAX) {
         return Err(PlanError::Unsupported(format!(
             "the scene has {triangles} triangles; lampa draws at most {} (32-bit indices)",
@@ -682,7 +680,7 @@ pub fn plan_with(
 
     let target = colour_target(options.output, scene.output.encoding, mode, sampling);
     let gpu_index = gpu_material_index(scene.materials.len(), &materials);
-    let vertices = split_vertices(world, &gpu_index).0.len() as u64;
+    let vertices = world.positions.len() as u64;
     let bvh = if raytrace || hybrid {
         let prims = crate::bvh::primitives_with(scene, world, !hybrid);
         let bvh = crate::bvh::build(
@@ -1328,33 +1326,57 @@ pub fn gpu_material_index(scene_materials: usize, materials: &[usize]) -> Vec<u3
     gpu_index
 }
 
-/// The vertices as uploaded, each a world vertex and its GPU material, and the indices into them:
-/// a vertex shared by triangles of different materials is duplicated so that each keeps its own.
-pub fn split_vertices(world: &WorldMesh, gpu_index: &[u32]) -> (Vec<(u32, u32)>, Vec<u32>) {
-    let mut vertices: Vec<(u32, u32)> = (0..world.positions.len() as u32).map(|v| (v, 0)).collect();
-    let mut owner: Vec<Option<u32>> = vec![None; vertices.len()];
+/// One draw of the raster pass: a run of the index buffer whose triangles share a material.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Draw {
+    /// The run's first index.
+    pub first_index: u32,
+    /// Its length in indices.
+    pub index_count: u32,
+    /// The GPU material every triangle of the run has, pushed as a constant per draw.
+    pub material: u32,
+    /// Its back material's GPU index (itself without one), pushed beside it.
+    pub back: u32,
+}
+
+/// The raster pass's index buffer and its draws, one per GPU material: the world's triangles
+/// sorted by material, in their order within each. The material is a push constant per draw
+/// rather than a per-vertex attribute, so a shader's material loads are uniform (llvmpipe loads
+/// a storage buffer at an index it cannot prove uniform lane by lane, lp_bld_nir_soa.c), as
+/// OpenGL's glMaterial is state per draw, and a vertex shared by two materials is uploaded once.
+///
+/// `materials` are the uploaded GPU materials, whose `back` indices the draws carry.
+pub fn raster_draws(
+    world: &WorldMesh,
+    gpu_index: &[u32],
+    materials: &[GpuMaterial],
+) -> (Vec<u32>, Vec<Draw>) {
+    let material_of = |t: usize| {
+        let m = world.triangle_material[t] as usize;
+        gpu_index.get(m).copied().unwrap_or(0)
+    };
+    let mut order: Vec<usize> = (0..world.triangles.len()).collect();
+    // Stable: each material's triangles keep the mesh's order, and with it the vertex reuse
+    // the rasteriser's vertex cache sees.
+    order.sort_by_key(|&t| material_of(t));
     let mut indices = Vec::with_capacity(world.triangles.len() * 3);
-    for (tri, &material) in world.triangles.iter().zip(&world.triangle_material) {
-        let material = gpu_index.get(material as usize).copied().unwrap_or(0);
-        for &v in tri {
-            let v = v as usize;
-            let index = match owner[v] {
-                None => {
-                    owner[v] = Some(material);
-                    vertices[v].1 = material;
-                    v as u32
-                }
-                Some(m) if m == material => v as u32,
-                Some(_) => {
-                    vertices.push((v as u32, material));
-                    owner.push(Some(material));
-                    (vertices.len() - 1) as u32
-                }
-            };
-            indices.push(index);
+    let mut draws: Vec<Draw> = Vec::new();
+    for t in order {
+        let material = material_of(t);
+        match draws.last_mut() {
+            Some(d) if d.material == material => d.index_count += 3,
+            _ => draws.push(Draw {
+                first_index: indices.len() as u32,
+                index_count: 3,
+                material,
+                back: materials
+                    .get(material as usize)
+                    .map_or(material, |m| m.back.x),
+            }),
         }
+        indices.extend_from_slice(&world.triangles[t]);
     }
-    (vertices, indices)
+    (indices, draws)
 }
 
 /// The materials some triangle uses, and with two-sided lighting their back materials, in
@@ -1486,6 +1508,38 @@ mod tests {
             &crate::scene::obj::load_with_options,
         )
         .unwrap()
+    }
+
+    #[test]
+    fn raster_draws_are_one_run_per_material_in_mesh_order() {
+        // Materials interleaved as an OBJ's `usemtl` groups leave them; scene materials 0..3
+        // map to GPU materials 2, 0, 1, and GPU material 1 has GPU material 0 as its back.
+        let world = WorldMesh {
+            triangles: (0..6).map(|t| [t, t + 1, t + 2]).collect(),
+            triangle_material: vec![0, 1, 0, 2, 1, 0],
+            ..WorldMesh::default()
+        };
+        let gpu_index = [2, 0, 1];
+        let mut materials = vec![GpuMaterial::default(); 3];
+        for (g, m) in materials.iter_mut().enumerate() {
+            m.back.x = g as u32;
+        }
+        materials[1].back.x = 0;
+        let (indices, draws) = raster_draws(&world, &gpu_index, &materials);
+        let draw = |first_index, index_count, material, back| Draw {
+            first_index,
+            index_count,
+            material,
+            back,
+        };
+        assert_eq!(
+            draws,
+            [draw(0, 6, 0, 0), draw(6, 3, 1, 0), draw(9, 9, 2, 2)],
+            "one draw per GPU material, ascending, each carrying its back material"
+        );
+        // Every triangle once, each material's in the mesh's order.
+        let triangles: Vec<u32> = indices.chunks(3).map(|t| t[0]).collect();
+        assert_eq!(triangles, [1, 4, 3, 0, 2, 5]);
     }
 
     const SCENE: &str = r#"

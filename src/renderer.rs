@@ -166,17 +166,18 @@ impl Renderer {
     ) -> Result<Renderer, Error> {
         let slot_count = plan::FRAME_SLOTS as usize;
         let gpu_index = plan::gpu_material_index(scene.materials.len(), &plan.materials);
-        let (split, index_data) = plan::split_vertices(world, &gpu_index);
+        let material_data = gpu_materials(&scene, &plan.materials, &gpu_index);
+        let (index_data, draws) = plan::raster_draws(world, &gpu_index, &material_data);
         let eye = scene.camera.eye;
-        let vertex_data: Vec<GpuVertex> = split
+        let vertex_data: Vec<GpuVertex> = world
+            .positions
             .iter()
-            .map(|&(v, material)| GpuVertex {
-                position: (world.positions[v as usize] - eye).as_vec3().to_array(),
-                normal: world.normals[v as usize].as_vec3().to_array(),
-                material,
+            .zip(&world.normals)
+            .map(|(&p, n)| GpuVertex {
+                position: (p - eye).as_vec3().to_array(),
+                normal: n.as_vec3().to_array(),
             })
             .collect();
-        let material_data = gpu_materials(&scene, &plan.materials, &gpu_index);
         let camera_data = passes::trace::camera(&scene, &jitter_offsets(scene.output.samples, 1));
         let bvh = plan.bvh.clone();
         let initial = |id: ResourceId| -> Option<&[u8]> {
@@ -240,7 +241,7 @@ impl Renderer {
         let passes = plan
             .passes
             .iter()
-            .map(|p| passes::build(&ctx, &plan, p, &resources, index_data.len() as u32))
+            .map(|p| passes::build(&ctx, &plan, p, &resources, &draws))
             .collect::<Result<Vec<_>, GpuError>>()?;
         let commands = Commands::new(&ctx, slot_count)?;
         let timestamps = Timestamps::new(&ctx, slot_count, 2 * passes.len() as u32)?;

@@ -15,6 +15,13 @@ layout(std140, set = 0, binding = 0) uniform Lights { Light lights[LIGHT_CAPACIT
 layout(std430, set = 0, binding = 0) readonly buffer Lights { Light lights[]; };
 #endif
 layout(std430, set = 0, binding = 1) readonly buffer Materials { Material materials[]; };
+#ifdef LAMPA_RASTER_DRAW
+// The raster passes draw once per material (src/plan.rs's raster_draws) and push its index, and
+// its back material's, after the frame: indices llvmpipe knows to be uniform, so a material is
+// loaded once for all lanes.
+layout(push_constant) uniform PushFrame { Frame frame; uint draw_material; uint draw_back_material; };
+#else
 layout(push_constant) uniform PushFrame { Frame frame; };
+#endif
 
 #endif

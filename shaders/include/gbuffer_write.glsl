@@ -4,12 +4,12 @@
 #define LAMPA_GBUFFER_WRITE_GLSL
 
 #define LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+#define LAMPA_RASTER_DRAW
 #include "bindings.glsl"
 #include "gbuffer.glsl"
 
 layout(location = 0) in vec3 in_position;
 layout(location = 1) in vec3 in_normal;
-layout(location = 2) flat in uint in_material;
 
 layout(location = 0) out uvec4 out_hit;
 layout(location = 1) out uvec2 out_normals;
@@ -28,7 +28,7 @@ void gbuffer_write() {
     if (n == vec3(0.0)) {
         n = g;
     }
-    out_hit = uvec4(floatBitsToUint(in_position), in_material);
+    out_hit = uvec4(floatBitsToUint(in_position), draw_material);
     out_normals = uvec2(gbuffer_pack_normal(n), gbuffer_pack_normal(g));
 }
 

@@ -1,6 +1,7 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #define LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+#define LAMPA_RASTER_DRAW
 // The forward pass's fragment stage for vertex shading: the interpolated colour of the visible
 // face.
 #include "lighting.glsl"

@@ -1,13 +1,13 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #define LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+#define LAMPA_RASTER_DRAW
 // The forward pass's fragment stage for pixel shading: lights the fragment with the
 // interpolated, renormalised normal (unclamped).
 #include "lighting.glsl"
 
 layout(location = 0) in vec3 in_position;
 layout(location = 1) in vec3 in_normal;
-layout(location = 2) flat in uint in_material;
 
 layout(location = 0) out vec4 out_colour;
 
@@ -26,10 +26,11 @@ void main() {
         // At the eye itself V is undefined; the reference takes V = 0 there.
         v = dist > 0.0 ? -in_position / dist : vec3(0.0);
     }
-    uint material = in_material;
+    // Each load at a uniform index, loaded once for all lanes; the face picks per lane.
+    Material m = materials[draw_material];
     if (TWO_SIDE && !gl_FrontFacing) {
-        material = materials[material].back.x;
+        m = materials[draw_back_material];
         n = -n;
     }
-    out_colour = vec4(shade(materials[material], frame.global_ambient.xyz, in_position, n, v), 1.0);
+    out_colour = vec4(shade(m, frame.global_ambient.xyz, in_position, n, v), 1.0);
 }

@@ -1,21 +1,19 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #define LAMPA_LIGHTS_IN_UNIFORM_BUFFER
-// The forward pass's vertex stage for pixel shading: hands the camera-relative position, the
-// normal and the material to the fragment stage, which lights every fragment.
+#define LAMPA_RASTER_DRAW
+// The forward pass's vertex stage for pixel shading: hands the camera-relative position and the
+// normal to the fragment stage, which lights every fragment.
 #include "bindings.glsl"
 
 layout(location = 0) in vec3 in_position;  // camera-relative world position
 layout(location = 1) in vec3 in_normal;
-layout(location = 2) in uint in_material;
 
 layout(location = 0) out vec3 out_position;
 layout(location = 1) out vec3 out_normal;
-layout(location = 2) flat out uint out_material;
 
 void main() {
     gl_Position = frame.view_proj * vec4(in_position, 1.0);
     out_position = in_position;
     out_normal = in_normal;
-    out_material = in_material;
 }

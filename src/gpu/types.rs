@@ -78,7 +78,8 @@ pub struct GpuFrame {
     pub global_ambient: Vec4,
 }
 
-/// One vertex of the raster pass: camera-relative position, normal, material index.
+/// One vertex of the raster pass: camera-relative position and normal (the material is per draw,
+/// [`crate::plan::Draw`]).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuVertex {
@@ -86,8 +87,6 @@ pub struct GpuVertex {
     pub position: [f32; 3],
     /// Unit shading normal.
     pub normal: [f32; 3],
-    /// Index into the material buffer.
-    pub material: u32,
 }
 
 /// The trace kernel's `TraceCamera` block (shaders/trace/trace.comp): the primary rays' basis as
@@ -155,8 +154,7 @@ mod tests {
     fn vertex_layout_matches_the_attribute_descriptions() {
         assert_eq!(offset_of!(GpuVertex, position), 0);
         assert_eq!(offset_of!(GpuVertex, normal), 12);
-        assert_eq!(offset_of!(GpuVertex, material), 24);
-        assert_eq!(size_of::<GpuVertex>(), 28);
+        assert_eq!(size_of::<GpuVertex>(), 24);
     }
 
     #[test]

@@ -38,23 +38,11 @@ pub fn build(
     plan: &Plan,
     pass: &PassPlan,
     resources: &Resources,
-    index_count: u32,
+    draws: &[crate::plan::Draw],
 ) -> Result<Box<dyn Pass>> {
     Ok(match pass.kind {
-        PassKind::Raster => Box::new(raster::RasterPass::new(
-            ctx,
-            plan,
-            pass,
-            resources,
-            index_count,
-        )?),
-        PassKind::GBuffer => Box::new(raster::RasterPass::new(
-            ctx,
-            plan,
-            pass,
-            resources,
-            index_count,
-        )?),
+        PassKind::Raster => Box::new(raster::RasterPass::new(ctx, plan, pass, resources, draws)?),
+        PassKind::GBuffer => Box::new(raster::RasterPass::new(ctx, plan, pass, resources, draws)?),
         PassKind::Trace | PassKind::HybridTrace => {
             Box::new(trace::TracePass::new(ctx, plan, pass, resources)?)
         }

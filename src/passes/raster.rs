@@ -1,9 +1,9 @@
-//! The forward pass: one draw of every triangle into the plan's colour target (RGBA32F, or 8-bit
-//! for an 8-bit output: `plan::colour_target`; multisampled and resolved when asked) with
-//! reversed-Z depth, shaded per vertex or per pixel.
+//! The forward pass: every triangle, one draw per material, into the plan's colour target
+//! (RGBA32F, or 8-bit for an 8-bit output: `plan::colour_target`; multisampled and resolved when
+//! asked) with reversed-Z depth, shaded per vertex or per pixel.
 //!
 //! Reads: vertices, indices, the lights (a uniform buffer) and materials (a storage buffer), the
-//! frame push constants.
+//! frame and each draw's material as push constants.
 //! Writes: the colour target (and its resolve), depth. The barriers around it follow from the
 //! plan's declared uses; this file records only the draw.
 
@@ -12,7 +12,7 @@ use crate::gpu::pipeline::{self, GraphicsDesc, SpecConstants};
 use crate::gpu::types::{GpuFrame, GpuVertex};
 use crate::gpu::{vk_err, Buffer, Context, Result};
 use crate::passes::{access, FrameInput, Pass, Resources};
-use crate::plan::{Format, PassKind, PassPlan, Plan, ResourceId};
+use crate::plan::{Draw, Format, PassKind, PassPlan, Plan, ResourceId};
 use ash::vk;
 use std::mem::{offset_of, size_of};
 use std::sync::Arc;
@@ -20,6 +20,10 @@ use std::sync::Arc;
 /// Format of a colour attachment the plan lists no image for: linear float, so radiance above 1
 /// survives to the readback.
 pub const COLOUR_FORMAT: Format = Format::Rgba32Float;
+/// The push constants: the frame ([`GpuFrame`]), then the draw's material and back material
+/// (bindings.glsl's `draw_material`, `draw_back_material`).
+const PUSH_BYTES: u32 = (size_of::<GpuFrame>() + 2 * size_of::<u32>()) as u32;
+
 /// Format of the depth attachment.
 pub const DEPTH_FORMAT: Format = Format::D32Float;
 
@@ -52,7 +56,8 @@ pub struct RasterPass {
     /// One descriptor set per frame slot (each slot has its own light buffer); none when the
     /// pass reads no buffer.
     sets: Vec<vk::DescriptorSet>,
-    index_count: u32,
+    /// One draw per material, each with its material as a push constant.
+    draws: Vec<Draw>,
     /// The single-sample image MSAA resolves into, when the plan has one.
     resolve: bool,
     /// What the pass draws into, in location order: the colour target, or hybrid's G-buffer
@@ -67,7 +72,7 @@ impl RasterPass {
         plan: &Plan,
         pass_plan: &PassPlan,
         resources: &Resources,
-        index_count: u32,
+        draws: &[Draw],
     ) -> Result<RasterPass> {
         let spec = pass_plan
             .specialisation
@@ -123,7 +128,7 @@ impl RasterPass {
             pipeline: vk::Pipeline::null(),
             pool: vk::DescriptorPool::null(),
             sets: Vec::new(),
-            index_count,
+            draws: draws.to_vec(),
             resolve: samples > 1,
             targets,
         };
@@ -151,7 +156,7 @@ impl RasterPass {
         let ranges = [vk::PushConstantRange {
             stage_flags: vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT,
             offset: 0,
-            size: size_of::<GpuFrame>() as u32,
+            size: PUSH_BYTES,
         }];
         let set_layouts: &[vk::DescriptorSetLayout] =
             if self.set_layout == vk::DescriptorSetLayout::null() {
@@ -178,12 +183,6 @@ impl RasterPass {
                 binding: 0,
                 format: vk::Format::R32G32B32_SFLOAT,
                 offset: offset_of!(GpuVertex, normal) as u32,
-            },
-            vk::VertexInputAttributeDescription {
-                location: 2,
-                binding: 0,
-                format: vk::Format::R32_UINT,
-                offset: offset_of!(GpuVertex, material) as u32,
             },
         ];
         self.pipeline = pipeline::graphics_pipeline(
@@ -323,17 +322,20 @@ impl Pass for RasterPass {
                     &[],
                 );
             }
-            d.cmd_push_constants(
-                cmd,
-                self.layout,
-                vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT,
-                0,
-                bytemuck::bytes_of(input.frame),
-            );
+            let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
+            d.cmd_push_constants(cmd, self.layout, stages, 0, bytemuck::bytes_of(input.frame));
             d.cmd_bind_vertex_buffers(cmd, 0, &[vertices.raw], &[0]);
             d.cmd_bind_index_buffer(cmd, indices.raw, 0, vk::IndexType::UINT32);
-            if self.index_count > 0 {
-                d.cmd_draw_indexed(cmd, self.index_count, 1, 0, 0, 0);
+            for draw in &self.draws {
+                let materials = [draw.material, draw.back];
+                d.cmd_push_constants(
+                    cmd,
+                    self.layout,
+                    stages,
+                    size_of::<GpuFrame>() as u32,
+                    bytemuck::bytes_of(&materials),
+                );
+                d.cmd_draw_indexed(cmd, draw.index_count, 1, draw.first_index, 0, 0);
             }
             d.cmd_end_rendering(cmd);
         }
