@@ -1078,6 +1078,21 @@ fn trace_specialisation(
                 exact as u32,
             ),
             ("BVH_STACK_SIZE", spec_id::BVH_STACK_SIZE, bvh.depth),
+            (
+                "HAS_TRIANGLES",
+                spec_id::HAS_TRIANGLES,
+                (keep || bvh.has_kind(crate::bvh::PRIM_TRIANGLE)) as u32,
+            ),
+            (
+                "HAS_SPHERES",
+                spec_id::HAS_SPHERES,
+                (keep || bvh.has_kind(crate::bvh::PRIM_SPHERE)) as u32,
+            ),
+            (
+                "HAS_RECTANGLES",
+                spec_id::HAS_RECTANGLES,
+                (keep || bvh.has_kind(crate::bvh::PRIM_RECTANGLE)) as u32,
+            ),
         ]
         .into_iter()
         .map(|(name, id, value)| SpecConstant {
@@ -1644,6 +1659,41 @@ mod tests {
         let vertex = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
         assert_eq!(pixel.passes[0].pipeline, RASTER_PIXEL_SHADING);
         assert_eq!(vertex.passes[0].pipeline, RASTER_VERTEX_SHADING);
+    }
+
+    #[test]
+    fn trace_constants_keep_only_the_primitive_kinds_present() {
+        let kinds = |mode: &str, objects: &str| {
+            let s = scene(&format!(
+                "[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[render]\nmode = \"{mode}\"\n\
+                 [[material]]\nname = \"m\"\n\
+                 reflectance = [0.5, 0.5, 0.5]\n{objects}"
+            ));
+            let world = crate::scene::tessellate::build_world(&s);
+            let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+            let trace = p.passes.iter().find(|p| p.name == "trace").unwrap();
+            let value = |name: &str| {
+                trace
+                    .specialisation
+                    .iter()
+                    .find(|c| c.name == name)
+                    .unwrap()
+                    .value
+            };
+            [
+                value("HAS_TRIANGLES"),
+                value("HAS_SPHERES"),
+                value("HAS_RECTANGLES"),
+            ]
+        };
+        let sphere = "[[object]]\nsphere = { radius = 1 }\nmaterial = \"m\"\n";
+        let plane = "[[object]]\nplane = { normal = [0, 1, 0], size = [4, 4] }\n";
+        assert_eq!(kinds("raytrace", sphere), [0, 1, 0]);
+        assert_eq!(kinds("raytrace", &format!("{sphere}{plane}")), [0, 1, 1]);
+        // Hybrid traces the raster pass's tessellated sphere.
+        assert_eq!(kinds("hybrid", sphere), [1, 0, 0]);
+        // An empty scene tests nothing.
+        assert_eq!(kinds("raytrace", ""), [0, 0, 0]);
     }
 
     #[test]

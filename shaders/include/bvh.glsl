@@ -24,6 +24,15 @@
 // depth so lavapipe keeps a smaller stack per lane.
 layout(constant_id = 40) const uint BVH_STACK_SIZE = 32u;
 
+// The kinds of primitive the scene has (the plan reads them off the BVH's records): llvmpipe runs
+// both sides of a branch its lanes may split on, masked, so every primitive test would otherwise
+// pay for all three intersection routines, and every hit for all three normals.
+layout(constant_id = 42) const bool HAS_TRIANGLES = true;
+layout(constant_id = 43) const bool HAS_SPHERES = true;
+layout(constant_id = 44) const bool HAS_RECTANGLES = true;
+// With one kind, no header is read to tell them apart.
+const bool ONE_KIND = uint(HAS_TRIANGLES) + uint(HAS_SPHERES) + uint(HAS_RECTANGLES) == 1u;
+
 // Both read as uniform texel buffers of RGBA32UI texels, not SSBOs: lavapipe (Mesa 22.3) turns an
 // SSBO read at a per-lane index into a loop over the lanes with a bounds-checked branch per lane
 // and component (20 for a node), where a texel fetch is one 16-byte load per lane, unbranched.
@@ -174,14 +183,18 @@ bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary)
 #ifdef BVH_COUNT_WORK
     bvh_work_prims += 1u;
 #endif
-    uint kind = bvh_prim_header(prim) >> 30;
+    uint kind = ONE_KIND ? 0u : bvh_prim_header(prim) >> 30;
     bary = vec3(1.0, 0.0, 0.0);
-    if (kind == PRIM_TRIANGLE) {
+    if (HAS_TRIANGLES && (ONE_KIND || kind == PRIM_TRIANGLE)) {
         return bvh_triangle(r, prim, t_max, t, bary);
-    } else if (kind == PRIM_SPHERE) {
+    }
+    if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {
         return bvh_sphere(r, prim, t_max, t);
     }
-    return bvh_rectangle(r, prim, t_max, t);
+    if (HAS_RECTANGLES) {
+        return bvh_rectangle(r, prim, t_max, t);
+    }
+    return false;
 }
 
 uint bvh_byte(uint word, uint i) {
@@ -312,7 +325,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     hit.t = t;
     hit.material = header & PRIM_MATERIAL_MASK;
     hit.primitive = prim;
-    if (kind == PRIM_TRIANGLE) {
+    if (HAS_TRIANGLES && (ONE_KIND || kind == PRIM_TRIANGLE)) {
         vec3 p0 = bvh_prim_row(prim, 0u).xyz;
         vec3 p1 = bvh_prim_row(prim, 1u).xyz;
         vec3 p2 = bvh_prim_row(prim, 2u).xyz;
@@ -327,7 +340,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
                + bary.z * bvh_normals[3u * prim + 2u].xyz;
         float s_len = length(s);
         hit.shading_normal = s_len > 0.0 ? s / s_len : hit.geometric_normal;
-    } else if (kind == PRIM_SPHERE) {
+    } else if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {
         vec4 r0 = bvh_prim_row(prim, 0u);
         vec4 r1 = bvh_prim_row(prim, 1u);
         vec4 r2 = bvh_prim_row(prim, 2u);
@@ -339,7 +352,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
         vec3 g = safe_normalize(q.x * r0.xyz + q.y * r1.xyz + q.z * r2.xyz);
         hit.geometric_normal = g != vec3(0.0) ? g : -dir;
         hit.shading_normal = hit.geometric_normal;
-    } else {
+    } else if (HAS_RECTANGLES) {
         hit.position = origin + t * dir;
         hit.geometric_normal = bvh_prim_row(prim, 1u).xyz;
         hit.shading_normal = hit.geometric_normal;

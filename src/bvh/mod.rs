@@ -201,6 +201,10 @@ impl Bvh {
     pub fn is_empty(&self) -> bool {
         self.source.is_empty()
     }
+    /// Whether some primitive is of `kind` (one of the `PRIM_*` constants).
+    pub fn has_kind(&self, kind: u32) -> bool {
+        !self.is_empty() && self.primitives.iter().any(|p| p.kind() == kind)
+    }
     /// Bytes of the three GPU arrays together.
     pub fn gpu_bytes(&self) -> u64 {
         (std::mem::size_of_val(self.nodes.as_slice())
