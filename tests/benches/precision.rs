@@ -11,6 +11,8 @@
 //! to show where single precision, or the scene's own double precision, gives out.
 //! `LAMPA_VALIDATION=1` runs it under the validation layer.
 
+#[path = "../it/common/scenes.rs"]
+mod scenes;
 #[path = "precision_study.rs"]
 mod study;
 

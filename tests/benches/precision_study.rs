@@ -15,6 +15,10 @@ use lampa::reference::{RayTracer, TraceOptions};
 use lampa::scene::{Mode, Scene, Shading};
 use lampa::{capture, Context, Frame, Renderer};
 use std::sync::Arc;
+// The traced tests' shared stage (tests/it/common/scenes.rs), from whoever includes this file: the
+// bench includes it by path, the it binary's precision.rs passes its common::scenes on, so that
+// the it binary holds one copy.
+use super::scenes;
 
 /// The unit direction of the offsets: not an axis, so all three coordinates grow and round.
 pub fn offset_direction() -> DVec3 {
@@ -159,113 +163,34 @@ impl StudyMode {
     }
 }
 
-/// The study's scene for `case` at `width` x `height`, through the scene file parser (so the
-/// placements are held to the same validation as a user's file).
+/// The study's scene for `case` at `width` x `height`: the shared stage (tests/it/common/scenes.rs)
+/// with 48-segment balls under the three lights, through the scene file parser (so the placements
+/// are held to the same validation as a user's file).
 pub fn scene(case: &Case, mode: StudyMode, width: u32, height: u32) -> Result<Scene, String> {
     let s = case.scale;
-    let p = |v: [f64; 3]| {
-        let v = DVec3::from(v) * s + case.offset;
-        // `{:?}` of an f64 is the shortest text that reads back as the same number.
-        format!("[{:?}, {:?}, {:?}]", v.x, v.y, v.z)
+    let red = scenes::Ball::RED.segments(48);
+    let stage = scenes::Stage {
+        // The study's own eye (0.3 right of the stage's) and wall (its lower edge 0.05 off the
+        // floor, where the stage's stands on it): the README's table was measured on this scene.
+        eye: [0.3, 2.0, 5.0],
+        wall_y: 1.55,
+        balls: vec![scenes::Ball::GLASS.segments(48), red],
+        scale: s,
+        offset: case.offset,
+        ..scenes::Stage::new(width, height)
     };
-    let text = format!(
-        r#"
-[output]
-width = {width}
-height = {height}
-background = [0.2, 0.3, 0.5]
-
-[camera]
-eye = {eye}
-target = {target}
-near = {near:?}
-far = {far:?}
-
-[lighting]
-ambient = [0.1, 0.1, 0.1]
-
-[render]
-shadows = true
-max_depth = 6
-
-[[light]]
-type = "point"
-position = {light}
-diffuse = [2, 2, 2]
-specular = [2, 2, 2]
-attenuation = [0.5, {k1:?}, {k2:?}]
-
-[[light]]
-type = "spot"
-position = {spot}
-aim_at = {red}
-diffuse = [0.6, 0.6, 0.4]
-cutoff = 20
-exponent = 8
-
-[[light]]
-type = "directional"
-direction = [-0.4, -1, -0.2]
-diffuse = [0.3, 0.3, 0.3]
-
-[[material]]
-name = "floor"
-diffuse = [0.7, 0.7, 0.6]
-specular = [0.3, 0.3, 0.3]
-shininess = 20
-
-[[material]]
-name = "mirror"
-diffuse = [0.05, 0.05, 0.05]
-reflectance = [0.8, 0.8, 0.8]
-
-[[material]]
-name = "glass"
-diffuse = [0, 0, 0]
-specular = [0.5, 0.5, 0.5]
-shininess = 100
-ior = 1.5
-transparent = true
-
-[[material]]
-name = "red"
-diffuse = [0.8, 0.1, 0.1]
-specular = [0.5, 0.5, 0.5]
-shininess = 40
-
-[[object]]
-plane = {{ center = {floor}, normal = [0, 1, 0], size = [{ten:?}, {ten:?}] }}
-material = "floor"
-
-[[object]]
-plane = {{ center = {wall}, normal = [0, 0, 1], size = [{six:?}, {three:?}] }}
-material = "mirror"
-
-[[object]]
-sphere = {{ center = {ball}, radius = {r:?}, segments = 48 }}
-material = "glass"
-
-[[object]]
-sphere = {{ center = {red}, radius = {r:?}, segments = 48 }}
-material = "red"
-"#,
-        eye = p([0.3, 2.0, 5.0]),
-        target = p([0.0, 0.6, 0.0]),
-        near = 0.1 * s,
-        far = 100.0 * s,
-        light = p([2.0, 4.0, 3.0]),
+    let lights = format!(
+        "{key}attenuation = [0.5, {k1:?}, {k2:?}]\n\
+         [[light]]\ntype = \"spot\"\nposition = {spot}\naim_at = {red}\n\
+         diffuse = [0.6, 0.6, 0.4]\ncutoff = 20\nexponent = 8\n{fill}",
+        key = stage.key_light(Some(2.0)),
         k1 = 0.2 / s,
         k2 = 0.05 / (s * s),
-        spot = p([-2.0, 3.5, 2.0]),
-        floor = p([0.0, 0.0, 0.0]),
-        wall = p([0.0, 1.55, -2.0]),
-        ball = p([-0.7, 0.7, 0.3]),
-        red = p([0.9, 0.7, -0.4]),
-        r = 0.7 * s,
-        ten = 10.0 * s,
-        six = 6.0 * s,
-        three = 3.0 * s,
+        spot = stage.at([-2.0, 3.5, 2.0]),
+        red = stage.at(red.center),
+        fill = scenes::FILL_LIGHT,
     );
+    let text = stage.toml(&lights);
     let path = std::path::Path::new("precision-study.toml");
     let mut scene = lampa::scene::parse_scene(&text, path, &lampa::scene::obj::load_with_options)
         .map_err(|e| e.to_string())?;

@@ -5,6 +5,7 @@
 //! raytrace mode's image (exact spheres) by ꟻLIP, where only the tessellation differs.
 
 use crate::common;
+use crate::common::scenes::{self, Ball, Glass, Stage};
 
 use lampa::compare::{compare_frames, Metric};
 use lampa::scene::{Mode, Scene, Shading};
@@ -158,9 +159,10 @@ fn no_plan_builds_everything_and_renders_the_same_image() {
     assert_eq!(p.materials.len(), scene.materials.len());
 }
 
-/// The stability cases' scene: a floor, a mirror wall, a glass ball of index `ior` with a
-/// smaller glass ball inside (nested glass), a red ball, shadows at depth 8; scaled by `s`,
-/// moved by `offset`, the point light `intensity` times brighter, the eye at `eye`.
+/// The stability cases' scene, the shared stage (`common::scenes`) at 64 x 48 in hybrid mode: a
+/// floor, a mirror wall, a glass ball of index `ior` with a smaller glass ball inside (nested
+/// glass), a red ball without highlight, shadows at depth 8; scaled by `s`, moved by `offset`
+/// along every axis, the key light `intensity` times brighter, the eye at `eye`.
 struct Case {
     label: &'static str,
     s: f64,
@@ -171,88 +173,31 @@ struct Case {
 }
 
 fn case_scene(c: &Case) -> Scene {
-    let p = |v: [f64; 3]| {
-        let v = glam::DVec3::from(v) * c.s + glam::DVec3::splat(c.offset);
-        format!("[{}, {}, {}]", v.x, v.y, v.z)
+    let stage = Stage {
+        eye: c.eye,
+        // Nearer than the stage's 0.1, as these cases were written and their bound measured.
+        clip: Some((0.01, 100.0)),
+        mode: Some("hybrid"),
+        max_depth: 8,
+        glass: Some(Glass {
+            ior: c.ior,
+            highlight: true,
+        }),
+        red_highlight: false,
+        balls: vec![
+            Ball::GLASS,
+            // Nested in the first.
+            Ball {
+                radius: 0.3,
+                ..Ball::GLASS
+            },
+            Ball::RED,
+        ],
+        scale: c.s,
+        offset: glam::DVec3::splat(c.offset),
+        ..Stage::new(64, 48)
     };
-    let text = format!(
-        r#"
-[output]
-width = 64
-height = 48
-background = [0.2, 0.3, 0.5]
-[camera]
-eye = {eye}
-target = {target}
-near = {near}
-far = {far}
-[lighting]
-ambient = [0.1, 0.1, 0.1]
-[render]
-mode = "hybrid"
-shadows = true
-max_depth = 8
-[[light]]
-type = "point"
-position = {light}
-diffuse = [{i}, {i}, {i}]
-specular = [{i}, {i}, {i}]
-[[material]]
-name = "floor"
-diffuse = [0.7, 0.7, 0.6]
-specular = [0.3, 0.3, 0.3]
-shininess = 20
-[[material]]
-name = "mirror"
-diffuse = [0.05, 0.05, 0.05]
-reflectance = [0.8, 0.8, 0.8]
-[[material]]
-name = "glass"
-diffuse = [0, 0, 0]
-specular = [0.5, 0.5, 0.5]
-shininess = 100
-ior = {ior}
-transparent = true
-[[material]]
-name = "red"
-diffuse = [0.8, 0.1, 0.1]
-[[object]]
-plane = {{ center = {floor}, normal = [0, 1, 0], size = [{ten}, {ten}] }}
-material = "floor"
-[[object]]
-plane = {{ center = {wall}, normal = [0, 0, 1], size = [{six}, {three}] }}
-material = "mirror"
-[[object]]
-sphere = {{ center = {ball}, radius = {r} }}
-material = "glass"
-[[object]]
-sphere = {{ center = {ball}, radius = {r2} }}
-material = "glass"
-[[object]]
-sphere = {{ center = {red}, radius = {r} }}
-material = "red"
-"#,
-        eye = p(c.eye),
-        target = p([0.0, 0.6, 0.0]),
-        near = 0.01 * c.s,
-        far = 100.0 * c.s,
-        light = p([2.0, 4.0, 3.0]),
-        i = c.intensity,
-        ior = c.ior,
-        floor = p([0.0, 0.0, 0.0]),
-        wall = p([0.0, 1.5, -2.0]),
-        ball = p([-0.7, 0.7, 0.3]),
-        red = p([0.9, 0.7, -0.4]),
-        r = 0.7 * c.s,
-        r2 = 0.3 * c.s,
-        ten = 10.0 * c.s,
-        six = 6.0 * c.s,
-        three = 3.0 * c.s,
-    );
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("scene.toml");
-    std::fs::write(&path, text).unwrap();
-    lampa::scene::load_scene(&path).unwrap()
+    scenes::scene_file(&stage.toml(&stage.key_light(Some(c.intensity))), &[])
 }
 
 #[test]

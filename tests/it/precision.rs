@@ -8,6 +8,8 @@
 mod study;
 
 use crate::common;
+// The stage precision_study.rs builds its scene on (`super::scenes` there).
+use crate::common::scenes;
 use study::{Case, Errors, StudyMode};
 
 const WIDTH: u32 = 48;

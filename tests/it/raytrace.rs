@@ -4,16 +4,10 @@
 //! the origin or scaled by 10^-3 and 10^3, with no acne and no NaN or infinity in its EXR.
 
 use crate::common;
+use crate::common::scenes::{self, Glass, Stage, FILL_LIGHT};
 
 use glam::DVec3;
 use lampa::scene::{Mode, Scene};
-
-fn scene_from(text: &str) -> Scene {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("scene.toml");
-    std::fs::write(&path, text).unwrap();
-    lampa::scene::load_scene(&path).unwrap()
-}
 
 fn render(scene: Scene) -> lampa::Frame {
     let ctx = common::context();
@@ -85,97 +79,22 @@ fn untraced_materials_match_the_exact_reference() {
     );
 }
 
-/// Floor, a mirror wall, a glass ball, a diffuse ball and a small mesh, with shadows, scaled by
-/// `s` and moved by `offset`.
+/// The shared stage (`common::scenes`) at 96 x 72 in raytrace mode, under the key light and the
+/// fill light, scaled by `s` and moved by `offset`. Its glass has no highlight, as the scene this
+/// test's bounds were measured on.
 fn robust_scene(s: f64, offset: DVec3) -> Scene {
-    let p = |v: [f64; 3]| {
-        let v = DVec3::from(v) * s + offset;
-        format!("[{}, {}, {}]", v.x, v.y, v.z)
+    let stage = Stage {
+        mode: Some("raytrace"),
+        glass: Some(Glass {
+            ior: 1.5,
+            highlight: false,
+        }),
+        scale: s,
+        offset,
+        ..Stage::new(96, 72)
     };
-    let text = format!(
-        r#"
-[output]
-width = 96
-height = 72
-background = [0.2, 0.3, 0.5]
-
-[camera]
-eye = {eye}
-target = {target}
-near = {near}
-far = {far}
-
-[lighting]
-ambient = [0.1, 0.1, 0.1]
-
-[render]
-mode = "raytrace"
-shadows = true
-max_depth = 6
-
-[[light]]
-type = "point"
-position = {light}
-
-[[light]]
-type = "directional"
-direction = [-0.4, -1, -0.2]
-diffuse = [0.3, 0.3, 0.3]
-
-[[material]]
-name = "floor"
-diffuse = [0.7, 0.7, 0.6]
-specular = [0.3, 0.3, 0.3]
-shininess = 20
-
-[[material]]
-name = "mirror"
-diffuse = [0.05, 0.05, 0.05]
-reflectance = [0.8, 0.8, 0.8]
-
-[[material]]
-name = "glass"
-diffuse = [0, 0, 0]
-ior = 1.5
-transparent = true
-
-[[material]]
-name = "red"
-diffuse = [0.8, 0.1, 0.1]
-specular = [0.5, 0.5, 0.5]
-shininess = 40
-
-[[object]]
-plane = {{ center = {floor}, normal = [0, 1, 0], size = [{ten}, {ten}] }}
-material = "floor"
-
-[[object]]
-plane = {{ center = {wall}, normal = [0, 0, 1], size = [{six}, {three}] }}
-material = "mirror"
-
-[[object]]
-sphere = {{ center = {ball}, radius = {r} }}
-material = "glass"
-
-[[object]]
-sphere = {{ center = {red}, radius = {r} }}
-material = "red"
-"#,
-        eye = p([0.0, 2.0, 5.0]),
-        target = p([0.0, 0.6, 0.0]),
-        near = 0.1 * s,
-        far = 100.0 * s,
-        light = p([2.0, 4.0, 3.0]),
-        floor = p([0.0, 0.0, 0.0]),
-        wall = p([0.0, 1.5, -2.0]),
-        ball = p([-0.7, 0.7, 0.3]),
-        red = p([0.9, 0.7, -0.4]),
-        r = 0.7 * s,
-        ten = 10.0 * s,
-        six = 6.0 * s,
-        three = 3.0 * s,
-    );
-    scene_from(&text)
+    let lights = stage.key_light(None) + FILL_LIGHT;
+    scenes::scene_file(&stage.toml(&lights), &[])
 }
 
 #[test]
@@ -359,8 +278,9 @@ fn the_whitted_spheres_match_the_reference_tracer() {
 /// with the given clip planes, in `mode`; lit by ambient light alone, so every pixel is exactly
 /// one of the three colours.
 fn clipped_walls(near: f64, far: f64, mode: &str) -> Scene {
-    scene_from(&format!(
-        r#"
+    scenes::scene_file(
+        &format!(
+            r#"
 [output]
 width = 16
 height = 12
@@ -397,7 +317,9 @@ material = "red"
 plane = {{ center = [0, 0, -5], normal = [0, 0, 1], size = [40, 40] }}
 material = "green"
 "#
-    ))
+        ),
+        &[],
+    )
 }
 
 #[test]

@@ -6,20 +6,10 @@
 //! (`reference::trace_image` for raytrace, `reference::hybrid_image` for hybrid).
 
 use crate::common;
+use crate::common::scenes::{self, Ball, Stage};
 
 use lampa::scene::{Mode, Scene};
 use lampa::Frame;
-
-/// Loads `text` as a scene file, with `files` (name, contents) written beside it.
-fn scene_with_files(text: &str, files: &[(&str, &str)]) -> Scene {
-    let dir = tempfile::tempdir().unwrap();
-    for (name, contents) in files {
-        std::fs::write(dir.path().join(name), contents).unwrap();
-    }
-    let path = dir.path().join("scene.toml");
-    std::fs::write(&path, text).unwrap();
-    lampa::scene::load_scene(&path).unwrap()
-}
 
 fn with_mode(scene: &Scene, mode: Mode) -> Scene {
     let mut s = scene.clone();
@@ -230,7 +220,7 @@ material = "red"
 
 #[test]
 fn grazing_rays_are_finite_without_speckle_and_match_the_reference() {
-    let scene = scene_with_files(GRAZING, &[]);
+    let scene = scenes::scene_file(GRAZING, &[]);
     check_both_modes("grazing", &scene);
 }
 
@@ -273,7 +263,7 @@ material = "mirror"
 /// patterns are symmetric about the pixel centre and hid it, the 8-sample one is not.
 #[test]
 fn hybrid_samples_are_the_references_sub_pixel_positions() {
-    let base = scene_with_files(EDGES, &[]);
+    let base = scenes::scene_file(EDGES, &[]);
     for samples in [4, 8] {
         let mut scene = with_mode(&base, Mode::Hybrid);
         scene.output.samples = samples;
@@ -294,53 +284,35 @@ fn hybrid_samples_are_the_references_sub_pixel_positions() {
     }
 }
 
-/// A floor, a mirror wall and two balls under `count` lights with shadows: a 32-wide grid of
+/// The shared stage (`common::scenes`) at 24 x 16 with two red balls under `count` lights with
+/// shadows, from further down than its default camera's clip planes allow: a 32-wide grid of
 /// point, spot and directional lights in turn, each 2/`count` of the light, so the sum stays near
 /// one and every light's term and shadow ray counts. The first row lies in the mirror's plane,
 /// along and beside its top edge (lights on a surface).
 fn many_lights(count: usize) -> Scene {
-    let mut text = String::from(
-        r#"
-[output]
-width = 24
-height = 16
-background = [0.2, 0.3, 0.5]
-[camera]
-eye = [0, 2, 5]
-target = [0, 0.5, 0]
-[lighting]
-ambient = [0.05, 0.05, 0.05]
-[render]
-shadows = true
-max_depth = 3
-[[material]]
-name = "floor"
-diffuse = [0.7, 0.7, 0.6]
-specular = [0.3, 0.3, 0.3]
-shininess = 20
-[[material]]
-name = "mirror"
-diffuse = [0.05, 0.05, 0.05]
-reflectance = [0.8, 0.8, 0.8]
-[[material]]
-name = "red"
-diffuse = [0.8, 0.1, 0.1]
-specular = [0.5, 0.5, 0.5]
-shininess = 40
-[[object]]
-plane = { center = [0, 0, 0], normal = [0, 1, 0], size = [10, 10] }
-material = "floor"
-[[object]]
-plane = { center = [0, 1.5, -2], normal = [0, 0, 1], size = [6, 3] }
-material = "mirror"
-[[object]]
-sphere = { center = [-0.7, 0.7, 0.3], radius = 0.7, segments = 16 }
-material = "red"
-[[object]]
-sphere = { center = [0.9, 0.5, -0.4], radius = 0.5, segments = 16 }
-material = "red"
-"#,
-    );
+    let stage = Stage {
+        target: [0.0, 0.5, 0.0],
+        clip: None,
+        ambient: 0.05,
+        max_depth: 3,
+        glass: None,
+        // Two red balls, the first where the stage's glass ball stands.
+        balls: vec![
+            Ball {
+                material: "red",
+                ..Ball::GLASS
+            }
+            .segments(16),
+            Ball {
+                center: [0.9, 0.5, -0.4],
+                radius: 0.5,
+                ..Ball::RED
+            }
+            .segments(16),
+        ],
+        ..Stage::new(24, 16)
+    };
+    let mut text = String::new();
     let share = 2.0 / count as f64;
     for i in 0..count {
         let (gx, gz) = ((i % 32) as f64, (i / 32) as f64);
@@ -360,7 +332,7 @@ material = "red"
         };
         text += &format!("[[light]]\n{kind}\ndiffuse = {colour}\nspecular = {colour}\n");
     }
-    scene_with_files(&text, &[])
+    scenes::scene_file(&stage.toml(&text), &[])
 }
 
 #[test]
@@ -495,7 +467,7 @@ material = "red"
 
 #[test]
 fn degenerate_triangles_and_zero_normals_trace_cleanly() {
-    let scene = scene_with_files(DEGENERATE_SCENE, &[("degenerate.obj", DEGENERATE_OBJ)]);
+    let scene = scenes::scene_file(DEGENERATE_SCENE, &[("degenerate.obj", DEGENERATE_OBJ)]);
     // The BVH is built over the zero-area and sliver triangles too.
     let world = lampa::scene::tessellate::build_world(&scene);
     let caps = lampa::plan::DeviceCaps::unlimited();
@@ -504,51 +476,25 @@ fn degenerate_triangles_and_zero_normals_trace_cleanly() {
     check_both_modes("degenerate", &scene);
 }
 
-/// A floor, a mirror wall and a red ball under a point light of 10^6, in `mode`.
-fn bright_scene(mode: &str) -> String {
-    format!(
-        r#"
-[output]
-width = 32
-height = 24
-background = [0.2, 0.3, 0.5]
-[camera]
-eye = [0, 2, 5]
-target = [0, 0.6, 0]
-[lighting]
-ambient = [0.1, 0.1, 0.1]
-[render]
-mode = "{mode}"
-shadows = true
-max_depth = 4
-[[light]]
-type = "point"
-position = [2, 4, 3]
-diffuse = [1e6, 1e6, 1e6]
-specular = [1e6, 1e6, 1e6]
-[[material]]
-name = "floor"
-diffuse = [0.7, 0.7, 0.6]
-specular = [0.3, 0.3, 0.3]
-shininess = 20
-[[material]]
-name = "mirror"
-diffuse = [0.05, 0.05, 0.05]
-reflectance = [0.8, 0.8, 0.8]
-[[material]]
-name = "red"
-diffuse = [0.8, 0.1, 0.1]
-[[object]]
-plane = {{ center = [0, 0, 0], normal = [0, 1, 0], size = [10, 10] }}
-material = "floor"
-[[object]]
-plane = {{ center = [0, 1.5, -2], normal = [0, 0, 1], size = [6, 3] }}
-material = "mirror"
-[[object]]
-sphere = {{ center = [0.3, 0.6, 0], radius = 0.6, segments = 32 }}
-material = "red"
-"#
-    )
+/// The shared stage (`common::scenes`) with one red ball, without highlight, on the floor's
+/// centre under a key light of 10^6, in `mode`, as scene-file text (the test writes it for the
+/// binary too).
+fn bright_scene(mode: &'static str) -> String {
+    let stage = Stage {
+        clip: None,
+        mode: Some(mode),
+        max_depth: 4,
+        glass: None,
+        red_highlight: false,
+        balls: vec![Ball {
+            center: [0.3, 0.6, 0.0],
+            radius: 0.6,
+            ..Ball::RED
+        }
+        .segments(32)],
+        ..Stage::new(32, 24)
+    };
+    stage.toml(&stage.key_light(Some(1e6)))
 }
 
 /// `lampa render` with validation on; fails unless it succeeds without a message.
@@ -570,7 +516,7 @@ fn a_light_of_a_million_keeps_its_value_in_exr_and_clamps_in_png() {
         let dir = tempfile::tempdir().unwrap();
         let text = bright_scene(mode);
         std::fs::write(dir.path().join("scene.toml"), &text).unwrap();
-        let scene = scene_with_files(&text, &[]);
+        let scene = scenes::scene_file(&text, &[]);
         let want = reference(&scene);
         let peak = want
             .pixels
@@ -697,7 +643,7 @@ material = "gold"
 #[test]
 fn the_report_runs_its_traced_rungs_under_validation() {
     let ctx = common::context();
-    let scene = scene_with_files(REPORT_SCENE, &[]);
+    let scene = scenes::scene_file(REPORT_SCENE, &[]);
     let options = lampa::report::ReportOptions {
         frames: 1,
         time: 0.0,
@@ -802,7 +748,7 @@ material = "grey"
 /// shadowed at random, black speckle on the GPU and in the reference alike.
 #[test]
 fn a_lamp_on_a_surface_is_not_shadowed_by_it() {
-    let scene = scene_with_files(LAMPS_ON_SURFACES, &[]);
+    let scene = scenes::scene_file(LAMPS_ON_SURFACES, &[]);
     // Nothing stands between the lamps and the room: shadows change nothing.
     let mut unshadowed = scene.clone();
     unshadowed.render.shadows = false;

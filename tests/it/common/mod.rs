@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod rng;
+pub mod scenes;
 
 use lampa::gpu::{Context, ContextOptions};
 use std::sync::{Arc, OnceLock};
