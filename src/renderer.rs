@@ -114,6 +114,14 @@ pub struct Renderer {
     /// The frame [`Renderer::render_each`] lends out and the jittered pass it averages in,
     /// allocated at the first frame and kept for every later one.
     frames: Option<(Frame, Frame)>,
+    /// Per frame slot, the time of the streamed frame ([`Renderer::submit_frame`]) in flight in
+    /// it, if any.
+    streamed: Vec<Option<f64>>,
+    /// The slot the next streamed frame goes into.
+    stream_next: usize,
+    /// The slot whose readback buffer holds the newest streamed frame, once it is collected
+    /// and until the slot is submitted again.
+    latest: Option<usize>,
 }
 
 impl Renderer {
@@ -261,6 +269,9 @@ impl Renderer {
             frames_done: 0,
             posed: None,
             frames: None,
+            streamed: vec![None; slot_count],
+            stream_next: 0,
+            latest: None,
         })
     }
 
@@ -384,6 +395,134 @@ impl Renderer {
         self.render_each_presenting(times, &mut sink, None)
     }
 
+    /// The frame slot the next [`Renderer::submit_frame`] goes into. A window ties the semaphore
+    /// its acquire signals to this slot: after [`Renderer::reclaim`], the slot's previous
+    /// submission, and every wait on a semaphore it made, is complete.
+    pub fn next_slot(&self) -> usize {
+        self.stream_next
+    }
+
+    /// How many streamed frames are in flight (submitted, not yet collected).
+    pub fn in_flight(&self) -> usize {
+        self.streamed.iter().filter(|s| s.is_some()).count()
+    }
+
+    /// Waits for the streamed frame in flight in [`Renderer::next_slot`], if any, and hands
+    /// back its timing; its pixels stay in the slot's readback buffer until the slot is
+    /// submitted again ([`Renderer::latest_frame`] reads them).
+    pub fn reclaim(&mut self) -> Result<Option<FrameTiming>, Error> {
+        let slot = self.stream_next;
+        let Some(time) = self.streamed[slot] else {
+            return Ok(None);
+        };
+        let result = self.collect_streamed(slot, time);
+        if result.is_err() {
+            self.abandon();
+        }
+        result.map(Some)
+    }
+
+    fn collect_streamed(&mut self, slot: usize, time: f64) -> Result<FrameTiming, Error> {
+        self.collect_timing(slot)?;
+        self.streamed[slot] = None;
+        self.latest = Some(slot);
+        let mut timing = self.partial.take().unwrap_or_default();
+        timing.frame = self.frames_done;
+        timing.time = time;
+        self.frames_done += 1;
+        Ok(timing)
+    }
+
+    /// Submits the frame at time `t` (seconds) into [`Renderer::next_slot`] and returns without
+    /// waiting for it: the streaming counterpart of [`Renderer::render_presenting`], for a
+    /// consumer that takes one frame at a time (a window). `present` records the copy into a
+    /// swapchain image in the same submission.
+    ///
+    /// When the slot still holds a frame in flight, it is waited for first and its timing
+    /// returned (as [`Renderer::reclaim`] would have). Frames are collected in submission order;
+    /// [`Renderer::flush`] collects those still in flight. A plan with jittered passes is
+    /// averaged on the host and cannot be streamed: [`Error::Usage`].
+    ///
+    /// ```no_run
+    /// # fn main() -> Result<(), lampa::Error> {
+    /// let ctx = std::sync::Arc::new(lampa::Context::new(&lampa::ContextOptions::from_env())?);
+    /// let mut renderer = lampa::Renderer::new(ctx, lampa::Scene::room()?)?;
+    /// for k in 0..10 {
+    ///     // Two frames are in flight: this waits only for the one submitted two calls ago.
+    ///     if let Some(done) = renderer.submit_frame(k as f64 / 25.0, None)? {
+    ///         println!("frame {}: GPU {:.1} ms", done.frame, done.gpu_ms);
+    ///     }
+    /// }
+    /// let rest = renderer.flush()?;
+    /// let last = renderer.latest_frame()?.expect("a frame was streamed");
+    /// println!("{} more frames; the last is {}x{}", rest.len(), last.width, last.height);
+    /// # Ok(()) }
+    /// ```
+    pub fn submit_frame(
+        &mut self,
+        t: f64,
+        present: Option<&mut dyn Present>,
+    ) -> Result<Option<FrameTiming>, Error> {
+        if self.jitter.len() > 1 {
+            return Err(Error::Usage(format!(
+                "submit_frame: the plan averages {} jittered passes on the host, which a \
+                 stream of single submissions cannot; render 1 sample, or use render_each",
+                self.jitter.len()
+            )));
+        }
+        crate::scene::animation::check_time(&self.scene.lights, t).map_err(|e| {
+            let file = self.scene.source.as_deref().unwrap_or("scene".as_ref());
+            Error::Usage(format!("{}: {e}", file.display()))
+        })?;
+        let done = self.reclaim()?;
+        let slot = self.stream_next;
+        if self.latest == Some(slot) {
+            // Its readback buffer is about to be overwritten.
+            self.latest = None;
+        }
+        if let Err(e) = self.submit(slot, t, self.jitter[0], present) {
+            self.abandon();
+            return Err(e);
+        }
+        self.streamed[slot] = Some(t);
+        self.stream_next = (slot + 1) % self.streamed.len();
+        Ok(done)
+    }
+
+    /// Waits for every streamed frame still in flight and returns their timings, oldest first.
+    /// Anything that replaces or drops what those frames use (a swapchain, the renderer) calls
+    /// this first.
+    pub fn flush(&mut self) -> Result<Vec<FrameTiming>, Error> {
+        let slots = self.streamed.len();
+        let mut done = Vec::new();
+        // The oldest frame in flight is in the next slot: slots are filled round in order.
+        for _ in 0..slots {
+            if let Some(timing) = self.reclaim()? {
+                done.push(timing);
+            }
+            self.stream_next = (self.stream_next + 1) % slots;
+        }
+        Ok(done)
+    }
+
+    /// The newest streamed frame, read back: what a window presented last. Call
+    /// [`Renderer::flush`] first; `None` while a newer frame is still in flight, and before any
+    /// frame was streamed or after [`Renderer::render_each`] reused the slots. The frame is
+    /// lent, as [`Renderer::render_each`] lends its frames.
+    pub fn latest_frame(&mut self) -> Result<Option<&Frame>, Error> {
+        let Some(slot) = self.latest else {
+            return Ok(None);
+        };
+        if self.streamed.iter().any(Option::is_some) {
+            return Ok(None);
+        }
+        let (mut frame, pass) = self.take_frames()?;
+        let read = self.read_pixels(slot, &mut frame);
+        self.frames = Some((frame, pass));
+        read?;
+        Ok(self.frames.as_ref().map(|(frame, _)| frame))
+    }
+
     fn render_each_presenting(
         &mut self,
         times: &[f64],
@@ -397,13 +536,45 @@ impl Renderer {
             let file = self.scene.source.as_deref().unwrap_or("scene".as_ref());
             Error::Usage(format!("{}: {e}", file.display()))
         })?;
+        // Streamed frames still in flight are collected first (their timings join
+        // `timings()`): the jobs below reuse their slots and readback buffers.
+        let flushed = self.flush()?;
+        self.timings.extend(flushed);
+        self.latest = None;
         let result = self.render_sequence_inner(times, sink, present);
         if result.is_err() {
-            // Leave no submission pending on resources the caller may drop.
-            let _ = self.commands.drain();
-            self.pending.iter_mut().for_each(|p| *p = None);
+            self.abandon();
         }
         result
+    }
+
+    /// Leaves no submission pending on resources the caller may drop, after an error.
+    fn abandon(&mut self) {
+        let _ = self.commands.drain();
+        self.pending.iter_mut().for_each(|p| *p = None);
+        self.streamed.iter_mut().for_each(|p| *p = None);
+        self.partial = None;
+        self.latest = None;
+    }
+
+    /// The frames [`Renderer::render_each`] lends, allocated at the first call: the frame as it
+    /// is handed on, and the jittered pass averaged into it.
+    fn take_frames(&mut self) -> Result<(Frame, Frame), Error> {
+        if let Some(frames) = self.frames.take() {
+            return Ok(frames);
+        }
+        let (width, height) = (self.scene.output.width, self.scene.output.height);
+        let passes = self.jitter.len();
+        // The plan gives an 8-bit target only without jittered passes, so an 8-bit frame is
+        // never averaged; only jittered anti-aliasing needs a second frame to average into.
+        Ok((
+            if self.plan.target.format.is_8bit() {
+                Frame::try_new_rgb8(width, height, self.scene.output.encoding)?
+            } else {
+                Frame::try_new(width, height)?
+            },
+            Frame::try_new(width, if passes > 1 { height } else { 0 })?,
+        ))
     }
 
     /// Every frame is one job per jittered pass (one job without jittering). Jobs go round the
@@ -418,21 +589,7 @@ impl Renderer {
         let slots = self.pending.len();
         let passes = self.jitter.len();
         let jobs = times.len() * passes;
-        let (width, height) = (self.scene.output.width, self.scene.output.height);
-        let (mut sum, mut pass) = match self.frames.take() {
-            Some(frames) => frames,
-            // The plan gives an 8-bit target only without jittered passes, so an 8-bit frame
-            // is never averaged; only jittered anti-aliasing needs a second frame to average
-            // into.
-            None => (
-                if self.plan.target.format.is_8bit() {
-                    Frame::try_new_rgb8(width, height, self.scene.output.encoding)?
-                } else {
-                    Frame::try_new(width, height)?
-                },
-                Frame::try_new(width, if passes > 1 { height } else { 0 })?,
-            ),
-        };
+        let (mut sum, mut pass) = self.take_frames()?;
         // Reads back job `job` (in slot `job % slots`), adds it to the frame being averaged, and
         // hands the frame on after its last pass.
         let mut finish = |this: &mut Self, job: usize, sum: &mut Frame, pass: &mut Frame| {
@@ -541,6 +698,12 @@ impl Renderer {
 
     /// Waits for slot `slot` and reads its frame into `frame`.
     fn collect(&mut self, slot: usize, frame: &mut Frame) -> Result<(), Error> {
+        self.collect_timing(slot)?;
+        self.read_pixels(slot, frame)
+    }
+
+    /// Waits for slot `slot` and adds its GPU time and rays to the frame being timed.
+    fn collect_timing(&mut self, slot: usize) -> Result<(), Error> {
         self.commands.wait(slot, "a frame")?;
         self.pending[slot] = None;
         let t = self
@@ -570,6 +733,11 @@ impl Renderer {
             pass.gpu_ms += ms;
             timing.gpu_ms += ms;
         }
+        Ok(())
+    }
+
+    /// Copies slot `slot`'s readback buffer into `frame`, after its fence.
+    fn read_pixels(&mut self, slot: usize, frame: &mut Frame) -> Result<(), Error> {
         let extent = vk::Extent2D {
             width: self.plan.width,
             height: self.plan.height,

@@ -174,11 +174,20 @@ pub fn run(options: ViewOptions) -> Result<Arc<Context>, Error> {
         cursor: None,
         buttons: Buttons::default(),
         stats: String::new(),
+        last_submit: None,
+        timing: None,
+        submitted: 0,
+        overlapped: 0,
         error: None,
     };
     event_loop.set_control_flow(ControlFlow::Poll);
     let outcome = event_loop.run_app(&mut app);
     let error = app.error.take();
+    log::info!(
+        "{} frames submitted, {} of them while an earlier one was in flight",
+        app.submitted,
+        app.overlapped
+    );
     app.teardown();
     drop(app);
     if let Some(e) = error {
@@ -275,7 +284,9 @@ struct Bench {
 
 /// The frame on screen, with what made it.
 struct OnScreen {
-    frame: Frame,
+    /// Read back from the renderer when a screenshot asks or before the renderer that holds it
+    /// is replaced; `None`: still only in the renderer's readback buffer.
+    frame: Option<Frame>,
     scene: Scene,
     time: f64,
 }
@@ -312,10 +323,47 @@ struct App {
     cursor: Option<(f64, f64)>,
     buttons: Buttons,
     stats: String,
+    /// Frames submitted, and how many of them while an earlier frame was still in flight.
+    submitted: u64,
+    overlapped: u64,
+    /// The newest collected frame's timing.
+    timing: Option<FrameTiming>,
+    /// When the last frame was submitted: the frame time is the interval between submissions.
+    last_submit: Option<Instant>,
     error: Option<Error>,
 }
 
 impl App {
+    /// Collects the renderer's frames in flight, their timings into the title's numbers.
+    fn flush_renderer(&mut self) -> Result<(), Error> {
+        if let Some(renderer) = &mut self.renderer {
+            for timing in renderer.flush()? {
+                self.collected(timing);
+            }
+        }
+        Ok(())
+    }
+
+    /// Takes a collected frame's timing: the title's GPU time and rays, and the benchmark's.
+    fn collected(&mut self, timing: FrameTiming) {
+        if let Some(bench) = &mut self.bench {
+            bench.gpu_ms.push(timing.gpu_ms);
+        }
+        self.timing = Some(timing);
+    }
+
+    /// Collects the frames in flight and reads the frame on screen out of the renderer: for a
+    /// screenshot, and before the renderer that holds it is replaced.
+    fn keep_on_screen(&mut self) -> Result<(), Error> {
+        self.flush_renderer()?;
+        if let (Some(on), Some(renderer)) = (&mut self.last, &mut self.renderer) {
+            if on.frame.is_none() {
+                on.frame = renderer.latest_frame()?.cloned();
+            }
+        }
+        Ok(())
+    }
+
     fn teardown(&mut self) {
         self.renderer = None;
         self.swapchain = None;
@@ -371,8 +419,10 @@ impl App {
         if !(stale || self.swapchain_dirty || size != self.created_for) {
             return Ok(());
         }
+        // Nothing may use the old swapchain's images or semaphores while it is replaced: the
+        // frames in flight are collected (their timings kept), then the device is idle.
+        self.flush_renderer()?;
         let surface = self.surface.as_ref().expect("the window is open");
-        // Nothing may use the old swapchain's images or semaphores while it is replaced.
         self.ctx.wait_idle()?;
         let old = self.swapchain.take();
         let frames_in_flight = crate::plan::FRAME_SLOTS as usize;
@@ -409,7 +459,9 @@ impl App {
         if self.jittered.contains(&jitter_key) {
             scene.output.samples = 1;
         }
-        // Drop the old one first: on lavapipe device memory is host memory.
+        // Drop the old one first (its frames in flight drained, the one on screen kept for a
+        // screenshot): on lavapipe device memory is host memory.
+        self.keep_on_screen()?;
         self.renderer = None;
         let started = Instant::now();
         let plan = self.options.plan;
@@ -468,7 +520,14 @@ impl App {
             }
             return Ok(());
         }
-        let Some(acquired) = self.swapchain.as_mut().expect("made").acquire()? else {
+        // The slot's previous frame is waited for before its acquire semaphore is signalled
+        // again: that frame's submission was the one waiting on it.
+        let renderer = self.renderer.as_mut().expect("just built");
+        let slot = renderer.next_slot();
+        if let Some(timing) = renderer.reclaim()? {
+            self.collected(timing);
+        }
+        let Some(acquired) = self.swapchain.as_mut().expect("made").acquire(slot)? else {
             self.swapchain_dirty = true;
             return Ok(());
         };
@@ -485,15 +544,26 @@ impl App {
         let swapchain = self.swapchain.as_ref().expect("made");
         let mut blit = swapchain.blit(&acquired);
         let renderer = self.renderer.as_mut().expect("just built");
-        let frame = renderer.render_presenting(time, &mut blit)?;
+        if renderer.in_flight() > 0 {
+            self.overlapped += 1;
+        }
+        let done = renderer.submit_frame(time, Some(&mut blit))?;
+        // Presented without waiting: the present waits on the frame's semaphore on the GPU.
         if !swapchain.present(&acquired)? {
             self.swapchain_dirty = true;
         }
-        let wall_ms = now.elapsed().as_secs_f64() * 1e3;
-        let timing = renderer.take_timings().pop().unwrap_or_default();
-        self.stats = title_stats(&timing, wall_ms);
         let mode = mode_of(renderer);
         let scene = renderer.scene().clone();
+        if let Some(timing) = done {
+            self.collected(timing);
+        }
+        let submitted = Instant::now();
+        // The frame time is the pace of submissions (two frames are in flight); the first
+        // frame's is its own host time.
+        let wall_ms = self.last_submit.map_or(now, |t| t).elapsed().as_secs_f64() * 1e3;
+        self.last_submit = Some(submitted);
+        self.submitted += 1;
+        self.stats = title_stats(self.timing.as_ref(), wall_ms);
         window.set_title(&format!(
             "lampa view: {} | {mode:?} {:?}{} | t {:.2} s{}{} | {}",
             self.source
@@ -513,9 +583,12 @@ impl App {
         ));
         if let Some(bench) = &mut self.bench {
             bench.wall_ms.push(wall_ms);
-            bench.gpu_ms.push(timing.gpu_ms);
         }
-        self.last = Some(OnScreen { frame, scene, time });
+        self.last = Some(OnScreen {
+            frame: None,
+            scene,
+            time,
+        });
         Ok(())
     }
 
@@ -547,11 +620,17 @@ impl App {
     }
 
     fn screenshot(&mut self, path: &Path) -> Result<(), Error> {
-        let Some(on) = &self.last else {
+        // The frame presented last: the frames in flight are collected, the newest read back.
+        self.keep_on_screen()?;
+        let Some((on, frame)) = self
+            .last
+            .as_ref()
+            .and_then(|on| Some((on, on.frame.as_ref()?)))
+        else {
             log::warn!("no frame on screen yet: no screenshot written");
             return Ok(());
         };
-        let line = shot::write(path, &on.frame, &on.scene, &self.source, on.time)?;
+        let line = shot::write(path, frame, &on.scene, &self.source, on.time)?;
         println!("{line}");
         Ok(())
     }
@@ -593,9 +672,10 @@ impl App {
         Ok(())
     }
 
-    fn reload(&mut self) {
+    /// Reloads the scene file; a bad edit is reported and ends nothing, a device error does.
+    fn reload(&mut self) -> Result<(), Error> {
         let Some(path) = self.options.scene.clone() else {
-            return;
+            return Ok(());
         };
         match load(Some(&path), &*self.options.overrides) {
             Ok((scene, source)) => {
@@ -613,6 +693,7 @@ impl App {
                 }
                 // Planned now, so a scene that loads but cannot be planned is reported as a
                 // bad edit too, and the last good one stays.
+                self.keep_on_screen()?;
                 let previous = (
                     std::mem::replace(&mut self.base, scene),
                     self.generation,
@@ -641,6 +722,7 @@ impl App {
             }
             Err(e) => (self.options.report)(e),
         }
+        Ok(())
     }
 }
 
@@ -656,8 +738,12 @@ fn mode_of(renderer: &Renderer) -> Mode {
     }
 }
 
-/// Frame time and the traced pass's rays per second, for the title.
-fn title_stats(t: &FrameTiming, wall_ms: f64) -> String {
+/// Frame time and the newest collected frame's GPU time and traced rays per second, for the
+/// title.
+fn title_stats(t: Option<&FrameTiming>, wall_ms: f64) -> String {
+    let Some(t) = t else {
+        return format!("{wall_ms:.1} ms/frame");
+    };
     let mut s = format!("{wall_ms:.1} ms/frame (GPU {:.1} ms)", t.gpu_ms);
     if let Some(rays) = &t.rays {
         let trace_ms: f64 = t
@@ -759,7 +845,10 @@ impl ApplicationHandler for App {
             return;
         }
         if self.watch.as_mut().is_some_and(|w| w.due()) {
-            self.reload();
+            if let Err(e) = self.reload() {
+                self.fail(event_loop, e);
+                return;
+            }
         }
         if let Err(e) = self.play(event_loop) {
             self.fail(event_loop, e);
@@ -768,6 +857,13 @@ impl ApplicationHandler for App {
         if let Some(bench) = &mut self.bench {
             // Two warm-up frames: lavapipe compiles its shaders at the first draw.
             if bench.wall_ms.len() as u32 >= bench.frames + 2 {
+                if let Err(e) = self.flush_renderer() {
+                    self.fail(event_loop, e);
+                    return;
+                }
+                let Some(bench) = &mut self.bench else {
+                    return;
+                };
                 let mut wall = bench.wall_ms.split_off(2);
                 let mut gpu = bench.gpu_ms.split_off(2);
                 let (wall_median, wall_p90) = median_p90(&mut wall);

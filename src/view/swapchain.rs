@@ -96,8 +96,10 @@ impl Drop for Surface {
 }
 
 /// The swapchain, its images and the semaphores of presentation: one acquire semaphore per
-/// frame in flight, one render-finished semaphore per image (a present semaphore can be reused
-/// only once its image is acquired again, as the swapchain guide of the Vulkan docs explains).
+/// frame slot of the renderer, one render-finished semaphore per image (a present semaphore can
+/// be reused only once its image is acquired again, as the swapchain guide of the Vulkan docs
+/// explains). An acquire semaphore belongs to a slot: it is signalled again only after the
+/// slot's fence has been waited, which proves the submission that waited on it complete.
 pub struct Swapchain {
     ctx: Arc<Context>,
     loader: ash::khr::swapchain::Device,
@@ -111,7 +113,6 @@ pub struct Swapchain {
     pub encoding: Encoding,
     acquired: Vec<vk::Semaphore>,
     finished: Vec<vk::Semaphore>,
-    next: usize,
 }
 
 /// One acquired image, ready to be written by a frame and then presented.
@@ -249,7 +250,6 @@ impl Swapchain {
             encoding,
             acquired: Vec::new(),
             finished: Vec::new(),
-            next: 0,
         };
         // SAFETY: a swapchain of this device.
         swapchain.images = unsafe { swapchain.loader.get_swapchain_images(raw) }
@@ -276,15 +276,18 @@ impl Swapchain {
         Ok(swapchain)
     }
 
-    /// Acquires the next image. `Ok(None)`: the swapchain is out of date (recreate it, render
-    /// nothing this time).
-    pub fn acquire(&mut self) -> Result<Option<Acquired>, GpuError> {
-        let semaphore = self.acquired[self.next];
-        self.next = (self.next + 1) % self.acquired.len();
+    /// Acquires the next image for the frame that goes into the renderer's frame slot `slot`,
+    /// signalling that slot's semaphore. The caller has waited for the slot's previous
+    /// submission ([`crate::Renderer::reclaim`]) first. `Ok(None)`: the swapchain is out of
+    /// date (recreate it, render nothing this time).
+    pub fn acquire(&mut self, slot: usize) -> Result<Option<Acquired>, GpuError> {
+        let semaphore = self.acquired[slot % self.acquired.len()];
         let timeout = crate::gpu::commands::fence_timeout();
         let nanos = u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX);
-        // SAFETY: the semaphore is unsignalled: the submission that waited on it last has
-        // finished (the renderer waits for each frame's fence before returning it).
+        // SAFETY: the semaphore is unsignalled and no wait on it is pending: the only
+        // submission that waits on it is the slot's, whose fence the caller waited (an acquire
+        // that failed signalled nothing, and a successful one is always followed by that
+        // slot's submission).
         match unsafe {
             self.loader
                 .acquire_next_image(self.raw, nanos, semaphore, vk::Fence::null())

@@ -25,6 +25,7 @@ mod passes;
 mod precision;
 mod raytrace;
 mod stability_traced;
+mod streaming;
 mod trace_glsl;
 mod valid_input_limits;
 mod view;

@@ -89,6 +89,8 @@ fn view(display: &Display, dir: &Path, args: &[&str]) -> Child {
         // winit would prefer a Wayland compositor where one runs: the test's server is X.
         .env_remove("WAYLAND_DISPLAY")
         .env("LAMPA_VALIDATION", "1")
+        // The session's summary (frames submitted with another in flight) is an info line.
+        .env("RUST_LOG", "lampa=info")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -204,12 +206,17 @@ fn a_scripted_session_is_validation_clean_and_its_screenshot_is_the_offscreen_re
     // recreation left a redraw out.
     assert!((0.2..=0.28 + 1e-9).contains(&t), "t = {t}");
 
+    assert_shot_is_offscreen(&dir.path().join("shot.png"), &shot, t);
+}
+
+/// The screenshot `png` is `lampa render` of its scene file `shot` at time `t`.
+fn assert_shot_is_offscreen(png: &Path, shot: &lampa::Scene, t: f64) {
     let ctx = crate::common::context();
     let mut renderer = lampa::Renderer::new(ctx.clone(), shot.clone()).unwrap();
     let frame = renderer.render(t).unwrap();
     let offscreen = lampa::capture::encode_rgb8(&frame, shot.output.encoding);
-    let png = image::open(dir.path().join("shot.png")).unwrap().to_rgb8();
-    assert_eq!(png.dimensions(), (200, 150));
+    let png = image::open(png).unwrap().to_rgb8();
+    assert_eq!(png.dimensions(), (shot.output.width, shot.output.height));
     // The same renderer on the same device, at the same size, time and camera (the camera's
     // numbers round-trip exactly through the scene file's shortest float text): the images
     // should be equal. One 8-bit step is allowed, for lavapipe rounding a value differently
@@ -226,6 +233,66 @@ fn a_scripted_session_is_validation_clean_and_its_screenshot_is_the_offscreen_re
         "the screenshot differs from `lampa render` by up to {worst} steps"
     );
     crate::common::assert_no_validation_messages(&ctx);
+}
+
+/// How many frames the session submitted while an earlier one was still in flight, from its
+/// closing info line.
+fn overlapped(err: &[String]) -> u64 {
+    let line = err
+        .iter()
+        .find(|l| l.contains("frames submitted"))
+        .unwrap_or_else(|| panic!("no session summary on stderr: {err:?}"));
+    let (_, rest) = line.split_once("submitted, ").expect("the summary's words");
+    rest.split_whitespace().next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn frames_stay_in_flight_across_resizes_and_mode_keys_validation_clean() {
+    let Some(display) = display() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    // Raster, then hybrid, a resize, raytrace and a smaller size: each change drains the frames
+    // in flight and re-plans; between them frames overlap. The screenshot comes after frames
+    // in flight, so it must wait for the newest one.
+    std::fs::write(
+        dir.path().join("session.txt"),
+        "3 key M\n5 resize 96 72\n8 key M\n10 resize 80 60\n14 screenshot shot.png\n15 quit\n",
+    )
+    .unwrap();
+    let scene = repo("assets/scenes/room.toml");
+    let mut child = view(
+        &display,
+        dir.path(),
+        &[
+            scene.to_str().unwrap(),
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--script",
+            "session.txt",
+        ],
+    );
+    let stdout = lines(child.stdout.take().unwrap());
+    let stderr = lines(child.stderr.take().unwrap());
+    let status = finish(child, Duration::from_secs(240));
+    let err: Vec<String> = stderr.try_iter().collect();
+    let _: Vec<String> = stdout.try_iter().collect();
+    assert!(status.success(), "exit {status}: {}", err.join("\n"));
+    assert!(
+        !err.iter().any(|l| l.contains("validation")),
+        "validation messages:\n{}",
+        err.join("\n")
+    );
+    // Frames 1, 2, 4 (or 6), 7, 9 (or 11), 12, 13 and 14 go while the one before is in flight, less
+    // one for each change a slow window system delivers a frame late.
+    let overlapped = overlapped(&err);
+    assert!(overlapped >= 5, "{overlapped} frames overlapped: {err:?}");
+    let toml_path = dir.path().join("shot.toml");
+    let shot = lampa::scene::load_scene(&toml_path).expect("the screenshot's scene loads");
+    assert_eq!((shot.output.width, shot.output.height), (80, 60));
+    assert_eq!(shot.render.mode, lampa::scene::Mode::Raytrace, "M twice");
+    let t = shot_time(&std::fs::read_to_string(&toml_path).unwrap());
+    assert_shot_is_offscreen(&dir.path().join("shot.png"), &shot, t);
 }
 
 #[test]
