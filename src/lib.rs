@@ -49,7 +49,7 @@ pub use frame::Frame;
 pub use glam;
 pub use golden::{Bless, Golden, GoldenError, GoldenOutcome};
 pub use gpu::{Context, ContextOptions};
-pub use renderer::{FrameTiming, PassTiming, Renderer};
+pub use renderer::{BuildReport, FrameTiming, PassTiming, Renderer};
 pub use scene::Scene;
 pub use scene::{
     Animation, Camera, Encoding, Fresnel, Geometry, Interpolation, Light, LightKind, LightModel,

@@ -6,11 +6,12 @@ use crate::frame::Frame;
 use crate::gpu::commands::Commands;
 use crate::gpu::timing::Timestamps;
 use crate::gpu::types::{
-    GpuFrame, GpuLight, GpuMaterial, GpuVertex, LIGHT_DIRECTIONAL, LIGHT_POINT, LIGHT_SPOT,
+    GpuFrame, GpuLight, GpuMaterial, GpuTraceCamera, GpuVertex, LIGHT_DIRECTIONAL, LIGHT_POINT,
+    LIGHT_SPOT,
 };
 use crate::gpu::{readback, upload, Buffer, Context, GpuError, Image};
 use crate::passes::{self, access, FrameInput, Pass, Resources, Tracker};
-use crate::plan::{self, DeviceCaps, Memory, Plan, ResourceId};
+use crate::plan::{self, DeviceCaps, Memory, PassPlan, Plan, ResourceId};
 use crate::reference::light::cos_cutoff;
 use crate::scene::tessellate::{build_world, WorldMesh};
 use crate::scene::{animation, camera, Light, LightKind, Material, PosedLight, Scene};
@@ -101,6 +102,12 @@ pub struct Renderer {
     ctx: Arc<Context>,
     scene: Scene,
     plan: Plan,
+    /// What the plan was made with, for a re-plan.
+    options: plan::PlanOptions,
+    /// Indices the raster pass draws (baked into its draw call).
+    index_count: u32,
+    /// What the last construction or re-plan kept, built and spent.
+    build: BuildReport,
     /// Per frame slot, the job (frame and jittered pass) in flight in it, if any.
     pending: Vec<Option<usize>>,
     jitter: Vec<(f64, f64)>,
@@ -159,9 +166,13 @@ impl Renderer {
         options: plan::PlanOptions,
     ) -> Result<Renderer, Error> {
         scene.validate()?;
+        let started = std::time::Instant::now();
         let world = build_world(&scene);
         let plan = plan::plan_with(&scene, &device_caps(&ctx), &world, options)?;
-        Renderer::with_plan(ctx, scene, plan, &world)
+        let plan_ms = ms_since(started);
+        let mut renderer = Renderer::with_plan(ctx, scene, plan, &world, options)?;
+        renderer.build.plan_ms = plan_ms;
+        Ok(renderer)
     }
 
     /// Allocates exactly what `plan` lists, uploads the initial buffers in one submission and
@@ -171,85 +182,35 @@ impl Renderer {
         scene: Scene,
         plan: Plan,
         world: &WorldMesh,
+        options: plan::PlanOptions,
     ) -> Result<Renderer, Error> {
         let slot_count = plan::FRAME_SLOTS as usize;
-        let gpu_index = plan::gpu_material_index(scene.materials.len(), &plan.materials);
-        let (split, index_data) = plan::split_vertices(world, &gpu_index);
-        let eye = scene.camera.eye;
-        let vertex_data: Vec<GpuVertex> = split
-            .iter()
-            .map(|&(v, material)| GpuVertex {
-                position: (world.positions[v as usize] - eye).as_vec3().to_array(),
-                normal: world.normals[v as usize].as_vec3().to_array(),
-                material,
-            })
-            .collect();
-        let material_data = gpu_materials(&scene, &plan.materials, &gpu_index);
-        let camera_data = passes::trace::camera(&scene, &jitter_offsets(scene.output.samples, 1));
-        let bvh = plan.bvh.clone();
-        let initial = |id: ResourceId| -> Option<&[u8]> {
-            match id {
-                ResourceId::Vertices => Some(bytemuck::cast_slice(&vertex_data)),
-                ResourceId::Indices => Some(bytemuck::cast_slice(&index_data)),
-                ResourceId::Materials => Some(bytemuck::cast_slice(&material_data)),
-                ResourceId::TraceCamera => Some(bytemuck::bytes_of(&camera_data)),
-                ResourceId::BvhNodes => Some(bytemuck::cast_slice(&bvh.as_ref()?.nodes)),
-                ResourceId::BvhPrimitives => Some(bytemuck::cast_slice(&bvh.as_ref()?.primitives)),
-                ResourceId::BvhNormals => Some(bytemuck::cast_slice(&bvh.as_ref()?.normals)),
-                _ => None,
-            }
+        let data = InitialData::new(&scene, &plan, world);
+        let mut build = BuildReport {
+            bvh_build_ms: plan.bvh_build_ms,
+            ..BuildReport::default()
         };
-
+        let started = std::time::Instant::now();
         let mut resources = Resources::default();
-        let mut uploads = Vec::new();
         for b in &plan.buffers {
-            let usage = access::buffer_usage(&b.accesses);
-            let location = match b.memory {
-                Memory::DeviceLocal => MemoryLocation::GpuOnly,
-                Memory::HostToDevice => MemoryLocation::CpuToGpu,
-                Memory::DeviceToHost => MemoryLocation::GpuToCpu,
-            };
-            let copies = (0..b.copies)
-                .map(|_| Buffer::new(&ctx, &b.name, b.bytes_each, usage, location))
-                .collect::<Result<Vec<_>, GpuError>>()?;
-            if let Some(data) = initial(b.id) {
-                // The plan sized the buffer from the same data: a mismatch is a bug in one of them.
-                assert_eq!(
-                    data.len() as u64,
-                    b.bytes_each,
-                    "planned size of {}",
-                    b.name
-                );
-                uploads.push((b.id, data));
-            }
-            resources.insert_buffers(b.id, copies);
+            resources.insert_buffers(b.id, allocate_buffer(&ctx, b)?);
         }
-        let targets: Vec<(&Buffer, &[u8])> = uploads
-            .iter()
-            .map(|&(id, data)| (resources.buffer(id, 0), data))
-            .collect();
-        upload::upload_all(&ctx, &targets)?;
-        let extent = vk::Extent2D {
-            width: plan.width,
-            height: plan.height,
-        };
         for i in &plan.images {
-            let image = Image::new(
-                &ctx,
-                &i.name,
-                extent,
-                access::vk_format(i.format),
-                vk::SampleCountFlags::from_raw(i.samples),
-                access::image_usage(&i.accesses),
-                access::aspect(i.format),
-            )?;
-            resources.insert_image(i.id, image, i.format);
+            resources.insert_image(i.id, allocate_image(&ctx, &plan, i)?, i.format);
         }
+        build.allocate_ms = ms_since(started);
+        let started = std::time::Instant::now();
+        upload(&ctx, &plan, &resources, &data)?;
+        build.upload_ms = ms_since(started);
+        let started = std::time::Instant::now();
+        let index_count = data.index_data.len() as u32;
         let passes = plan
             .passes
             .iter()
-            .map(|p| passes::build(&ctx, &plan, p, &resources, index_data.len() as u32))
+            .map(|p| passes::build(&ctx, &plan, p, &resources, index_count))
             .collect::<Result<Vec<_>, GpuError>>()?;
+        build.passes_ms = ms_since(started);
+        build.built_passes = plan.passes.iter().map(|p| p.name.clone()).collect();
         let commands = Commands::new(&ctx, slot_count)?;
         let timestamps = Timestamps::new(&ctx, slot_count, 2 * passes.len() as u32)?;
         let jitter = jitter_offsets(plan.sampling.jitter_passes, plan.sampling.msaa);
@@ -257,6 +218,9 @@ impl Renderer {
             ctx,
             scene,
             plan,
+            options,
+            index_count,
+            build,
             commands,
             passes,
             timestamps,
@@ -273,6 +237,192 @@ impl Renderer {
             stream_next: 0,
             latest: None,
         })
+    }
+
+    /// Re-plans for `scene` (a new camera, size, mode, shading, shadows, lights or materials) and
+    /// keeps what the new plan asks for unchanged: a pass whose plan (shaders, specialisation
+    /// constants, uses), size, sample count, shading, image formats and index count are the same
+    /// and whose descriptor sets point only at kept resources; an image of the same id, format,
+    /// samples, usage and size; a buffer of the same id, size, copies, memory and usage, its
+    /// initial data uploaded again. The rest is built anew and the old dropped. The frame is
+    /// the one a new [`Renderer::with_options`] of `scene` would render.
+    ///
+    /// Frames in flight are collected first (their timings join [`Renderer::timings`]). A
+    /// scene or plan error leaves the renderer as it was; so does a device error while building,
+    /// which puts back what it had moved.
+    pub fn replan(&mut self, scene: Scene) -> Result<&BuildReport, Error> {
+        scene.validate()?;
+        let started = std::time::Instant::now();
+        let world = build_world(&scene);
+        let plan = plan::plan_with(&scene, &device_caps(&self.ctx), &world, self.options)?;
+        let plan_ms = ms_since(started);
+        let flushed = self.flush()?;
+        self.timings.extend(flushed);
+        // Nothing of the old plan may be in use while it is taken apart.
+        self.commands.wait_all()?;
+        let data = InitialData::new(&scene, &plan, &world);
+        let index_count = data.index_data.len() as u32;
+        let mut build = BuildReport {
+            plan_ms,
+            bvh_build_ms: plan.bvh_build_ms,
+            ..BuildReport::default()
+        };
+        let same_size = (plan.width, plan.height) == (self.plan.width, self.plan.height);
+        let mut fresh = Resources::default();
+        for b in &plan.buffers {
+            if self.plan.buffers.iter().any(|old| same_buffer(old, b)) {
+                let copies = self.resources.take_buffers(b.id).expect("planned before");
+                fresh.insert_buffers(b.id, copies);
+                build.kept_buffers.push(b.id);
+            }
+        }
+        for i in &plan.images {
+            if same_size && self.plan.images.iter().any(|old| same_image(old, i)) {
+                let (image, format) = self.resources.take_image(i.id).expect("planned before");
+                fresh.insert_image(i.id, image, format);
+                build.kept_images.push(i.id);
+            }
+        }
+        // A pass is kept where everything it was built from is the same, and every resource its
+        // descriptor sets point at is the same object.
+        let old_key = |p: &PassPlan| PassKey::of(&self.plan, p, self.index_count);
+        let mut old_passes: Vec<Option<(PassKey, Box<dyn Pass>)>> = self
+            .plan
+            .passes
+            .iter()
+            .map(old_key)
+            .zip(std::mem::take(&mut self.passes))
+            .map(Some)
+            .collect();
+        let mut kept_from: Vec<Option<usize>> = Vec::new();
+        let mut passes: Vec<Option<Box<dyn Pass>>> = Vec::new();
+        for p in &plan.passes {
+            let key = PassKey::of(&plan, p, index_count);
+            let found = old_passes.iter().position(|old| {
+                old.as_ref().is_some_and(|(k, pass)| {
+                    *k == key
+                        && pass.bound().iter().all(|id| {
+                            build.kept_buffers.contains(id) || build.kept_images.contains(id)
+                        })
+                })
+            });
+            kept_from.push(found);
+            passes.push(found.and_then(|j| old_passes[j].take().map(|(_, pass)| pass)));
+        }
+        let built = self.build_rest(&plan, &mut fresh, &mut passes, &data, &mut build);
+        let (passes, timestamps) = match built {
+            Ok(done) => done,
+            Err(e) => {
+                // Back as it was: the kept objects return to the old plan's places.
+                for id in std::mem::take(&mut build.kept_buffers) {
+                    let copies = fresh.take_buffers(id).expect("moved above");
+                    self.resources.insert_buffers(id, copies);
+                }
+                for id in std::mem::take(&mut build.kept_images) {
+                    let (image, format) = fresh.take_image(id).expect("moved above");
+                    self.resources.insert_image(id, image, format);
+                }
+                for (pass, from) in passes.into_iter().zip(kept_from) {
+                    if let (Some(pass), Some(j)) = (pass, from) {
+                        let key = old_key(&self.plan.passes[j]);
+                        old_passes[j] = Some((key, pass));
+                    }
+                }
+                self.passes = old_passes
+                    .into_iter()
+                    .map(|p| p.expect("every old pass is back").1)
+                    .collect();
+                return Err(e);
+            }
+        };
+        for (p, from) in plan.passes.iter().zip(&kept_from) {
+            match from {
+                Some(_) => build.kept_passes.push(p.name.clone()),
+                None => build.built_passes.push(p.name.clone()),
+            }
+        }
+        // The newest frame stays readable where its readback buffer and layout are the same.
+        let readable = build.kept_buffers.contains(&ResourceId::Readback)
+            && same_size
+            && plan.target.format == self.plan.target.format;
+        if !readable {
+            self.latest = None;
+        }
+        if !(same_size
+            && plan.target.format == self.plan.target.format
+            && plan.sampling.jitter_passes == self.plan.sampling.jitter_passes
+            && scene.output.encoding == self.scene.output.encoding)
+        {
+            self.frames = None;
+        }
+        // What was not kept goes now (passes before the resources they point at); the GPU is
+        // idle.
+        drop(old_passes);
+        self.passes = passes;
+        drop(std::mem::replace(&mut self.resources, fresh));
+        self.timestamps = timestamps;
+        self.tracker.keep_images(&build.kept_images);
+        self.jitter = jitter_offsets(plan.sampling.jitter_passes, plan.sampling.msaa);
+        self.partial = None;
+        self.index_count = index_count;
+        self.scene = scene;
+        self.plan = plan;
+        self.build = build;
+        Ok(&self.build)
+    }
+
+    /// The fallible part of a re-plan: allocates what `fresh` lacks, builds the passes that
+    /// were not kept, then uploads the initial data (last: the kept buffers are the old plan's
+    /// until then).
+    fn build_rest(
+        &self,
+        plan: &Plan,
+        fresh: &mut Resources,
+        passes: &mut [Option<Box<dyn Pass>>],
+        data: &InitialData,
+        build: &mut BuildReport,
+    ) -> Result<(Vec<Box<dyn Pass>>, Timestamps), Error> {
+        let started = std::time::Instant::now();
+        for b in &plan.buffers {
+            if !build.kept_buffers.contains(&b.id) {
+                fresh.insert_buffers(b.id, allocate_buffer(&self.ctx, b)?);
+            }
+        }
+        for i in &plan.images {
+            if !build.kept_images.contains(&i.id) {
+                fresh.insert_image(i.id, allocate_image(&self.ctx, plan, i)?, i.format);
+            }
+        }
+        build.allocate_ms = ms_since(started);
+        let started = std::time::Instant::now();
+        let index_count = data.index_data.len() as u32;
+        let mut built: Vec<Option<Box<dyn Pass>>> = Vec::new();
+        for (p, kept) in plan.passes.iter().zip(passes.iter()) {
+            built.push(match kept {
+                Some(_) => None,
+                None => Some(passes::build(&self.ctx, plan, p, fresh, index_count)?),
+            });
+        }
+        build.passes_ms = ms_since(started);
+        let timestamps = Timestamps::new(
+            &self.ctx,
+            self.commands.slots(),
+            2 * plan.passes.len() as u32,
+        )?;
+        let started = std::time::Instant::now();
+        upload(&self.ctx, plan, fresh, data)?;
+        build.upload_ms = ms_since(started);
+        let passes = passes
+            .iter_mut()
+            .zip(built)
+            .map(|(kept, built)| kept.take().or(built).expect("kept or built"))
+            .collect();
+        Ok((passes, timestamps))
+    }
+
+    /// What the last construction or [`Renderer::replan`] kept, built and spent.
+    pub fn build_report(&self) -> &BuildReport {
+        &self.build
     }
 
     /// The plan this renderer was built from: its passes, specialisation constants and what was
@@ -787,6 +937,183 @@ impl Drop for Renderer {
         // Nothing may be freed while the GPU still uses it; the fields then drop themselves.
         let _ = self.commands.drain();
     }
+}
+
+/// What a construction or a re-plan kept, built and spent (host milliseconds).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct BuildReport {
+    /// Planning, the world mesh and the BVH build included.
+    pub plan_ms: f64,
+    /// Of which the BVH build, when something is traced.
+    pub bvh_build_ms: Option<f64>,
+    /// Creating the buffers and images that were not kept.
+    pub allocate_ms: f64,
+    /// The one submission of initial data (every buffer that has some, kept or not).
+    pub upload_ms: f64,
+    /// Creating the pipelines and descriptor sets of the passes that were not kept.
+    pub passes_ms: f64,
+    /// The passes kept from the previous plan, by name.
+    pub kept_passes: Vec<String>,
+    /// The passes built.
+    pub built_passes: Vec<String>,
+    /// The buffers kept (their data uploaded again).
+    pub kept_buffers: Vec<ResourceId>,
+    /// The images kept.
+    pub kept_images: Vec<ResourceId>,
+}
+
+fn ms_since(started: std::time::Instant) -> f64 {
+    started.elapsed().as_secs_f64() * 1e3
+}
+
+/// Everything a built pass depends on: its plan, and what of the whole plan its constructor
+/// reads (samples, shading, every image's format, the index count it draws, and the size for a
+/// trace pass).
+#[derive(PartialEq)]
+struct PassKey {
+    pass: PassPlan,
+    /// Only a trace pass keeps the size (its dispatch): the raster pass's viewport and scissor
+    /// are dynamic, set from its target at record time, and the readback copies its source's
+    /// extent.
+    extent: Option<(u32, u32)>,
+    sampling: plan::Sampling,
+    shading: String,
+    formats: Vec<(ResourceId, plan::Format)>,
+    index_count: u32,
+}
+
+impl PassKey {
+    fn of(plan: &Plan, pass: &PassPlan, index_count: u32) -> PassKey {
+        PassKey {
+            pass: pass.clone(),
+            extent: matches!(
+                pass.kind,
+                plan::PassKind::Trace | plan::PassKind::HybridTrace
+            )
+            .then_some((plan.width, plan.height)),
+            sampling: plan.sampling,
+            shading: plan.shading.clone(),
+            formats: plan.images.iter().map(|i| (i.id, i.format)).collect(),
+            index_count,
+        }
+    }
+}
+
+/// Whether an old plan's buffer can serve as the new one: created alike (size, copies, memory
+/// and usage, which follows from the accesses).
+fn same_buffer(old: &plan::BufferPlan, new: &plan::BufferPlan) -> bool {
+    old.id == new.id
+        && old.bytes_each == new.bytes_each
+        && old.copies == new.copies
+        && old.memory == new.memory
+        && access::buffer_usage(&old.accesses) == access::buffer_usage(&new.accesses)
+}
+
+/// Whether an old plan's image can serve as the new one (the plans' sizes are compared apart).
+fn same_image(old: &plan::ImagePlan, new: &plan::ImagePlan) -> bool {
+    old.id == new.id
+        && old.format == new.format
+        && old.samples == new.samples
+        && access::image_usage(&old.accesses) == access::image_usage(&new.accesses)
+}
+
+fn allocate_buffer(ctx: &Arc<Context>, b: &plan::BufferPlan) -> Result<Vec<Buffer>, GpuError> {
+    let usage = access::buffer_usage(&b.accesses);
+    let location = match b.memory {
+        Memory::DeviceLocal => MemoryLocation::GpuOnly,
+        Memory::HostToDevice => MemoryLocation::CpuToGpu,
+        Memory::DeviceToHost => MemoryLocation::GpuToCpu,
+    };
+    (0..b.copies)
+        .map(|_| Buffer::new(ctx, &b.name, b.bytes_each, usage, location))
+        .collect()
+}
+
+fn allocate_image(ctx: &Arc<Context>, plan: &Plan, i: &plan::ImagePlan) -> Result<Image, GpuError> {
+    let extent = vk::Extent2D {
+        width: plan.width,
+        height: plan.height,
+    };
+    Image::new(
+        ctx,
+        &i.name,
+        extent,
+        access::vk_format(i.format),
+        vk::SampleCountFlags::from_raw(i.samples),
+        access::image_usage(&i.accesses),
+        access::aspect(i.format),
+    )
+}
+
+/// The buffers' initial contents for a plan of a scene: vertices relative to the eye, indices,
+/// materials in GPU order, the trace camera and the BVH.
+struct InitialData {
+    vertex_data: Vec<GpuVertex>,
+    index_data: Vec<u32>,
+    material_data: Vec<GpuMaterial>,
+    camera_data: GpuTraceCamera,
+    bvh: Option<Arc<crate::bvh::Bvh>>,
+}
+
+impl InitialData {
+    fn new(scene: &Scene, plan: &Plan, world: &WorldMesh) -> InitialData {
+        let gpu_index = plan::gpu_material_index(scene.materials.len(), &plan.materials);
+        let (split, index_data) = plan::split_vertices(world, &gpu_index);
+        let eye = scene.camera.eye;
+        let vertex_data = split
+            .iter()
+            .map(|&(v, material)| GpuVertex {
+                position: (world.positions[v as usize] - eye).as_vec3().to_array(),
+                normal: world.normals[v as usize].as_vec3().to_array(),
+                material,
+            })
+            .collect();
+        InitialData {
+            vertex_data,
+            index_data,
+            material_data: gpu_materials(scene, &plan.materials, &gpu_index),
+            camera_data: passes::trace::camera(scene, &jitter_offsets(scene.output.samples, 1)),
+            bvh: plan.bvh.clone(),
+        }
+    }
+
+    fn initial(&self, id: ResourceId) -> Option<&[u8]> {
+        match id {
+            ResourceId::Vertices => Some(bytemuck::cast_slice(&self.vertex_data)),
+            ResourceId::Indices => Some(bytemuck::cast_slice(&self.index_data)),
+            ResourceId::Materials => Some(bytemuck::cast_slice(&self.material_data)),
+            ResourceId::TraceCamera => Some(bytemuck::bytes_of(&self.camera_data)),
+            ResourceId::BvhNodes => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.nodes)),
+            ResourceId::BvhPrimitives => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.primitives)),
+            ResourceId::BvhNormals => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.normals)),
+            _ => None,
+        }
+    }
+}
+
+/// Uploads every buffer of `plan` that has initial data, in one submission.
+fn upload(
+    ctx: &Arc<Context>,
+    plan: &Plan,
+    resources: &Resources,
+    data: &InitialData,
+) -> Result<(), GpuError> {
+    let targets: Vec<(&Buffer, &[u8])> = plan
+        .buffers
+        .iter()
+        .filter_map(|b| {
+            let bytes = data.initial(b.id)?;
+            // The plan sized the buffer from the same data: a mismatch is a bug in one of them.
+            assert_eq!(
+                bytes.len() as u64,
+                b.bytes_each,
+                "planned size of {}",
+                b.name
+            );
+            Some((resources.buffer(b.id, 0), bytes))
+        })
+        .collect();
+    upload::upload_all(ctx, &targets)
 }
 
 fn v4(v: DVec3, w: f32) -> Vec4 {

@@ -30,6 +30,11 @@ pub trait Pass {
     /// Records the pass's work into `rec`. The barriers its declared uses need have been recorded
     /// before, and the label and timestamps around it.
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>);
+
+    /// The resources its descriptor sets point at: the pass may be kept across a re-plan only
+    /// while every one of them is the same object. What it looks up in [`Resources`] while
+    /// recording is not listed.
+    fn bound(&self) -> &[ResourceId];
 }
 
 /// Builds the implementation of `pass`.
@@ -73,6 +78,16 @@ impl Resources {
     /// Registers the per-slot copies of buffer `id` (one copy if it is shared by all slots).
     pub fn insert_buffers(&mut self, id: ResourceId, copies: Vec<Buffer>) {
         self.buffers.insert(id, copies);
+    }
+
+    /// Takes the copies of buffer `id` out, to move them into another renderer's resources.
+    pub fn take_buffers(&mut self, id: ResourceId) -> Option<Vec<Buffer>> {
+        self.buffers.remove(&id)
+    }
+
+    /// Takes image `id` out, with its format (as [`Resources::take_buffers`]).
+    pub fn take_image(&mut self, id: ResourceId) -> Option<(Image, Format)> {
+        self.images.remove(&id)
     }
 
     /// Registers image `id` with its format, which decides its aspect and barrier layouts.
@@ -150,6 +165,12 @@ pub struct Tracker {
 }
 
 impl Tracker {
+    /// Forgets the images not in `kept`, after a re-plan replaced them: a kept image's next
+    /// first use still waits for its last use under the old plan.
+    pub fn keep_images(&mut self, kept: &[ResourceId]) {
+        self.images.retain(|id, _| kept.contains(id));
+    }
+
     /// Starts a frame: every image's previous contents are treated as undefined, so its first
     /// barrier may discard them.
     pub fn begin_frame(&mut self, resources: &Resources) {

@@ -58,6 +58,8 @@ pub struct RasterPass {
     /// What the pass draws into, in location order: the colour target, or hybrid's G-buffer
     /// (and the colour target with vertex shading).
     targets: Vec<ResourceId>,
+    /// The buffers its descriptor sets point at.
+    bound: Vec<ResourceId>,
 }
 
 impl RasterPass {
@@ -126,6 +128,11 @@ impl RasterPass {
             index_count,
             resolve: samples > 1,
             targets,
+            bound: if reads_buffers {
+                vec![ResourceId::Lights, ResourceId::Materials]
+            } else {
+                Vec::new()
+            },
         };
         // On failure, dropping `pass` frees whatever `build` made.
         pass.build(ctx, &spec, samples, slots, shaders, &formats)?;
@@ -235,6 +242,10 @@ impl RasterPass {
 }
 
 impl Pass for RasterPass {
+    fn bound(&self) -> &[ResourceId] {
+        &self.bound
+    }
+
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>) {
         let d = self.ctx.device();
         let cmd = rec.raw();

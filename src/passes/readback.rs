@@ -31,6 +31,10 @@ impl ReadbackPass {
 }
 
 impl Pass for ReadbackPass {
+    fn bound(&self) -> &[ResourceId] {
+        &[]
+    }
+
     fn record(&self, rec: &mut Recording, resources: &Resources, _input: &FrameInput<'_>) {
         let image = resources.image(self.source);
         let buffer = resources.buffer(self.target, rec.slot());

@@ -27,6 +27,8 @@ pub struct TracePass {
     ctx: Arc<Context>,
     compute: ComputePipeline,
     extent: (u32, u32),
+    /// What its descriptor sets point at.
+    bound: Vec<ResourceId>,
 }
 
 impl TracePass {
@@ -107,11 +109,21 @@ impl TracePass {
             ctx: ctx.clone(),
             compute,
             extent: (plan.width, plan.height),
+            bound: buffers
+                .iter()
+                .chain(&images)
+                .chain(&texels)
+                .map(|&(_, id)| id)
+                .collect(),
         })
     }
 }
 
 impl Pass for TracePass {
+    fn bound(&self) -> &[ResourceId] {
+        &self.bound
+    }
+
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>) {
         let counts = resources.buffer(ResourceId::RayCounts, rec.slot());
         // SAFETY: the command buffer is recording; the buffer lives in `resources`, which the

@@ -24,6 +24,7 @@ mod output_faults;
 mod passes;
 mod precision;
 mod raytrace;
+mod replan;
 mod stability_traced;
 mod streaming;
 mod trace_glsl;

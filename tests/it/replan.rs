@@ -1,0 +1,158 @@
+//! `Renderer::replan` (issue 13): a key, camera or size change keeps what the new plan asks for
+//! unchanged, and the frame is bit for bit the one a renderer built afresh for the new scene
+//! renders (same device, same pipelines). Frames are in flight when each re-plan comes.
+
+use crate::common;
+use lampa::plan::ResourceId;
+use lampa::scene::Mode;
+use lampa::{Renderer, Scene};
+
+fn room(mode: Mode) -> Scene {
+    let mut scene = Scene::room().unwrap();
+    scene.output.width = 48;
+    scene.output.height = 36;
+    scene.output.samples = 1;
+    scene.render.mode = mode;
+    scene
+}
+
+/// Streams two frames (left in flight), re-plans for `next` and checks the next frames against
+/// a new renderer of `next`; returns what the re-plan kept.
+fn replan_matches_fresh(renderer: &mut Renderer, next: &Scene) -> lampa::BuildReport {
+    renderer.submit_frame(0.0, None).unwrap();
+    renderer.submit_frame(0.04, None).unwrap();
+    assert_eq!(renderer.in_flight(), 2);
+    let report = renderer.replan(next.clone()).unwrap().clone();
+    assert_eq!(
+        renderer.in_flight(),
+        0,
+        "the re-plan collected the frames in flight"
+    );
+    let ctx = renderer.context().clone();
+    let mut fresh = Renderer::new(ctx, next.clone()).unwrap();
+    let (a, b) = (renderer.plan(), fresh.plan());
+    assert_eq!(
+        (&a.passes, &a.buffers, &a.images),
+        (&b.passes, &b.buffers, &b.images),
+        "the same plan"
+    );
+    for t in [0.5, 0.54] {
+        assert_eq!(
+            renderer.render(t).unwrap(),
+            fresh.render(t).unwrap(),
+            "t = {t} after a re-plan keeping {report:?}"
+        );
+    }
+    // The stream goes on too.
+    renderer.submit_frame(0.6, None).unwrap();
+    renderer.flush().unwrap();
+    let streamed = renderer.latest_frame().unwrap().unwrap().clone();
+    assert_eq!(streamed, fresh.render(0.6).unwrap());
+    report
+}
+
+#[test]
+fn a_camera_move_keeps_every_pass_and_resource_and_renders_the_moved_view() {
+    let ctx = common::context();
+    for mode in [Mode::Raster, Mode::Raytrace] {
+        let scene = room(mode);
+        let mut renderer = Renderer::new(ctx.clone(), scene.clone()).unwrap();
+        let mut moved = scene.clone();
+        moved.camera.eye += lampa::glam::DVec3::new(0.4, 0.1, -0.3);
+        let report = replan_matches_fresh(&mut renderer, &moved);
+        // The trace pass is specialised on the BVH's depth, which a move may change.
+        assert!(
+            report.built_passes.is_empty() || mode == Mode::Raytrace,
+            "{report:?}"
+        );
+        let geometry = match mode {
+            Mode::Raster => ResourceId::Vertices,
+            _ => ResourceId::BvhNodes,
+        };
+        assert!(report.kept_buffers.contains(&geometry), "{report:?}");
+        assert!(
+            report.kept_images.contains(&ResourceId::Colour),
+            "{report:?}"
+        );
+        // The eye-relative geometry was uploaded again: the moved frame differs from the first.
+        let mut first = Renderer::new(ctx.clone(), scene).unwrap();
+        assert_ne!(renderer.render(0.5).unwrap(), first.render(0.5).unwrap());
+    }
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn shadows_mode_shading_and_size_changes_rebuild_only_what_changed() {
+    let ctx = common::context();
+    let mut renderer = Renderer::new(ctx.clone(), room(Mode::Raytrace)).unwrap();
+    // Shadows change the trace pass's specialisation: it is rebuilt, the images stay.
+    let mut shadows = room(Mode::Raytrace);
+    shadows.render.shadows = !shadows.render.shadows;
+    let report = replan_matches_fresh(&mut renderer, &shadows);
+    assert!(
+        report.built_passes.contains(&"trace".to_string()),
+        "{report:?}"
+    );
+    assert!(
+        report.kept_images.contains(&ResourceId::Colour),
+        "{report:?}"
+    );
+    // Raytrace to raster: the raster pass is new; the readback and its buffer stay.
+    let mut raster = shadows.clone();
+    raster.render.mode = Mode::Raster;
+    let report = replan_matches_fresh(&mut renderer, &raster);
+    assert!(
+        report.built_passes.contains(&"raster".to_string()),
+        "{report:?}"
+    );
+    assert!(
+        report.kept_buffers.contains(&ResourceId::Readback),
+        "{report:?}"
+    );
+    // Per-vertex shading: other shaders, the same images.
+    let mut vertex = raster.clone();
+    vertex.render.shading = lampa::scene::Shading::Vertex;
+    let report = replan_matches_fresh(&mut renderer, &vertex);
+    assert!(
+        report.built_passes.contains(&"raster".to_string()),
+        "{report:?}"
+    );
+    // A resize: new images and readback buffers; the raster pipeline, whose viewport is
+    // dynamic, and the scene's buffers stay.
+    let mut smaller = vertex.clone();
+    smaller.output.width = 40;
+    smaller.output.height = 30;
+    let report = replan_matches_fresh(&mut renderer, &smaller);
+    assert!(
+        report.kept_passes.contains(&"raster".to_string()),
+        "{report:?}"
+    );
+    assert!(report.kept_images.is_empty(), "{report:?}");
+    assert!(
+        !report.kept_buffers.contains(&ResourceId::Readback),
+        "{report:?}"
+    );
+    assert!(
+        report.kept_buffers.contains(&ResourceId::Vertices),
+        "{report:?}"
+    );
+    // And back to raytrace at the new size.
+    let mut traced = smaller.clone();
+    traced.render.mode = Mode::Raytrace;
+    replan_matches_fresh(&mut renderer, &traced);
+    common::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn a_replan_that_cannot_be_planned_leaves_the_renderer_as_it_was() {
+    let ctx = common::context();
+    let scene = room(Mode::Raster);
+    let mut renderer = Renderer::new(ctx.clone(), scene.clone()).unwrap();
+    let before = renderer.render(0.2).unwrap();
+    let mut bad = scene.clone();
+    bad.camera.fov_y = 500.0;
+    let e = renderer.replan(bad).unwrap_err();
+    assert_eq!(e.exit_code(), 2, "{e}");
+    assert_eq!(renderer.render(0.2).unwrap(), before);
+    common::assert_no_validation_messages(&ctx);
+}
