@@ -178,6 +178,7 @@ pub fn run(options: ViewOptions) -> Result<Arc<Context>, Error> {
         timing: None,
         submitted: 0,
         overlapped: 0,
+        first_after_replan: false,
         error: None,
     };
     event_loop.set_control_flow(ControlFlow::Poll);
@@ -326,6 +327,8 @@ struct App {
     /// Frames submitted, and how many of them while an earlier frame was still in flight.
     submitted: u64,
     overlapped: u64,
+    /// The next collected frame is the first of a re-plan.
+    first_after_replan: bool,
     /// The newest collected frame's timing.
     timing: Option<FrameTiming>,
     /// When the last frame was submitted: the frame time is the interval between submissions.
@@ -346,6 +349,19 @@ impl App {
 
     /// Takes a collected frame's timing: the title's GPU time and rays, and the benchmark's.
     fn collected(&mut self, timing: FrameTiming) {
+        if std::mem::take(&mut self.first_after_replan) {
+            // Lavapipe compiles a new pipeline's shaders at its first use.
+            log::info!(
+                "first frame after the re-plan: GPU {:.1} ms ({})",
+                timing.gpu_ms,
+                timing
+                    .passes
+                    .iter()
+                    .map(|p| format!("{} {:.1}", p.name, p.gpu_ms))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
         if let Some(bench) = &mut self.bench {
             bench.gpu_ms.push(timing.gpu_ms);
         }
@@ -459,13 +475,20 @@ impl App {
         if self.jittered.contains(&jitter_key) {
             scene.output.samples = 1;
         }
-        // Drop the old one first (its frames in flight drained, the one on screen kept for a
-        // screenshot): on lavapipe device memory is host memory.
-        self.keep_on_screen()?;
-        self.renderer = None;
+        // A camera move keeps the frame on screen readable in the renderer (same size and
+        // target: its readback buffer stays); any other change may replace that buffer, so the
+        // frame is read out first.
+        let camera_only = self.built.as_ref().is_some_and(|b| {
+            (b.extent, b.settings, b.generation) == (extent, self.settings, self.generation)
+        });
+        if camera_only {
+            self.flush_renderer()?;
+        } else {
+            self.keep_on_screen()?;
+        }
         let started = Instant::now();
-        let plan = self.options.plan;
-        let mut renderer = Renderer::with_options(self.ctx.clone(), scene.clone(), plan)?;
+        self.build_renderer(scene.clone())?;
+        let renderer = self.renderer.as_ref().expect("just built");
         if renderer.plan().sampling.jitter_passes > 1 {
             // The jittered passes are averaged on the host; the blit sees one of them. One
             // sample keeps the window, the screenshot and its scene file the same image.
@@ -474,25 +497,49 @@ impl App {
                     "{} samples in {:?} mode are {} jittered renders averaged on the host; the \
                      view renders 1 sample per pixel (screenshots and their scene files too)",
                     scene.output.samples,
-                    mode_of(&renderer),
+                    mode_of(renderer),
                     renderer.plan().sampling.jitter_passes
                 );
                 self.single_sample_note = true;
             }
-            drop(renderer);
             self.jittered.push(jitter_key);
             scene.output.samples = 1;
-            renderer = Renderer::with_options(self.ctx.clone(), scene, plan)?;
+            self.build_renderer(scene)?;
         }
+        let renderer = self.renderer.as_ref().expect("just built");
+        let b = renderer.build_report();
         log::info!(
-            "re-planned for {}x{}, {:?}: {:.1} ms",
+            "re-planned for {}x{}, {:?}: {:.1} ms (plan {:.1} ms, BVH {:.1} ms of it; create \
+             {:.1} ms; upload {:.1} ms; pipelines {:.1} ms); kept passes {:?}, built {:?}",
             extent.0,
             extent.1,
-            mode_of(&renderer),
-            started.elapsed().as_secs_f64() * 1e3
+            mode_of(renderer),
+            started.elapsed().as_secs_f64() * 1e3,
+            b.plan_ms,
+            b.bvh_build_ms.unwrap_or(0.0),
+            b.allocate_ms,
+            b.upload_ms,
+            b.passes_ms,
+            b.kept_passes,
+            b.built_passes,
         );
-        self.renderer = Some(renderer);
+        self.first_after_replan = true;
         self.built = Some(wanted);
+        Ok(())
+    }
+
+    /// Re-plans the renderer for `scene`, keeping what the new plan leaves unchanged; the first
+    /// time, builds it.
+    fn build_renderer(&mut self, scene: Scene) -> Result<(), Error> {
+        match &mut self.renderer {
+            Some(renderer) => {
+                renderer.replan(scene)?;
+            }
+            None => {
+                let renderer = Renderer::with_options(self.ctx.clone(), scene, self.options.plan)?;
+                self.renderer = Some(renderer);
+            }
+        }
         Ok(())
     }
 
@@ -697,11 +744,10 @@ impl App {
                 let previous = (
                     std::mem::replace(&mut self.base, scene),
                     self.generation,
-                    self.renderer.take(),
-                    self.built.take(),
+                    self.built.clone(),
                 );
                 self.generation += 1;
-                let extent = previous.3.as_ref().map(|b| b.extent);
+                let extent = previous.2.as_ref().map(|b| b.extent);
                 let planned = match extent {
                     Some(extent) => self.ensure_renderer(extent),
                     None => Ok(()),
@@ -715,8 +761,10 @@ impl App {
                         (self.options.report)(e);
                         self.base = previous.0;
                         self.generation = previous.1;
-                        self.renderer = previous.2;
-                        self.built = previous.3;
+                        // A failed re-plan left the renderer as it was, but its second try at
+                        // one sample may have gone through: the next redraw plans the last
+                        // good scene again (keeping what it can).
+                        self.built = None;
                     }
                 }
             }
