@@ -656,9 +656,10 @@ impl Renderer {
     }
 
     /// The newest streamed frame, read back: what a window presented last. Call
-    /// [`Renderer::flush`] first; `None` while a newer frame is still in flight, and before any
-    /// frame was streamed or after [`Renderer::render_each`] reused the slots. The frame is
-    /// lent, as [`Renderer::render_each`] lends its frames.
+    /// [`Renderer::flush`] first: `None` while any streamed frame is in flight, before any was
+    /// collected, after [`Renderer::render_each`] reused the slots, and after a
+    /// [`Renderer::replan`] that replaced the readback buffers or changed the size or target.
+    /// The frame is lent, as [`Renderer::render_each`] lends its frames.
     pub fn latest_frame(&mut self) -> Result<Option<&Frame>, Error> {
         let Some(slot) = self.latest else {
             return Ok(None);

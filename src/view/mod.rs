@@ -1,14 +1,18 @@
 //! `lampa view`: a live window on the same renderer. The offscreen [`Renderer`] makes every
 //! frame, as it does for `render`; the window is one more consumer of its frames: the renderer's
 //! finished image is blitted into a swapchain image in the frame's own submission
-//! ([`swapchain::Blit`]), and the frame read back with it is what a screenshot writes.
+//! ([`swapchain::Blit`]), and the newest frame read back is what a screenshot writes.
 //!
 //! - The animation runs in real time (space pauses; `,` and `.` step a frame; `[` and `]` halve
 //!   and double the speed); the left button orbits, the right or middle button pans, the wheel
 //!   zooms, R resets the camera; M, V and S switch mode, shading and shadows.
-//! - A change of camera, size, mode, shading or shadows re-plans the renderer (planning and
-//!   uploading the room takes 10 to 180 ms on lavapipe, less than one of its frames); the device,
-//!   window and swapchain stay. A resize recreates the swapchain first.
+//! - Two frames are in flight: a redraw waits only for the frame two redraws back, whose slot's
+//!   acquire semaphore it then reuses ([`Renderer::reclaim`], [`Renderer::submit_frame`]), and
+//!   presents without waiting. Whatever replaces what those frames use collects them first.
+//! - A change of camera, size, mode, shading or shadows re-plans the renderer in place
+//!   ([`Renderer::replan`]: what the new plan asks for unchanged is kept; a camera drag on the
+//!   room re-plans in a few ms); the device, window and swapchain stay. A resize recreates the
+//!   swapchain first.
 //! - The scene file and its meshes are watched ([`watch`]); an edit reloads, and a bad edit
 //!   prints the same located error `render` prints and keeps the last good scene on screen.
 //! - F12 or P writes a screenshot ([`shot`]); `--script` plays timed input ([`script`]).
