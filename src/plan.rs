@@ -1036,6 +1036,15 @@ pub fn colour_target(
     }
 }
 
+/// The traversal stack the trace pipeline is specialised on: the BVH's depth rounded up to a
+/// multiple of 4. A camera move rebuilds the eye-relative BVH, whose depth may change by a level
+/// (the room's is 7 or 8 as the eye moves); rounding keeps the specialisation, and so the
+/// pipeline, across such moves ([`crate::Renderer::replan`]). A deeper stack than the tree needs
+/// is only unused room.
+fn bvh_stack_size(depth: u32) -> u32 {
+    depth.next_multiple_of(4).min(crate::bvh::STACK_SIZE)
+}
+
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
 /// `VERTEX_SHADING` where the kernel reads it (hybrid: `Some(shading is vertex)`).
 fn trace_specialisation(
@@ -1079,7 +1088,11 @@ fn trace_specialisation(
                 spec_id::HAS_EXACT_FRESNEL,
                 exact as u32,
             ),
-            ("BVH_STACK_SIZE", spec_id::BVH_STACK_SIZE, bvh.depth),
+            (
+                "BVH_STACK_SIZE",
+                spec_id::BVH_STACK_SIZE,
+                bvh_stack_size(bvh.depth),
+            ),
         ]
         .into_iter()
         .map(|(name, id, value)| SpecConstant {
@@ -1780,7 +1793,8 @@ mod tests {
             s.render.min_weight as f32
         );
         let bvh = p.bvh.as_ref().expect("a BVH for the trace pass");
-        assert_eq!(spec["BVH_STACK_SIZE"], bvh.depth);
+        assert!((bvh.depth..bvh.depth + 4).contains(&spec["BVH_STACK_SIZE"]));
+        assert_eq!(spec["BVH_STACK_SIZE"] % 4, 0);
         let ids: Vec<ResourceId> = p.buffers.iter().map(|b| b.id).collect();
         for id in [
             ResourceId::BvhNodes,

@@ -241,15 +241,16 @@ impl Renderer {
 
     /// Re-plans for `scene` (a new camera, size, mode, shading, shadows, lights or materials) and
     /// keeps what the new plan asks for unchanged: a pass whose plan (shaders, specialisation
-    /// constants, uses), size, sample count, shading, image formats and index count are the same
-    /// and whose descriptor sets point only at kept resources; an image of the same id, format,
+    /// constants, uses), sample count, shading, image formats and index count are the same, its
+    /// descriptor sets pointed at the new plan's resources; an image of the same id, format,
     /// samples, usage and size; a buffer of the same id, size, copies, memory and usage, its
     /// initial data uploaded again. The rest is built anew and the old dropped. The frame is
     /// the one a new [`Renderer::with_options`] of `scene` would render.
     ///
     /// Frames in flight are collected first (their timings join [`Renderer::timings`]). A
     /// scene or plan error leaves the renderer as it was; so does a device error while building,
-    /// which puts back what it had moved.
+    /// which puts back what it had moved (should pointing the kept passes back fail too, they
+    /// are dropped and frames record nothing until a re-plan succeeds).
     pub fn replan(&mut self, scene: Scene) -> Result<&BuildReport, Error> {
         scene.validate()?;
         let started = std::time::Instant::now();
@@ -283,8 +284,8 @@ impl Renderer {
                 build.kept_images.push(i.id);
             }
         }
-        // A pass is kept where everything it was built from is the same, and every resource its
-        // descriptor sets point at is the same object.
+        // A pass is kept where everything it was built from is the same; its descriptor sets are
+        // pointed at the new resources below.
         let old_key = |p: &PassPlan| PassKey::of(&self.plan, p, self.index_count);
         let mut old_passes: Vec<Option<(PassKey, Box<dyn Pass>)>> = self
             .plan
@@ -298,14 +299,9 @@ impl Renderer {
         let mut passes: Vec<Option<Box<dyn Pass>>> = Vec::new();
         for p in &plan.passes {
             let key = PassKey::of(&plan, p, index_count);
-            let found = old_passes.iter().position(|old| {
-                old.as_ref().is_some_and(|(k, pass)| {
-                    *k == key
-                        && pass.bound().iter().all(|id| {
-                            build.kept_buffers.contains(id) || build.kept_images.contains(id)
-                        })
-                })
-            });
+            let found = old_passes
+                .iter()
+                .position(|old| old.as_ref().is_some_and(|(k, _)| *k == key));
             kept_from.push(found);
             passes.push(found.and_then(|j| old_passes[j].take().map(|(_, pass)| pass)));
         }
@@ -322,16 +318,27 @@ impl Renderer {
                     let (image, format) = fresh.take_image(id).expect("moved above");
                     self.resources.insert_image(id, image, format);
                 }
+                let mut pointed_back = true;
                 for (pass, from) in passes.into_iter().zip(kept_from) {
-                    if let (Some(pass), Some(j)) = (pass, from) {
+                    if let (Some(mut pass), Some(j)) = (pass, from) {
+                        // It may point at the new resources already: back at the old ones,
+                        // which it was built over and fitted.
+                        pointed_back &= pass.rebind(&self.plan, &self.resources).is_ok();
                         let key = old_key(&self.plan.passes[j]);
                         old_passes[j] = Some((key, pass));
                     }
                 }
-                self.passes = old_passes
-                    .into_iter()
-                    .map(|p| p.expect("every old pass is back").1)
-                    .collect();
+                if pointed_back {
+                    self.passes = old_passes
+                        .into_iter()
+                        .map(|p| p.expect("every old pass is back").1)
+                        .collect();
+                } else {
+                    // No descriptor set may name a freed object: without passes the renderer
+                    // records nothing until a re-plan succeeds and builds them all.
+                    drop(old_passes);
+                    self.plan.passes.clear();
+                }
                 return Err(e);
             }
         };
@@ -412,6 +419,10 @@ impl Renderer {
         let started = std::time::Instant::now();
         upload(&self.ctx, plan, fresh, data)?;
         build.upload_ms = ms_since(started);
+        // Last: an error before it leaves the kept passes pointing at the old resources.
+        for pass in passes.iter_mut().flatten() {
+            pass.rebind(plan, fresh)?;
+        }
         let passes = passes
             .iter_mut()
             .zip(built)
@@ -967,16 +978,13 @@ fn ms_since(started: std::time::Instant) -> f64 {
     started.elapsed().as_secs_f64() * 1e3
 }
 
-/// Everything a built pass depends on: its plan, and what of the whole plan its constructor
-/// reads (samples, shading, every image's format, the index count it draws, and the size for a
-/// trace pass).
+/// Everything a built pass's pipeline depends on: its plan, and what of the whole plan its
+/// constructor reads (samples, shading, every image's format, the index count it draws). The
+/// size is not in it: [`Pass::rebind`] gives a kept pass the new one (the raster pass's viewport
+/// and scissor are dynamic; the trace pass's dispatch is recorded from it).
 #[derive(PartialEq)]
 struct PassKey {
     pass: PassPlan,
-    /// Only a trace pass keeps the size (its dispatch): the raster pass's viewport and scissor
-    /// are dynamic, set from its target at record time, and the readback copies its source's
-    /// extent.
-    extent: Option<(u32, u32)>,
     sampling: plan::Sampling,
     shading: String,
     formats: Vec<(ResourceId, plan::Format)>,
@@ -987,11 +995,6 @@ impl PassKey {
     fn of(plan: &Plan, pass: &PassPlan, index_count: u32) -> PassKey {
         PassKey {
             pass: pass.clone(),
-            extent: matches!(
-                pass.kind,
-                plan::PassKind::Trace | plan::PassKind::HybridTrace
-            )
-            .then_some((plan.width, plan.height)),
             sampling: plan.sampling,
             shading: plan.shading.clone(),
             formats: plan.images.iter().map(|i| (i.id, i.format)).collect(),

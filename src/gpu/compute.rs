@@ -233,6 +233,17 @@ impl ComputePipeline {
         );
     }
 
+    /// Destroys the texel-buffer views made so far, before every binding is written again (a
+    /// re-plan that replaced the buffers). The caller has waited for every submission that used
+    /// the sets, and writes each texel binding again before the next.
+    pub fn release_views(&mut self) {
+        for view in self.views.drain(..) {
+            // SAFETY: no pending submission uses the view (the caller waited), and the sets
+            // that name it are written again before any use.
+            unsafe { self.ctx.device().destroy_buffer_view(view, None) };
+        }
+    }
+
     /// Points texel-buffer `binding` of set `set` at the whole of `buffer`, viewed as RGBA32UI
     /// texels (the buffer's size a multiple of 16 bytes, created with UNIFORM_TEXEL_BUFFER).
     /// Fails when the buffer holds more texels than the device's `maxTexelBufferElements`.

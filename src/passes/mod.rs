@@ -31,10 +31,10 @@ pub trait Pass {
     /// before, and the label and timestamps around it.
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>);
 
-    /// The resources its descriptor sets point at: the pass may be kept across a re-plan only
-    /// while every one of them is the same object. What it looks up in [`Resources`] while
-    /// recording is not listed.
-    fn bound(&self) -> &[ResourceId];
+    /// Points its descriptor sets at `resources` and takes `plan`'s size, for a re-plan that
+    /// keeps the pass (its pipeline) while buffers or images it reads may be new objects. The
+    /// GPU is idle: no submission uses the sets.
+    fn rebind(&mut self, plan: &Plan, resources: &Resources) -> Result<()>;
 }
 
 /// Builds the implementation of `pass`.

@@ -58,8 +58,6 @@ pub struct RasterPass {
     /// What the pass draws into, in location order: the colour target, or hybrid's G-buffer
     /// (and the colour target with vertex shading).
     targets: Vec<ResourceId>,
-    /// The buffers its descriptor sets point at.
-    bound: Vec<ResourceId>,
 }
 
 impl RasterPass {
@@ -128,11 +126,6 @@ impl RasterPass {
             index_count,
             resolve: samples > 1,
             targets,
-            bound: if reads_buffers {
-                vec![ResourceId::Lights, ResourceId::Materials]
-            } else {
-                Vec::new()
-            },
         };
         // On failure, dropping `pass` frees whatever `build` made.
         pass.build(ctx, &spec, samples, slots, shaders, &formats)?;
@@ -242,8 +235,17 @@ impl RasterPass {
 }
 
 impl Pass for RasterPass {
-    fn bound(&self) -> &[ResourceId] {
-        &self.bound
+    fn rebind(&mut self, _plan: &Plan, resources: &Resources) -> Result<()> {
+        // The viewport and scissor are dynamic, set from the target while recording: only the
+        // buffers the sets name are pointed anew.
+        for slot in 0..self.sets.len() {
+            self.bind_buffers(
+                slot,
+                resources.buffer(ResourceId::Lights, slot),
+                resources.buffer(ResourceId::Materials, slot),
+            );
+        }
+        Ok(())
     }
 
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>) {

@@ -5,7 +5,7 @@
 use crate::gpu::commands::Recording;
 use crate::gpu::readback;
 use crate::passes::{FrameInput, Pass, Resources};
-use crate::plan::{Access, PassPlan, ResourceId};
+use crate::plan::{Access, PassPlan, Plan, ResourceId};
 
 /// Copies the resolved colour image into the host-visible readback buffer of the frame slot, so the
 /// host can read the frame once the slot's fence has signalled.
@@ -31,8 +31,9 @@ impl ReadbackPass {
 }
 
 impl Pass for ReadbackPass {
-    fn bound(&self) -> &[ResourceId] {
-        &[]
+    fn rebind(&mut self, _plan: &Plan, _resources: &Resources) -> crate::gpu::Result<()> {
+        // It looks its image and buffer up while recording: nothing to point anew.
+        Ok(())
     }
 
     fn record(&self, rec: &mut Recording, resources: &Resources, _input: &FrameInput<'_>) {

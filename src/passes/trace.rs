@@ -28,7 +28,32 @@ pub struct TracePass {
     compute: ComputePipeline,
     extent: (u32, u32),
     /// What its descriptor sets point at.
-    bound: Vec<ResourceId>,
+    bindings: Bindings,
+}
+
+/// The resources a trace pass's descriptor sets point at, by binding.
+struct Bindings {
+    buffers: Vec<(u32, ResourceId)>,
+    images: Vec<(u32, ResourceId)>,
+    texels: Vec<(u32, ResourceId)>,
+}
+
+impl Bindings {
+    /// Writes every binding of every frame slot's set.
+    fn bind(&self, compute: &mut ComputePipeline, resources: &Resources) -> Result<()> {
+        for slot in 0..crate::plan::FRAME_SLOTS as usize {
+            for &(b, id) in &self.buffers {
+                compute.bind_buffer(slot, b, resources.buffer(id, slot));
+            }
+            for &(b, id) in &self.images {
+                compute.bind_storage_image(slot, b, resources.image(id));
+            }
+            for &(b, id) in &self.texels {
+                compute.bind_texel_buffer(slot, b, resources.buffer(id, slot))?;
+            }
+        }
+        Ok(())
+    }
 }
 
 impl TracePass {
@@ -94,34 +119,26 @@ impl TracePass {
                 sets: slots,
             },
         )?;
-        for slot in 0..slots {
-            for &(b, id) in &buffers {
-                compute.bind_buffer(slot, b, resources.buffer(id, slot));
-            }
-            for &(b, id) in &images {
-                compute.bind_storage_image(slot, b, resources.image(id));
-            }
-            for &(b, id) in &texels {
-                compute.bind_texel_buffer(slot, b, resources.buffer(id, slot))?;
-            }
-        }
+        let bindings = Bindings {
+            buffers,
+            images,
+            texels: texels.to_vec(),
+        };
+        bindings.bind(&mut compute, resources)?;
         Ok(TracePass {
             ctx: ctx.clone(),
             compute,
             extent: (plan.width, plan.height),
-            bound: buffers
-                .iter()
-                .chain(&images)
-                .chain(&texels)
-                .map(|&(_, id)| id)
-                .collect(),
+            bindings,
         })
     }
 }
 
 impl Pass for TracePass {
-    fn bound(&self) -> &[ResourceId] {
-        &self.bound
+    fn rebind(&mut self, plan: &Plan, resources: &Resources) -> Result<()> {
+        self.extent = (plan.width, plan.height);
+        self.compute.release_views();
+        self.bindings.bind(&mut self.compute, resources)
     }
 
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>) {

@@ -60,11 +60,9 @@ fn a_camera_move_keeps_every_pass_and_resource_and_renders_the_moved_view() {
         let mut moved = scene.clone();
         moved.camera.eye += lampa::glam::DVec3::new(0.4, 0.1, -0.3);
         let report = replan_matches_fresh(&mut renderer, &moved);
-        // The trace pass is specialised on the BVH's depth, which a move may change.
-        assert!(
-            report.built_passes.is_empty() || mode == Mode::Raytrace,
-            "{report:?}"
-        );
+        // The trace pass's stack size is the BVH's depth rounded up, so this move keeps it,
+        // pointed at the rebuilt BVH's buffers where their sizes changed.
+        assert!(report.built_passes.is_empty(), "{report:?}");
         let geometry = match mode {
             Mode::Raster => ResourceId::Vertices,
             _ => ResourceId::BvhNodes,
@@ -136,10 +134,20 @@ fn shadows_mode_shading_and_size_changes_rebuild_only_what_changed() {
         report.kept_buffers.contains(&ResourceId::Vertices),
         "{report:?}"
     );
-    // And back to raytrace at the new size.
+    // And back to raytrace at the new size, then a resize there: the trace pipeline stays,
+    // its sets pointed at the new target and its dispatch at the new size.
     let mut traced = smaller.clone();
     traced.render.mode = Mode::Raytrace;
     replan_matches_fresh(&mut renderer, &traced);
+    let mut resized = traced.clone();
+    resized.output.width = 52;
+    resized.output.height = 28;
+    let report = replan_matches_fresh(&mut renderer, &resized);
+    assert!(
+        report.kept_passes.contains(&"trace".to_string()),
+        "{report:?}"
+    );
+    assert!(report.kept_images.is_empty(), "{report:?}");
     common::assert_no_validation_messages(&ctx);
 }
 
