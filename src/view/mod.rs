@@ -289,8 +289,8 @@ struct Bench {
 
 /// The frame on screen, with what made it.
 struct OnScreen {
-    /// Read back from the renderer when a screenshot asks or before the renderer that holds it
-    /// is replaced; `None`: still only in the renderer's readback buffer.
+    /// Read back from the renderer when a screenshot asks or before a re-plan that may replace
+    /// the readback buffer holding it; `None`: still only in that buffer.
     frame: Option<Frame>,
     scene: Scene,
     time: f64,
@@ -373,7 +373,7 @@ impl App {
     }
 
     /// Collects the frames in flight and reads the frame on screen out of the renderer: for a
-    /// screenshot, and before the renderer that holds it is replaced.
+    /// screenshot, and before a re-plan that may replace the buffer holding it.
     fn keep_on_screen(&mut self) -> Result<(), Error> {
         self.flush_renderer()?;
         if let (Some(on), Some(renderer)) = (&mut self.last, &mut self.renderer) {
