@@ -6,11 +6,12 @@ use crate::frame::Frame;
 use crate::gpu::commands::Commands;
 use crate::gpu::timing::Timestamps;
 use crate::gpu::types::{
-    GpuFrame, GpuLight, GpuMaterial, GpuVertex, LIGHT_DIRECTIONAL, LIGHT_POINT, LIGHT_SPOT,
+    GpuFrame, GpuLight, GpuMaterial, GpuTraceCamera, GpuVertex, LIGHT_DIRECTIONAL, LIGHT_POINT,
+    LIGHT_SPOT,
 };
 use crate::gpu::{readback, upload, Buffer, Context, GpuError, Image};
 use crate::passes::{self, access, FrameInput, Pass, Resources, Tracker};
-use crate::plan::{self, DeviceCaps, Memory, Plan, ResourceId};
+use crate::plan::{self, DeviceCaps, Draw, Memory, PassPlan, Plan, ResourceId};
 use crate::reference::light::cos_cutoff;
 use crate::scene::tessellate::{build_world, WorldMesh};
 use crate::scene::{animation, camera, Light, LightKind, Material, PosedLight, Scene};
@@ -101,6 +102,12 @@ pub struct Renderer {
     ctx: Arc<Context>,
     scene: Scene,
     plan: Plan,
+    /// What the plan was made with, for a re-plan.
+    options: plan::PlanOptions,
+    /// The raster pass's draws, one per material (baked into its recording).
+    draws: Vec<Draw>,
+    /// What the last construction or re-plan kept, built and spent.
+    build: BuildReport,
     /// Per frame slot, the job (frame and jittered pass) in flight in it, if any.
     pending: Vec<Option<usize>>,
     jitter: Vec<(f64, f64)>,
@@ -114,6 +121,14 @@ pub struct Renderer {
     /// The frame [`Renderer::render_each`] lends out and the jittered pass it averages in,
     /// allocated at the first frame and kept for every later one.
     frames: Option<(Frame, Frame)>,
+    /// Per frame slot, the time of the streamed frame ([`Renderer::submit_frame`]) in flight in
+    /// it, if any.
+    streamed: Vec<Option<f64>>,
+    /// The slot the next streamed frame goes into.
+    stream_next: usize,
+    /// The slot whose readback buffer holds the newest streamed frame, once it is collected
+    /// and until the slot is submitted again.
+    latest: Option<usize>,
 }
 
 impl Renderer {
@@ -151,9 +166,13 @@ impl Renderer {
         options: plan::PlanOptions,
     ) -> Result<Renderer, Error> {
         scene.validate()?;
+        let started = std::time::Instant::now();
         let world = build_world(&scene);
         let plan = plan::plan_with(&scene, &device_caps(&ctx), &world, options)?;
-        Renderer::with_plan(ctx, scene, plan, &world)
+        let plan_ms = ms_since(started);
+        let mut renderer = Renderer::with_plan(ctx, scene, plan, &world, options)?;
+        renderer.build.plan_ms = plan_ms;
+        Ok(renderer)
     }
 
     /// Allocates exactly what `plan` lists, uploads the initial buffers in one submission and
@@ -163,86 +182,34 @@ impl Renderer {
         scene: Scene,
         plan: Plan,
         world: &WorldMesh,
+        options: plan::PlanOptions,
     ) -> Result<Renderer, Error> {
         let slot_count = plan::FRAME_SLOTS as usize;
-        let gpu_index = plan::gpu_material_index(scene.materials.len(), &plan.materials);
-        let material_data = gpu_materials(&scene, &plan.materials, &gpu_index);
-        let (index_data, draws) = plan::raster_draws(world, &gpu_index, &material_data);
-        let eye = scene.camera.eye;
-        let vertex_data: Vec<GpuVertex> = world
-            .positions
-            .iter()
-            .zip(&world.normals)
-            .map(|(&p, n)| GpuVertex {
-                position: (p - eye).as_vec3().to_array(),
-                normal: n.as_vec3().to_array(),
-            })
-            .collect();
-        let camera_data = passes::trace::camera(&scene, &jitter_offsets(scene.output.samples, 1));
-        let bvh = plan.bvh.clone();
-        let initial = |id: ResourceId| -> Option<&[u8]> {
-            match id {
-                ResourceId::Vertices => Some(bytemuck::cast_slice(&vertex_data)),
-                ResourceId::Indices => Some(bytemuck::cast_slice(&index_data)),
-                ResourceId::Materials => Some(bytemuck::cast_slice(&material_data)),
-                ResourceId::TraceCamera => Some(bytemuck::bytes_of(&camera_data)),
-                ResourceId::BvhNodes => Some(bytemuck::cast_slice(&bvh.as_ref()?.nodes)),
-                ResourceId::BvhPrimitives => Some(bytemuck::cast_slice(&bvh.as_ref()?.primitives)),
-                ResourceId::BvhNormals => Some(bytemuck::cast_slice(&bvh.as_ref()?.normals)),
-                _ => None,
-            }
+        let data = InitialData::new(&scene, &plan, world);
+        let mut build = BuildReport {
+            bvh_build_ms: plan.bvh_build_ms,
+            ..BuildReport::default()
         };
-
+        let started = std::time::Instant::now();
         let mut resources = Resources::default();
-        let mut uploads = Vec::new();
         for b in &plan.buffers {
-            let usage = access::buffer_usage(&b.accesses);
-            let location = match b.memory {
-                Memory::DeviceLocal => MemoryLocation::GpuOnly,
-                Memory::HostToDevice => MemoryLocation::CpuToGpu,
-                Memory::DeviceToHost => MemoryLocation::GpuToCpu,
-            };
-            let copies = (0..b.copies)
-                .map(|_| Buffer::new(&ctx, &b.name, b.bytes_each, usage, location))
-                .collect::<Result<Vec<_>, GpuError>>()?;
-            if let Some(data) = initial(b.id) {
-                // The plan sized the buffer from the same data: a mismatch is a bug in one of them.
-                assert_eq!(
-                    data.len() as u64,
-                    b.bytes_each,
-                    "planned size of {}",
-                    b.name
-                );
-                uploads.push((b.id, data));
-            }
-            resources.insert_buffers(b.id, copies);
+            resources.insert_buffers(b.id, allocate_buffer(&ctx, b)?);
         }
-        let targets: Vec<(&Buffer, &[u8])> = uploads
-            .iter()
-            .map(|&(id, data)| (resources.buffer(id, 0), data))
-            .collect();
-        upload::upload_all(&ctx, &targets)?;
-        let extent = vk::Extent2D {
-            width: plan.width,
-            height: plan.height,
-        };
         for i in &plan.images {
-            let image = Image::new(
-                &ctx,
-                &i.name,
-                extent,
-                access::vk_format(i.format),
-                vk::SampleCountFlags::from_raw(i.samples),
-                access::image_usage(&i.accesses),
-                access::aspect(i.format),
-            )?;
-            resources.insert_image(i.id, image, i.format);
+            resources.insert_image(i.id, allocate_image(&ctx, &plan, i)?, i.format);
         }
+        build.allocate_ms = ms_since(started);
+        let started = std::time::Instant::now();
+        upload(&ctx, &plan, &resources, &data)?;
+        build.upload_ms = ms_since(started);
+        let started = std::time::Instant::now();
         let passes = plan
             .passes
             .iter()
-            .map(|p| passes::build(&ctx, &plan, p, &resources, &draws))
+            .map(|p| passes::build(&ctx, &plan, p, &resources, &data.draws))
             .collect::<Result<Vec<_>, GpuError>>()?;
+        build.passes_ms = ms_since(started);
+        build.built_passes = plan.passes.iter().map(|p| p.name.clone()).collect();
         let commands = Commands::new(&ctx, slot_count)?;
         let timestamps = Timestamps::new(&ctx, slot_count, 2 * passes.len() as u32)?;
         let jitter = jitter_offsets(plan.sampling.jitter_passes, plan.sampling.msaa);
@@ -250,6 +217,9 @@ impl Renderer {
             ctx,
             scene,
             plan,
+            options,
+            draws: data.draws.clone(),
+            build,
             commands,
             passes,
             timestamps,
@@ -262,7 +232,205 @@ impl Renderer {
             frames_done: 0,
             posed: None,
             frames: None,
+            streamed: vec![None; slot_count],
+            stream_next: 0,
+            latest: None,
         })
+    }
+
+    /// Re-plans for `scene` (a new camera, size, mode, shading, shadows, lights or materials) and
+    /// keeps what the new plan asks for unchanged: a pass whose plan (shaders, specialisation
+    /// constants, uses), sample count, shading, image formats and index count are the same, its
+    /// descriptor sets pointed at the new plan's resources; an image of the same id, format,
+    /// samples, usage and size; a buffer of the same id, size, copies, memory and usage, its
+    /// initial data uploaded again. The rest is built anew and the old dropped. The frame is
+    /// the one a new [`Renderer::with_options`] of `scene` would render.
+    ///
+    /// Frames in flight are collected first (their timings join [`Renderer::timings`]). A
+    /// scene or plan error leaves the renderer as it was; so does a device error while building,
+    /// which puts back what it had moved (should pointing the kept passes back fail too, they
+    /// are dropped and frames record nothing until a re-plan succeeds).
+    pub fn replan(&mut self, scene: Scene) -> Result<&BuildReport, Error> {
+        scene.validate()?;
+        let started = std::time::Instant::now();
+        let world = build_world(&scene);
+        let plan = plan::plan_with(&scene, &device_caps(&self.ctx), &world, self.options)?;
+        let plan_ms = ms_since(started);
+        let flushed = self.flush()?;
+        self.timings.extend(flushed);
+        // Nothing of the old plan may be in use while it is taken apart.
+        self.commands.wait_all()?;
+        let data = InitialData::new(&scene, &plan, &world);
+        let mut build = BuildReport {
+            plan_ms,
+            bvh_build_ms: plan.bvh_build_ms,
+            ..BuildReport::default()
+        };
+        let same_size = (plan.width, plan.height) == (self.plan.width, self.plan.height);
+        let mut fresh = Resources::default();
+        for b in &plan.buffers {
+            if self.plan.buffers.iter().any(|old| same_buffer(old, b)) {
+                let copies = self.resources.take_buffers(b.id).expect("planned before");
+                fresh.insert_buffers(b.id, copies);
+                build.kept_buffers.push(b.id);
+            }
+        }
+        for i in &plan.images {
+            if same_size && self.plan.images.iter().any(|old| same_image(old, i)) {
+                let (image, format) = self.resources.take_image(i.id).expect("planned before");
+                fresh.insert_image(i.id, image, format);
+                build.kept_images.push(i.id);
+            }
+        }
+        // A pass is kept where everything it was built from is the same; its descriptor sets are
+        // pointed at the new resources below.
+        let old_key = |p: &PassPlan| PassKey::of(&self.plan, p, &self.draws);
+        let mut old_passes: Vec<Option<(PassKey, Box<dyn Pass>)>> = self
+            .plan
+            .passes
+            .iter()
+            .map(old_key)
+            .zip(std::mem::take(&mut self.passes))
+            .map(Some)
+            .collect();
+        let mut kept_from: Vec<Option<usize>> = Vec::new();
+        let mut passes: Vec<Option<Box<dyn Pass>>> = Vec::new();
+        for p in &plan.passes {
+            let key = PassKey::of(&plan, p, &data.draws);
+            let found = old_passes
+                .iter()
+                .position(|old| old.as_ref().is_some_and(|(k, _)| *k == key));
+            kept_from.push(found);
+            passes.push(found.and_then(|j| old_passes[j].take().map(|(_, pass)| pass)));
+        }
+        let built = self.build_rest(&plan, &mut fresh, &mut passes, &data, &mut build);
+        let (passes, timestamps) = match built {
+            Ok(done) => done,
+            Err(e) => {
+                // Back as it was: the kept objects return to the old plan's places.
+                for id in std::mem::take(&mut build.kept_buffers) {
+                    let copies = fresh.take_buffers(id).expect("moved above");
+                    self.resources.insert_buffers(id, copies);
+                }
+                for id in std::mem::take(&mut build.kept_images) {
+                    let (image, format) = fresh.take_image(id).expect("moved above");
+                    self.resources.insert_image(id, image, format);
+                }
+                let mut pointed_back = true;
+                for (pass, from) in passes.into_iter().zip(kept_from) {
+                    if let (Some(mut pass), Some(j)) = (pass, from) {
+                        // It may point at the new resources already: back at the old ones,
+                        // which it was built over and fitted.
+                        pointed_back &= pass.rebind(&self.plan, &self.resources).is_ok();
+                        let key = old_key(&self.plan.passes[j]);
+                        old_passes[j] = Some((key, pass));
+                    }
+                }
+                if pointed_back {
+                    self.passes = old_passes
+                        .into_iter()
+                        .map(|p| p.expect("every old pass is back").1)
+                        .collect();
+                } else {
+                    // No descriptor set may name a freed object: without passes the renderer
+                    // records nothing until a re-plan succeeds and builds them all.
+                    drop(old_passes);
+                    self.plan.passes.clear();
+                }
+                return Err(e);
+            }
+        };
+        for (p, from) in plan.passes.iter().zip(&kept_from) {
+            match from {
+                Some(_) => build.kept_passes.push(p.name.clone()),
+                None => build.built_passes.push(p.name.clone()),
+            }
+        }
+        // The newest frame stays readable where its readback buffer and layout are the same.
+        let readable = build.kept_buffers.contains(&ResourceId::Readback)
+            && same_size
+            && plan.target.format == self.plan.target.format;
+        if !readable {
+            self.latest = None;
+        }
+        if !(same_size
+            && plan.target.format == self.plan.target.format
+            && plan.sampling.jitter_passes == self.plan.sampling.jitter_passes
+            && scene.output.encoding == self.scene.output.encoding)
+        {
+            self.frames = None;
+        }
+        // What was not kept goes now (passes before the resources they point at); the GPU is
+        // idle.
+        drop(old_passes);
+        self.passes = passes;
+        drop(std::mem::replace(&mut self.resources, fresh));
+        self.timestamps = timestamps;
+        self.tracker.keep_images(&build.kept_images);
+        self.jitter = jitter_offsets(plan.sampling.jitter_passes, plan.sampling.msaa);
+        self.partial = None;
+        self.draws = data.draws;
+        self.scene = scene;
+        self.plan = plan;
+        self.build = build;
+        Ok(&self.build)
+    }
+
+    /// The fallible part of a re-plan: allocates what `fresh` lacks, builds the passes that
+    /// were not kept, then uploads the initial data (last: the kept buffers are the old plan's
+    /// until then).
+    fn build_rest(
+        &self,
+        plan: &Plan,
+        fresh: &mut Resources,
+        passes: &mut [Option<Box<dyn Pass>>],
+        data: &InitialData,
+        build: &mut BuildReport,
+    ) -> Result<(Vec<Box<dyn Pass>>, Timestamps), Error> {
+        let started = std::time::Instant::now();
+        for b in &plan.buffers {
+            if !build.kept_buffers.contains(&b.id) {
+                fresh.insert_buffers(b.id, allocate_buffer(&self.ctx, b)?);
+            }
+        }
+        for i in &plan.images {
+            if !build.kept_images.contains(&i.id) {
+                fresh.insert_image(i.id, allocate_image(&self.ctx, plan, i)?, i.format);
+            }
+        }
+        build.allocate_ms = ms_since(started);
+        let started = std::time::Instant::now();
+        let mut built: Vec<Option<Box<dyn Pass>>> = Vec::new();
+        for (p, kept) in plan.passes.iter().zip(passes.iter()) {
+            built.push(match kept {
+                Some(_) => None,
+                None => Some(passes::build(&self.ctx, plan, p, fresh, &data.draws)?),
+            });
+        }
+        build.passes_ms = ms_since(started);
+        let timestamps = Timestamps::new(
+            &self.ctx,
+            self.commands.slots(),
+            2 * plan.passes.len() as u32,
+        )?;
+        let started = std::time::Instant::now();
+        upload(&self.ctx, plan, fresh, data)?;
+        build.upload_ms = ms_since(started);
+        // Last: an error before it leaves the kept passes pointing at the old resources.
+        for pass in passes.iter_mut().flatten() {
+            pass.rebind(plan, fresh)?;
+        }
+        let passes = passes
+            .iter_mut()
+            .zip(built)
+            .map(|(kept, built)| kept.take().or(built).expect("kept or built"))
+            .collect();
+        Ok((passes, timestamps))
+    }
+
+    /// What the last construction or [`Renderer::replan`] kept, built and spent.
+    pub fn build_report(&self) -> &BuildReport {
+        &self.build
     }
 
     /// The plan this renderer was built from: its passes, specialisation constants and what was
@@ -385,6 +553,135 @@ impl Renderer {
         self.render_each_presenting(times, &mut sink, None)
     }
 
+    /// The frame slot the next [`Renderer::submit_frame`] goes into. A window ties the semaphore
+    /// its acquire signals to this slot: after [`Renderer::reclaim`], the slot's previous
+    /// submission, and every wait on a semaphore it made, is complete.
+    pub fn next_slot(&self) -> usize {
+        self.stream_next
+    }
+
+    /// How many streamed frames are in flight (submitted, not yet collected).
+    pub fn in_flight(&self) -> usize {
+        self.streamed.iter().filter(|s| s.is_some()).count()
+    }
+
+    /// Waits for the streamed frame in flight in [`Renderer::next_slot`], if any, and hands
+    /// back its timing; its pixels stay in the slot's readback buffer until the slot is
+    /// submitted again ([`Renderer::latest_frame`] reads them).
+    pub fn reclaim(&mut self) -> Result<Option<FrameTiming>, Error> {
+        let slot = self.stream_next;
+        let Some(time) = self.streamed[slot] else {
+            return Ok(None);
+        };
+        let result = self.collect_streamed(slot, time);
+        if result.is_err() {
+            self.abandon();
+        }
+        result.map(Some)
+    }
+
+    fn collect_streamed(&mut self, slot: usize, time: f64) -> Result<FrameTiming, Error> {
+        self.collect_timing(slot)?;
+        self.streamed[slot] = None;
+        self.latest = Some(slot);
+        let mut timing = self.partial.take().unwrap_or_default();
+        timing.frame = self.frames_done;
+        timing.time = time;
+        self.frames_done += 1;
+        Ok(timing)
+    }
+
+    /// Submits the frame at time `t` (seconds) into [`Renderer::next_slot`] and returns without
+    /// waiting for it: the streaming counterpart of [`Renderer::render_presenting`], for a
+    /// consumer that takes one frame at a time (a window). `present` records the copy into a
+    /// swapchain image in the same submission.
+    ///
+    /// When the slot still holds a frame in flight, it is waited for first and its timing
+    /// returned (as [`Renderer::reclaim`] would have). Frames are collected in submission order;
+    /// [`Renderer::flush`] collects those still in flight. A plan with jittered passes is
+    /// averaged on the host and cannot be streamed: [`Error::Usage`].
+    ///
+    /// ```no_run
+    /// # fn main() -> Result<(), lampa::Error> {
+    /// let ctx = std::sync::Arc::new(lampa::Context::new(&lampa::ContextOptions::from_env())?);
+    /// let mut renderer = lampa::Renderer::new(ctx, lampa::Scene::room()?)?;
+    /// for k in 0..10 {
+    ///     // Two frames are in flight: this waits only for the one submitted two calls ago.
+    ///     if let Some(done) = renderer.submit_frame(k as f64 / 25.0, None)? {
+    ///         println!("frame {}: GPU {:.1} ms", done.frame, done.gpu_ms);
+    ///     }
+    /// }
+    /// let rest = renderer.flush()?;
+    /// let last = renderer.latest_frame()?.expect("a frame was streamed");
+    /// println!("{} more frames; the last is {}x{}", rest.len(), last.width, last.height);
+    /// # Ok(()) }
+    /// ```
+    pub fn submit_frame(
+        &mut self,
+        t: f64,
+        present: Option<&mut dyn Present>,
+    ) -> Result<Option<FrameTiming>, Error> {
+        if self.jitter.len() > 1 {
+            return Err(Error::Usage(format!(
+                "submit_frame: the plan averages {} jittered passes on the host, which a \
+                 stream of single submissions cannot; render 1 sample, or use render_each",
+                self.jitter.len()
+            )));
+        }
+        crate::scene::animation::check_time(&self.scene.lights, t).map_err(|e| {
+            let file = self.scene.source.as_deref().unwrap_or("scene".as_ref());
+            Error::Usage(format!("{}: {e}", file.display()))
+        })?;
+        let done = self.reclaim()?;
+        let slot = self.stream_next;
+        if self.latest == Some(slot) {
+            // Its readback buffer is about to be overwritten.
+            self.latest = None;
+        }
+        if let Err(e) = self.submit(slot, t, self.jitter[0], present) {
+            self.abandon();
+            return Err(e);
+        }
+        self.streamed[slot] = Some(t);
+        self.stream_next = (slot + 1) % self.streamed.len();
+        Ok(done)
+    }
+
+    /// Waits for every streamed frame still in flight and returns their timings, oldest first.
+    /// Anything that replaces or drops what those frames use (a swapchain, the renderer) calls
+    /// this first.
+    pub fn flush(&mut self) -> Result<Vec<FrameTiming>, Error> {
+        let slots = self.streamed.len();
+        let mut done = Vec::new();
+        // The oldest frame in flight is in the next slot: slots are filled round in order.
+        for _ in 0..slots {
+            if let Some(timing) = self.reclaim()? {
+                done.push(timing);
+            }
+            self.stream_next = (self.stream_next + 1) % slots;
+        }
+        Ok(done)
+    }
+
+    /// The newest streamed frame, read back: what a window presented last. Call
+    /// [`Renderer::flush`] first: `None` while any streamed frame is in flight, before any was
+    /// collected, after [`Renderer::render_each`] reused the slots, and after a
+    /// [`Renderer::replan`] that replaced the readback buffers or changed the size or target.
+    /// The frame is lent, as [`Renderer::render_each`] lends its frames.
+    pub fn latest_frame(&mut self) -> Result<Option<&Frame>, Error> {
+        let Some(slot) = self.latest else {
+            return Ok(None);
+        };
+        if self.streamed.iter().any(Option::is_some) {
+            return Ok(None);
+        }
+        let (mut frame, pass) = self.take_frames()?;
+        let read = self.read_pixels(slot, &mut frame);
+        self.frames = Some((frame, pass));
+        read?;
+        Ok(self.frames.as_ref().map(|(frame, _)| frame))
+    }
+
     fn render_each_presenting(
         &mut self,
         times: &[f64],
@@ -398,13 +695,45 @@ impl Renderer {
             let file = self.scene.source.as_deref().unwrap_or("scene".as_ref());
             Error::Usage(format!("{}: {e}", file.display()))
         })?;
+        // Streamed frames still in flight are collected first (their timings join
+        // `timings()`): the jobs below reuse their slots and readback buffers.
+        let flushed = self.flush()?;
+        self.timings.extend(flushed);
+        self.latest = None;
         let result = self.render_sequence_inner(times, sink, present);
         if result.is_err() {
-            // Leave no submission pending on resources the caller may drop.
-            let _ = self.commands.drain();
-            self.pending.iter_mut().for_each(|p| *p = None);
+            self.abandon();
         }
         result
+    }
+
+    /// Leaves no submission pending on resources the caller may drop, after an error.
+    fn abandon(&mut self) {
+        let _ = self.commands.drain();
+        self.pending.iter_mut().for_each(|p| *p = None);
+        self.streamed.iter_mut().for_each(|p| *p = None);
+        self.partial = None;
+        self.latest = None;
+    }
+
+    /// The frames [`Renderer::render_each`] lends, allocated at the first call: the frame as it
+    /// is handed on, and the jittered pass averaged into it.
+    fn take_frames(&mut self) -> Result<(Frame, Frame), Error> {
+        if let Some(frames) = self.frames.take() {
+            return Ok(frames);
+        }
+        let (width, height) = (self.scene.output.width, self.scene.output.height);
+        let passes = self.jitter.len();
+        // The plan gives an 8-bit target only without jittered passes, so an 8-bit frame is
+        // never averaged; only jittered anti-aliasing needs a second frame to average into.
+        Ok((
+            if self.plan.target.format.is_8bit() {
+                Frame::try_new_rgb8(width, height, self.scene.output.encoding)?
+            } else {
+                Frame::try_new(width, height)?
+            },
+            Frame::try_new(width, if passes > 1 { height } else { 0 })?,
+        ))
     }
 
     /// Every frame is one job per jittered pass (one job without jittering). Jobs go round the
@@ -419,21 +748,7 @@ impl Renderer {
         let slots = self.pending.len();
         let passes = self.jitter.len();
         let jobs = times.len() * passes;
-        let (width, height) = (self.scene.output.width, self.scene.output.height);
-        let (mut sum, mut pass) = match self.frames.take() {
-            Some(frames) => frames,
-            // The plan gives an 8-bit target only without jittered passes, so an 8-bit frame
-            // is never averaged; only jittered anti-aliasing needs a second frame to average
-            // into.
-            None => (
-                if self.plan.target.format.is_8bit() {
-                    Frame::try_new_rgb8(width, height, self.scene.output.encoding)?
-                } else {
-                    Frame::try_new(width, height)?
-                },
-                Frame::try_new(width, if passes > 1 { height } else { 0 })?,
-            ),
-        };
+        let (mut sum, mut pass) = self.take_frames()?;
         // Reads back job `job` (in slot `job % slots`), adds it to the frame being averaged, and
         // hands the frame on after its last pass.
         let mut finish = |this: &mut Self, job: usize, sum: &mut Frame, pass: &mut Frame| {
@@ -542,6 +857,12 @@ impl Renderer {
 
     /// Waits for slot `slot` and reads its frame into `frame`.
     fn collect(&mut self, slot: usize, frame: &mut Frame) -> Result<(), Error> {
+        self.collect_timing(slot)?;
+        self.read_pixels(slot, frame)
+    }
+
+    /// Waits for slot `slot` and adds its GPU time and rays to the frame being timed.
+    fn collect_timing(&mut self, slot: usize) -> Result<(), Error> {
         self.commands.wait(slot, "a frame")?;
         self.pending[slot] = None;
         let t = self
@@ -571,6 +892,11 @@ impl Renderer {
             pass.gpu_ms += ms;
             timing.gpu_ms += ms;
         }
+        Ok(())
+    }
+
+    /// Copies slot `slot`'s readback buffer into `frame`, after its fence.
+    fn read_pixels(&mut self, slot: usize, frame: &mut Frame) -> Result<(), Error> {
         let extent = vk::Extent2D {
             width: self.plan.width,
             height: self.plan.height,
@@ -620,6 +946,179 @@ impl Drop for Renderer {
         // Nothing may be freed while the GPU still uses it; the fields then drop themselves.
         let _ = self.commands.drain();
     }
+}
+
+/// What a construction or a re-plan kept, built and spent (host milliseconds).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct BuildReport {
+    /// Planning, the world mesh and the BVH build included.
+    pub plan_ms: f64,
+    /// Of which the BVH build, when something is traced.
+    pub bvh_build_ms: Option<f64>,
+    /// Creating the buffers and images that were not kept.
+    pub allocate_ms: f64,
+    /// The one submission of initial data (every buffer that has some, kept or not).
+    pub upload_ms: f64,
+    /// Creating the pipelines and descriptor sets of the passes that were not kept.
+    pub passes_ms: f64,
+    /// The passes kept from the previous plan, by name.
+    pub kept_passes: Vec<String>,
+    /// The passes built.
+    pub built_passes: Vec<String>,
+    /// The buffers kept (their data uploaded again).
+    pub kept_buffers: Vec<ResourceId>,
+    /// The images kept.
+    pub kept_images: Vec<ResourceId>,
+}
+
+fn ms_since(started: std::time::Instant) -> f64 {
+    started.elapsed().as_secs_f64() * 1e3
+}
+
+/// Everything a built pass's pipeline depends on: its plan, and what of the whole plan its
+/// constructor reads (samples, shading, every image's format, the draws it records). The
+/// size is not in it: [`Pass::rebind`] gives a kept pass the new one (the raster pass's viewport
+/// and scissor are dynamic; the trace pass's dispatch is recorded from it).
+#[derive(PartialEq)]
+struct PassKey {
+    pass: PassPlan,
+    sampling: plan::Sampling,
+    shading: String,
+    formats: Vec<(ResourceId, plan::Format)>,
+    draws: Vec<Draw>,
+}
+
+impl PassKey {
+    fn of(plan: &Plan, pass: &PassPlan, draws: &[Draw]) -> PassKey {
+        PassKey {
+            pass: pass.clone(),
+            sampling: plan.sampling,
+            shading: plan.shading.clone(),
+            formats: plan.images.iter().map(|i| (i.id, i.format)).collect(),
+            draws: draws.to_vec(),
+        }
+    }
+}
+
+/// Whether an old plan's buffer can serve as the new one: created alike (size, copies, memory
+/// and usage, which follows from the accesses).
+fn same_buffer(old: &plan::BufferPlan, new: &plan::BufferPlan) -> bool {
+    old.id == new.id
+        && old.bytes_each == new.bytes_each
+        && old.copies == new.copies
+        && old.memory == new.memory
+        && access::buffer_usage(&old.accesses) == access::buffer_usage(&new.accesses)
+}
+
+/// Whether an old plan's image can serve as the new one (the plans' sizes are compared apart).
+fn same_image(old: &plan::ImagePlan, new: &plan::ImagePlan) -> bool {
+    old.id == new.id
+        && old.format == new.format
+        && old.samples == new.samples
+        && access::image_usage(&old.accesses) == access::image_usage(&new.accesses)
+}
+
+fn allocate_buffer(ctx: &Arc<Context>, b: &plan::BufferPlan) -> Result<Vec<Buffer>, GpuError> {
+    let usage = access::buffer_usage(&b.accesses);
+    let location = match b.memory {
+        Memory::DeviceLocal => MemoryLocation::GpuOnly,
+        Memory::HostToDevice => MemoryLocation::CpuToGpu,
+        Memory::DeviceToHost => MemoryLocation::GpuToCpu,
+    };
+    (0..b.copies)
+        .map(|_| Buffer::new(ctx, &b.name, b.bytes_each, usage, location))
+        .collect()
+}
+
+fn allocate_image(ctx: &Arc<Context>, plan: &Plan, i: &plan::ImagePlan) -> Result<Image, GpuError> {
+    let extent = vk::Extent2D {
+        width: plan.width,
+        height: plan.height,
+    };
+    Image::new(
+        ctx,
+        &i.name,
+        extent,
+        access::vk_format(i.format),
+        vk::SampleCountFlags::from_raw(i.samples),
+        access::image_usage(&i.accesses),
+        access::aspect(i.format),
+    )
+}
+
+/// The buffers' initial contents for a plan of a scene: vertices relative to the eye, indices,
+/// materials in GPU order, the trace camera and the BVH.
+struct InitialData {
+    vertex_data: Vec<GpuVertex>,
+    index_data: Vec<u32>,
+    draws: Vec<Draw>,
+    material_data: Vec<GpuMaterial>,
+    camera_data: GpuTraceCamera,
+    bvh: Option<Arc<crate::bvh::Bvh>>,
+}
+
+impl InitialData {
+    fn new(scene: &Scene, plan: &Plan, world: &WorldMesh) -> InitialData {
+        let gpu_index = plan::gpu_material_index(scene.materials.len(), &plan.materials);
+        let material_data = gpu_materials(scene, &plan.materials, &gpu_index);
+        let (index_data, draws) = plan::raster_draws(world, &gpu_index, &material_data);
+        let eye = scene.camera.eye;
+        let vertex_data = world
+            .positions
+            .iter()
+            .zip(&world.normals)
+            .map(|(&p, n)| GpuVertex {
+                position: (p - eye).as_vec3().to_array(),
+                normal: n.as_vec3().to_array(),
+            })
+            .collect();
+        InitialData {
+            vertex_data,
+            index_data,
+            draws,
+            material_data,
+            camera_data: passes::trace::camera(scene, &jitter_offsets(scene.output.samples, 1)),
+            bvh: plan.bvh.clone(),
+        }
+    }
+
+    fn initial(&self, id: ResourceId) -> Option<&[u8]> {
+        match id {
+            ResourceId::Vertices => Some(bytemuck::cast_slice(&self.vertex_data)),
+            ResourceId::Indices => Some(bytemuck::cast_slice(&self.index_data)),
+            ResourceId::Materials => Some(bytemuck::cast_slice(&self.material_data)),
+            ResourceId::TraceCamera => Some(bytemuck::bytes_of(&self.camera_data)),
+            ResourceId::BvhNodes => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.nodes)),
+            ResourceId::BvhPrimitives => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.primitives)),
+            ResourceId::BvhNormals => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.normals)),
+            _ => None,
+        }
+    }
+}
+
+/// Uploads every buffer of `plan` that has initial data, in one submission.
+fn upload(
+    ctx: &Arc<Context>,
+    plan: &Plan,
+    resources: &Resources,
+    data: &InitialData,
+) -> Result<(), GpuError> {
+    let targets: Vec<(&Buffer, &[u8])> = plan
+        .buffers
+        .iter()
+        .filter_map(|b| {
+            let bytes = data.initial(b.id)?;
+            // The plan sized the buffer from the same data: a mismatch is a bug in one of them.
+            assert_eq!(
+                bytes.len() as u64,
+                b.bytes_each,
+                "planned size of {}",
+                b.name
+            );
+            Some((resources.buffer(b.id, 0), bytes))
+        })
+        .collect();
+    upload::upload_all(ctx, &targets)
 }
 
 fn v4(v: DVec3, w: f32) -> Vec4 {

@@ -30,6 +30,11 @@ pub trait Pass {
     /// Records the pass's work into `rec`. The barriers its declared uses need have been recorded
     /// before, and the label and timestamps around it.
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>);
+
+    /// Points its descriptor sets at `resources` and takes `plan`'s size, for a re-plan that
+    /// keeps the pass (its pipeline) while buffers or images it reads may be new objects. The
+    /// GPU is idle: no submission uses the sets.
+    fn rebind(&mut self, plan: &Plan, resources: &Resources) -> Result<()>;
 }
 
 /// Builds the implementation of `pass`.
@@ -61,6 +66,16 @@ impl Resources {
     /// Registers the per-slot copies of buffer `id` (one copy if it is shared by all slots).
     pub fn insert_buffers(&mut self, id: ResourceId, copies: Vec<Buffer>) {
         self.buffers.insert(id, copies);
+    }
+
+    /// Takes the copies of buffer `id` out, to move them into another renderer's resources.
+    pub fn take_buffers(&mut self, id: ResourceId) -> Option<Vec<Buffer>> {
+        self.buffers.remove(&id)
+    }
+
+    /// Takes image `id` out, with its format (as [`Resources::take_buffers`]).
+    pub fn take_image(&mut self, id: ResourceId) -> Option<(Image, Format)> {
+        self.images.remove(&id)
     }
 
     /// Registers image `id` with its format, which decides its aspect and barrier layouts.
@@ -138,6 +153,12 @@ pub struct Tracker {
 }
 
 impl Tracker {
+    /// Forgets the images not in `kept`, after a re-plan replaced them: a kept image's next
+    /// first use still waits for its last use under the old plan.
+    pub fn keep_images(&mut self, kept: &[ResourceId]) {
+        self.images.retain(|id, _| kept.contains(id));
+    }
+
     /// Starts a frame: every image's previous contents are treated as undefined, so its first
     /// barrier may discard them.
     pub fn begin_frame(&mut self, resources: &Resources) {

@@ -234,6 +234,19 @@ impl RasterPass {
 }
 
 impl Pass for RasterPass {
+    fn rebind(&mut self, _plan: &Plan, resources: &Resources) -> Result<()> {
+        // The viewport and scissor are dynamic, set from the target while recording: only the
+        // buffers the sets name are pointed anew.
+        for slot in 0..self.sets.len() {
+            self.bind_buffers(
+                slot,
+                resources.buffer(ResourceId::Lights, slot),
+                resources.buffer(ResourceId::Materials, slot),
+            );
+        }
+        Ok(())
+    }
+
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>) {
         let d = self.ctx.device();
         let cmd = rec.raw();

@@ -1,14 +1,18 @@
 //! `lampa view`: a live window on the same renderer. The offscreen [`Renderer`] makes every
 //! frame, as it does for `render`; the window is one more consumer of its frames: the renderer's
 //! finished image is blitted into a swapchain image in the frame's own submission
-//! ([`swapchain::Blit`]), and the frame read back with it is what a screenshot writes.
+//! ([`swapchain::Blit`]), and the newest frame read back is what a screenshot writes.
 //!
 //! - The animation runs in real time (space pauses; `,` and `.` step a frame; `[` and `]` halve
 //!   and double the speed); the left button orbits, the right or middle button pans, the wheel
 //!   zooms, R resets the camera; M, V and S switch mode, shading and shadows.
-//! - A change of camera, size, mode, shading or shadows re-plans the renderer (planning and
-//!   uploading the room takes 10 to 180 ms on lavapipe, less than one of its frames); the device,
-//!   window and swapchain stay. A resize recreates the swapchain first.
+//! - Two frames are in flight: a redraw waits only for the frame two redraws back, whose slot's
+//!   acquire semaphore it then reuses ([`Renderer::reclaim`], [`Renderer::submit_frame`]), and
+//!   presents without waiting. Whatever replaces what those frames use collects them first.
+//! - A change of camera, size, mode, shading or shadows re-plans the renderer in place
+//!   ([`Renderer::replan`]: what the new plan asks for unchanged is kept; a camera drag on the
+//!   room re-plans in a few ms); the device, window and swapchain stay. A resize recreates the
+//!   swapchain first.
 //! - The scene file and its meshes are watched ([`watch`]); an edit reloads, and a bad edit
 //!   prints the same located error `render` prints and keeps the last good scene on screen.
 //! - F12 or P writes a screenshot ([`shot`]); `--script` plays timed input ([`script`]).
@@ -174,11 +178,21 @@ pub fn run(options: ViewOptions) -> Result<Arc<Context>, Error> {
         cursor: None,
         buttons: Buttons::default(),
         stats: String::new(),
+        last_submit: None,
+        timing: None,
+        submitted: 0,
+        overlapped: 0,
+        first_after_replan: false,
         error: None,
     };
     event_loop.set_control_flow(ControlFlow::Poll);
     let outcome = event_loop.run_app(&mut app);
     let error = app.error.take();
+    log::info!(
+        "{} frames submitted, {} of them while an earlier one was in flight",
+        app.submitted,
+        app.overlapped
+    );
     app.teardown();
     drop(app);
     if let Some(e) = error {
@@ -275,7 +289,9 @@ struct Bench {
 
 /// The frame on screen, with what made it.
 struct OnScreen {
-    frame: Frame,
+    /// Read back from the renderer when a screenshot asks or before a re-plan that may replace
+    /// the readback buffer holding it; `None`: still only in that buffer.
+    frame: Option<Frame>,
     scene: Scene,
     time: f64,
 }
@@ -312,10 +328,62 @@ struct App {
     cursor: Option<(f64, f64)>,
     buttons: Buttons,
     stats: String,
+    /// Frames submitted, and how many of them while an earlier frame was still in flight.
+    submitted: u64,
+    overlapped: u64,
+    /// The next collected frame is the first of a re-plan.
+    first_after_replan: bool,
+    /// The newest collected frame's timing.
+    timing: Option<FrameTiming>,
+    /// When the last frame was submitted: the frame time is the interval between submissions.
+    last_submit: Option<Instant>,
     error: Option<Error>,
 }
 
 impl App {
+    /// Collects the renderer's frames in flight, their timings into the title's numbers.
+    fn flush_renderer(&mut self) -> Result<(), Error> {
+        if let Some(renderer) = &mut self.renderer {
+            for timing in renderer.flush()? {
+                self.collected(timing);
+            }
+        }
+        Ok(())
+    }
+
+    /// Takes a collected frame's timing: the title's GPU time and rays, and the benchmark's.
+    fn collected(&mut self, timing: FrameTiming) {
+        if std::mem::take(&mut self.first_after_replan) {
+            // Lavapipe compiles a new pipeline's shaders at its first use.
+            log::info!(
+                "first frame after the re-plan: GPU {:.1} ms ({})",
+                timing.gpu_ms,
+                timing
+                    .passes
+                    .iter()
+                    .map(|p| format!("{} {:.1}", p.name, p.gpu_ms))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        if let Some(bench) = &mut self.bench {
+            bench.gpu_ms.push(timing.gpu_ms);
+        }
+        self.timing = Some(timing);
+    }
+
+    /// Collects the frames in flight and reads the frame on screen out of the renderer: for a
+    /// screenshot, and before a re-plan that may replace the buffer holding it.
+    fn keep_on_screen(&mut self) -> Result<(), Error> {
+        self.flush_renderer()?;
+        if let (Some(on), Some(renderer)) = (&mut self.last, &mut self.renderer) {
+            if on.frame.is_none() {
+                on.frame = renderer.latest_frame()?.cloned();
+            }
+        }
+        Ok(())
+    }
+
     fn teardown(&mut self) {
         self.renderer = None;
         self.swapchain = None;
@@ -371,8 +439,10 @@ impl App {
         if !(stale || self.swapchain_dirty || size != self.created_for) {
             return Ok(());
         }
+        // Nothing may use the old swapchain's images or semaphores while it is replaced: the
+        // frames in flight are collected (their timings kept), then the device is idle.
+        self.flush_renderer()?;
         let surface = self.surface.as_ref().expect("the window is open");
-        // Nothing may use the old swapchain's images or semaphores while it is replaced.
         self.ctx.wait_idle()?;
         let old = self.swapchain.take();
         let frames_in_flight = crate::plan::FRAME_SLOTS as usize;
@@ -409,11 +479,20 @@ impl App {
         if self.jittered.contains(&jitter_key) {
             scene.output.samples = 1;
         }
-        // Drop the old one first: on lavapipe device memory is host memory.
-        self.renderer = None;
+        // A camera move keeps the frame on screen readable in the renderer (same size and
+        // target: its readback buffer stays); any other change may replace that buffer, so the
+        // frame is read out first.
+        let camera_only = self.built.as_ref().is_some_and(|b| {
+            (b.extent, b.settings, b.generation) == (extent, self.settings, self.generation)
+        });
+        if camera_only {
+            self.flush_renderer()?;
+        } else {
+            self.keep_on_screen()?;
+        }
         let started = Instant::now();
-        let plan = self.options.plan;
-        let mut renderer = Renderer::with_options(self.ctx.clone(), scene.clone(), plan)?;
+        self.build_renderer(scene.clone())?;
+        let renderer = self.renderer.as_ref().expect("just built");
         if renderer.plan().sampling.jitter_passes > 1 {
             // The jittered passes are averaged on the host; the blit sees one of them. One
             // sample keeps the window, the screenshot and its scene file the same image.
@@ -422,25 +501,49 @@ impl App {
                     "{} samples in {:?} mode are {} jittered renders averaged on the host; the \
                      view renders 1 sample per pixel (screenshots and their scene files too)",
                     scene.output.samples,
-                    mode_of(&renderer),
+                    mode_of(renderer),
                     renderer.plan().sampling.jitter_passes
                 );
                 self.single_sample_note = true;
             }
-            drop(renderer);
             self.jittered.push(jitter_key);
             scene.output.samples = 1;
-            renderer = Renderer::with_options(self.ctx.clone(), scene, plan)?;
+            self.build_renderer(scene)?;
         }
+        let renderer = self.renderer.as_ref().expect("just built");
+        let b = renderer.build_report();
         log::info!(
-            "re-planned for {}x{}, {:?}: {:.1} ms",
+            "re-planned for {}x{}, {:?}: {:.1} ms (plan {:.1} ms, BVH {:.1} ms of it; create \
+             {:.1} ms; upload {:.1} ms; pipelines {:.1} ms); kept passes {:?}, built {:?}",
             extent.0,
             extent.1,
-            mode_of(&renderer),
-            started.elapsed().as_secs_f64() * 1e3
+            mode_of(renderer),
+            started.elapsed().as_secs_f64() * 1e3,
+            b.plan_ms,
+            b.bvh_build_ms.unwrap_or(0.0),
+            b.allocate_ms,
+            b.upload_ms,
+            b.passes_ms,
+            b.kept_passes,
+            b.built_passes,
         );
-        self.renderer = Some(renderer);
+        self.first_after_replan = true;
         self.built = Some(wanted);
+        Ok(())
+    }
+
+    /// Re-plans the renderer for `scene`, keeping what the new plan leaves unchanged; the first
+    /// time, builds it.
+    fn build_renderer(&mut self, scene: Scene) -> Result<(), Error> {
+        match &mut self.renderer {
+            Some(renderer) => {
+                renderer.replan(scene)?;
+            }
+            None => {
+                let renderer = Renderer::with_options(self.ctx.clone(), scene, self.options.plan)?;
+                self.renderer = Some(renderer);
+            }
+        }
         Ok(())
     }
 
@@ -468,7 +571,14 @@ impl App {
             }
             return Ok(());
         }
-        let Some(acquired) = self.swapchain.as_mut().expect("made").acquire()? else {
+        // The slot's previous frame is waited for before its acquire semaphore is signalled
+        // again: that frame's submission was the one waiting on it.
+        let renderer = self.renderer.as_mut().expect("just built");
+        let slot = renderer.next_slot();
+        if let Some(timing) = renderer.reclaim()? {
+            self.collected(timing);
+        }
+        let Some(acquired) = self.swapchain.as_mut().expect("made").acquire(slot)? else {
             self.swapchain_dirty = true;
             return Ok(());
         };
@@ -485,15 +595,26 @@ impl App {
         let swapchain = self.swapchain.as_ref().expect("made");
         let mut blit = swapchain.blit(&acquired);
         let renderer = self.renderer.as_mut().expect("just built");
-        let frame = renderer.render_presenting(time, &mut blit)?;
+        if renderer.in_flight() > 0 {
+            self.overlapped += 1;
+        }
+        let done = renderer.submit_frame(time, Some(&mut blit))?;
+        // Presented without waiting: the present waits on the frame's semaphore on the GPU.
         if !swapchain.present(&acquired)? {
             self.swapchain_dirty = true;
         }
-        let wall_ms = now.elapsed().as_secs_f64() * 1e3;
-        let timing = renderer.take_timings().pop().unwrap_or_default();
-        self.stats = title_stats(&timing, wall_ms);
         let mode = mode_of(renderer);
         let scene = renderer.scene().clone();
+        if let Some(timing) = done {
+            self.collected(timing);
+        }
+        let submitted = Instant::now();
+        // The frame time is the pace of submissions (two frames are in flight); the first
+        // frame's is its own host time.
+        let wall_ms = self.last_submit.map_or(now, |t| t).elapsed().as_secs_f64() * 1e3;
+        self.last_submit = Some(submitted);
+        self.submitted += 1;
+        self.stats = title_stats(self.timing.as_ref(), wall_ms);
         window.set_title(&format!(
             "lampa view: {} | {mode:?} {:?}{} | t {:.2} s{}{} | {}",
             self.source
@@ -513,9 +634,12 @@ impl App {
         ));
         if let Some(bench) = &mut self.bench {
             bench.wall_ms.push(wall_ms);
-            bench.gpu_ms.push(timing.gpu_ms);
         }
-        self.last = Some(OnScreen { frame, scene, time });
+        self.last = Some(OnScreen {
+            frame: None,
+            scene,
+            time,
+        });
         Ok(())
     }
 
@@ -547,11 +671,17 @@ impl App {
     }
 
     fn screenshot(&mut self, path: &Path) -> Result<(), Error> {
-        let Some(on) = &self.last else {
+        // The frame presented last: the frames in flight are collected, the newest read back.
+        self.keep_on_screen()?;
+        let Some((on, frame)) = self
+            .last
+            .as_ref()
+            .and_then(|on| Some((on, on.frame.as_ref()?)))
+        else {
             log::warn!("no frame on screen yet: no screenshot written");
             return Ok(());
         };
-        let line = shot::write(path, &on.frame, &on.scene, &self.source, on.time)?;
+        let line = shot::write(path, frame, &on.scene, &self.source, on.time)?;
         println!("{line}");
         Ok(())
     }
@@ -593,9 +723,10 @@ impl App {
         Ok(())
     }
 
-    fn reload(&mut self) {
+    /// Reloads the scene file; a bad edit is reported and ends nothing, a device error does.
+    fn reload(&mut self) -> Result<(), Error> {
         let Some(path) = self.options.scene.clone() else {
-            return;
+            return Ok(());
         };
         match load(Some(&path), &*self.options.overrides) {
             Ok((scene, source)) => {
@@ -613,14 +744,14 @@ impl App {
                 }
                 // Planned now, so a scene that loads but cannot be planned is reported as a
                 // bad edit too, and the last good one stays.
+                self.keep_on_screen()?;
                 let previous = (
                     std::mem::replace(&mut self.base, scene),
                     self.generation,
-                    self.renderer.take(),
-                    self.built.take(),
+                    self.built.clone(),
                 );
                 self.generation += 1;
-                let extent = previous.3.as_ref().map(|b| b.extent);
+                let extent = previous.2.as_ref().map(|b| b.extent);
                 let planned = match extent {
                     Some(extent) => self.ensure_renderer(extent),
                     None => Ok(()),
@@ -634,13 +765,16 @@ impl App {
                         (self.options.report)(e);
                         self.base = previous.0;
                         self.generation = previous.1;
-                        self.renderer = previous.2;
-                        self.built = previous.3;
+                        // A failed re-plan left the renderer as it was, but its second try at
+                        // one sample may have gone through: the next redraw plans the last
+                        // good scene again (keeping what it can).
+                        self.built = None;
                     }
                 }
             }
             Err(e) => (self.options.report)(e),
         }
+        Ok(())
     }
 }
 
@@ -656,8 +790,12 @@ fn mode_of(renderer: &Renderer) -> Mode {
     }
 }
 
-/// Frame time and the traced pass's rays per second, for the title.
-fn title_stats(t: &FrameTiming, wall_ms: f64) -> String {
+/// Frame time and the newest collected frame's GPU time and traced rays per second, for the
+/// title.
+fn title_stats(t: Option<&FrameTiming>, wall_ms: f64) -> String {
+    let Some(t) = t else {
+        return format!("{wall_ms:.1} ms/frame");
+    };
     let mut s = format!("{wall_ms:.1} ms/frame (GPU {:.1} ms)", t.gpu_ms);
     if let Some(rays) = &t.rays {
         let trace_ms: f64 = t
@@ -759,7 +897,10 @@ impl ApplicationHandler for App {
             return;
         }
         if self.watch.as_mut().is_some_and(|w| w.due()) {
-            self.reload();
+            if let Err(e) = self.reload() {
+                self.fail(event_loop, e);
+                return;
+            }
         }
         if let Err(e) = self.play(event_loop) {
             self.fail(event_loop, e);
@@ -768,6 +909,13 @@ impl ApplicationHandler for App {
         if let Some(bench) = &mut self.bench {
             // Two warm-up frames: lavapipe compiles its shaders at the first draw.
             if bench.wall_ms.len() as u32 >= bench.frames + 2 {
+                if let Err(e) = self.flush_renderer() {
+                    self.fail(event_loop, e);
+                    return;
+                }
+                let Some(bench) = &mut self.bench else {
+                    return;
+                };
                 let mut wall = bench.wall_ms.split_off(2);
                 let mut gpu = bench.gpu_ms.split_off(2);
                 let (wall_median, wall_p90) = median_p90(&mut wall);
