@@ -683,12 +683,16 @@ pub fn plan_with(
     let vertices = world.positions.len() as u64;
     let bvh = if raytrace || hybrid {
         let prims = crate::bvh::primitives_with(scene, world, !hybrid);
-        let bvh = crate::bvh::build(
-            &prims,
-            scene.camera.eye,
-            &gpu_index,
-            crate::bvh::DEFAULT_PRESET,
-        )
+        let bvh = if (1..=crate::bvh::LIST_LIMIT).contains(&prims.len()) && !keep {
+            crate::bvh::build_list(&prims, scene.camera.eye, &gpu_index)
+        } else {
+            crate::bvh::build(
+                &prims,
+                scene.camera.eye,
+                &gpu_index,
+                crate::bvh::DEFAULT_PRESET,
+            )
+        }
         .map_err(|e| PlanError::Unsupported(e.to_string()))?;
         Some(std::sync::Arc::new(bvh))
     } else {
@@ -696,6 +700,17 @@ pub fn plan_with(
     };
     if bvh.is_some() && !keep {
         left_out.extend(traced_code_left_out(scene));
+    }
+    if let Some([triangles, spheres, rectangles]) = bvh.as_ref().and_then(|b| b.list) {
+        left_out.push(LeftOut {
+            what: "BVH tree".into(),
+            reason: format!(
+                "{} traced primitives (at most {}): each ray tests them all in turn, \
+                 {triangles} triangle(s), {spheres} sphere(s), {rectangles} rectangle(s)",
+                triangles + spheres + rectangles,
+                crate::bvh::LIST_LIMIT
+            ),
+        });
     }
     let passes = match &bvh {
         Some(bvh) if hybrid => hybrid_passes(keep, scene, spec, bvh, vertex_shading),
@@ -1050,6 +1065,7 @@ fn trace_specialisation(
         || scene.materials.iter().any(|m| {
             m.fresnel == crate::scene::Fresnel::Exact && (m.ior.is_some() || m.kappa.is_some())
         });
+    let list = bvh.list.unwrap_or_default();
     let mut specialisation: Vec<SpecConstant> = lighting;
     if let Some(vertex_shading) = vertex_shading {
         specialisation.push(SpecConstant {
@@ -1093,6 +1109,9 @@ fn trace_specialisation(
                 spec_id::HAS_RECTANGLES,
                 (keep || bvh.has_kind(crate::bvh::PRIM_RECTANGLE)) as u32,
             ),
+            ("LIST_TRIANGLES", spec_id::LIST_TRIANGLES, list[0]),
+            ("LIST_SPHERES", spec_id::LIST_SPHERES, list[1]),
+            ("LIST_RECTANGLES", spec_id::LIST_RECTANGLES, list[2]),
         ]
         .into_iter()
         .map(|(name, id, value)| SpecConstant {

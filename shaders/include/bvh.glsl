@@ -33,6 +33,14 @@ layout(constant_id = 44) const bool HAS_RECTANGLES = true;
 // With one kind, no header is read to tell them apart.
 const bool ONE_KIND = uint(HAS_TRIANGLES) + uint(HAS_SPHERES) + uint(HAS_RECTANGLES) == 1u;
 
+// A scene of a few primitives has no tree (src/bvh/mod.rs's build_list): its records are a list in
+// kind order, so many of each, and every ray tests them all in loops of known length, each
+// record's kind known when the pipeline is built. All zero: walk the tree.
+layout(constant_id = 45) const uint LIST_TRIANGLES = 0u;
+layout(constant_id = 46) const uint LIST_SPHERES = 0u;
+layout(constant_id = 47) const uint LIST_RECTANGLES = 0u;
+const bool LIST = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES > 0u;
+
 // Both read as uniform texel buffers of RGBA32UI texels, not SSBOs: lavapipe (Mesa 22.3) turns an
 // SSBO read at a per-lane index into a loop over the lanes with a bounds-checked branch per lane
 // and component (20 for a node), where a texel fetch is one 16-byte load per lane, unbranched.
@@ -251,6 +259,57 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     return hits;
 }
 
+// bvh_walk without a tree: every record in turn, in record order (as walk in
+// src/bvh/traverse.rs).
+bool bvh_list_walk(BvhRay r, bool any, inout float best_t, inout uint best_prim,
+                   inout vec3 best_bary) {
+    for (uint i = 0u; i < LIST_TRIANGLES; ++i) {
+        float t;
+        vec3 bary;
+#ifdef BVH_COUNT_WORK
+        bvh_work_prims += 1u;
+#endif
+        if (bvh_triangle(r, i, best_t, t, bary)) {
+            best_t = t;
+            best_prim = i;
+            best_bary = bary;
+            if (any) {
+                return true;
+            }
+        }
+    }
+    for (uint i = LIST_TRIANGLES; i < LIST_TRIANGLES + LIST_SPHERES; ++i) {
+        float t;
+#ifdef BVH_COUNT_WORK
+        bvh_work_prims += 1u;
+#endif
+        if (bvh_sphere(r, i, best_t, t)) {
+            best_t = t;
+            best_prim = i;
+            best_bary = vec3(1.0, 0.0, 0.0);
+            if (any) {
+                return true;
+            }
+        }
+    }
+    for (uint i = LIST_TRIANGLES + LIST_SPHERES;
+         i < LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES; ++i) {
+        float t;
+#ifdef BVH_COUNT_WORK
+        bvh_work_prims += 1u;
+#endif
+        if (bvh_rectangle(r, i, best_t, t)) {
+            best_t = t;
+            best_prim = i;
+            best_bary = vec3(1.0, 0.0, 0.0);
+            if (any) {
+                return true;
+            }
+        }
+    }
+    return best_prim != 0xffffffffu;
+}
+
 // The walk shared by the closest-hit and any-hit queries. On return `best_t`, `best_prim` and
 // `best_bary` describe the nearest hit found (with `any`, the first).
 bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_prim,
@@ -258,6 +317,9 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     best_t = t_max;
     best_prim = 0xffffffffu;
     best_bary = vec3(0.0);
+    if (LIST) {
+        return bvh_list_walk(r, any, best_t, best_prim, best_bary);
+    }
     uvec2 stack[BVH_STACK_SIZE];
     uint sp = 0u;
     uvec2 current = uvec2(0u, 0x80000000u);

@@ -190,6 +190,10 @@ pub struct Bvh {
     pub source: Vec<u32>,
     /// Node levels from the root to the deepest leaf's node (1 for a single node).
     pub depth: u32,
+    /// `Some` for a scene of at most [`LIST_LIMIT`] primitives ([`build_list`]): no tree (`nodes`
+    /// is one empty root), the primitives in kind order, and how many of each kind, indexed by
+    /// `PRIM_*`; every ray tests them all in turn.
+    pub list: Option<[u32; 3]>,
     /// Surface-area cost of the tree, see [`sah_cost`].
     pub sah_cost: f64,
     /// Wall time of the whole build, from primitives to GPU layout.
@@ -353,6 +357,7 @@ pub fn build(
             normals: vec![GpuNormals::zeroed()],
             source: Vec::new(),
             depth: 1,
+            list: None,
             sah_cost: 0.0,
             build_ms: start.elapsed().as_secs_f64() * 1e3,
         });
@@ -360,19 +365,7 @@ pub fn build(
     // The boxes first and the records later, straight into leaf order: flattening everything up
     // front and reordering it after wrote (and first touched) 144 more bytes per primitive.
     let boxes: Vec<Aabb> = primitives.par_iter().map(|p| gpu_box(p, eye)).collect();
-    let (lo, hi) = boxes.iter().fold(
-        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-        |(lo, hi), b| (lo.min(b.min.as_dvec3()), hi.max(b.max.as_dvec3())),
-    );
-    let d = hi - lo;
-    let half_area = d.x * d.y + d.y * d.z + d.z * d.x;
-    // NaN (a box with an infinite corner) is refused as well.
-    if half_area.is_nan() || half_area > MAX_HALF_AREA {
-        return Err(BvhError::TooLarge {
-            extent: d.length(),
-            limit: (MAX_HALF_AREA / 3.0).sqrt(),
-        });
-    }
+    check_extent(&boxes)?;
     let mut core = std::time::Duration::ZERO;
     let tree = obvhs::cwbvh::builder::build_cwbvh(&boxes, preset.params(), &mut core);
     drop(boxes);
@@ -395,7 +388,73 @@ pub fn build(
         normals,
         source,
         depth,
+        list: None,
         sah_cost,
+        build_ms: start.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// Refuses geometry whose box is past what the f32 build can measure ([`MAX_HALF_AREA`]).
+fn check_extent(boxes: &[Aabb]) -> Result<(), BvhError> {
+    let (lo, hi) = boxes.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), b| (lo.min(b.min.as_dvec3()), hi.max(b.max.as_dvec3())),
+    );
+    let d = hi - lo;
+    let half_area = d.x * d.y + d.y * d.z + d.z * d.x;
+    // NaN (a box with an infinite corner) is refused as well.
+    if half_area.is_nan() || half_area > MAX_HALF_AREA {
+        return Err(BvhError::TooLarge {
+            extent: d.length(),
+            limit: (MAX_HALF_AREA / 3.0).sqrt(),
+        });
+    }
+    Ok(())
+}
+
+/// The most primitives for which the plan builds a list ([`build_list`]) rather than a tree: at
+/// or below it, testing every primitive in turn costs a ray less than walking a tree on lavapipe
+/// (no node fetches, no stack, and lanes that never diverge over which node comes next).
+pub const LIST_LIMIT: usize = 16;
+
+/// The primitives as a flat list in kind order (triangles, spheres, rectangles), for a scene of
+/// a few ([`LIST_LIMIT`]): the trace shader, specialised to the counts, tests each kind's records
+/// in a loop of known length, with no tree. The records are [`build`]'s, and so are the
+/// refusals; no primitives give [`build`]'s empty tree.
+pub fn build_list(
+    primitives: &[Primitive],
+    eye: DVec3,
+    gpu_material: &[u32],
+) -> Result<Bvh, BvhError> {
+    let start = Instant::now();
+    if primitives.is_empty() {
+        return build(primitives, eye, gpu_material, DEFAULT_PRESET);
+    }
+    if u32::try_from(primitives.len()).is_err() {
+        return Err(BvhError::TooMany(primitives.len()));
+    }
+    let flat: Vec<(GpuPrimitive, GpuNormals, Aabb)> = primitives
+        .iter()
+        .map(|p| flatten_one(p, eye, gpu_material))
+        .collect();
+    let boxes: Vec<Aabb> = flat.iter().map(|f| f.2).collect();
+    check_extent(&boxes)?;
+    let mut source: Vec<u32> = (0..primitives.len() as u32).collect();
+    // Stable: a kind's primitives keep the scene's order.
+    source.sort_by_key(|&i| flat[i as usize].0.kind());
+    let mut counts = [0u32; 3];
+    for f in &flat {
+        counts[f.0.kind() as usize] += 1;
+    }
+    Ok(Bvh {
+        nodes: vec![CwBvhNode::zeroed()],
+        primitives: source.iter().map(|&i| flat[i as usize].0).collect(),
+        normals: source.iter().map(|&i| flat[i as usize].1).collect(),
+        source,
+        depth: 1,
+        list: Some(counts),
+        // Every ray tests every primitive.
+        sah_cost: primitives.len() as f64,
         build_ms: start.elapsed().as_secs_f64() * 1e3,
     })
 }
@@ -703,6 +762,74 @@ mod tests {
         let s = 1e16;
         let prims = vec![sphere(s, 0.7 * s), sphere(-s, 0.7 * s), rect(s)];
         assert!(build(&prims, DVec3::ZERO, &[0], Preset::Fast).is_ok());
+        // The list refuses what the tree refuses.
+        let s = 1e19;
+        let prims = vec![sphere(s, 0.7 * s), sphere(-s, 0.7 * s), rect(s)];
+        assert!(matches!(
+            build_list(&prims, DVec3::ZERO, &[0]),
+            Err(BvhError::TooLarge { .. })
+        ));
+    }
+
+    #[test]
+    fn a_list_is_in_kind_order_and_hits_what_the_tree_hits() {
+        let mut prims = soup(5, 13);
+        prims.insert(
+            2,
+            Primitive::Sphere {
+                unit_to_world: glam::DMat4::from_translation(DVec3::new(0.5, 0.0, -1.0))
+                    * glam::DMat4::from_scale(DVec3::splat(1.5)),
+                material: 1,
+            },
+        );
+        prims.insert(
+            0,
+            Primitive::Rectangle {
+                center: DVec3::new(0.0, -2.0, 0.0),
+                half_u: DVec3::new(6.0, 0.0, 0.0),
+                half_v: DVec3::new(0.0, 0.0, -6.0),
+                normal: DVec3::Y,
+                material: 0,
+            },
+        );
+        let eye = DVec3::new(0.3, 1.0, 12.0);
+        let list = build_list(&prims, eye, &[0, 1]).unwrap();
+        let tree = build(&prims, eye, &[0, 1], Preset::Fast).unwrap();
+        assert_eq!(list.list, Some([5, 1, 1]));
+        assert_eq!(tree.list, None);
+        let kinds: Vec<u32> = list.primitives.iter().map(|p| p.kind()).collect();
+        assert_eq!(kinds, [0, 0, 0, 0, 0, 1, 2]);
+        // Triangles in the scene's order, then the sphere, then the rectangle.
+        assert_eq!(list.source, [1, 2, 4, 5, 6, 3, 0]);
+        assert_eq!(list.primitives.len(), list.normals.len());
+        let mut rng = crate::bvh::traverse::tests::Rng(29);
+        let mut hits = 0;
+        for _ in 0..2000 {
+            let dir = (DVec3::new(rng.range(-5.0, 5.0), rng.range(-5.0, 5.0), 0.0) - eye)
+                .normalize()
+                .as_vec3();
+            let mut work = traverse::Work::default();
+            let from_list = traverse::closest(&list, glam::Vec3::ZERO, dir, 1e30, &mut work);
+            assert_eq!(work.primitives, 7, "a list tests every primitive");
+            let from_tree = traverse::closest(&tree, glam::Vec3::ZERO, dir, 1e30, &mut work);
+            match (from_list, from_tree) {
+                (Some(a), Some(b)) => {
+                    hits += 1;
+                    assert_eq!(a.t, b.t);
+                    assert_eq!(
+                        list.source[a.primitive as usize],
+                        tree.source[b.primitive as usize]
+                    );
+                }
+                (a, b) => assert_eq!(a.is_none(), b.is_none(), "{a:?} {b:?}"),
+            }
+            let mut work = traverse::Work::default();
+            assert_eq!(
+                traverse::any(&list, glam::Vec3::ZERO, dir, 1e30, &mut work),
+                from_list.is_some()
+            );
+        }
+        assert!(hits > 500, "{hits} of 2000 rays hit");
     }
 
     #[test]

@@ -112,6 +112,27 @@ fn walk(
     if bvh.is_empty() {
         return None;
     }
+    if bvh.list.is_some() {
+        // No tree: every primitive in turn, in record order, as bvh.glsl's list walk.
+        let (o64, d64) = (origin.as_dvec3(), dir.as_dvec3());
+        let mut best: Option<Hit> = None;
+        for (index, p) in bvh.primitives.iter().enumerate() {
+            work.primitives += 1;
+            if let Some((t, u, v)) = intersect_f64(p, o64, d64, t_max) {
+                t_max = t;
+                best = Some(Hit {
+                    t,
+                    primitive: index as u32,
+                    u,
+                    v,
+                });
+                if any {
+                    return best;
+                }
+            }
+        }
+        return best;
+    }
     let inv_dir = safe_inverse(dir);
     let oct_inv = octant_inv(dir);
     let (o64, d64) = (origin.as_dvec3(), dir.as_dvec3());

@@ -125,11 +125,22 @@ fn no_plan_builds_everything_and_renders_the_same_image() {
         keep_everything: true,
         ..Default::default()
     };
-    for name in ["whitted", "glass"] {
-        let (planned, _) = render(shipped(name, Mode::Hybrid, Shading::Pixel));
-        let scene = shipped(name, Mode::Hybrid, Shading::Pixel);
+    // Raytrace mode plans the shipped scenes' few exact primitives as a list; --no-plan walks
+    // the tree over the same records.
+    for (name, mode) in [
+        ("whitted", Mode::Hybrid),
+        ("glass", Mode::Hybrid),
+        ("whitted", Mode::Raytrace),
+    ] {
+        let (planned, _) = render(shipped(name, mode, Shading::Pixel));
+        let scene = shipped(name, mode, Shading::Pixel);
         let mut renderer = lampa::Renderer::with_options(ctx.clone(), scene, keep).unwrap();
-        let spec: std::collections::HashMap<_, _> = renderer.plan().passes[1]
+        let spec: std::collections::HashMap<_, _> = renderer
+            .plan()
+            .passes
+            .iter()
+            .find(|p| p.name == "trace")
+            .unwrap()
             .specialisation
             .iter()
             .map(|c| (c.name.clone(), c.value))
@@ -137,6 +148,17 @@ fn no_plan_builds_everything_and_renders_the_same_image() {
         assert_eq!(spec["HAS_REFRACTION"], 1);
         assert_eq!(spec["HAS_EXACT_FRESNEL"], 1);
         assert_eq!(spec["HAS_SPOT"], 1);
+        assert_eq!(spec["LIST_SPHERES"], 0, "{name}: --no-plan walks the tree");
+        let scene = shipped(name, mode, Shading::Pixel);
+        let world = lampa::scene::tessellate::build_world(&scene);
+        let planned_list = lampa::plan::plan(&scene, &lampa::plan::DeviceCaps::unlimited(), &world)
+            .unwrap()
+            .bvh
+            .unwrap()
+            .list;
+        // Whitted's four spheres and floor; hybrid traces the tessellated spheres' triangles.
+        let want = (mode == Mode::Raytrace).then_some([0, 4, 1]);
+        assert_eq!(planned_list, want, "{name} {mode:?}");
         let full = renderer.render(0.0).unwrap();
         common::assert_no_validation_messages(&ctx);
         // The same arithmetic on every path a material takes; only dead code differs, which
