@@ -412,6 +412,13 @@ impl App {
         };
         let display = window.display_handle().map_err(handle_error)?.as_raw();
         let raw = window.window_handle().map_err(handle_error)?.as_raw();
+        let system = match display {
+            raw_window_handle::RawDisplayHandle::Wayland(_) => "Wayland",
+            raw_window_handle::RawDisplayHandle::Xlib(_)
+            | raw_window_handle::RawDisplayHandle::Xcb(_) => "X11",
+            _ => "another window system",
+        };
+        log::info!("window on {system}");
         self.surface = Some(Surface::new(&self.ctx, display, raw)?);
         self.window = Some(window);
         self.swapchain_dirty = true;

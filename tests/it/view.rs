@@ -1,11 +1,12 @@
 //! `lampa view` in an X server (issue 13): scripted sessions run validation-clean through a
 //! resize, keys, a drag and a screenshot, and the screenshot is the offscreen render of the
 //! scene file written beside it; a bad edit of the scene is reported and the last good scene
-//! stays, a good one is shown.
+//! stays, a good one is shown. One session runs on Wayland too.
 //!
-//! The display: `DISPLAY` where one is set, else an `Xvfb` this test starts (`-displayfd`
-//! picks a free display). With neither, the test says why and skips, except under `CI=true`,
-//! where it fails: CI must run it (`.ci/run` installs xvfb).
+//! The X display: `DISPLAY` where one is set, else an `Xvfb` this test starts (`-displayfd`
+//! picks a free display). The Wayland one: a headless Weston this test starts on a socket of
+//! its own. Without a server, a test says why and skips, except under `CI=true`, where it fails:
+//! CI must run them (`.ci/run` installs xvfb and weston).
 
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -13,24 +14,88 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-/// An X display for the session; the Xvfb it started, if any, ends with it.
+/// A display for the session: an X display or a Wayland socket; the server the test started,
+/// if any, ends with it.
 struct Display {
     name: String,
-    xvfb: Option<Child>,
+    wayland: bool,
+    server: Option<Child>,
+    /// Weston's XDG_RUNTIME_DIR, where its socket lives.
+    runtime: Option<tempfile::TempDir>,
 }
 
 impl Drop for Display {
     fn drop(&mut self) {
-        if let Some(x) = &mut self.xvfb {
+        if let Some(x) = &mut self.server {
             let _ = x.kill();
             let _ = x.wait();
         }
     }
 }
 
+/// Skips a test that has no server to run on, or fails it under `CI=true`.
+fn no_server(reason: &str, package: &str) -> Option<Display> {
+    assert!(
+        std::env::var("CI").ok().as_deref() != Some("true"),
+        "CI=true: the view test must run, but {reason}; install {package} (.ci/run does)"
+    );
+    eprintln!("skipping the lampa view test: {reason} (apt-get install {package} to run it)");
+    None
+}
+
+/// A headless Weston on a socket of the test's own (its pixman renderer takes lavapipe's
+/// wl_shm buffers), waited for until the socket exists.
+fn wayland() -> Option<Display> {
+    let runtime = tempfile::tempdir().unwrap();
+    let socket = "lampa-test";
+    let started = Command::new("weston")
+        .args([
+            "--backend=headless-backend.so",
+            &format!("--socket={socket}"),
+            "--width=1024",
+            "--height=768",
+            "--idle-time=0",
+        ])
+        .env("XDG_RUNTIME_DIR", runtime.path())
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn();
+    let reason = match started {
+        Ok(mut weston) => {
+            let start = Instant::now();
+            while start.elapsed() < Duration::from_secs(20) {
+                if runtime.path().join(socket).exists() {
+                    return Some(Display {
+                        name: socket.to_string(),
+                        wayland: true,
+                        server: Some(weston),
+                        runtime: Some(runtime),
+                    });
+                }
+                if let Ok(Some(status)) = weston.try_wait() {
+                    return no_server(&format!("weston exited ({status})"), "weston");
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = weston.kill();
+            let _ = weston.wait();
+            "weston made no socket within 20 s".to_string()
+        }
+        Err(e) => format!("weston cannot be started ({e})"),
+    };
+    no_server(&reason, "weston")
+}
+
 fn display() -> Option<Display> {
     if let Some(name) = std::env::var("DISPLAY").ok().filter(|d| !d.is_empty()) {
-        return Some(Display { name, xvfb: None });
+        return Some(Display {
+            name,
+            wayland: false,
+            server: None,
+            runtime: None,
+        });
     }
     let started = Command::new("Xvfb")
         .args([
@@ -55,7 +120,9 @@ fn display() -> Option<Display> {
                 Ok(n) => {
                     return Some(Display {
                         name: format!(":{n}"),
-                        xvfb: Some(xvfb),
+                        wayland: false,
+                        server: Some(xvfb),
+                        runtime: None,
                     })
                 }
                 Err(_) => {
@@ -67,12 +134,7 @@ fn display() -> Option<Display> {
         }
         Err(e) => format!("no DISPLAY is set and Xvfb cannot be started ({e})"),
     };
-    assert!(
-        std::env::var("CI").ok().as_deref() != Some("true"),
-        "CI=true: the view test must run, but {reason}; install xvfb (.ci/run does)"
-    );
-    eprintln!("skipping the lampa view test: {reason} (apt-get install xvfb to run it)");
-    None
+    no_server(&reason, "xvfb")
 }
 
 fn repo(path: &str) -> PathBuf {
@@ -81,13 +143,24 @@ fn repo(path: &str) -> PathBuf {
 
 /// Starts `lampa view` on `display` in `dir` with validation, stdout and stderr piped.
 fn view(display: &Display, dir: &Path, args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_lampa"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_lampa"));
+    if display.wayland {
+        let runtime = display.runtime.as_ref().expect("weston's runtime dir");
+        command
+            .env("WAYLAND_DISPLAY", &display.name)
+            .env("XDG_RUNTIME_DIR", runtime.path())
+            // winit takes X where DISPLAY is set and Wayland is not found first: leave it none.
+            .env_remove("DISPLAY");
+    } else {
+        command
+            .env("DISPLAY", &display.name)
+            // winit would prefer a Wayland compositor where one runs: the test's server is X.
+            .env_remove("WAYLAND_DISPLAY");
+    }
+    command
         .arg("view")
         .args(args)
         .current_dir(dir)
-        .env("DISPLAY", &display.name)
-        // winit would prefer a Wayland compositor where one runs: the test's server is X.
-        .env_remove("WAYLAND_DISPLAY")
         .env("LAMPA_VALIDATION", "1")
         // The session's summary (frames submitted with another in flight) is an info line.
         .env("RUST_LOG", "lampa=info")
@@ -142,6 +215,17 @@ fn shot_time(toml: &str) -> f64 {
 #[test]
 fn a_scripted_session_is_validation_clean_and_its_screenshot_is_the_offscreen_render() {
     let Some(display) = display() else { return };
+    scripted_session(&display);
+}
+
+#[test]
+fn the_scripted_session_runs_on_wayland_too() {
+    let Some(display) = wayland() else { return };
+    scripted_session(&display);
+}
+
+/// A session through a resize, a mode key, a drag, a wheel and a screenshot, on `display`.
+fn scripted_session(display: &Display) {
     let dir = tempfile::tempdir().unwrap();
     // Frames, not seconds: the animation advances one scene frame per redraw, so the session
     // is the same however fast the machine is. The room is raster; M makes it hybrid, whose
@@ -153,7 +237,7 @@ fn a_scripted_session_is_validation_clean_and_its_screenshot_is_the_offscreen_re
     .unwrap();
     let scene = repo("assets/scenes/room.toml");
     let mut child = view(
-        &display,
+        display,
         dir.path(),
         &[
             scene.to_str().unwrap(),
@@ -175,6 +259,12 @@ fn a_scripted_session_is_validation_clean_and_its_screenshot_is_the_offscreen_re
         !err.iter().any(|l| l.contains("validation")),
         "validation messages:\n{}",
         err.join("\n")
+    );
+    let system = if display.wayland { "Wayland" } else { "X11" };
+    assert!(
+        err.iter()
+            .any(|l| l.contains(&format!("window on {system}"))),
+        "not on {system}: {err:?}"
     );
     assert!(
         out.iter()
