@@ -198,6 +198,42 @@ fn finish(mut child: Child, limit: Duration) -> std::process::ExitStatus {
     }
 }
 
+/// Runs `scene` at `size` with the script `dir/session.txt` to its end and holds it to a clean
+/// exit with no validation message; returns its stdout and stderr lines.
+fn run_script(
+    display: &Display,
+    dir: &Path,
+    scene: &Path,
+    (width, height): (u32, u32),
+) -> (Vec<String>, Vec<String>) {
+    let (width, height) = (width.to_string(), height.to_string());
+    let mut child = view(
+        display,
+        dir,
+        &[
+            scene.to_str().unwrap(),
+            "--width",
+            &width,
+            "--height",
+            &height,
+            "--script",
+            "session.txt",
+        ],
+    );
+    let stdout = lines(child.stdout.take().unwrap());
+    let stderr = lines(child.stderr.take().unwrap());
+    let status = finish(child, Duration::from_secs(240));
+    let err: Vec<String> = stderr.try_iter().collect();
+    let out: Vec<String> = stdout.try_iter().collect();
+    assert!(status.success(), "exit {status}: {}", err.join("\n"));
+    assert!(
+        !err.iter().any(|l| l.contains("validation")),
+        "validation messages:\n{}",
+        err.join("\n")
+    );
+    (out, err)
+}
+
 /// The `--time` of a screenshot's scene file, from its header.
 fn shot_time(toml: &str) -> f64 {
     let line = toml
@@ -236,30 +272,7 @@ fn scripted_session(display: &Display) {
     )
     .unwrap();
     let scene = repo("assets/scenes/room.toml");
-    let mut child = view(
-        display,
-        dir.path(),
-        &[
-            scene.to_str().unwrap(),
-            "--width",
-            "160",
-            "--height",
-            "120",
-            "--script",
-            "session.txt",
-        ],
-    );
-    let stdout = lines(child.stdout.take().unwrap());
-    let stderr = lines(child.stderr.take().unwrap());
-    let status = finish(child, Duration::from_secs(240));
-    let err: Vec<String> = stderr.try_iter().collect();
-    let out: Vec<String> = stdout.try_iter().collect();
-    assert!(status.success(), "exit {status}: {}", err.join("\n"));
-    assert!(
-        !err.iter().any(|l| l.contains("validation")),
-        "validation messages:\n{}",
-        err.join("\n")
-    );
+    let (out, err) = run_script(display, dir.path(), &scene, (160, 120));
     let system = if display.wayland { "Wayland" } else { "X11" };
     assert!(
         err.iter()
@@ -349,30 +362,7 @@ fn frames_stay_in_flight_across_resizes_and_mode_keys_validation_clean() {
     )
     .unwrap();
     let scene = repo("assets/scenes/room.toml");
-    let mut child = view(
-        &display,
-        dir.path(),
-        &[
-            scene.to_str().unwrap(),
-            "--width",
-            "64",
-            "--height",
-            "48",
-            "--script",
-            "session.txt",
-        ],
-    );
-    let stdout = lines(child.stdout.take().unwrap());
-    let stderr = lines(child.stderr.take().unwrap());
-    let status = finish(child, Duration::from_secs(240));
-    let err: Vec<String> = stderr.try_iter().collect();
-    let _: Vec<String> = stdout.try_iter().collect();
-    assert!(status.success(), "exit {status}: {}", err.join("\n"));
-    assert!(
-        !err.iter().any(|l| l.contains("validation")),
-        "validation messages:\n{}",
-        err.join("\n")
-    );
+    let (_, err) = run_script(&display, dir.path(), &scene, (64, 48));
     // Frames 1, 2, 4 (or 6), 7, 9 (or 11), 12, 13 and 14 go while the one before is in flight, less
     // one for each change a slow window system delivers a frame late.
     let overlapped = overlapped(&err);
