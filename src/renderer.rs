@@ -240,7 +240,7 @@ impl Renderer {
 
     /// Re-plans for `scene` (a new camera, size, mode, shading, shadows, lights or materials) and
     /// keeps what the new plan asks for unchanged: a pass whose plan (shaders, specialisation
-    /// constants, uses), sample count, shading, image formats and index count are the same, its
+    /// constants, uses), sample count, shading, image formats and draws are the same, its
     /// descriptor sets pointed at the new plan's resources; an image of the same id, format,
     /// samples, usage and size; a buffer of the same id, size, copies, memory and usage, its
     /// initial data uploaded again. The rest is built anew and the old dropped. The frame is
