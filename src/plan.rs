@@ -121,6 +121,8 @@ pub enum Access {
     ComputeSampledRead,
     /// Read by a compute shader as a uniform texel buffer (`texelFetch` on a `usamplerBuffer`).
     ComputeTexelRead,
+    /// Read as a uniform buffer by a compute shader.
+    ComputeUniformRead,
     /// The source of a copy.
     TransferRead,
     /// The destination of a copy (an upload from a staging buffer).
@@ -712,9 +714,14 @@ pub fn plan_with(
             ),
         });
     }
+    // The traced kernels read the lights from a uniform buffer where they fit one.
+    let lights_uniform =
+        bytes_of::<GpuLight>(lights.len().max(1) as u64) <= caps.max_uniform_buffer_range;
     let passes = match &bvh {
-        Some(bvh) if hybrid => hybrid_passes(keep, scene, spec, bvh, vertex_shading),
-        Some(bvh) => trace_passes(keep, scene, spec, bvh),
+        Some(bvh) if hybrid => {
+            hybrid_passes(keep, scene, spec, bvh, vertex_shading, lights_uniform)
+        }
+        Some(bvh) => trace_passes(keep, scene, spec, bvh, lights_uniform),
         None => raster_passes(spec, vertex_shading, sampling.msaa),
     };
     if keep {
@@ -890,6 +897,7 @@ pub fn plan_with(
         }
     }
     // So must the lights' uniform buffer; its size is the number of lights.
+    // (The traced kernels read them from a storage buffer where they do not fit.)
     let uniform = |a: &Access| matches!(a, Access::GraphicsUniformRead);
     for b in buffers.iter().filter(|b| b.accesses.iter().any(uniform)) {
         if b.bytes_each > caps.max_uniform_buffer_range {
@@ -1059,13 +1067,16 @@ fn bvh_stack_size(depth: u32) -> u32 {
 }
 
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
-/// `VERTEX_SHADING` where the kernel reads it (hybrid: `Some(shading is vertex)`).
+/// `VERTEX_SHADING` where the kernel reads it (hybrid: `Some(shading is vertex)`). With
+/// `lights_uniform` the kernel reads the lights from their uniform buffer, else from the storage
+/// buffer view of it (bindings.glsl's LAMPA_LIGHTS_IN_EITHER_BUFFER).
 fn trace_specialisation(
     keep: bool,
     scene: &Scene,
     lighting: Vec<SpecConstant>,
     bvh: &crate::bvh::Bvh,
     vertex_shading: Option<bool>,
+    lights_uniform: bool,
 ) -> Vec<SpecConstant> {
     let r = &scene.render;
     let bg = scene.output.background.as_vec3();
@@ -1076,6 +1087,20 @@ fn trace_specialisation(
         });
     let list = bvh.list.unwrap_or_default();
     let mut specialisation: Vec<SpecConstant> = lighting;
+    if !lights_uniform {
+        // The uniform block then sizes one light, within the range bound of it.
+        for c in specialisation
+            .iter_mut()
+            .filter(|c| c.id == spec_id::LIGHT_CAPACITY)
+        {
+            c.value = 1;
+        }
+    }
+    specialisation.push(SpecConstant {
+        name: "LIGHTS_UNIFORM".into(),
+        id: spec_id::LIGHTS_UNIFORM,
+        value: lights_uniform as u32,
+    });
     if let Some(vertex_shading) = vertex_shading {
         specialisation.push(SpecConstant {
             name: "VERTEX_SHADING".into(),
@@ -1164,10 +1189,11 @@ fn trace_passes(
     scene: &Scene,
     lighting: Vec<SpecConstant>,
     bvh: &crate::bvh::Bvh,
+    lights_uniform: bool,
 ) -> Vec<PassPlan> {
     use Access::*;
     use ResourceId::*;
-    let mut specialisation = trace_specialisation(keep, scene, lighting, bvh, None);
+    let mut specialisation = trace_specialisation(keep, scene, lighting, bvh, None, lights_uniform);
     specialisation.push(SpecConstant {
         name: "SAMPLES".into(),
         id: spec_id::SAMPLES,
@@ -1181,10 +1207,14 @@ fn trace_passes(
             pipeline: "trace/trace.comp".into(),
             specialisation,
             uses: vec![
+                // As a uniform and as a storage buffer (the kernel reads one, see LIGHTS_UNIFORM).
+                u(Lights, ComputeUniformRead),
                 u(Lights, ComputeStorageRead),
                 u(Materials, ComputeStorageRead),
                 u(BvhNodes, ComputeTexelRead),
                 u(BvhPrimitives, ComputeTexelRead),
+                // The list's records (bvh.glsl's BvhList), read at constant offsets.
+                u(BvhPrimitives, ComputeUniformRead),
                 u(BvhNormals, ComputeStorageRead),
                 u(TraceCamera, ComputeStorageRead),
                 // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
@@ -1212,6 +1242,7 @@ fn hybrid_passes(
     lighting: Vec<SpecConstant>,
     bvh: &crate::bvh::Bvh,
     vertex_shading: bool,
+    lights_uniform: bool,
 ) -> Vec<PassPlan> {
     use Access::*;
     use ResourceId::*;
@@ -1254,12 +1285,23 @@ fn hybrid_passes(
             name: "trace".into(),
             kind: PassKind::HybridTrace,
             pipeline: "trace/hybrid.comp".into(),
-            specialisation: trace_specialisation(keep, scene, lighting, bvh, Some(vertex_shading)),
+            specialisation: trace_specialisation(
+                keep,
+                scene,
+                lighting,
+                bvh,
+                Some(vertex_shading),
+                lights_uniform,
+            ),
             uses: vec![
+                // As a uniform and as a storage buffer (the kernel reads one, see LIGHTS_UNIFORM).
+                u(Lights, ComputeUniformRead),
                 u(Lights, ComputeStorageRead),
                 u(Materials, ComputeStorageRead),
                 u(BvhNodes, ComputeTexelRead),
                 u(BvhPrimitives, ComputeTexelRead),
+                // The list's records (bvh.glsl's BvhList), read at constant offsets.
+                u(BvhPrimitives, ComputeUniformRead),
                 u(BvhNormals, ComputeStorageRead),
                 u(GBufferHit, ComputeStorageRead),
                 u(GBufferNormals, ComputeStorageRead),
@@ -1679,6 +1721,18 @@ mod tests {
         assert!(err.to_string().contains("5 lights"), "{err}");
         caps.max_uniform_buffer_range = 5 * light_bytes;
         assert!(plan(&s, &caps, &world).is_ok());
+        // The trace kernel reads them from the uniform buffer where they fit, else from the
+        // storage buffer, with no limit but its range.
+        s.render.mode = Mode::Raytrace;
+        let trace_spec = |caps: &DeviceCaps| {
+            let p = plan(&s, caps, &world).unwrap();
+            let spec = &p.passes[0].specialisation;
+            let value = |name: &str| spec.iter().find(|c| c.name == name).unwrap().value;
+            (value("LIGHTS_UNIFORM"), value("LIGHT_CAPACITY"))
+        };
+        assert_eq!(trace_spec(&caps), (1, 5));
+        caps.max_uniform_buffer_range = 4 * light_bytes;
+        assert_eq!(trace_spec(&caps), (0, 1));
     }
 
     #[test]

@@ -5,14 +5,25 @@
 #include "types.glsl"
 #include "normalize.glsl"
 
-#ifdef LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+#if defined(LAMPA_LIGHTS_IN_UNIFORM_BUFFER)
 // The raster pass reads its lights from a uniform buffer: every fragment reads the same light, and
 // llvmpipe loads a uniform-buffer value at a uniform offset once for all lanes, where a storage
 // buffer load is a masked load per lane (lp_bld_nir_soa.c). LIGHT_CAPACITY (at least 1) sizes it.
 layout(constant_id = 10) const uint LIGHT_CAPACITY = 1u;
 layout(std140, set = 0, binding = 0) uniform Lights { Light lights[LIGHT_CAPACITY]; };
+Light light_at(uint i) { return lights[i]; }
+#elif defined(LAMPA_LIGHTS_IN_EITHER_BUFFER)
+// The traced kernels read them from the uniform buffer (as the raster pass, for the same reason)
+// where they fit one (LIGHTS_UNIFORM), else from a storage buffer, which holds over a million on
+// lavapipe. The plan binds the one buffer as both and picks.
+layout(constant_id = 10) const uint LIGHT_CAPACITY = 1u;
+layout(constant_id = 11) const bool LIGHTS_UNIFORM = true;
+layout(std140, set = 0, binding = 0) uniform Lights { Light lights_uniform[LIGHT_CAPACITY]; };
+layout(std430, set = 0, binding = 10) readonly buffer LightsStorage { Light lights_storage[]; };
+Light light_at(uint i) { return LIGHTS_UNIFORM ? lights_uniform[i] : lights_storage[i]; }
 #else
 layout(std430, set = 0, binding = 0) readonly buffer Lights { Light lights[]; };
+Light light_at(uint i) { return lights[i]; }
 #endif
 layout(std430, set = 0, binding = 1) readonly buffer Materials { Material materials[]; };
 #ifdef LAMPA_RASTER_DRAW

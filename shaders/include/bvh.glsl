@@ -34,8 +34,9 @@ layout(constant_id = 44) const bool HAS_RECTANGLES = true;
 const bool ONE_KIND = uint(HAS_TRIANGLES) + uint(HAS_SPHERES) + uint(HAS_RECTANGLES) == 1u;
 
 // A scene of a few primitives has no tree (src/bvh/mod.rs's build_list): its records are a list in
-// kind order, so many of each, and every ray tests them all in loops of known length, each
-// record's kind known when the pipeline is built. All zero: walk the tree.
+// kind order, so many of each, and every ray tests them all, each record in a step of its own
+// whose index and kind are known when the pipeline is built (bvh_list_walk). All zero: walk the
+// tree.
 layout(constant_id = 45) const uint LIST_TRIANGLES = 0u;
 layout(constant_id = 46) const uint LIST_SPHERES = 0u;
 layout(constant_id = 47) const uint LIST_RECTANGLES = 0u;
@@ -49,6 +50,12 @@ layout(set = 0, binding = 2) uniform usamplerBuffer bvh_nodes;
 // 4 texels per primitive (float bits): see GpuPrimitive in src/bvh/mod.rs; the last word is
 // kind << 30 | material.
 layout(set = 0, binding = 3) uniform usamplerBuffer bvh_primitives;
+// The list's records again (for a tree, the first primitives, never read) as a uniform block: the
+// list walk reads record i at a constant offset, which llvmpipe loads once for all lanes, where a
+// texel fetch is a gather per lane. Bound to at most LIST_LIMIT records (src/passes/trace.rs).
+const uint LIST_COUNT = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES;
+const uint LIST_ROWS = 4u * (LIST_COUNT > 0u ? LIST_COUNT : 1u);
+layout(std140, set = 0, binding = 9) uniform BvhList { uvec4 bvh_list_rows[LIST_ROWS]; };
 // 3 vec4 per primitive: a triangle's corner shading normals.
 layout(std430, set = 0, binding = 4) readonly buffer BvhNormals { vec4 bvh_normals[]; };
 
@@ -117,11 +124,12 @@ uint bvh_prim_header(uint prim) {
     return texelFetch(bvh_primitives, int(4u * prim + 3u)).w;
 }
 
-// Watertight ray/triangle: t in (0, t_max), barycentrics of the three corners in `bary`.
-bool bvh_triangle(BvhRay r, uint prim, float t_max, out float t, out vec3 bary) {
-    vec3 a = bvh_prim_row(prim, 0u).xyz - r.origin;
-    vec3 b = bvh_prim_row(prim, 1u).xyz - r.origin;
-    vec3 c = bvh_prim_row(prim, 2u).xyz - r.origin;
+// Watertight ray/triangle through corners p0, p1, p2 (rows 0..2): t in (0, t_max), barycentrics
+// of the three corners in `bary`.
+bool bvh_triangle(BvhRay r, vec4 p0, vec4 p1, vec4 p2, float t_max, out float t, out vec3 bary) {
+    vec3 a = p0.xyz - r.origin;
+    vec3 b = p1.xyz - r.origin;
+    vec3 c = p2.xyz - r.origin;
     float ax = a[r.kx] - r.shear.x * a[r.kz];
     float ay = a[r.ky] - r.shear.y * a[r.kz];
     float bx = b[r.kx] - r.shear.x * b[r.kz];
@@ -145,11 +153,9 @@ bool bvh_triangle(BvhRay r, uint prim, float t_max, out float t, out vec3 bary) 
 }
 
 // The unit sphere in the primitive's frame (an ellipsoid in the world): the careful quadratic of
-// Ray Tracing Gems chapter 7, as solve_unit_sphere in src/bvh/mod.rs.
-bool bvh_sphere(BvhRay r, uint prim, float t_max, out float t) {
-    vec4 r0 = bvh_prim_row(prim, 0u);
-    vec4 r1 = bvh_prim_row(prim, 1u);
-    vec4 r2 = bvh_prim_row(prim, 2u);
+// Ray Tracing Gems chapter 7, as solve_unit_sphere in src/bvh/mod.rs. Rows 0..2: the world to
+// unit-sphere transform.
+bool bvh_sphere(BvhRay r, vec4 r0, vec4 r1, vec4 r2, float t_max, out float t) {
     vec3 o = vec3(dot(r0.xyz, r.origin), dot(r1.xyz, r.origin), dot(r2.xyz, r.origin))
            + vec3(r0.w, r1.w, r2.w);
     vec3 d = vec3(dot(r0.xyz, r.dir), dot(r1.xyz, r.dir), dot(r2.xyz, r.dir));
@@ -174,17 +180,15 @@ bool bvh_sphere(BvhRay r, uint prim, float t_max, out float t) {
     return far_t > 0.0 && far_t < t_max;
 }
 
-bool bvh_rectangle(BvhRay r, uint prim, float t_max, out float t) {
-    vec3 c = bvh_prim_row(prim, 0u).xyz;
-    vec3 n = bvh_prim_row(prim, 1u).xyz;
-    float denom = dot(r.dir, n);
+// Rows: centre, normal, and the two edge duals.
+bool bvh_rectangle(BvhRay r, vec4 c, vec4 n, vec4 du, vec4 dv, float t_max, out float t) {
+    float denom = dot(r.dir, n.xyz);
     if (denom == 0.0) {
         return false;
     }
-    t = dot(c - r.origin, n) / denom;
-    vec3 q = r.origin + t * r.dir - c;
-    return t > 0.0 && t < t_max && abs(dot(q, bvh_prim_row(prim, 2u).xyz)) <= 1.0
-        && abs(dot(q, bvh_prim_row(prim, 3u).xyz)) <= 1.0;
+    t = dot(c.xyz - r.origin, n.xyz) / denom;
+    vec3 q = r.origin + t * r.dir - c.xyz;
+    return t > 0.0 && t < t_max && abs(dot(q, du.xyz)) <= 1.0 && abs(dot(q, dv.xyz)) <= 1.0;
 }
 
 bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary) {
@@ -193,14 +197,17 @@ bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary)
 #endif
     uint kind = ONE_KIND ? 0u : bvh_prim_header(prim) >> 30;
     bary = vec3(1.0, 0.0, 0.0);
+    vec4 r0 = bvh_prim_row(prim, 0u);
+    vec4 r1 = bvh_prim_row(prim, 1u);
+    vec4 r2 = bvh_prim_row(prim, 2u);
     if (HAS_TRIANGLES && (ONE_KIND || kind == PRIM_TRIANGLE)) {
-        return bvh_triangle(r, prim, t_max, t, bary);
+        return bvh_triangle(r, r0, r1, r2, t_max, t, bary);
     }
     if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {
-        return bvh_sphere(r, prim, t_max, t);
+        return bvh_sphere(r, r0, r1, r2, t_max, t);
     }
     if (HAS_RECTANGLES) {
-        return bvh_rectangle(r, prim, t_max, t);
+        return bvh_rectangle(r, r0, r1, r2, bvh_prim_row(prim, 3u), t_max, t);
     }
     return false;
 }
@@ -259,54 +266,50 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     return hits;
 }
 
+// Record i of the list, i a constant after inlining (bvh_list_walk passes literals): its kind is
+// known when the pipeline is built, i past the list folds away, and its rows are read from the
+// uniform block at a constant offset.
+bool bvh_list_step(BvhRay r, uint i, bool any, inout float best_t, inout uint best_prim,
+                   inout vec3 best_bary) {
+    if (i >= LIST_COUNT) {
+        return false;
+    }
+    float t;
+    vec3 bary = vec3(1.0, 0.0, 0.0);
+#ifdef BVH_COUNT_WORK
+    bvh_work_prims += 1u;
+#endif
+    vec4 r0 = uintBitsToFloat(bvh_list_rows[4u * i]);
+    vec4 r1 = uintBitsToFloat(bvh_list_rows[4u * i + 1u]);
+    vec4 r2 = uintBitsToFloat(bvh_list_rows[4u * i + 2u]);
+    bool hit;
+    if (i < LIST_TRIANGLES) {
+        hit = bvh_triangle(r, r0, r1, r2, best_t, t, bary);
+    } else if (i < LIST_TRIANGLES + LIST_SPHERES) {
+        hit = bvh_sphere(r, r0, r1, r2, best_t, t);
+    } else {
+        hit = bvh_rectangle(r, r0, r1, r2, uintBitsToFloat(bvh_list_rows[4u * i + 3u]), best_t,
+                            t);
+    }
+    if (hit) {
+        best_t = t;
+        best_prim = i;
+        best_bary = bary;
+    }
+    return hit && any;
+}
+
 // bvh_walk without a tree: every record in turn, in record order (as walk in
-// src/bvh/traverse.rs).
+// src/bvh/traverse.rs). Written out for every index up to LIST_LIMIT (16, src/bvh/mod.rs) rather
+// than looped: the index is then a constant in each step.
 bool bvh_list_walk(BvhRay r, bool any, inout float best_t, inout uint best_prim,
                    inout vec3 best_bary) {
-    for (uint i = 0u; i < LIST_TRIANGLES; ++i) {
-        float t;
-        vec3 bary;
-#ifdef BVH_COUNT_WORK
-        bvh_work_prims += 1u;
-#endif
-        if (bvh_triangle(r, i, best_t, t, bary)) {
-            best_t = t;
-            best_prim = i;
-            best_bary = bary;
-            if (any) {
-                return true;
-            }
-        }
-    }
-    for (uint i = LIST_TRIANGLES; i < LIST_TRIANGLES + LIST_SPHERES; ++i) {
-        float t;
-#ifdef BVH_COUNT_WORK
-        bvh_work_prims += 1u;
-#endif
-        if (bvh_sphere(r, i, best_t, t)) {
-            best_t = t;
-            best_prim = i;
-            best_bary = vec3(1.0, 0.0, 0.0);
-            if (any) {
-                return true;
-            }
-        }
-    }
-    for (uint i = LIST_TRIANGLES + LIST_SPHERES;
-         i < LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES; ++i) {
-        float t;
-#ifdef BVH_COUNT_WORK
-        bvh_work_prims += 1u;
-#endif
-        if (bvh_rectangle(r, i, best_t, t)) {
-            best_t = t;
-            best_prim = i;
-            best_bary = vec3(1.0, 0.0, 0.0);
-            if (any) {
-                return true;
-            }
-        }
-    }
+#define LIST_STEP(i) if (bvh_list_step(r, i, any, best_t, best_prim, best_bary)) return true;
+    LIST_STEP(0u) LIST_STEP(1u) LIST_STEP(2u) LIST_STEP(3u)
+    LIST_STEP(4u) LIST_STEP(5u) LIST_STEP(6u) LIST_STEP(7u)
+    LIST_STEP(8u) LIST_STEP(9u) LIST_STEP(10u) LIST_STEP(11u)
+    LIST_STEP(12u) LIST_STEP(13u) LIST_STEP(14u) LIST_STEP(15u)
+#undef LIST_STEP
     return best_prim != 0xffffffffu;
 }
 

@@ -107,17 +107,17 @@ vec3 shade(Material m, vec3 global_ambient, vec3 x, vec3 n, vec3 v) {
     vec3 colour = saturate_colour(m.emission.xyz + saturate_colour(m.ambient.xyz * global_ambient));
     if (GROUPED_BY_KIND) {
         for (uint i = 0u; i < DIRECTIONAL_COUNT; ++i) {
-            colour = saturate_colour(colour + directional_contribution(lights[i], m, n, v));
+            colour = saturate_colour(colour + directional_contribution(light_at(i), m, n, v));
         }
         for (uint i = DIRECTIONAL_COUNT; i < DIRECTIONAL_COUNT + POINT_COUNT; ++i) {
-            colour = saturate_colour(colour + positional_contribution(lights[i], m, x, n, v, false));
+            colour = saturate_colour(colour + positional_contribution(light_at(i), m, x, n, v, false));
         }
         for (uint i = DIRECTIONAL_COUNT + POINT_COUNT; i < LIGHT_COUNT; ++i) {
-            colour = saturate_colour(colour + positional_contribution(lights[i], m, x, n, v, true));
+            colour = saturate_colour(colour + positional_contribution(light_at(i), m, x, n, v, true));
         }
     } else {
         for (uint i = 0u; i < LIGHT_COUNT; ++i) {
-            colour = saturate_colour(colour + light_contribution(lights[i], m, x, n, v));
+            colour = saturate_colour(colour + light_contribution(light_at(i), m, x, n, v));
         }
     }
     return colour;

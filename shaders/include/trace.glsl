@@ -11,6 +11,8 @@
 #ifndef LAMPA_TRACE_GLSL
 #define LAMPA_TRACE_GLSL
 
+#extension GL_EXT_control_flow_attributes : require
+
 #include "lighting.glsl"
 #include "fresnel.glsl"
 
@@ -26,6 +28,16 @@ layout(constant_id = 21) const float BACKGROUND_B = 0.0;
 layout(constant_id = 22) const bool HAS_REFRACTION = true;
 layout(constant_id = 23) const bool HAS_EXACT_FRESNEL = true;
 
+// The most entries a local array is read or written through an unrolled compare-and-select
+// ladder (trace_push) rather than at a per-lane index: llvmpipe runs every step of the ladder, so
+// its cost grows with the entries, and by 2x at max_depth 64 (two facing mirrors) it cost more
+// than the per-lane index; at 8 or fewer it costs less (the README's tracer notes).
+const uint TRACE_LADDER_LIMIT = 8u;
+// The ladders' lengths, 0 where the array is longer: a loop over the levels or the ray stack
+// unrolled for max_depth 64 would be for nothing.
+const uint TRACE_LEVEL_LADDER = MAX_DEPTH + 1u > TRACE_LADDER_LIMIT ? 0u : MAX_DEPTH + 1u;
+const uint TRACE_STACK_LADDER = TRACE_LEVEL_LADDER;
+
 #ifdef TRACE_COUNT_RAYS
 // This invocation's rays per level d (0..MAX_DEPTH), as the reference's ray tree counts them:
 // x the closest-hit rays of depth d (the primary ray at 0, reflected and refracted ones deeper), y
@@ -33,8 +45,18 @@ layout(constant_id = 23) const bool HAS_EXACT_FRESNEL = true;
 // subgroup at the end, one atomic per level and subgroup: a counter per ray would be an atomic
 // per lane, which lavapipe runs lane by lane.
 uvec2 trace_level_rays[MAX_DEPTH + 1u];
-#define TRACE_COUNT_CLOSEST(depth) trace_level_rays[depth].x += 1u
-#define TRACE_COUNT_SHADOW(depth) trace_level_rays[depth].y += 1u
+// A compare and select per level up to TRACE_LADDER_LIMIT levels (trace_push says why), else an
+// add at a per-lane index.
+void trace_count(uint depth, uvec2 add) {
+    if (TRACE_LEVEL_LADDER == 0u) {
+        trace_level_rays[depth] += add;
+    }
+    [[unroll]] for (uint d = 0u; d < TRACE_LEVEL_LADDER; ++d) {
+        trace_level_rays[d] += d == depth ? add : uvec2(0u);
+    }
+}
+#define TRACE_COUNT_CLOSEST(depth) trace_count(depth, uvec2(1u, 0u))
+#define TRACE_COUNT_SHADOW(depth) trace_count(depth, uvec2(0u, 1u))
 #else
 #define TRACE_COUNT_CLOSEST(depth)
 #define TRACE_COUNT_SHADOW(depth)
@@ -72,7 +94,7 @@ vec3 offset_ray_origin(vec3 p, vec3 g, vec3 dir) {
 vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
     vec3 colour = m.emission.xyz + m.ambient.xyz * frame.global_ambient.xyz;
     for (uint i = 0u; i < LIGHT_COUNT; ++i) {
-        Light light = lights[i];
+        Light light = light_at(i);
         vec3 full = light_contribution(light, m, x, n, v);
         if (SHADOWS && any(greaterThan(full, vec3(0.0)))) {
             bool directional = HAS_DIRECTIONAL && light.kind.x == LIGHT_DIRECTIONAL;
@@ -200,14 +222,46 @@ struct TracePending {
     uint depth;
 };
 
-// Depth-first, each hit pushes at most two rays one level deeper and the loop always continues
-// with the newest, so at most one sibling per level waits: MAX_DEPTH + 1 entries suffice.
+// Depth-first: each hit makes at most two rays one level deeper and the loop continues with the
+// reflected one, so at most one sibling (a refracted ray) per level waits: MAX_DEPTH + 1 entries
+// suffice.
 const uint TRACE_STACK_SIZE = MAX_DEPTH + 1u;
+
+// The stack is written and read through a loop over its entries unrolled at pipeline build time,
+// an entry moved where its index is the lane's top: llvmpipe (Mesa 22.3) turns a local array read
+// or written at a per-lane index into a loop over the lanes per component, which cost more than
+// the ray's own intersection tests (measured: see the README's tracer notes).
+// Module scope, not a parameter: GLSL copies an array parameter in and out, which the compiler
+// removes only where every index is a constant.
+TracePending trace_stack[TRACE_STACK_SIZE];
+
+void trace_push(uint top, TracePending p) {
+    if (TRACE_STACK_LADDER == 0u) {
+        trace_stack[top] = p;
+    }
+    [[unroll]] for (uint k = 0u; k < TRACE_STACK_LADDER; ++k) {
+        if (k == top) {
+            trace_stack[k] = p;
+        }
+    }
+}
+
+TracePending trace_pop(uint top) {
+    if (TRACE_STACK_LADDER == 0u) {
+        return trace_stack[top];
+    }
+    TracePending p = trace_stack[0];
+    [[unroll]] for (uint k = 1u; k < TRACE_STACK_LADDER; ++k) {
+        if (k == top) {
+            p = trace_stack[k];
+        }
+    }
+    return p;
+}
 
 // The colour seen along dir from the hit it has already found (hybrid mode's primary hit); with
 // given_local, primary_local stands for the primary hit's local colour (hybrid's Gouraud colour).
 vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 primary_local) {
-    TracePending stack[TRACE_STACK_SIZE];
     uint top = 0u;
     vec3 colour = vec3(0.0);
     SurfaceHit hit = primary;
@@ -219,9 +273,12 @@ vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 p
         TraceHitResult r = trace_hit(hit, dir, !(first && given_local));
         colour += weight * (first && given_local ? primary_local : r.local);
         first = false;
-        // The refracted ray, then the reflected one (taken first). A ray of weight w is dropped
-        // (it adds nothing) when its largest channel is zero or below MIN_WEIGHT, returns the
-        // background past MAX_DEPTH (the primary ray is depth 0), and is traced otherwise.
+        // The refracted ray, then the reflected one (traced first: it is the next ray, and the
+        // refracted one waits on the stack). A ray of weight w is dropped (it adds nothing) when
+        // its largest channel is zero or below MIN_WEIGHT, returns the background past MAX_DEPTH
+        // (the primary ray is depth 0), and is traced otherwise.
+        bool have_next = false;
+        TracePending next;
         for (int child = 0; child < 2; ++child) {
             vec3 w = weight * (child == 0 ? r.kt : r.kr);
             float largest = max(max(w.x, w.y), w.z);
@@ -232,15 +289,24 @@ vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 p
                 colour += w * trace_background();
                 continue;
             }
-            stack[top] = child == 0
-                ? TracePending(r.refracted_origin, r.refracted, w, depth + 1u)
-                : TracePending(r.reflected_origin, r.reflected, w, depth + 1u);
-            top += 1u;
+            if (have_next) {
+                trace_push(top, next);
+                top += 1u;
+            }
+            next = child == 0 ? TracePending(r.refracted_origin, r.refracted, w, depth + 1u)
+                              : TracePending(r.reflected_origin, r.reflected, w, depth + 1u);
+            have_next = true;
         }
         bool found = false;
-        while (top > 0u && !found) {
-            top -= 1u;
-            TracePending p = stack[top];
+        while ((have_next || top > 0u) && !found) {
+            TracePending p;
+            if (have_next) {
+                p = next;
+                have_next = false;
+            } else {
+                top -= 1u;
+                p = trace_pop(top);
+            }
             TRACE_COUNT_CLOSEST(p.depth);
             if (scene_closest(p.origin, p.dir, TRACE_INFINITY, hit)) {
                 found = true;

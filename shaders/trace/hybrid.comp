@@ -9,6 +9,8 @@
 
 #define TRACE_COUNT_RAYS
 
+// Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).
+#define LAMPA_LIGHTS_IN_EITHER_BUFFER
 #include "bvh.glsl"
 #include "trace.glsl"
 #include "gbuffer.glsl"

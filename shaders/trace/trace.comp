@@ -7,6 +7,8 @@
 
 #define TRACE_COUNT_RAYS
 
+// Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).
+#define LAMPA_LIGHTS_IN_EITHER_BUFFER
 #include "bvh.glsl"
 #include "trace.glsl"
 
@@ -33,9 +35,11 @@ layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
 
 void main() {
+#ifdef TRACE_COUNT_RAYS
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         trace_level_rays[d] = uvec2(0u);
     }
+#endif
     uvec2 pixel = gl_GlobalInvocationID.xy;
     vec2 size = camera_size.xy;
     bool inside = pixel.x < uint(size.x) && pixel.y < uint(size.y);
@@ -56,6 +60,7 @@ void main() {
         }
         imageStore(colour_target, ivec2(pixel), vec4(sum / float(SAMPLES), 1.0));
     }
+#ifdef TRACE_COUNT_RAYS
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         uvec2 c = subgroupAdd(trace_level_rays[d]);
         if (subgroupElect()) {
@@ -67,4 +72,5 @@ void main() {
             }
         }
     }
+#endif
 }

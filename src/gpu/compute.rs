@@ -23,6 +23,9 @@ pub enum Binding {
     /// whole buffer viewed): lavapipe fetches a texel per lane in one vector load, where an SSBO
     /// read of a non-constant index is a branchy scalar load per lane and component.
     TexelBuffer,
+    /// Read through a `uniform` block: llvmpipe loads a uniform-buffer value at an offset it
+    /// knows to be uniform (a constant) once for all lanes.
+    UniformBuffer,
 }
 
 impl Binding {
@@ -32,6 +35,7 @@ impl Binding {
             Binding::StorageImage => vk::DescriptorType::STORAGE_IMAGE,
             Binding::SampledImage => vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
             Binding::TexelBuffer => vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
+            Binding::UniformBuffer => vk::DescriptorType::UNIFORM_BUFFER,
         }
     }
 }
@@ -138,6 +142,7 @@ impl ComputePipeline {
             Binding::StorageImage,
             Binding::SampledImage,
             Binding::TexelBuffer,
+            Binding::UniformBuffer,
         ]
         .into_iter()
         .map(|kind| {
@@ -195,6 +200,22 @@ impl ComputePipeline {
             buffer: buffer.raw,
             offset: 0,
             range: vk::WHOLE_SIZE,
+        }];
+        self.write(
+            set,
+            binding,
+            vk::WriteDescriptorSet::default().buffer_info(&info),
+        );
+    }
+
+    /// Points uniform-buffer `binding` of set `set` at the first `range` bytes of `buffer`
+    /// (at most its size and the device's `maxUniformBufferRange`, which the plan checked).
+    pub fn bind_uniform_buffer(&mut self, set: usize, binding: u32, buffer: &Buffer, range: u64) {
+        self.expect(binding, Binding::UniformBuffer);
+        let info = [vk::DescriptorBufferInfo {
+            buffer: buffer.raw,
+            offset: 0,
+            range: range.min(buffer.size),
         }];
         self.write(
             set,

@@ -118,6 +118,14 @@ pub fn info(access: Access) -> AccessInfo {
             B::UNIFORM_TEXEL_BUFFER,
             false,
         ),
+        Access::ComputeUniformRead => (
+            S::COMPUTE_SHADER,
+            A::UNIFORM_READ,
+            L::UNDEFINED,
+            I::empty(),
+            B::UNIFORM_BUFFER,
+            false,
+        ),
         Access::TransferRead => (
             S::COPY,
             A::TRANSFER_READ,

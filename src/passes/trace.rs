@@ -36,6 +36,8 @@ struct Bindings {
     buffers: Vec<(u32, ResourceId)>,
     images: Vec<(u32, ResourceId)>,
     texels: Vec<(u32, ResourceId)>,
+    /// With the bytes bound of each (from its start).
+    uniforms: Vec<(u32, ResourceId, u64)>,
 }
 
 impl Bindings {
@@ -50,6 +52,9 @@ impl Bindings {
             }
             for &(b, id) in &self.texels {
                 compute.bind_texel_buffer(slot, b, resources.buffer(id, slot))?;
+            }
+            for &(b, id, range) in &self.uniforms {
+                compute.bind_uniform_buffer(slot, b, resources.buffer(id, slot), range);
             }
         }
         Ok(())
@@ -73,7 +78,7 @@ impl TracePass {
         let slots = crate::plan::FRAME_SLOTS as usize;
         let hybrid = pass.kind == PassKind::HybridTrace;
         let mut buffers = vec![
-            (binding::LIGHTS, ResourceId::Lights),
+            (binding::LIGHTS_STORAGE, ResourceId::Lights),
             (binding::MATERIALS, ResourceId::Materials),
             (binding::BVH_NORMALS, ResourceId::BvhNormals),
             (binding::TRACE_RAYS, ResourceId::RayCounts),
@@ -89,11 +94,27 @@ impl TracePass {
             (binding::BVH_NODES, ResourceId::BvhNodes),
             (binding::BVH_PRIMITIVES, ResourceId::BvhPrimitives),
         ];
+        // The lights as far as a uniform buffer reaches (the kernel reads them there only where
+        // they all fit, see the plan's LIGHTS_UNIFORM); of the primitives, the list's records at
+        // most (bvh.glsl's BvhList).
+        let uniforms = [
+            (
+                binding::LIGHTS,
+                ResourceId::Lights,
+                u64::from(ctx.limits().max_uniform_buffer_range),
+            ),
+            (
+                binding::BVH_LIST,
+                ResourceId::BvhPrimitives,
+                (crate::bvh::LIST_LIMIT * std::mem::size_of::<crate::bvh::GpuPrimitive>()) as u64,
+            ),
+        ];
         let count = buffers
             .iter()
             .chain(&images)
             .chain(&texels)
             .map(|b| b.0)
+            .chain(uniforms.iter().map(|u| u.0))
             .max()
             .unwrap_or(0)
             + 1;
@@ -103,6 +124,9 @@ impl TracePass {
         }
         for &(b, _) in &texels {
             bindings[b as usize] = Binding::TexelBuffer;
+        }
+        for &(b, _, _) in &uniforms {
+            bindings[b as usize] = Binding::UniformBuffer;
         }
         let mut compute = ComputePipeline::new(
             ctx,
@@ -123,6 +147,7 @@ impl TracePass {
             buffers,
             images,
             texels: texels.to_vec(),
+            uniforms: uniforms.to_vec(),
         };
         bindings.bind(&mut compute, resources)?;
         Ok(TracePass {

@@ -52,7 +52,7 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
         })
         .collect();
     let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
-    let texels = vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER;
+    let texels = vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER | vk::BufferUsageFlags::UNIFORM_BUFFER;
     let buffers = [
         Buffer::with_data(ctx, "rays", bytemuck::cast_slice(&gpu_rays), storage).unwrap(),
         Buffer::new(
@@ -80,20 +80,32 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
         .unwrap(),
     ];
     use lampa::shaders::{binding, spec_id};
-    let spec = SpecConstants::default().u32(spec_id::BVH_STACK_SIZE, "BVH_STACK_SIZE", bvh.depth);
+    let mut spec =
+        SpecConstants::default().u32(spec_id::BVH_STACK_SIZE, "BVH_STACK_SIZE", bvh.depth);
+    if let Some([triangles, spheres, rectangles]) = bvh.list {
+        spec = spec
+            .u32(spec_id::LIST_TRIANGLES, "LIST_TRIANGLES", triangles)
+            .u32(spec_id::LIST_SPHERES, "LIST_SPHERES", spheres)
+            .u32(spec_id::LIST_RECTANGLES, "LIST_RECTANGLES", rectangles);
+    }
+    // Bindings 0..=4 as listed below; 5..=8 are other kernels' (unused here); 9 is the list's
+    // uniform block, bound for a tree too (the shader declares it either way).
+    let mut bindings = vec![
+        Binding::StorageBuffer,
+        Binding::StorageBuffer,
+        Binding::TexelBuffer,
+        Binding::TexelBuffer,
+        Binding::StorageBuffer,
+    ];
+    bindings.resize(binding::BVH_LIST as usize, Binding::StorageBuffer);
+    bindings.push(Binding::UniformBuffer);
     let mut compute = ComputePipeline::new(
         ctx,
         &ComputeDesc {
             name: "bvh rays",
             code: lampa::shaders::TEST_BVH_RAYS_COMP,
             spec: &spec,
-            bindings: &[
-                Binding::StorageBuffer,
-                Binding::StorageBuffer,
-                Binding::TexelBuffer,
-                Binding::TexelBuffer,
-                Binding::StorageBuffer,
-            ],
+            bindings: &bindings,
             push_constant_bytes: 0,
             sets: 1,
         },
@@ -115,6 +127,7 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
             compute.bind_buffer(0, b, buffer);
         }
     }
+    compute.bind_uniform_buffer(0, binding::BVH_LIST, &buffers[3], 16 * 64);
     let mut commands = Commands::new(ctx, 1).unwrap();
     let mut rec = commands.begin(0).unwrap();
     compute.dispatch(&mut rec, 0, &[], [(rays.len() as u32).div_ceil(64), 1, 1]);
@@ -172,6 +185,37 @@ fn gpu_traversal_gives_the_cpu_hits() {
         .any(|p| matches!(p, Primitive::Rectangle { .. })));
     let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
     let bvh = lampa::bvh::build(&prims, eye, &materials, Preset::Fast).unwrap();
+    assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 6000);
+}
+
+#[test]
+fn gpu_list_walk_gives_the_cpu_hits() {
+    let ctx = common::context();
+    // Every kind, and as many as a list holds (the shader writes out LIST_LIMIT steps).
+    let (all, eye) = scene_primitives();
+    let mut prims = Vec::new();
+    let triangle = |p: &&Primitive| matches!(p, Primitive::Triangle { .. });
+    let sphere = |p: &&Primitive| matches!(p, Primitive::Sphere { .. });
+    let rectangle = |p: &&Primitive| matches!(p, Primitive::Rectangle { .. });
+    prims.extend(all.iter().filter(triangle).take(5).cloned());
+    prims.extend(all.iter().filter(sphere).take(6).cloned());
+    prims.extend(all.iter().filter(rectangle).take(5).cloned());
+    assert_eq!(prims.len(), lampa::bvh::LIST_LIMIT);
+    let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
+    let bvh = lampa::bvh::build_list(&prims, eye, &materials).unwrap();
+    assert_eq!(bvh.list, Some([5, 6, 5]));
+    assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000);
+}
+
+/// `count` random rays through `bvh` (built from `prims` around `eye`): the GPU's hits against
+/// the CPU twin's.
+fn assert_gpu_gives_the_cpu_hits(
+    ctx: &Arc<Context>,
+    bvh: &Bvh,
+    prims: &[Primitive],
+    eye: DVec3,
+    count: usize,
+) {
     let (lo, hi) = prims.iter().fold(
         (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
         |(lo, hi), p| {
@@ -182,7 +226,7 @@ fn gpu_traversal_gives_the_cpu_hits() {
     let (lo, hi) = (lo - eye, hi - eye);
     let mut rng = Rng(42);
     let mut rays = Vec::new();
-    for i in 0..6000 {
+    for i in 0..count {
         // Camera rays, rays from inside the scene, and shadow-like rays with a finite t_max.
         let origin = if i % 3 == 0 {
             DVec3::ZERO
@@ -197,14 +241,14 @@ fn gpu_traversal_gives_the_cpu_hits() {
         };
         rays.push((origin.as_vec3(), dir.as_vec3(), t_max as f32));
     }
-    let answers = trace_on_gpu(&ctx, &bvh, &rays);
-    common::assert_no_validation_messages(&ctx);
+    let answers = trace_on_gpu(ctx, bvh, &rays);
+    common::assert_no_validation_messages(ctx);
 
     let (mut hits, mut other_primitive, mut hit_or_miss, mut cpu_nodes, mut gpu_nodes) =
         (0, 0, 0, 0u64, 0u64);
     for (i, (&(o, d, t_max), gpu)) in rays.iter().zip(&answers).enumerate() {
         let mut work = Work::default();
-        let cpu = traverse::closest(&bvh, o, d, f64::from(t_max), &mut work);
+        let cpu = traverse::closest(bvh, o, d, f64::from(t_max), &mut work);
         cpu_nodes += u64::from(work.nodes);
         gpu_nodes += u64::from(gpu.nodes);
         assert_eq!(
@@ -264,8 +308,12 @@ fn gpu_traversal_gives_the_cpu_hits() {
         other_primitive <= rays.len() / 500,
         "{other_primitive} rays on other primitives"
     );
-    // The GPU and the CPU twin visit the same nodes; FMA contraction on the GPU may flip a box
-    // test on its boundary now and then.
+    // The GPU and the CPU twin visit the same nodes (none for a list); FMA contraction on the
+    // GPU may flip a box test on its boundary now and then.
+    if bvh.list.is_some() {
+        assert_eq!((gpu_nodes, cpu_nodes), (0, 0));
+        return;
+    }
     let ratio = gpu_nodes as f64 / cpu_nodes as f64;
     assert!(
         (ratio - 1.0).abs() < 0.01,
