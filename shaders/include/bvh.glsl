@@ -10,6 +10,8 @@
 #ifndef LAMPA_BVH_GLSL
 #define LAMPA_BVH_GLSL
 
+#extension GL_EXT_control_flow_attributes : require
+
 #include "normalize.glsl"
 
 // The BVH's three storage buffers are bindings 2..4 of set 0, right after bindings.glsl's lights
@@ -266,50 +268,60 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     return hits;
 }
 
-// Record i of the list, i a constant after inlining (bvh_list_walk passes literals): its kind is
-// known when the pipeline is built, i past the list folds away, and its rows are read from the
-// uniform block at a constant offset.
-bool bvh_list_step(BvhRay r, uint i, bool any, inout float best_t, inout uint best_prim,
-                   inout vec3 best_bary) {
-    if (i >= LIST_COUNT) {
-        return false;
-    }
-    float t;
-    vec3 bary = vec3(1.0, 0.0, 0.0);
-#ifdef BVH_COUNT_WORK
-    bvh_work_prims += 1u;
-#endif
-    vec4 r0 = uintBitsToFloat(bvh_list_rows[4u * i]);
-    vec4 r1 = uintBitsToFloat(bvh_list_rows[4u * i + 1u]);
-    vec4 r2 = uintBitsToFloat(bvh_list_rows[4u * i + 2u]);
-    bool hit;
-    if (i < LIST_TRIANGLES) {
-        hit = bvh_triangle(r, r0, r1, r2, best_t, t, bary);
-    } else if (i < LIST_TRIANGLES + LIST_SPHERES) {
-        hit = bvh_sphere(r, r0, r1, r2, best_t, t);
-    } else {
-        hit = bvh_rectangle(r, r0, r1, r2, uintBitsToFloat(bvh_list_rows[4u * i + 3u]), best_t,
-                            t);
-    }
-    if (hit) {
-        best_t = t;
-        best_prim = i;
-        best_bary = bary;
-    }
-    return hit && any;
+// Record i of the list's rows, from the uniform block.
+vec4 bvh_list_row(uint i, uint row) {
+    return uintBitsToFloat(bvh_list_rows[4u * i + row]);
+}
+
+// A hit on list record i at t (with its barycentrics): kept if nearest; true to stop the walk.
+bool bvh_list_hit(uint i, float t, vec3 bary, bool any, inout float best_t, inout uint best_prim,
+                  inout vec3 best_bary) {
+    best_t = t;
+    best_prim = i;
+    best_bary = bary;
+    return any;
 }
 
 // bvh_walk without a tree: every record in turn, in record order (as walk in
-// src/bvh/traverse.rs). Written out for every index up to LIST_LIMIT (16, src/bvh/mod.rs) rather
-// than looped: the index is then a constant in each step.
+// src/bvh/traverse.rs). The loops are unrolled when the pipeline is built (their lengths are
+// specialisation constants), so each record's index is a constant and its rows are read at a
+// constant offset. Written out by hand instead, LIST_LIMIT steps at every call site, the dead
+// ones took lavapipe half a second to compile away.
 bool bvh_list_walk(BvhRay r, bool any, inout float best_t, inout uint best_prim,
                    inout vec3 best_bary) {
-#define LIST_STEP(i) if (bvh_list_step(r, i, any, best_t, best_prim, best_bary)) return true;
-    LIST_STEP(0u) LIST_STEP(1u) LIST_STEP(2u) LIST_STEP(3u)
-    LIST_STEP(4u) LIST_STEP(5u) LIST_STEP(6u) LIST_STEP(7u)
-    LIST_STEP(8u) LIST_STEP(9u) LIST_STEP(10u) LIST_STEP(11u)
-    LIST_STEP(12u) LIST_STEP(13u) LIST_STEP(14u) LIST_STEP(15u)
-#undef LIST_STEP
+    float t;
+    vec3 bary;
+    [[unroll]] for (uint i = 0u; i < LIST_TRIANGLES; ++i) {
+#ifdef BVH_COUNT_WORK
+        bvh_work_prims += 1u;
+#endif
+        if (bvh_triangle(r, bvh_list_row(i, 0u), bvh_list_row(i, 1u), bvh_list_row(i, 2u),
+                         best_t, t, bary)
+            && bvh_list_hit(i, t, bary, any, best_t, best_prim, best_bary)) {
+            return true;
+        }
+    }
+    bary = vec3(1.0, 0.0, 0.0);
+    [[unroll]] for (uint i = LIST_TRIANGLES; i < LIST_TRIANGLES + LIST_SPHERES; ++i) {
+#ifdef BVH_COUNT_WORK
+        bvh_work_prims += 1u;
+#endif
+        if (bvh_sphere(r, bvh_list_row(i, 0u), bvh_list_row(i, 1u), bvh_list_row(i, 2u), best_t,
+                       t)
+            && bvh_list_hit(i, t, bary, any, best_t, best_prim, best_bary)) {
+            return true;
+        }
+    }
+    [[unroll]] for (uint i = LIST_TRIANGLES + LIST_SPHERES; i < LIST_COUNT; ++i) {
+#ifdef BVH_COUNT_WORK
+        bvh_work_prims += 1u;
+#endif
+        if (bvh_rectangle(r, bvh_list_row(i, 0u), bvh_list_row(i, 1u), bvh_list_row(i, 2u),
+                          bvh_list_row(i, 3u), best_t, t)
+            && bvh_list_hit(i, t, bary, any, best_t, best_prim, best_bary)) {
+            return true;
+        }
+    }
     return best_prim != 0xffffffffu;
 }
 
