@@ -14,8 +14,9 @@
 
 #include "normalize.glsl"
 
-// The BVH's three storage buffers are bindings 2..4 of set 0, right after bindings.glsl's lights
-// (0) and materials (1); build.rs makes them `shaders::binding::BVH_*`.
+// The BVH's three buffers are bindings 2..4 of set 0, right after bindings.glsl's lights (0) and
+// materials (1), and a list's records are 9 (BvhList below); build.rs makes them
+// `shaders::binding::BVH_*`.
 
 #define PRIM_TRIANGLE 0u
 #define PRIM_SPHERE 1u

@@ -229,8 +229,8 @@ const uint TRACE_STACK_SIZE = MAX_DEPTH + 1u;
 
 // The stack is written and read through a loop over its entries unrolled at pipeline build time,
 // an entry moved where its index is the lane's top: llvmpipe (Mesa 22.3) turns a local array read
-// or written at a per-lane index into a loop over the lanes per component, which cost more than
-// the ray's own intersection tests (measured: see the README's tracer notes).
+// or written at a per-lane index into a loop over the lanes per component, 10 per entry here (the
+// README's tracer notes have the measurements).
 // Module scope, not a parameter: GLSL copies an array parameter in and out, which the compiler
 // removes only where every index is a constant.
 TracePending trace_stack[TRACE_STACK_SIZE];

@@ -419,8 +419,9 @@ pub const LIST_LIMIT: usize = 16;
 
 /// The primitives as a flat list in kind order (triangles, spheres, rectangles), for a scene of
 /// a few ([`LIST_LIMIT`]): the trace shader, specialised to the counts, tests each record in a step
-/// of its own (its kind and index constants, its rows read from a uniform block), with no tree. The records are [`build`]'s, and so are the
-/// refusals; no primitives give [`build`]'s empty tree.
+/// of its own (its kind and index constants, its rows read from a uniform block), with no tree.
+/// The records are [`build`]'s, and so are the refusals; no primitives give [`build`]'s empty
+/// tree.
 pub fn build_list(
     primitives: &[Primitive],
     eye: DVec3,

@@ -127,7 +127,8 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
             compute.bind_buffer(0, b, buffer);
         }
     }
-    compute.bind_uniform_buffer(0, binding::BVH_LIST, &buffers[3], 16 * 64);
+    let list_bytes = lampa::bvh::LIST_LIMIT * std::mem::size_of::<lampa::bvh::GpuPrimitive>();
+    compute.bind_uniform_buffer(0, binding::BVH_LIST, &buffers[3], list_bytes as u64);
     let mut commands = Commands::new(ctx, 1).unwrap();
     let mut rec = commands.begin(0).unwrap();
     compute.dispatch(&mut rec, 0, &[], [(rays.len() as u32).div_ceil(64), 1, 1]);
@@ -191,7 +192,7 @@ fn gpu_traversal_gives_the_cpu_hits() {
 #[test]
 fn gpu_list_walk_gives_the_cpu_hits() {
     let ctx = common::context();
-    // Every kind, and as many as a list holds (the shader writes out LIST_LIMIT steps).
+    // Every kind, and as many records as a list holds (each kind's loop unrolled in the shader).
     let (all, eye) = scene_primitives();
     let mut prims = Vec::new();
     let triangle = |p: &&Primitive| matches!(p, Primitive::Triangle { .. });
