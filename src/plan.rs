@@ -1210,13 +1210,14 @@ fn trace_passes(
                 // As a uniform and as a storage buffer (the kernel reads one, see LIGHTS_UNIFORM).
                 u(Lights, ComputeUniformRead),
                 u(Lights, ComputeStorageRead),
-                u(Materials, ComputeStorageRead),
+                // As texels (bindings.glsl's LAMPA_MATERIALS_AS_TEXELS).
+                u(Materials, ComputeTexelRead),
                 u(BvhNodes, ComputeTexelRead),
                 u(BvhPrimitives, ComputeTexelRead),
                 // The list's records (bvh.glsl's BvhList), read at constant offsets.
                 u(BvhPrimitives, ComputeUniformRead),
-                u(BvhNormals, ComputeStorageRead),
-                u(TraceCamera, ComputeStorageRead),
+                u(BvhNormals, ComputeTexelRead),
+                u(TraceCamera, ComputeUniformRead),
                 // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
                 u(RayCounts, TransferWrite),
                 u(RayCounts, ComputeStorageReadWrite),
@@ -1297,12 +1298,13 @@ fn hybrid_passes(
                 // As a uniform and as a storage buffer (the kernel reads one, see LIGHTS_UNIFORM).
                 u(Lights, ComputeUniformRead),
                 u(Lights, ComputeStorageRead),
-                u(Materials, ComputeStorageRead),
+                // As texels (bindings.glsl's LAMPA_MATERIALS_AS_TEXELS).
+                u(Materials, ComputeTexelRead),
                 u(BvhNodes, ComputeTexelRead),
                 u(BvhPrimitives, ComputeTexelRead),
                 // The list's records (bvh.glsl's BvhList), read at constant offsets.
                 u(BvhPrimitives, ComputeUniformRead),
-                u(BvhNormals, ComputeStorageRead),
+                u(BvhNormals, ComputeTexelRead),
                 u(GBufferHit, ComputeStorageRead),
                 u(GBufferNormals, ComputeStorageRead),
                 u(RayCounts, TransferWrite),

@@ -25,7 +25,34 @@ Light light_at(uint i) { return LIGHTS_UNIFORM ? lights_uniform[i] : lights_stor
 layout(std430, set = 0, binding = 0) readonly buffer Lights { Light lights[]; };
 Light light_at(uint i) { return lights[i]; }
 #endif
+#if defined(LAMPA_MATERIALS_AS_TEXELS)
+// The traced kernels read a hit's material at a per-lane index inside the Trace loop. Mesa 22.3's
+// llvmpipe reads a storage buffer inside any branch or loop as a loop over the lanes with a
+// bounds-checked branch per lane and component, where a texel fetch is one 16-byte load per lane:
+// so they read the material buffer as RGBA32UI texels, GpuMaterial's 10 vec4s in order.
+layout(set = 0, binding = 1) uniform usamplerBuffer material_texels;
+const uint MATERIAL_TEXELS = 10u;
+vec4 material_row(uint i, uint row) {
+    return uintBitsToFloat(texelFetch(material_texels, int(MATERIAL_TEXELS * i + row)));
+}
+Material material_at(uint i) {
+    Material m;
+    m.ambient = material_row(i, 0u);
+    m.diffuse = material_row(i, 1u);
+    m.specular = material_row(i, 2u);
+    m.emission = material_row(i, 3u);
+    m.back = texelFetch(material_texels, int(MATERIAL_TEXELS * i + 4u));
+    m.reflectance = material_row(i, 5u);
+    m.ior = material_row(i, 6u);
+    m.kappa = material_row(i, 7u);
+    m.transmittance = material_row(i, 8u);
+    m.trace = texelFetch(material_texels, int(MATERIAL_TEXELS * i + 9u));
+    return m;
+}
+#else
 layout(std430, set = 0, binding = 1) readonly buffer Materials { Material materials[]; };
+Material material_at(uint i) { return materials[i]; }
+#endif
 #ifdef LAMPA_RASTER_DRAW
 // The raster passes draw once per material (src/plan.rs's raster_draws) and push its index, and
 // its back material's, after the frame: indices llvmpipe knows to be uniform, so a material is

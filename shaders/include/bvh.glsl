@@ -59,8 +59,9 @@ layout(set = 0, binding = 3) uniform usamplerBuffer bvh_primitives;
 const uint LIST_COUNT = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES;
 const uint LIST_ROWS = 4u * (LIST_COUNT > 0u ? LIST_COUNT : 1u);
 layout(std140, set = 0, binding = 9) uniform BvhList { uvec4 bvh_list_rows[LIST_ROWS]; };
-// 3 vec4 per primitive: a triangle's corner shading normals.
-layout(std430, set = 0, binding = 4) readonly buffer BvhNormals { vec4 bvh_normals[]; };
+// 3 texels per primitive (float bits): a triangle's corner shading normals. Read at a closest
+// triangle hit, inside the walk's branches, so a texel buffer for the same reason.
+layout(set = 0, binding = 4) uniform usamplerBuffer bvh_normals;
 
 struct SurfaceHit {
     float t;               // distance along the unit ray direction
@@ -121,6 +122,10 @@ BvhRay bvh_ray(vec3 origin, vec3 dir) {
 
 vec4 bvh_prim_row(uint prim, uint row) {
     return uintBitsToFloat(texelFetch(bvh_primitives, int(4u * prim + row)));
+}
+
+vec3 bvh_normal(uint prim, uint corner) {
+    return uintBitsToFloat(texelFetch(bvh_normals, int(3u * prim + corner)).xyz);
 }
 
 uint bvh_prim_header(uint prim) {
@@ -414,8 +419,8 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
         // area, but its cross product may still underflow in f32: fall back on the ray.
         vec3 g = safe_normalize(cross(p1 - p0, p2 - p0));
         hit.geometric_normal = g != vec3(0.0) ? g : -dir;
-        vec3 s = bary.x * bvh_normals[3u * prim].xyz + bary.y * bvh_normals[3u * prim + 1u].xyz
-               + bary.z * bvh_normals[3u * prim + 2u].xyz;
+        vec3 s = bary.x * bvh_normal(prim, 0u) + bary.y * bvh_normal(prim, 1u)
+               + bary.z * bvh_normal(prim, 2u);
         float s_len = length(s);
         hit.shading_normal = s_len > 0.0 ? s / s_len : hit.geometric_normal;
     } else if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {

@@ -150,8 +150,8 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir, bool with_local) {
     // Lighting as the raster pass: a back face takes the back material and the negated normal
     // with two-sided lighting, the front material and the unflipped normal without.
     bool back_lit = TWO_SIDE && !front;
-    uint mi = back_lit ? materials[hit.material].back.x : hit.material;
-    Material m = materials[mi];
+    uint mi = back_lit ? material_at(hit.material).back.x : hit.material;
+    Material m = material_at(mi);
     vec3 n_light = back_lit ? -hit.shading_normal : hit.shading_normal;
     r.local = with_local ? trace_local(m, hit.position, n_light, -dir, g) : vec3(0.0);
     r.kr = vec3(0.0);

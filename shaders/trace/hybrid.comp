@@ -11,6 +11,7 @@
 
 // Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).
 #define LAMPA_LIGHTS_IN_EITHER_BUFFER
+#define LAMPA_MATERIALS_AS_TEXELS
 #include "bvh.glsl"
 #include "trace.glsl"
 #include "gbuffer.glsl"
@@ -51,10 +52,10 @@ void main() {
                 local = imageLoad(colour_target, pixel).xyz;
             } else {
                 bool back_lit = TWO_SIDE && !(dot(hit.geometric_normal, dir) < 0.0);
-                uint mi = back_lit ? materials[hit.material].back.x : hit.material;
+                uint mi = back_lit ? material_at(hit.material).back.x : hit.material;
                 vec3 n = back_lit ? -hit.shading_normal : hit.shading_normal;
                 vec3 v = LOCAL_VIEWER ? -dir : frame.view_back.xyz;
-                local = trace_local(materials[mi], hit.position, n, v, hit.geometric_normal);
+                local = trace_local(material_at(mi), hit.position, n, v, hit.geometric_normal);
             }
             colour = trace_secondary_with(hit, dir, true, local);
         }

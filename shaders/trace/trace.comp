@@ -9,6 +9,7 @@
 
 // Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).
 #define LAMPA_LIGHTS_IN_EITHER_BUFFER
+#define LAMPA_MATERIALS_AS_TEXELS
 #include "bvh.glsl"
 #include "trace.glsl"
 
@@ -20,7 +21,11 @@ layout(constant_id = 41) const uint SAMPLES = 1u;
 // Primary rays as src/reference/render.rs's CameraBasis::ray: through pixel coordinates
 // (px, py), top-left (0, 0), dir = forward + right * sx + up * sy with
 // sx = (2 px / w - 1) tan(fov_y / 2) w / h and sy = (1 - 2 py / h) tan(fov_y / 2).
-layout(std430, set = 0, binding = 5) readonly buffer TraceCamera {
+// A uniform block: the camera is read inside the bounds check, where llvmpipe (Mesa 22.3) would
+// read a storage buffer lane by lane (bindings.glsl), and a uniform block at a constant offset is
+// one load for all lanes. A 640x480 kernel that only wrote each ray's direction took 20 ms with
+// the camera in a storage buffer, 3 ms with it in a uniform block.
+layout(std140, set = 0, binding = 5) uniform TraceCamera {
     vec4 camera_forward;     // xyz: unit
     vec4 camera_right;       // xyz: unit right * tan(fov_y / 2) * w / h
     vec4 camera_up;          // xyz: unit up * tan(fov_y / 2)

@@ -77,27 +77,27 @@ impl TracePass {
             });
         let slots = crate::plan::FRAME_SLOTS as usize;
         let hybrid = pass.kind == PassKind::HybridTrace;
-        let mut buffers = vec![
+        let buffers = vec![
             (binding::LIGHTS_STORAGE, ResourceId::Lights),
-            (binding::MATERIALS, ResourceId::Materials),
-            (binding::BVH_NORMALS, ResourceId::BvhNormals),
             (binding::TRACE_RAYS, ResourceId::RayCounts),
         ];
         let mut images = vec![(binding::COLOUR_TARGET, ResourceId::Colour)];
         if hybrid {
             images.push((binding::GBUFFER_HIT, ResourceId::GBufferHit));
             images.push((binding::GBUFFER_NORMALS, ResourceId::GBufferNormals));
-        } else {
-            buffers.push((binding::TRACE_CAMERA, ResourceId::TraceCamera));
         }
+        // What the kernels read at a per-lane index inside branches and loops, as texels
+        // (bindings.glsl's LAMPA_MATERIALS_AS_TEXELS says why).
         let texels = [
             (binding::BVH_NODES, ResourceId::BvhNodes),
             (binding::BVH_PRIMITIVES, ResourceId::BvhPrimitives),
+            (binding::BVH_NORMALS, ResourceId::BvhNormals),
+            (binding::MATERIAL_TEXELS, ResourceId::Materials),
         ];
         // The lights as far as a uniform buffer reaches (the kernel reads them there only where
         // they all fit, see the plan's LIGHTS_UNIFORM); of the primitives, the list's records at
-        // most (bvh.glsl's BvhList).
-        let uniforms = [
+        // most (bvh.glsl's BvhList); raytrace's camera.
+        let mut uniforms = vec![
             (
                 binding::LIGHTS,
                 ResourceId::Lights,
@@ -109,6 +109,13 @@ impl TracePass {
                 (crate::bvh::LIST_LIMIT * std::mem::size_of::<crate::bvh::GpuPrimitive>()) as u64,
             ),
         ];
+        if !hybrid {
+            uniforms.push((
+                binding::TRACE_CAMERA,
+                ResourceId::TraceCamera,
+                std::mem::size_of::<crate::gpu::types::GpuTraceCamera>() as u64,
+            ));
+        }
         let count = buffers
             .iter()
             .chain(&images)
@@ -147,7 +154,7 @@ impl TracePass {
             buffers,
             images,
             texels: texels.to_vec(),
-            uniforms: uniforms.to_vec(),
+            uniforms,
         };
         bindings.bind(&mut compute, resources)?;
         Ok(TracePass {

@@ -75,7 +75,7 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
             ctx,
             "bvh normals",
             bytemuck::cast_slice(&bvh.normals),
-            storage,
+            texels,
         )
         .unwrap(),
     ];
@@ -95,7 +95,7 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
         Binding::StorageBuffer,
         Binding::TexelBuffer,
         Binding::TexelBuffer,
-        Binding::StorageBuffer,
+        Binding::TexelBuffer,
     ];
     bindings.resize(binding::BVH_LIST as usize, Binding::StorageBuffer);
     bindings.push(Binding::UniformBuffer);
@@ -121,7 +121,13 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
     .into_iter()
     .zip(&buffers)
     {
-        if b == binding::BVH_NODES || b == binding::BVH_PRIMITIVES {
+        if [
+            binding::BVH_NODES,
+            binding::BVH_PRIMITIVES,
+            binding::BVH_NORMALS,
+        ]
+        .contains(&b)
+        {
             compute.bind_texel_buffer(0, b, buffer).unwrap();
         } else {
             compute.bind_buffer(0, b, buffer);
