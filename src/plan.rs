@@ -717,12 +717,36 @@ pub fn plan_with(
     // The traced kernels read the lights from a uniform buffer where they fit one.
     let lights_uniform =
         bytes_of::<GpuLight>(lights.len().max(1) as u64) <= caps.max_uniform_buffer_range;
+    // The raster passes read the materials from one where they all fit (bindings.glsl's
+    // MATERIALS_UNIFORM), else from the storage buffer.
+    let materials_uniform =
+        bytes_of::<GpuMaterial>(materials.len().max(1) as u64) <= caps.max_uniform_buffer_range;
+    let raster_materials = vec![
+        spec!(
+            MATERIAL_CAPACITY = if materials_uniform {
+                materials.len().max(1)
+            } else {
+                1
+            }
+        ),
+        spec!(MATERIALS_UNIFORM = materials_uniform),
+    ];
     let passes = match &bvh {
-        Some(bvh) if hybrid => {
-            hybrid_passes(keep, scene, spec, bvh, vertex_shading, lights_uniform)
-        }
+        Some(bvh) if hybrid => hybrid_passes(
+            keep,
+            scene,
+            spec,
+            raster_materials,
+            bvh,
+            vertex_shading,
+            lights_uniform,
+        ),
         Some(bvh) => trace_passes(keep, scene, spec, bvh, lights_uniform),
-        None => raster_passes(spec, vertex_shading, sampling.msaa),
+        None => raster_passes(
+            spec.into_iter().chain(raster_materials).collect(),
+            vertex_shading,
+            sampling.msaa,
+        ),
     };
     if keep {
         left_out = vec![LeftOut {
@@ -897,9 +921,15 @@ pub fn plan_with(
         }
     }
     // So must the lights' uniform buffer; its size is the number of lights.
-    // (The traced kernels read them from a storage buffer where they do not fit.)
+    // (The traced kernels read them from a storage buffer where they do not fit, and the raster
+    // passes so read the materials: their uniform binding covers the buffer's start only.)
     let uniform = |a: &Access| matches!(a, Access::GraphicsUniformRead);
-    for b in buffers.iter().filter(|b| b.accesses.iter().any(uniform)) {
+    let lights_only = |b: &&BufferPlan| b.id == ResourceId::Lights;
+    for b in buffers
+        .iter()
+        .filter(lights_only)
+        .filter(|b| b.accesses.iter().any(uniform))
+    {
         if b.bytes_each > caps.max_uniform_buffer_range {
             return Err(PlanError::Unsupported(format!(
                 "the scene's {} lights need {} bytes of uniform buffer; {} holds at most {} \
@@ -1241,6 +1271,7 @@ fn hybrid_passes(
     keep: bool,
     scene: &Scene,
     lighting: Vec<SpecConstant>,
+    raster_materials: Vec<SpecConstant>,
     bvh: &crate::bvh::Bvh,
     vertex_shading: bool,
     lights_uniform: bool,
@@ -1262,10 +1293,12 @@ fn hybrid_passes(
             // A uniform buffer, as in the raster pass (bindings.glsl's
             // LAMPA_LIGHTS_IN_UNIFORM_BUFFER).
             u(Lights, GraphicsUniformRead),
+            // As a uniform and as a storage buffer (the shaders read one, MATERIALS_UNIFORM).
+            u(Materials, GraphicsUniformRead),
             u(Materials, GraphicsStorageRead),
             u(Colour, ColourAttachmentWrite),
         ]);
-        lighting.clone()
+        lighting.iter().cloned().chain(raster_materials).collect()
     } else {
         Vec::new()
     };
@@ -1338,6 +1371,8 @@ fn raster_passes(
         u(Indices, IndexInput),
         // A uniform buffer: bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why.
         u(Lights, GraphicsUniformRead),
+        // As a uniform and as a storage buffer (the shaders read one, MATERIALS_UNIFORM).
+        u(Materials, GraphicsUniformRead),
         u(Materials, GraphicsStorageRead),
         u(Colour, ColourAttachmentWrite),
         u(Depth, DepthAttachmentWrite),
@@ -1685,6 +1720,39 @@ mod tests {
         assert!(left.iter().any(|w| w.contains("trace pass")));
         assert!(left.contains(&"light[1]"));
         assert!(left.contains(&"material `unused`"));
+    }
+
+    #[test]
+    fn the_raster_pass_reads_materials_from_a_uniform_buffer_where_they_fit() {
+        let s = scene(SCENE);
+        let world = crate::scene::tessellate::build_world(&s);
+        let read = |caps: &DeviceCaps| {
+            let p = plan(&s, caps, &world).unwrap();
+            let pass = &p.passes[0];
+            let value = |name: &str| {
+                let c = pass.specialisation.iter().find(|c| c.name == name).unwrap();
+                c.value
+            };
+            let materials = p.buffers.iter().find(|b| b.id == ResourceId::Materials);
+            let accesses = materials.unwrap().accesses.clone();
+            (
+                p.materials.len() as u32,
+                value("MATERIALS_UNIFORM"),
+                value("MATERIAL_CAPACITY"),
+                accesses,
+            )
+        };
+        let (n, uniform, capacity, accesses) = read(&DeviceCaps::unlimited());
+        assert_eq!((uniform, capacity), (1, n));
+        // Bound as both (the shaders read one).
+        assert!(accesses.contains(&Access::GraphicsUniformRead));
+        assert!(accesses.contains(&Access::GraphicsStorageRead));
+        // One byte short of them all: from the storage buffer, and the plan still holds (the
+        // lights, a uniform buffer of their own, still fit).
+        let mut caps = DeviceCaps::unlimited();
+        caps.max_uniform_buffer_range = n as u64 * std::mem::size_of::<GpuMaterial>() as u64 - 1;
+        let (_, uniform, capacity, _) = read(&caps);
+        assert_eq!((uniform, capacity), (0, 1));
     }
 
     #[test]

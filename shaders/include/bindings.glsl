@@ -49,14 +49,28 @@ Material material_at(uint i) {
     m.trace = texelFetch(material_texels, int(MATERIAL_TEXELS * i + 9u));
     return m;
 }
+#elif defined(LAMPA_RASTER_DRAW)
+// The raster passes read a draw's materials at push-constant indices (uniform), from a uniform
+// buffer where they all fit one (MATERIALS_UNIFORM), else from the same buffer bound as storage.
+// llvmpipe (Mesa 22.3) reads a storage buffer in a fragment shader, or inside any branch, lane by
+// lane whatever the index; a uniform block at a uniform offset is one load for all lanes.
+// MATERIAL_CAPACITY (at least 1) sizes the block.
+layout(constant_id = 12) const uint MATERIAL_CAPACITY = 1u;
+layout(constant_id = 13) const bool MATERIALS_UNIFORM = true;
+layout(std140, set = 0, binding = 1) uniform Materials { Material materials_uniform[MATERIAL_CAPACITY]; };
+// The raster passes' set has bindings 0..2 only (src/passes/raster.rs): 2 is not a BVH there.
+layout(std430, set = 0, binding = 2) readonly buffer MaterialsStorage { Material materials_storage[]; };
+Material material_at(uint i) {
+    return MATERIALS_UNIFORM ? materials_uniform[i] : materials_storage[i];
+}
 #else
 layout(std430, set = 0, binding = 1) readonly buffer Materials { Material materials[]; };
 Material material_at(uint i) { return materials[i]; }
 #endif
 #ifdef LAMPA_RASTER_DRAW
 // The raster passes draw once per material (src/plan.rs's raster_draws) and push its index, and
-// its back material's, after the frame: indices llvmpipe knows to be uniform, so a material is
-// loaded once for all lanes.
+// its back material's, after the frame: indices llvmpipe knows to be uniform, so a material in
+// the uniform block is loaded once for all lanes.
 layout(push_constant) uniform PushFrame { Frame frame; uint draw_material; uint draw_back_material; };
 #else
 layout(push_constant) uniform PushFrame { Frame frame; };

@@ -22,10 +22,10 @@ void main() {
         // At the eye itself V is undefined; the reference takes V = 0 there.
         v = dist > 0.0 ? -in_position / dist : vec3(0.0);
     }
-    Material m = materials[draw_material];
+    Material m = material_at(draw_material);
     out_front = clamp(shade(m, frame.global_ambient.xyz, in_position, n, v), 0.0, 1.0);
     if (TWO_SIDE) {
-        Material b = materials[draw_back_material];
+        Material b = material_at(draw_back_material);
         out_back = clamp(shade(b, frame.global_ambient.xyz, in_position, -n, v), 0.0, 1.0);
     }
 }

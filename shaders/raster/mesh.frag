@@ -27,9 +27,9 @@ void main() {
         v = dist > 0.0 ? -in_position / dist : vec3(0.0);
     }
     // Each load at a uniform index, loaded once for all lanes; the face picks per lane.
-    Material m = materials[draw_material];
+    Material m = material_at(draw_material);
     if (TWO_SIDE && !gl_FrontFacing) {
-        m = materials[draw_back_material];
+        m = material_at(draw_back_material);
         n = -n;
     }
     out_colour = vec4(shade(m, frame.global_ambient.xyz, in_position, n, v), 1.0);

@@ -224,29 +224,28 @@ pub fn buffer_layout(
         .map_err(vk_err("vkCreateDescriptorSetLayout"))
 }
 
-/// Points binding `i` of `set` at `buffers[i]` (whole buffers).
-pub fn write_storage_buffers(ctx: &Context, set: vk::DescriptorSet, buffers: &[vk::Buffer]) {
-    let typed: Vec<_> = buffers
-        .iter()
-        .map(|&b| (vk::DescriptorType::STORAGE_BUFFER, b))
-        .collect();
-    write_buffers(ctx, set, &typed);
-}
-
-/// Points binding `i` of `set` at the whole buffer `buffers[i].1`, a descriptor of type
-/// `buffers[i].0`.
+/// Points binding `i` of `set` at the buffer `buffers[i].1`, a descriptor of type
+/// `buffers[i].0`: the whole buffer, or for a uniform buffer at most its first
+/// `maxUniformBufferRange` bytes (VUID-VkWriteDescriptorSet-descriptorType-00332), which a shader
+/// that reads past them must not read (bindings.glsl's MATERIALS_UNIFORM).
 pub fn write_buffers(
     ctx: &Context,
     set: vk::DescriptorSet,
-    buffers: &[(vk::DescriptorType, vk::Buffer)],
+    buffers: &[(vk::DescriptorType, &super::Buffer)],
 ) {
+    let uniform_range = u64::from(ctx.limits().max_uniform_buffer_range);
     let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
         .iter()
-        .map(|&(_, buffer)| {
+        .map(|&(ty, buffer)| {
+            let range = if ty == vk::DescriptorType::UNIFORM_BUFFER {
+                buffer.size.min(uniform_range)
+            } else {
+                vk::WHOLE_SIZE
+            };
             [vk::DescriptorBufferInfo {
-                buffer,
+                buffer: buffer.raw,
                 offset: 0,
-                range: vk::WHOLE_SIZE,
+                range,
             }]
         })
         .collect();

@@ -2,8 +2,8 @@
 //! (RGBA32F, or 8-bit for an 8-bit output: `plan::colour_target`; multisampled and resolved when
 //! asked) with reversed-Z depth, shaded per vertex or per pixel.
 //!
-//! Reads: vertices, indices, the lights (a uniform buffer) and materials (a storage buffer), the
-//! frame and each draw's material as push constants.
+//! Reads: vertices, indices, the lights (a uniform buffer) and materials (a uniform buffer where
+//! they fit one, else a storage buffer), the frame and each draw's material as push constants.
 //! Writes: the colour target (and its resolve), depth. The barriers around it follow from the
 //! plan's declared uses; this file records only the draw.
 
@@ -28,11 +28,14 @@ const PUSH_BYTES: u32 = (size_of::<GpuFrame>() + 2 * size_of::<u32>()) as u32;
 pub const DEPTH_FORMAT: Format = Format::D32Float;
 
 /// The descriptor type of each binding, by binding number: the lights are a uniform buffer
-/// (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why), the materials a storage buffer.
-fn descriptor_types() -> [vk::DescriptorType; 2] {
-    let mut types = [vk::DescriptorType::STORAGE_BUFFER; 2];
-    types[crate::shaders::binding::LIGHTS as usize] = vk::DescriptorType::UNIFORM_BUFFER;
-    types[crate::shaders::binding::MATERIALS as usize] = vk::DescriptorType::STORAGE_BUFFER;
+/// (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why), the materials the same buffer as a
+/// uniform and as a storage buffer (the shaders read one, by MATERIALS_UNIFORM).
+fn descriptor_types() -> [vk::DescriptorType; 3] {
+    use crate::shaders::binding;
+    let mut types = [vk::DescriptorType::STORAGE_BUFFER; 3];
+    types[binding::LIGHTS as usize] = vk::DescriptorType::UNIFORM_BUFFER;
+    types[binding::MATERIALS as usize] = vk::DescriptorType::UNIFORM_BUFFER;
+    types[binding::MATERIALS_STORAGE as usize] = vk::DescriptorType::STORAGE_BUFFER;
     types
 }
 
@@ -226,9 +229,9 @@ impl RasterPass {
 
     /// Points slot `slot`'s descriptor set at its light buffer and the shared materials.
     fn bind_buffers(&self, slot: usize, lights: &Buffer, materials: &Buffer) {
-        let mut by_binding = descriptor_types().map(|ty| (ty, vk::Buffer::null()));
-        by_binding[crate::shaders::binding::LIGHTS as usize].1 = lights.raw;
-        by_binding[crate::shaders::binding::MATERIALS as usize].1 = materials.raw;
+        use crate::shaders::binding;
+        let mut by_binding = descriptor_types().map(|ty| (ty, materials));
+        by_binding[binding::LIGHTS as usize].1 = lights;
         pipeline::write_buffers(&self.ctx, self.sets[slot], &by_binding);
     }
 }

@@ -523,3 +523,84 @@ fn degenerate_triangles_render_finite_and_like_the_reference() {
     }
     common::assert_no_validation_messages(&ctx);
 }
+
+/// More materials than one uniform buffer holds (65,536 bytes, 409 of them, on lavapipe): the
+/// plan has the raster shaders read them from the storage buffer instead (bindings.glsl's
+/// MATERIALS_UNIFORM), and every tile still shows its own colour, as the reference does, in both
+/// shadings and two-sided, under validation. (On lavapipe a uniform read past the bound range is
+/// not bounds-checked and finds the right bytes anyway, so this cannot catch a shader that ignored
+/// MATERIALS_UNIFORM; the plan's unit test holds the choice.)
+#[test]
+fn more_materials_than_a_uniform_buffer_holds_come_from_storage() {
+    let ctx = common::context();
+    let range = u64::from(ctx.limits().max_uniform_buffer_range);
+    let per_material = std::mem::size_of::<lampa::gpu::types::GpuMaterial>() as u64;
+    // One past what the uniform buffer holds, on a square grid of tiles facing the camera.
+    let count = (range / per_material + 1) as usize;
+    let side = (count as f64).sqrt().ceil() as usize;
+    let mut text = format!(
+        r#"
+        [output]
+        width = {w}
+        height = {w}
+        [camera]
+        eye = [0, 0, 10]
+        target = [0, 0, 0]
+        fov_y = 60
+        [lighting]
+        two_side = true
+        [[light]]
+        type = "directional"
+        direction = [0.3, -0.2, -1]
+        diffuse = [1, 1, 1]
+        "#,
+        w = 4 * side
+    );
+    let extent = 2.0 * 10.0 * (30f64.to_radians()).tan();
+    let tile = extent / side as f64;
+    for i in 0..count {
+        let (col, row) = (i % side, i / side);
+        // Distinct colours, so a tile shaded with its neighbour's material fails.
+        let c = [
+            (i % 7) as f64 / 7.0,
+            (i % 11) as f64 / 11.0,
+            (i % 13) as f64 / 13.0,
+        ];
+        text += &format!(
+            "[[material]]\nname = \"m{i}\"\ndiffuse = [{}, {}, {}]\n\
+             [[object]]\nplane = {{ center = [{}, {}, 0], normal = [0, 0, 1], size = [{t}, {t}] }}\n\
+             material = \"m{i}\"\n",
+            c[0],
+            c[1],
+            c[2],
+            (col as f64 + 0.5) * tile - extent / 2.0,
+            extent / 2.0 - (row as f64 + 0.5) * tile,
+            t = tile * 0.9,
+        );
+    }
+    for shading in [Shading::Pixel, Shading::Vertex] {
+        let mut s =
+            scene::parse_scene(&text, "tiles.toml".as_ref(), &scene::obj::load_with_options)
+                .unwrap();
+        s.render.shading = shading;
+        let renderer = Renderer::new(ctx.clone(), s.clone()).unwrap();
+        let spec = &renderer.plan().passes[0].specialisation;
+        let value = |name: &str| spec.iter().find(|c| c.name == name).unwrap().value;
+        assert_eq!(value("MATERIALS_UNIFORM"), 0, "{count} materials");
+        drop(renderer);
+        let (frame, expected) = common::render_with_reference(&ctx, s, 0.0);
+        let mut compared = 0;
+        for (x, y, got, want) in common::interior_pixels(&frame, &expected) {
+            // Flat tiles under a directional light: Lambert in f32 against f64, ~1e-6; the
+            // bound of rendered_scene_matches_the_reference.
+            let err = (got - want).abs().max_element();
+            assert!(
+                err < 2e-3,
+                "{shading:?} ({x}, {y}): GPU {got:?}, reference {want:?}"
+            );
+            compared += 1;
+        }
+        assert!(compared > count, "{compared} pixels compared");
+    }
+    common::assert_no_validation_messages(&ctx);
+}
