@@ -259,68 +259,82 @@ TracePending trace_pop(uint top) {
     return p;
 }
 
-// The colour seen along dir from the hit it has already found (hybrid mode's primary hit); with
-// given_local, primary_local stands for the primary hit's local colour (hybrid's Gouraud colour).
-vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 primary_local) {
+// The seed's Trace as one loop over the rays of a pixel's ray tree, depth first: each turn walks
+// the scene for one ray (one closest-hit query site, inlined once) and shades what it meets.
+// `first` is the first ray; with given_hit it has already met `primary` (hybrid mode's G-buffer
+// hit, not walked again), and with given_local primary_local stands for that hit's local colour
+// (hybrid's Gouraud colour). The first ray is clipped to t_max; the rest are not.
+//
+// One walk per turn, at its top: llvmpipe (Mesa 22.3) runs a loop's body at least once even when
+// no lane enters it, and both sides of every branch, masked. So a loop nested inside for the next
+// ray's walk (as this was written before) ran one masked walk more after every pixel's last hit,
+// which for a list is every record's test again; and one query site is one walk for lavapipe to
+// inline and compile, not two. With given_hit the first turn's walk still runs, masked: for a
+// tree one step of its loop, for a list every record (hybrid traces a tree unless the scene has
+// at most 16 triangles).
+vec3 trace_loop(TracePending first, float t_max, bool given_hit, SurfaceHit primary,
+                bool given_local, vec3 primary_local) {
     uint top = 0u;
     vec3 colour = vec3(0.0);
-    SurfaceHit hit = primary;
-    vec3 weight = vec3(1.0);
-    uint depth = 0u;
-    bool first = true;
+    TracePending p = first;
+    bool is_first = true;
     for (;;) {
-        trace_depth = depth;
-        TraceHitResult r = trace_hit(hit, dir, !(first && given_local));
-        colour += weight * (first && given_local ? primary_local : r.local);
-        first = false;
-        // The refracted ray, then the reflected one (traced first: it is the next ray, and the
-        // refracted one waits on the stack). A ray of weight w is dropped (it adds nothing) when
-        // its largest channel is zero or below MIN_WEIGHT, returns the background past MAX_DEPTH
-        // (the primary ray is depth 0), and is traced otherwise.
+        SurfaceHit hit = primary;
+        bool found = true;
+        if (!(given_hit && is_first)) {
+            TRACE_COUNT_CLOSEST(p.depth);
+            found = scene_closest(p.origin, p.dir, is_first ? t_max : TRACE_INFINITY, hit);
+        }
         bool have_next = false;
         TracePending next;
-        for (int child = 0; child < 2; ++child) {
-            vec3 w = weight * (child == 0 ? r.kt : r.kr);
-            float largest = max(max(w.x, w.y), w.z);
-            if (!(largest > 0.0) || largest < MIN_WEIGHT) {
-                continue;
+        if (found) {
+            trace_depth = p.depth;
+            bool own_local = !(is_first && given_local);
+            TraceHitResult r = trace_hit(hit, p.dir, own_local);
+            colour += p.weight * (own_local ? r.local : primary_local);
+            // The refracted ray, then the reflected one (traced next: the refracted one waits
+            // on the stack). A ray of weight w is dropped (it adds nothing) when its largest
+            // channel is zero or below MIN_WEIGHT, returns the background past MAX_DEPTH (the
+            // primary ray is depth 0), and is traced otherwise.
+            for (int child = 0; child < 2; ++child) {
+                vec3 w = p.weight * (child == 0 ? r.kt : r.kr);
+                float largest = max(max(w.x, w.y), w.z);
+                if (!(largest > 0.0) || largest < MIN_WEIGHT) {
+                    continue;
+                }
+                if (p.depth + 1u > MAX_DEPTH || top >= TRACE_STACK_SIZE) {
+                    colour += w * trace_background();
+                    continue;
+                }
+                if (have_next) {
+                    trace_push(top, next);
+                    top += 1u;
+                }
+                next = child == 0
+                    ? TracePending(r.refracted_origin, r.refracted, w, p.depth + 1u)
+                    : TracePending(r.reflected_origin, r.reflected, w, p.depth + 1u);
+                have_next = true;
             }
-            if (depth + 1u > MAX_DEPTH || top >= TRACE_STACK_SIZE) {
-                colour += w * trace_background();
-                continue;
-            }
-            if (have_next) {
-                trace_push(top, next);
-                top += 1u;
-            }
-            next = child == 0 ? TracePending(r.refracted_origin, r.refracted, w, depth + 1u)
-                              : TracePending(r.reflected_origin, r.reflected, w, depth + 1u);
-            have_next = true;
+        } else {
+            colour += p.weight * trace_background();
         }
-        bool found = false;
-        while ((have_next || top > 0u) && !found) {
-            TracePending p;
-            if (have_next) {
-                p = next;
-                have_next = false;
-            } else {
-                top -= 1u;
-                p = trace_pop(top);
-            }
-            TRACE_COUNT_CLOSEST(p.depth);
-            if (scene_closest(p.origin, p.dir, TRACE_INFINITY, hit)) {
-                found = true;
-                dir = p.dir;
-                weight = p.weight;
-                depth = p.depth;
-            } else {
-                colour += p.weight * trace_background();
-            }
-        }
-        if (!found) {
+        is_first = false;
+        if (have_next) {
+            p = next;
+        } else if (top > 0u) {
+            top -= 1u;
+            p = trace_pop(top);
+        } else {
             return colour;
         }
     }
+}
+
+// The colour seen along dir from the hit it has already found (hybrid mode's primary hit); with
+// given_local, primary_local stands for the primary hit's local colour (hybrid's Gouraud colour).
+vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 primary_local) {
+    return trace_loop(TracePending(vec3(0.0), dir, vec3(1.0), 0u), TRACE_INFINITY, true, primary,
+                      given_local, primary_local);
 }
 
 vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
@@ -331,12 +345,15 @@ vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
 // t_min < t < t_max only (the camera's clip planes). The query starts at t_min (every provider
 // takes a t_max only); the hit's position is on its surface whatever the start.
 vec3 trace_ray_between(vec3 origin, vec3 dir, float t_min, float t_max) {
-    SurfaceHit hit;
-    TRACE_COUNT_CLOSEST(0u);
-    if (!scene_closest(origin + t_min * dir, dir, t_max - t_min, hit)) {
-        return trace_background();
-    }
-    return trace_secondary(hit, dir);
+    SurfaceHit none;
+    none.t = 0.0;
+    none.position = vec3(0.0);
+    none.geometric_normal = vec3(0.0, 0.0, 1.0);
+    none.shading_normal = vec3(0.0, 0.0, 1.0);
+    none.material = 0u;
+    none.primitive = 0xffffffffu;
+    return trace_loop(TracePending(origin + t_min * dir, dir, vec3(1.0), 0u), t_max - t_min,
+                      false, none, false, vec3(0.0));
 }
 
 // The seed's Trace for an unclipped primary ray from origin along the unit dir.
