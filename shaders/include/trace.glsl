@@ -337,10 +337,6 @@ vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 p
                       given_local, primary_local);
 }
 
-vec3 trace_secondary(SurfaceHit primary, vec3 dir) {
-    return trace_secondary_with(primary, dir, false, vec3(0.0));
-}
-
 // The seed's Trace for a primary ray from origin along the unit dir, meeting surfaces with
 // t_min < t < t_max only (the camera's clip planes). The query starts at t_min (every provider
 // takes a t_max only); the hit's position is on its surface whatever the start.
