@@ -1096,6 +1096,17 @@ fn bvh_stack_size(depth: u32) -> u32 {
     depth.next_multiple_of(4).min(crate::bvh::STACK_SIZE)
 }
 
+/// The pixels each invocation of a trace kernel takes in turn (trace.glsl's
+/// `TRACE_ITEMS_PER_LANE`): llvmpipe runs a subgroup's lanes until the last is done, so with one
+/// pixel each, every lane waits for its subgroup's deepest ray tree; with several, a lane done
+/// with one starts the next, and the subgroup waits for the largest sum of its lanes' trees,
+/// which varies less. Per-frame trace pass over 12 frames in alternating runs on the 2-core
+/// build machine (min and median ms; `lampa bench SCENE --frames 3 --no-encode`), 1, 2 and 4:
+/// Whitted 88/107, 68/80, 71/85; two facing mirrors 283/375, 250/307, 220/294; the bunny
+/// 128/161, 115/146, 121/161; the hybrid room within the noise. More items leave fewer
+/// workgroups to share out between the cores at the frame's end.
+pub const TRACE_ITEMS_PER_LANE: u32 = 4;
+
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
 /// `VERTEX_SHADING` where the kernel reads it (hybrid: `Some(shading is vertex)`). With
 /// `lights_uniform` the kernel reads the lights from their uniform buffer, else from the storage
@@ -1180,6 +1191,11 @@ fn trace_specialisation(
             ("LIST_TRIANGLES", spec_id::LIST_TRIANGLES, list[0]),
             ("LIST_SPHERES", spec_id::LIST_SPHERES, list[1]),
             ("LIST_RECTANGLES", spec_id::LIST_RECTANGLES, list[2]),
+            (
+                "TRACE_ITEMS_PER_LANE",
+                spec_id::TRACE_ITEMS_PER_LANE,
+                TRACE_ITEMS_PER_LANE,
+            ),
         ]
         .into_iter()
         .map(|(name, id, value)| SpecConstant {
@@ -2035,6 +2051,8 @@ mod tests {
         assert_eq!(spec["MAX_DEPTH"], 7);
         assert_eq!(spec["SHADOWS"], 1);
         assert_eq!(spec["SAMPLES"], 4);
+        // The pass sizes its dispatch by it (src/passes/trace.rs): the kernel must get it.
+        assert_eq!(spec["TRACE_ITEMS_PER_LANE"], TRACE_ITEMS_PER_LANE);
         assert_eq!(
             f32::from_bits(spec["MIN_WEIGHT"]),
             s.render.min_weight as f32

@@ -3,8 +3,9 @@
 // here; tests hold the two to each other, so change both together.
 //
 // Include it after a provider of SurfaceHit, scene_closest and scene_any (bvh.glsl in the trace
-// kernel, a brute-force loop in shaders/test/trace_cases.comp). Positions are camera-relative,
-// directions unit length.
+// kernels, a brute-force loop in shaders/test/trace_cases.comp). The kernel that calls
+// trace_items defines its work items (trace_item_begin and trace_item_end, declared below) after
+// including it. Positions are camera-relative, directions unit length.
 //
 // A kernel may define TRACE_COUNT_RAYS before including this file to count the rays it casts, per
 // level of the ray tree (bench's `rays` and their levels): see trace_level_rays.
@@ -142,8 +143,9 @@ struct TraceHitResult {
     vec3 refracted;
 };
 
-// With_local false skips the local colour (hybrid's vertex shading gives the primary's own).
-TraceHitResult trace_hit(SurfaceHit hit, vec3 dir, bool with_local) {
+// With_local false skips the local colour (hybrid's vertex shading gives the primary's own); v is
+// the direction to the viewer it is lit for (-dir but for hybrid's primary hits).
+TraceHitResult trace_hit(SurfaceHit hit, vec3 dir, bool with_local, vec3 v) {
     TraceHitResult r;
     vec3 g = hit.geometric_normal;
     bool front = dot(g, dir) < 0.0;
@@ -153,7 +155,7 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir, bool with_local) {
     uint mi = back_lit ? material_at(hit.material).back.x : hit.material;
     Material m = material_at(mi);
     vec3 n_light = back_lit ? -hit.shading_normal : hit.shading_normal;
-    r.local = with_local ? trace_local(m, hit.position, n_light, -dir, g) : vec3(0.0);
+    r.local = with_local ? trace_local(m, hit.position, n_light, v, g) : vec3(0.0);
     r.kr = vec3(0.0);
     r.kt = vec3(0.0);
     r.reflected_origin = vec3(0.0);
@@ -259,39 +261,81 @@ TracePending trace_pop(uint top) {
     return p;
 }
 
-// The seed's Trace as one loop over the rays of a pixel's ray tree, depth first: each turn walks
-// the scene for one ray (one closest-hit query site, inlined once) and shades what it meets.
-// `first` is the first ray; with given_hit it has already met `primary` (hybrid mode's G-buffer
-// hit, not walked again), and with given_local primary_local stands for that hit's local colour
-// (hybrid's Gouraud colour). The first ray is clipped to t_max; the rest are not.
+// How a work item's first ray starts: walked from its origin, or already met (hybrid's G-buffer
+// hit) or missed (a G-buffer pixel with nothing drawn).
+#define TRACE_FIRST_WALK 0u
+#define TRACE_FIRST_HIT 1u
+#define TRACE_FIRST_MISS 2u
+
+// One work item of trace_items: a ray tree whose colour the kernel takes (a pixel's sample).
+struct TraceItem {
+    TracePending first; // its first ray (weight 1, depth 0)
+    float t_max;        // the first ray meets surfaces below t_max only (the camera's far clip)
+    uint start;         // TRACE_FIRST_*
+    SurfaceHit hit;     // with TRACE_FIRST_HIT, what the first ray met
+    vec3 view;          // the direction to the viewer the first hit is lit for
+    bool given_local;   // with TRACE_FIRST_HIT: `local` stands for the first hit's local colour
+    vec3 local;
+};
+
+// The kernel's work items, numbered from 0 for each invocation: begin fills item k and returns
+// true, or false when the invocation has no item k (nor any after it); end takes item k's colour.
+bool trace_item_begin(uint k, out TraceItem item);
+void trace_item_end(uint k, vec3 colour);
+
+// The items each invocation of a trace kernel takes in turn (the plan's TRACE_ITEMS_PER_LANE).
+layout(constant_id = 24) const uint TRACE_ITEMS_PER_LANE = 1u;
+
+// The pixel of an 8 x 8 workgroup's invocation for its item k: each workgroup covers 8 columns
+// and 8 * TRACE_ITEMS_PER_LANE rows, and an invocation's items are 8 rows apart, so the lanes run
+// side by side along a row, as one item each would.
+uvec2 trace_item_pixel(uint k) {
+    return uvec2(gl_GlobalInvocationID.x,
+                 (gl_WorkGroupID.y * TRACE_ITEMS_PER_LANE + k) * 8u + gl_LocalInvocationID.y);
+}
+
+// The seed's Trace for every work item of this invocation, as one loop over the rays of their ray
+// trees, depth first: each turn walks the scene for one ray (one closest-hit query site, inlined
+// once) and shades what it meets, and a lane whose ray tree is done starts its next item in the
+// same turn.
 //
-// One walk per turn, at its top: llvmpipe (Mesa 22.3) runs a loop's body at least once even when
-// no lane enters it, and both sides of every branch, masked. So a loop nested inside for the next
-// ray's walk (as this was written before) ran one masked walk more after every pixel's last hit,
-// which for a list is every record's test again; and one query site is one walk for lavapipe to
-// inline and compile, not two. With given_hit the first turn's walk still runs, masked: for a
-// tree one step of its loop, for a list every record (hybrid traces a tree unless the scene has
-// at most 16 triangles).
-vec3 trace_loop(TracePending first, float t_max, bool given_hit, SurfaceHit primary,
-                bool given_local, vec3 primary_local) {
+// Why items: llvmpipe (Mesa 22.3) runs a shader's lanes in lockstep, so a loop runs until its
+// last lane leaves it, and every turn costs a whole walk and shading, masked, whatever the lanes
+// left in it. With one ray tree per lane, a lane whose pixel saw the background waited for the
+// deepest glass pixel beside it; with several items per lane each lane's turns are the sum of its
+// items' rays, which varies far less between lanes than one tree's (Aila and Laine 2009's
+// persistent threads that fetch new work, without the atomics, which lavapipe runs lane by lane).
+// The README's tracer notes have the measurements.
+//
+// One walk per turn, at its top: llvmpipe runs a loop's body at least once even when no lane
+// enters it, and both sides of every branch, masked. So a loop nested inside for the next ray's
+// walk ran one masked walk more after every pixel's last hit, and one query site is one walk for
+// lavapipe to inline and compile, not two. A lane whose first ray's hit is given still runs that
+// turn's walk, masked, beside the others.
+void trace_items() {
+    TraceItem item;
+    uint k = 0u;
+    if (!trace_item_begin(k, item)) {
+        return;
+    }
     uint top = 0u;
     vec3 colour = vec3(0.0);
-    TracePending p = first;
+    TracePending p = item.first;
     bool is_first = true;
     for (;;) {
-        SurfaceHit hit = primary;
-        bool found = true;
-        if (!(given_hit && is_first)) {
+        SurfaceHit hit = item.hit;
+        bool found = item.start != TRACE_FIRST_MISS;
+        if (!is_first || item.start == TRACE_FIRST_WALK) {
             TRACE_COUNT_CLOSEST(p.depth);
-            found = scene_closest(p.origin, p.dir, is_first ? t_max : TRACE_INFINITY, hit);
+            found = scene_closest(p.origin, p.dir, is_first ? item.t_max : TRACE_INFINITY, hit);
         }
         bool have_next = false;
         TracePending next;
         if (found) {
             trace_depth = p.depth;
-            bool own_local = !(is_first && given_local);
-            TraceHitResult r = trace_hit(hit, p.dir, own_local);
-            colour += p.weight * (own_local ? r.local : primary_local);
+            bool own_local = !(is_first && item.given_local);
+            TraceHitResult r = trace_hit(hit, p.dir, own_local, is_first ? item.view : -p.dir);
+            colour += p.weight * (own_local ? r.local : item.local);
             // The refracted ray, then the reflected one (traced next: the refracted one waits
             // on the stack). A ray of weight w is dropped (it adds nothing) when its largest
             // channel is zero or below MIN_WEIGHT, returns the background past MAX_DEPTH (the
@@ -325,22 +369,20 @@ vec3 trace_loop(TracePending first, float t_max, bool given_hit, SurfaceHit prim
             top -= 1u;
             p = trace_pop(top);
         } else {
-            return colour;
+            trace_item_end(k, colour);
+            k += 1u;
+            if (!trace_item_begin(k, item)) {
+                return;
+            }
+            colour = vec3(0.0);
+            p = item.first;
+            is_first = true;
         }
     }
 }
 
-// The colour seen along dir from the hit it has already found (hybrid mode's primary hit); with
-// given_local, primary_local stands for the primary hit's local colour (hybrid's Gouraud colour).
-vec3 trace_secondary_with(SurfaceHit primary, vec3 dir, bool given_local, vec3 primary_local) {
-    return trace_loop(TracePending(vec3(0.0), dir, vec3(1.0), 0u), TRACE_INFINITY, true, primary,
-                      given_local, primary_local);
-}
-
-// The seed's Trace for a primary ray from origin along the unit dir, meeting surfaces with
-// t_min < t < t_max only (the camera's clip planes). The query starts at t_min (every provider
-// takes a t_max only); the hit's position is on its surface whatever the start.
-vec3 trace_ray_between(vec3 origin, vec3 dir, float t_min, float t_max) {
+// A SurfaceHit for items whose first ray is walked (its fields are never read).
+SurfaceHit trace_no_hit() {
     SurfaceHit none;
     none.t = 0.0;
     none.position = vec3(0.0);
@@ -348,13 +390,22 @@ vec3 trace_ray_between(vec3 origin, vec3 dir, float t_min, float t_max) {
     none.shading_normal = vec3(0.0, 0.0, 1.0);
     none.material = 0u;
     none.primitive = 0xffffffffu;
-    return trace_loop(TracePending(origin + t_min * dir, dir, vec3(1.0), 0u), t_max - t_min,
-                      false, none, false, vec3(0.0));
+    return none;
 }
 
-// The seed's Trace for an unclipped primary ray from origin along the unit dir.
-vec3 trace_ray(vec3 origin, vec3 dir) {
-    return trace_ray_between(origin, dir, 0.0, TRACE_INFINITY);
+// A work item that walks a primary ray from origin along the unit dir, meeting surfaces with
+// t_min < t < t_max only (the camera's clip planes). The walk starts at t_min (every provider
+// takes a t_max only); the hit's position is on its surface whatever the start.
+TraceItem trace_primary_item(vec3 origin, vec3 dir, float t_min, float t_max) {
+    TraceItem item;
+    item.first = TracePending(origin + t_min * dir, dir, vec3(1.0), 0u);
+    item.t_max = t_max - t_min;
+    item.start = TRACE_FIRST_WALK;
+    item.hit = trace_no_hit();
+    item.view = -dir;
+    item.given_local = false;
+    item.local = vec3(0.0);
+    return item;
 }
 
 #endif

@@ -28,7 +28,7 @@ layout(std430, set = 0, binding = 2) readonly buffer TestPrimitives { TestPrimit
 layout(std430, set = 0, binding = 3) readonly buffer TestRays { TestRay rays[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer TestResults { vec4 results[]; };
 
-// 0: results[i].xyz = trace_ray(ray i).
+// 0: results[i].xyz = the seed's Trace of ray i (trace.glsl's trace_items, one item).
 // 1: re-intersection: the first hit of ray i, then a ray spawned there with offset_ray_origin
 //    along `second`; results[i] = (first primitive or -1, second primitive or -1, second t,
 //    dot(geometric normal, second)).
@@ -164,6 +164,17 @@ bool scene_any(vec3 origin, vec3 dir, float t_max) {
 
 #include "trace.glsl"
 
+// Mode 0's one work item per invocation: its ray, unclipped.
+bool trace_item_begin(uint k, out TraceItem item) {
+    TestRay ray = rays[gl_GlobalInvocationID.x];
+    item = trace_primary_item(ray.origin.xyz, ray.dir.xyz, 0.0, TRACE_INFINITY);
+    return k == 0u;
+}
+
+void trace_item_end(uint k, vec3 colour) {
+    results[gl_GlobalInvocationID.x] = vec4(colour, 0.0);
+}
+
 void main() {
     uint i = gl_GlobalInvocationID.x;
     if (i >= rays.length()) {
@@ -171,7 +182,7 @@ void main() {
     }
     TestRay ray = rays[i];
     if (TRACE_TEST_MODE == 0u) {
-        results[i] = vec4(trace_ray(ray.origin.xyz, ray.dir.xyz), 0.0);
+        trace_items();
         return;
     }
     if (TRACE_TEST_MODE == 2u) {

@@ -2,8 +2,8 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 // hybrid mode: each pixel's primary hit from the G-buffer (gbuffer.glsl), rebuilt as bvh.glsl's
-// SurfaceHit, then the seed's Trace from it (trace.glsl's trace_secondary_with: reflected and
-// refracted rays over the BVH, shadow rays). The BVH holds the triangles the raster pass drew
+// SurfaceHit, then the seed's Trace from it (trace.glsl's trace_items, TRACE_ITEMS_PER_LANE pixels
+// per invocation: reflected and refracted rays over the BVH, shadow rays). The BVH holds the triangles the raster pass drew
 // (spheres tessellated), so no spawned ray starts inside a surface it was not drawn on. Rays are counted per
 // level as in trace.comp (hybrid casts no primary rays: its level 0 has only shadow rays).
 
@@ -25,42 +25,46 @@ layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 layout(set = 0, binding = 7, rgba32f) uniform image2D colour_target;
 layout(set = 0, binding = 8, rg32ui) readonly uniform uimage2D gbuffer_normals;
 
+// Item k is the pixel trace_item_pixel(k): its G-buffer hit is the first ray's.
+bool trace_item_begin(uint k, out TraceItem item) {
+    ivec2 pixel = ivec2(trace_item_pixel(k));
+    ivec2 size = imageSize(colour_target);
+    // Past the image's edge (no item there) the loads read its last pixel instead: an image load
+    // out of bounds is undefined without robustImageAccess.
+    ivec2 at = min(pixel, size - 1);
+    uvec4 h = imageLoad(gbuffer_hit, at);
+    uvec2 normals = imageLoad(gbuffer_normals, at).xy;
+    SurfaceHit hit;
+    hit.position = uintBitsToFloat(h.xyz);
+    hit.t = length(hit.position);
+    hit.shading_normal = gbuffer_unpack_normal(normals.x);
+    hit.geometric_normal = gbuffer_unpack_normal(normals.y);
+    hit.material = h.w;
+    hit.primitive = 0xffffffffu;
+    // The eye is the origin: the primary ray runs from it through the hit.
+    vec3 dir = hit.t > 0.0 ? hit.position / hit.t : -hit.geometric_normal;
+    item.first = TracePending(vec3(0.0), dir, vec3(1.0), 0u);
+    item.t_max = TRACE_INFINITY;
+    item.start = h.w != GBUFFER_MISS ? TRACE_FIRST_HIT : TRACE_FIRST_MISS;
+    item.hit = hit;
+    // The primary surface's local colour is the raster pass's (SPEC 3): OpenGL's infinite
+    // viewer unless local_viewer, with shadow rays; or with vertex shading the Gouraud colour,
+    // which has no per-light terms left to shadow.
+    item.view = LOCAL_VIEWER ? -dir : frame.view_back.xyz;
+    item.given_local = VERTEX_SHADING;
+    item.local = VERTEX_SHADING ? imageLoad(colour_target, at).xyz : vec3(0.0);
+    return k < TRACE_ITEMS_PER_LANE && all(lessThan(pixel, size));
+}
+
+void trace_item_end(uint k, vec3 colour) {
+    imageStore(colour_target, ivec2(trace_item_pixel(k)), vec4(colour, 1.0));
+}
+
 void main() {
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         trace_level_rays[d] = uvec2(0u);
     }
-    ivec2 pixel = ivec2(gl_GlobalInvocationID.xy);
-    if (all(lessThan(pixel, imageSize(colour_target)))) {
-        uvec4 h = imageLoad(gbuffer_hit, pixel);
-        vec3 colour = trace_background();
-        if (h.w != GBUFFER_MISS) {
-            uvec2 normals = imageLoad(gbuffer_normals, pixel).xy;
-            SurfaceHit hit;
-            hit.position = uintBitsToFloat(h.xyz);
-            hit.t = length(hit.position);
-            hit.shading_normal = gbuffer_unpack_normal(normals.x);
-            hit.geometric_normal = gbuffer_unpack_normal(normals.y);
-            hit.material = h.w;
-            hit.primitive = 0xffffffffu;
-            // The eye is the origin: the primary ray runs from it through the hit.
-            vec3 dir = hit.t > 0.0 ? hit.position / hit.t : -hit.geometric_normal;
-            // The primary surface's local colour is the raster pass's (SPEC 3): OpenGL's infinite
-            // viewer unless local_viewer, with shadow rays; or with vertex shading the Gouraud
-            // colour, which has no per-light terms left to shadow.
-            vec3 local;
-            if (VERTEX_SHADING) {
-                local = imageLoad(colour_target, pixel).xyz;
-            } else {
-                bool back_lit = TWO_SIDE && !(dot(hit.geometric_normal, dir) < 0.0);
-                uint mi = back_lit ? material_at(hit.material).back.x : hit.material;
-                vec3 n = back_lit ? -hit.shading_normal : hit.shading_normal;
-                vec3 v = LOCAL_VIEWER ? -dir : frame.view_back.xyz;
-                local = trace_local(material_at(mi), hit.position, n, v, hit.geometric_normal);
-            }
-            colour = trace_secondary_with(hit, dir, true, local);
-        }
-        imageStore(colour_target, pixel, vec4(colour, 1.0));
-    }
+    trace_items();
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         uvec2 c = subgroupAdd(trace_level_rays[d]);
         if (subgroupElect()) {

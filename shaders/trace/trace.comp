@@ -1,9 +1,11 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_EXT_control_flow_attributes : require
 // raytrace mode: the primary rays from the camera through each pixel's samples, the seed's Trace
-// (trace.glsl) over the BVH (bvh.glsl), the samples' mean written to the colour target. Rays are
-// counted per level of the ray tree (trace.glsl's trace_level_rays, bench's `rays`).
+// (trace.glsl's trace_items, each sample an item, TRACE_ITEMS_PER_LANE pixels per invocation) over
+// the BVH (bvh.glsl), the samples' mean written to the colour target. Rays are counted per level
+// of the ray tree (trace.glsl's trace_level_rays, bench's `rays`).
 
 #define TRACE_COUNT_RAYS
 
@@ -39,32 +41,50 @@ layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 
 layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
 
+// The samples of the pixel being traced, summed (its items are its samples in turn).
+vec3 sample_sum = vec3(0.0);
+
+// Item k is sample k % SAMPLES of the invocation's pixel k / SAMPLES (trace_item_pixel).
+bool trace_item_begin(uint k, out TraceItem item) {
+    uvec2 pixel = trace_item_pixel(k / SAMPLES);
+    vec2 size = camera_size.xy;
+    // The sample's offset by a compare and select per sample: k differs between lanes, and a
+    // uniform block read at a per-lane index crashed lavapipe 22.3 (the README's tracer notes).
+    vec2 offset = sample_offsets[0].xy;
+    [[unroll]] for (uint s = 1u; s < SAMPLES; ++s) {
+        offset = s == k % SAMPLES ? sample_offsets[s].xy : offset;
+    }
+    vec2 p = vec2(pixel) + 0.5 + offset;
+    float sx = 2.0 * p.x / size.x - 1.0;
+    float sy = 1.0 - 2.0 * p.y / size.y;
+    vec3 dir = camera_forward.xyz + camera_right.xyz * sx + camera_up.xyz * sy;
+    float len = length(dir);
+    dir = len > 0.0 ? dir / len : camera_forward.xyz;
+    // Clipped to near <= depth <= far along the forward axis, as the raster pass's clip
+    // volume: t from near / cos to far / cos (the reference's primary rays too).
+    float cos_forward = dot(dir, camera_forward.xyz);
+    item = trace_primary_item(vec3(0.0), dir, camera_size.z / cos_forward,
+                              camera_size.w / cos_forward);
+    return k < TRACE_ITEMS_PER_LANE * SAMPLES && pixel.x < uint(size.x)
+        && pixel.y < uint(size.y);
+}
+
+void trace_item_end(uint k, vec3 colour) {
+    sample_sum += colour;
+    if (k % SAMPLES == SAMPLES - 1u) {
+        imageStore(colour_target, ivec2(trace_item_pixel(k / SAMPLES)),
+                   vec4(sample_sum / float(SAMPLES), 1.0));
+        sample_sum = vec3(0.0);
+    }
+}
+
 void main() {
 #ifdef TRACE_COUNT_RAYS
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         trace_level_rays[d] = uvec2(0u);
     }
 #endif
-    uvec2 pixel = gl_GlobalInvocationID.xy;
-    vec2 size = camera_size.xy;
-    bool inside = pixel.x < uint(size.x) && pixel.y < uint(size.y);
-    if (inside) {
-        vec3 sum = vec3(0.0);
-        for (uint s = 0u; s < SAMPLES; ++s) {
-            vec2 p = vec2(pixel) + 0.5 + sample_offsets[s].xy;
-            float sx = 2.0 * p.x / size.x - 1.0;
-            float sy = 1.0 - 2.0 * p.y / size.y;
-            vec3 dir = camera_forward.xyz + camera_right.xyz * sx + camera_up.xyz * sy;
-            float len = length(dir);
-            dir = len > 0.0 ? dir / len : camera_forward.xyz;
-            // Clipped to near <= depth <= far along the forward axis, as the raster pass's
-            // clip volume: t from near / cos to far / cos (the reference's primary rays too).
-            float cos_forward = dot(dir, camera_forward.xyz);
-            sum += trace_ray_between(vec3(0.0), dir, camera_size.z / cos_forward,
-                                     camera_size.w / cos_forward);
-        }
-        imageStore(colour_target, ivec2(pixel), vec4(sum / float(SAMPLES), 1.0));
-    }
+    trace_items();
 #ifdef TRACE_COUNT_RAYS
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         uvec2 c = subgroupAdd(trace_level_rays[d]);

@@ -19,7 +19,8 @@ use ash::vk;
 use glam::{DVec3, Vec4};
 use std::sync::Arc;
 
-/// The kernel's workgroup: 8 x 8 pixels (trace.comp's local size).
+/// The kernels' workgroup: 8 x 8 invocations (trace.comp's and hybrid.comp's local size), each
+/// taking `TRACE_ITEMS_PER_LANE` pixels 8 rows apart (trace.glsl's trace_item_pixel).
 const TILE: u32 = 8;
 
 /// The compute pass that ray-traces reflections, refractions and shadows over the BVH.
@@ -27,6 +28,8 @@ pub struct TracePass {
     ctx: Arc<Context>,
     compute: ComputePipeline,
     extent: (u32, u32),
+    /// The pixels each invocation takes (the pass's `TRACE_ITEMS_PER_LANE`).
+    items_per_lane: u32,
     /// What its descriptor sets point at.
     bindings: Bindings,
 }
@@ -157,10 +160,16 @@ impl TracePass {
             uniforms,
         };
         bindings.bind(&mut compute, resources)?;
+        let items_per_lane = pass
+            .specialisation
+            .iter()
+            .find(|c| c.id == crate::shaders::spec_id::TRACE_ITEMS_PER_LANE)
+            .map_or(1, |c| c.value.max(1));
         Ok(TracePass {
             ctx: ctx.clone(),
             compute,
             extent: (plan.width, plan.height),
+            items_per_lane,
             bindings,
         })
     }
@@ -197,7 +206,7 @@ impl Pass for TracePass {
         rec.barrier(&vk::DependencyInfo::default().buffer_memory_barriers(&zeroed));
         let groups = [
             self.extent.0.div_ceil(TILE),
-            self.extent.1.div_ceil(TILE),
+            self.extent.1.div_ceil(TILE * self.items_per_lane),
             1,
         ];
         let slot = rec.slot();

@@ -145,19 +145,20 @@ fn moved_and_scaled_scenes_render_the_same_without_acne_or_nan() {
 /// Rays per level of a ray tree, depth 0 first: (closest-hit rays, shadow rays).
 type Levels = Vec<(u64, u64)>;
 
-/// The GPU's image of a shipped traced scene at `width` x `height`, one sample, against the f64
-/// reference tracer's, with the rays each cast: (per-pixel largest channel differences, sorted;
-/// GPU rays; reference rays; GPU rays per level; the reference ray tree's rays per level).
+/// The GPU's image of a shipped traced scene at `width` x `height`, `samples` per pixel, against
+/// the f64 reference tracer's, with the rays each cast: (per-pixel largest channel differences,
+/// sorted; GPU rays; reference rays; GPU rays per level; the reference ray tree's rays per level).
 fn against_reference(
     name: &str,
     width: u32,
     height: u32,
+    samples: u32,
 ) -> (Vec<f32>, [u64; 3], [u64; 3], Levels, Levels) {
     let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
     let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
     scene.output.width = width;
     scene.output.height = height;
-    scene.output.samples = 1;
+    scene.output.samples = samples;
     scene.render.mode = Mode::Raytrace;
     let tracer = lampa::reference::trace::RayTracer::new(&scene, 0.0);
     let expected = tracer.image(&Default::default());
@@ -199,7 +200,11 @@ fn against_reference(
 }
 
 fn check_against_reference(name: &str) {
-    let (diffs, gpu, cpu, gpu_levels, cpu_levels) = against_reference(name, 128, 80);
+    check_against_reference_at(name, 128, 80, 1);
+}
+
+fn check_against_reference_at(name: &str, width: u32, height: u32, samples: u32) {
+    let (diffs, gpu, cpu, gpu_levels, cpu_levels) = against_reference(name, width, height, samples);
     let n = diffs.len();
     let mean = diffs.iter().map(|&d| f64::from(d)).sum::<f64>() / n as f64;
     let p99 = diffs[n * 99 / 100];
@@ -272,6 +277,14 @@ fn glass_metal_and_mirror_match_the_reference_tracer() {
 #[test]
 fn the_whitted_spheres_match_the_reference_tracer() {
     check_against_reference("whitted");
+}
+
+/// Each invocation traces several pixels' samples in turn (trace.glsl's trace_items): at a size
+/// that fills no workgroup's columns or rows, with four samples, every pixel must still get the
+/// mean of its own four, and no item past the image's edge may be traced or counted.
+#[test]
+fn four_samples_at_a_size_no_workgroup_divides_match_the_reference_tracer() {
+    check_against_reference_at("glass", 99, 70, 4);
 }
 
 /// Two walls facing the camera, red at depth 1 and green at depth 5, against a blue background,
