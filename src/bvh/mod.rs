@@ -2,8 +2,9 @@
 //! `shaders/include/bvh.glsl` reads. Knows nothing of Vulkan: it is tested without a device.
 //!
 //! The tree is obvhs's: PLOC with reinsertion, collapsed into the compressed eight-wide layout of
-//! Ylitie, Karras and Laine (2017), whose 80-byte nodes halve the node visits of a binary tree.
-//! lampa adds what the GPU needs around it:
+//! Ylitie, Karras and Laine (2017), whose 80-byte nodes halve the node visits of a binary tree;
+//! a large tree's collapse runs on every core, a subtree a thread (split.rs). lampa adds what the
+//! GPU needs around it:
 //! - Coordinates are relative to the camera eye (as the raster pass), rounded once to `f32`, so
 //!   a scene far from the origin keeps its precision near the camera.
 //! - Boxes are conservative in `f32`: widened past their rounding, so a ray that meets a
@@ -14,6 +15,7 @@
 //!   array, read only for the closest hit.
 
 pub mod primitive;
+mod split;
 pub mod traverse;
 
 pub use primitive::{primitives, primitives_with, Primitive};
@@ -366,9 +368,23 @@ pub fn build(
     // front and reordering it after wrote (and first touched) 144 more bytes per primitive.
     let boxes: Vec<Aabb> = primitives.par_iter().map(|p| gpu_box(p, eye)).collect();
     check_extent(&boxes)?;
-    let mut core = std::time::Duration::ZERO;
-    let tree = obvhs::cwbvh::builder::build_cwbvh(&boxes, preset.params(), &mut core);
+    // obvhs's build_cwbvh, with the conversion to the eight-wide layout on every core (split.rs).
+    let params = preset.params();
+    let mut bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
+        params.ploc_search_distance,
+        &boxes,
+        (0..boxes.len() as u32).collect(),
+        params.sort_precision,
+        params.search_depth_threshold,
+    );
     drop(boxes);
+    obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(
+        &mut bvh2,
+        params.reinsertion_batch_ratio,
+        None,
+    );
+    let tree = split::to_cwbvh(&bvh2, params.max_prims_per_leaf.clamp(1, 3));
+    drop(bvh2);
     let source = tree.primitive_indices;
     let (records, normals): (Vec<GpuPrimitive>, Vec<GpuNormals>) = source
         .par_iter()
@@ -613,6 +629,56 @@ mod tests {
         let prims = soup(3000, 7);
         let eye = DVec3::new(1.0, 2.0, 30.0);
         let bvh = build(&prims, eye, &[0], Preset::Fast).unwrap();
+        check_leaves(&prims, &bvh);
+    }
+
+    /// A tree large enough to be converted in subtrees (split.rs) holds every primitive once, in
+    /// boxes that enclose it, finds what brute force finds, and costs about what obvhs's whole
+    /// conversion of the same BVH2 costs.
+    #[test]
+    fn a_tree_converted_in_subtrees_is_whole_and_finds_what_brute_force_finds() {
+        use crate::bvh::traverse::{brute_force, closest, tests::Rng, Work};
+        let prims = soup(split::SPLIT_MIN_PRIMITIVES + 5000, 3);
+        let eye = DVec3::new(1.0, 2.0, 30.0);
+        let bvh = build(&prims, eye, &[0], Preset::Fast).unwrap();
+        check_leaves(&prims, &bvh);
+        let mut rng = Rng(99);
+        let mut work = Work::default();
+        let mut hits = 0;
+        for i in 0..300 {
+            let origin = (rng.unit() * 4.0 - eye).as_vec3();
+            let dir = rng.unit().as_vec3();
+            let expected = brute_force(&bvh, origin, dir, f64::INFINITY);
+            assert_eq!(
+                closest(&bvh, origin, dir, f64::INFINITY, &mut work),
+                expected,
+                "ray {i}"
+            );
+            hits += usize::from(expected.is_some());
+        }
+        assert!(hits > 100, "the rays meet the soup: {hits}");
+
+        let boxes: Vec<Aabb> = prims.iter().map(|p| gpu_box(p, eye)).collect();
+        let params = Preset::Fast.params();
+        let bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
+            params.ploc_search_distance,
+            &boxes,
+            (0..boxes.len() as u32).collect(),
+            params.sort_precision,
+            params.search_depth_threshold,
+        );
+        let whole = obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh(&bvh2, 3, true, false);
+        let parts = split::to_cwbvh(&bvh2, 3);
+        let (whole, parts) = (sah_cost(&whole.nodes), sah_cost(&parts.nodes));
+        // Only the root differs (measured: 68.62 against 68.67 for this soup, the split slightly
+        // better); a root of badly chosen children would cost several percent more.
+        assert!(
+            (parts - whole).abs() <= 0.01 * whole,
+            "split {parts} against whole {whole}"
+        );
+    }
+
+    fn check_leaves(prims: &[Primitive], bvh: &Bvh) {
         let mut seen = vec![false; prims.len()];
         for &s in &bvh.source {
             assert!(!seen[s as usize], "primitive {s} twice");

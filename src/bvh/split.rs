@@ -1,0 +1,232 @@
+//! The BVH2 to CWBVH conversion of a large tree on every core: obvhs's `bvh2_to_cwbvh` (the
+//! cost-table collapse of Ylitie et al. 2017) runs on one thread and is most of a large build
+//! (about 400 of the 600 ms of a 1M-triangle `fastest` build on the 2-core build machine), so the
+//! tree's top is cut into the up to eight subtrees the root node will hold, each subtree is
+//! converted by obvhs on its own thread, and the root is written over them here.
+//!
+//! The root is the one node not chosen by obvhs's cost model: its children are the BVH2's
+//! descendants found by splitting the one of largest surface area until there are eight, where
+//! the cost model picks the eight that minimise the SAH cost; for a tree of many primitives both
+//! give the root eight inner children of about the same boxes (the `bvh` bench prints the SAH
+//! cost beside the build time). Everything below the root is obvhs's conversion.
+
+use obvhs::aabb::Aabb;
+use obvhs::bvh2::node::Bvh2Node;
+use obvhs::bvh2::Bvh2;
+use obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh;
+use obvhs::cwbvh::node::CwBvhNode;
+use obvhs::cwbvh::CwBvh;
+use rayon::prelude::*;
+
+/// Fewer primitives than this are converted whole, on one thread: the conversion takes a few
+/// tens of milliseconds there at most. A constant, not a function of the core count, so a scene's
+/// tree is the same on every machine.
+pub const SPLIT_MIN_PRIMITIVES: usize = 1 << 16;
+
+/// The CWBVH of `bvh2` (one primitive per BVH2 leaf, as PLOC builds it), with at most
+/// `max_prims_per_leaf` primitives per CWBVH leaf: converted in subtrees on rayon's threads where
+/// it has [`SPLIT_MIN_PRIMITIVES`] or more, else by obvhs in one piece.
+pub fn to_cwbvh(bvh2: &Bvh2, max_prims_per_leaf: u32) -> CwBvh {
+    let whole = || bvh2_to_cwbvh(bvh2, max_prims_per_leaf, true, false);
+    if bvh2.primitive_indices.len() < SPLIT_MIN_PRIMITIVES || bvh2.nodes.is_empty() {
+        return whole();
+    }
+    let Some(tops) = top_subtrees(bvh2) else {
+        return whole();
+    };
+    let root_box = *bvh2.nodes[0].aabb();
+    let slots = order_slots(
+        &root_box,
+        &tops
+            .iter()
+            .map(|&t| *bvh2.nodes[t as usize].aabb())
+            .collect::<Vec<_>>(),
+    );
+    // The subtrees in slot order: the root's inner children are stored in that order.
+    let ordered: Vec<u32> = slots.iter().flatten().map(|&i| tops[i]).collect();
+    let parts: Vec<CwBvh> = ordered
+        .par_iter()
+        .map(|&top| bvh2_to_cwbvh(&subtree(bvh2, top), max_prims_per_leaf, true, false))
+        .collect();
+
+    let mut root = encode_root(&root_box, &slots, |i| *bvh2.nodes[tops[i] as usize].aabb());
+    root.child_base_idx = 1;
+    root.primitive_base_idx = 0;
+    let k = parts.len();
+    let mut nodes = Vec::with_capacity(1 + parts.iter().map(|p| p.nodes.len()).sum::<usize>());
+    nodes.push(root);
+    let mut primitive_indices = Vec::with_capacity(bvh2.primitive_indices.len());
+    // Subtree j's root goes to 1 + j and its other nodes (from 1) after every subtree root and
+    // the nodes of the subtrees before it; its primitives after theirs.
+    let mut rest = 1 + k;
+    let mut offsets = Vec::with_capacity(k);
+    for part in &parts {
+        offsets.push((rest, primitive_indices.len()));
+        rest += part.nodes.len() - 1;
+        primitive_indices.extend_from_slice(&part.primitive_indices);
+    }
+    let rebase = |node: &CwBvhNode, (node_offset, prim_offset): (usize, usize)| {
+        let mut n = *node;
+        // Children of subtree node i live at its own indices from 1, now from node_offset.
+        n.child_base_idx = (n.child_base_idx as usize + node_offset - 1) as u32;
+        n.primitive_base_idx = (n.primitive_base_idx as usize + prim_offset) as u32;
+        n
+    };
+    for (part, &offset) in parts.iter().zip(&offsets) {
+        nodes.push(rebase(&part.nodes[0], offset));
+    }
+    for (part, &offset) in parts.iter().zip(&offsets) {
+        nodes.extend(part.nodes[1..].iter().map(|n| rebase(n, offset)));
+    }
+    CwBvh {
+        nodes,
+        primitive_indices,
+        total_aabb: root_box,
+        exact_node_aabbs: None,
+        uses_spatial_splits: bvh2.uses_spatial_splits,
+    }
+}
+
+/// The root's children: up to eight inner BVH2 nodes, found by splitting the one of largest
+/// surface area, starting from the root; None where a leaf would be among them (a primitive as
+/// large as a good part of the scene), which the whole conversion handles.
+fn top_subtrees(bvh2: &Bvh2) -> Option<Vec<u32>> {
+    let mut tops = vec![0u32];
+    while tops.len() < 8 {
+        let (i, _) = tops
+            .iter()
+            .enumerate()
+            .filter(|(_, &t)| !bvh2.nodes[t as usize].is_leaf())
+            .max_by(|a, b| {
+                let area = |t: u32| bvh2.nodes[t as usize].aabb().half_area();
+                area(*a.1).total_cmp(&area(*b.1))
+            })?;
+        let first = bvh2.nodes[tops[i] as usize].first_index;
+        tops[i] = first;
+        tops.push(first + 1);
+    }
+    if tops.iter().any(|&t| bvh2.nodes[t as usize].is_leaf()) {
+        return None;
+    }
+    Some(tops)
+}
+
+/// The subtree of `bvh2` under `top` as a tree of its own: nodes renumbered from 0 with each
+/// inner node's children side by side, leaves indexing their own primitive list, which holds the
+/// original primitive indices.
+fn subtree(bvh2: &Bvh2, top: u32) -> Bvh2 {
+    let mut nodes: Vec<Bvh2Node> = vec![bvh2.nodes[top as usize]];
+    let mut primitive_indices = Vec::new();
+    // Breadth first: nodes[i] is a copy of the old node at old[i], written over as it is visited.
+    let mut old = vec![top];
+    let mut i = 0;
+    while i < nodes.len() {
+        let node = bvh2.nodes[old[i] as usize];
+        if node.is_leaf() {
+            let first = primitive_indices.len() as u32;
+            for p in 0..node.prim_count {
+                primitive_indices.push(bvh2.primitive_indices[(node.first_index + p) as usize]);
+            }
+            nodes[i] = Bvh2Node::new(*node.aabb(), node.prim_count, first);
+        } else {
+            let children = nodes.len() as u32;
+            for c in [node.first_index, node.first_index + 1] {
+                nodes.push(bvh2.nodes[c as usize]);
+                old.push(c);
+            }
+            nodes[i] = Bvh2Node::new(*node.aabb(), 0, children);
+        }
+        i += 1;
+    }
+    Bvh2 {
+        nodes,
+        primitive_indices,
+        uses_spatial_splits: bvh2.uses_spatial_splits,
+        ..Default::default()
+    }
+}
+
+/// The slot (0..8) of each child so that a ray's octant gives the near-to-far order the
+/// traversal uses (bvh.glsl's `meta ^ oct_inv`): slot s is the child whose centre lies furthest
+/// along the direction of octant s from the node's centre, assigned greedily from the cheapest
+/// pair, as obvhs's conversion orders every other node. slots[s] is the child in slot s.
+fn order_slots(node: &Aabb, children: &[Aabb]) -> [Option<usize>; 8] {
+    let p = node.center();
+    let mut cost = [[f32::MAX; 8]; 8];
+    for (c, child) in children.iter().enumerate() {
+        let v = child.center() - p;
+        for (s, slot_cost) in cost[c].iter_mut().enumerate() {
+            let d = glam::Vec3A::new(
+                if s & 0b100 != 0 { -1.0 } else { 1.0 },
+                if s & 0b010 != 0 { -1.0 } else { 1.0 },
+                if s & 0b001 != 0 { -1.0 } else { 1.0 },
+            );
+            *slot_cost = d.dot(v);
+        }
+    }
+    let mut slots = [None; 8];
+    let mut assigned = vec![false; children.len()];
+    loop {
+        let mut best: Option<(usize, usize, f32)> = None;
+        for (c, done) in assigned.iter().enumerate() {
+            if *done {
+                continue;
+            }
+            for (s, slot) in slots.iter().enumerate() {
+                if slot.is_none() && best.is_none_or(|(_, _, b)| cost[c][s] < b) {
+                    best = Some((c, s, cost[c][s]));
+                }
+            }
+        }
+        let Some((c, s, _)) = best else {
+            break;
+        };
+        slots[s] = Some(c);
+        assigned[c] = true;
+    }
+    slots
+}
+
+/// The compressed root node over `node` with an inner child `child(i)` in each filled slot, as
+/// obvhs's conversion quantises a node: the box's minimum and a power-of-two scale per axis, each
+/// child's planes rounded outward to 8 bits.
+fn encode_root(
+    node: &Aabb,
+    slots: &[Option<usize>; 8],
+    child: impl Fn(usize) -> Aabb,
+) -> CwBvhNode {
+    use glam::Vec3A;
+    let e = ((node.max - node.min).max(Vec3A::splat(1e-20)) * (1.0 / 255.0))
+        .log2()
+        .ceil()
+        .exp2();
+    let rcp_e = 1.0 / e;
+    let exponent = |c: f32| (c.to_bits() >> 23) as u8;
+    let mut n = CwBvhNode {
+        p: node.min.into(),
+        e: [exponent(e.x), exponent(e.y), exponent(e.z)],
+        imask: 0,
+        ..Default::default()
+    };
+    for (s, c) in slots.iter().enumerate() {
+        let Some(c) = *c else {
+            continue;
+        };
+        let b = child(c);
+        let lo = ((b.min - node.min) * rcp_e)
+            .floor()
+            .clamp(Vec3A::ZERO, Vec3A::splat(255.0));
+        let hi = ((b.max - node.min) * rcp_e)
+            .ceil()
+            .clamp(Vec3A::ZERO, Vec3A::splat(255.0));
+        n.child_min_x[s] = lo.x as u8;
+        n.child_min_y[s] = lo.y as u8;
+        n.child_min_z[s] = lo.z as u8;
+        n.child_max_x[s] = hi.x as u8;
+        n.child_max_y[s] = hi.y as u8;
+        n.child_max_z[s] = hi.z as u8;
+        n.imask |= 1 << s;
+        n.child_meta[s] = (24 + s as u8) | 0b0010_0000;
+    }
+    n
+}
