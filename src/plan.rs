@@ -1250,7 +1250,13 @@ fn trace_passes(
         PassPlan {
             name: "trace".into(),
             kind: PassKind::Trace,
-            pipeline: "trace/trace.comp".into(),
+            // A list's kernel has no tree walk to compile (trace_list.comp says what it saves).
+            pipeline: if bvh.list.is_some() {
+                "trace/trace_list.comp"
+            } else {
+                "trace/trace.comp"
+            }
+            .into(),
             specialisation,
             uses: vec![
                 // As a uniform and as a storage buffer (the kernel reads one, see LIGHTS_UNIFORM).
@@ -2027,6 +2033,25 @@ mod tests {
         for absent in ["\"trace\"", "bvh_nodes", "g_buffer", "ray_counts"] {
             assert!(!json.contains(absent), "{absent} in {json}");
         }
+    }
+
+    /// A scene of a few primitives gets the kernel compiled without the tree walk; a tree, or
+    /// `--no-plan` (which builds a tree for every scene), the kernel with it.
+    #[test]
+    fn a_list_scene_gets_the_trace_kernel_without_the_tree_walk() {
+        let mut s = scene(SCENE);
+        s.render.mode = Mode::Raytrace;
+        let world = crate::scene::tessellate::build_world(&s);
+        let planned = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        assert!(planned.bvh.as_ref().unwrap().list.is_some());
+        assert_eq!(planned.passes[0].pipeline, "trace/trace_list.comp");
+        let options = PlanOptions {
+            keep_everything: true,
+            ..Default::default()
+        };
+        let kept = plan_with(&s, &DeviceCaps::unlimited(), &world, options).unwrap();
+        assert!(kept.bvh.as_ref().unwrap().list.is_none());
+        assert_eq!(kept.passes[0].pipeline, "trace/trace.comp");
     }
 
     #[test]

@@ -338,6 +338,10 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     best_t = t_max;
     best_prim = 0xffffffffu;
     best_bary = vec3(0.0);
+#ifdef LAMPA_BVH_LIST_ONLY
+    // A kernel for list scenes only (shaders/trace/trace_list.comp): the plan binds it to no tree.
+    return bvh_list_walk(r, any, best_t, best_prim, best_bary);
+#else
     if (LIST) {
         return bvh_list_walk(r, any, best_t, best_prim, best_bary);
     }
@@ -387,6 +391,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         }
     }
     return best_prim != 0xffffffffu;
+#endif
 }
 
 bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {

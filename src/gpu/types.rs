@@ -89,8 +89,9 @@ pub struct GpuVertex {
     pub normal: [f32; 3],
 }
 
-/// The trace kernel's `TraceCamera` block (shaders/trace/trace.comp): the primary rays' basis as
-/// src/reference/render.rs's `CameraBasis::ray` uses it, the image size and the sample offsets.
+/// The trace kernel's `TraceCamera` block (shaders/include/trace_kernel.glsl): the primary
+/// rays' basis as src/reference/render.rs's `CameraBasis::ray` uses it, the image size and the
+/// sample offsets.
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
 pub struct GpuTraceCamera {

@@ -1,6 +1,6 @@
-//! The trace pass of raytrace mode: `shaders/trace/trace.comp` casts each pixel's primary rays
-//! (the output's samples, at the raster pass's sub-pixel positions), runs the seed's Trace over
-//! the BVH and writes the mean into the colour target as a storage image. It counts the rays it
+//! The trace pass of raytrace mode: `shaders/trace/trace.comp` (`trace_list.comp` for a scene
+//! without a tree) casts each pixel's primary rays (the output's samples, at the raster pass's
+//! sub-pixel positions), runs the seed's Trace over the BVH and writes the mean into the colour target as a storage image. It counts the rays it
 //! casts by kind into the slot's ray-count buffer, which it zeroes first.
 //!
 //! Reads: lights, materials, the BVH's three buffers, the trace camera, the frame push constants.
@@ -142,10 +142,10 @@ impl TracePass {
             ctx,
             &ComputeDesc {
                 name: if hybrid { "hybrid trace" } else { "trace" },
-                code: if hybrid {
-                    crate::shaders::TRACE_HYBRID_COMP
-                } else {
-                    crate::shaders::TRACE_TRACE_COMP
+                code: match pass.pipeline.as_str() {
+                    "trace/hybrid.comp" => crate::shaders::TRACE_HYBRID_COMP,
+                    "trace/trace_list.comp" => crate::shaders::TRACE_TRACE_LIST_COMP,
+                    _ => crate::shaders::TRACE_TRACE_COMP,
                 },
                 spec: &spec,
                 bindings: &bindings,

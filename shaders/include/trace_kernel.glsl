@@ -1,0 +1,105 @@
+// The raytrace kernel (shaders/trace/trace.comp for a tree, trace_list.comp for a list), included
+// after #version and the include extension.
+#ifndef LAMPA_TRACE_KERNEL_GLSL
+#define LAMPA_TRACE_KERNEL_GLSL
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_EXT_control_flow_attributes : require
+// raytrace mode: the primary rays from the camera through each pixel's samples, the seed's Trace
+// (trace.glsl's trace_items, each sample an item, TRACE_ITEMS_PER_LANE pixels per invocation) over
+// the BVH (bvh.glsl), the samples' mean written to the colour target. Rays are counted per level
+// of the ray tree (trace.glsl's trace_level_rays, bench's `rays`).
+
+#define TRACE_COUNT_RAYS
+
+// Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).
+#define LAMPA_LIGHTS_IN_EITHER_BUFFER
+#define LAMPA_MATERIALS_AS_TEXELS
+#include "bvh.glsl"
+#include "trace.glsl"
+
+layout(local_size_x = 8, local_size_y = 8) in;
+
+// Samples per pixel (output.samples): this many of TraceCamera's offsets are averaged.
+layout(constant_id = 41) const uint SAMPLES = 1u;
+
+// Primary rays as src/reference/render.rs's CameraBasis::ray: through pixel coordinates
+// (px, py), top-left (0, 0), dir = forward + right * sx + up * sy with
+// sx = (2 px / w - 1) tan(fov_y / 2) w / h and sy = (1 - 2 py / h) tan(fov_y / 2).
+// A uniform block: the camera is read inside the bounds check, where llvmpipe (Mesa 22.3) would
+// read a storage buffer lane by lane (bindings.glsl), and a uniform block at a constant offset is
+// one load for all lanes. A 640x480 kernel that only wrote each ray's direction took 20 ms with
+// the camera in a storage buffer, 3 ms with it in a uniform block.
+layout(std140, set = 0, binding = 5) uniform TraceCamera {
+    vec4 camera_forward;     // xyz: unit
+    vec4 camera_right;       // xyz: unit right * tan(fov_y / 2) * w / h
+    vec4 camera_up;          // xyz: unit up * tan(fov_y / 2)
+    vec4 camera_size;        // xy: width, height; zw: near, far (distances along forward)
+    vec4 sample_offsets[8];  // xy: sub-pixel offsets from the pixel centre
+};
+
+// Per frame and level of the ray tree (trace.glsl's trace_level_rays): x closest-hit rays, y
+// shadow rays; sized on the host for the deepest max_depth the scene format allows.
+layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
+
+layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
+
+// The samples of the pixel being traced, summed (its items are its samples in turn).
+vec3 sample_sum = vec3(0.0);
+
+// Item k is sample k % SAMPLES of the invocation's pixel k / SAMPLES (trace_item_pixel).
+bool trace_item_begin(uint k, out TraceItem item) {
+    uvec2 pixel = trace_item_pixel(k / SAMPLES);
+    vec2 size = camera_size.xy;
+    // The sample's offset by a compare and select per sample: k differs between lanes, and a
+    // uniform block read at a per-lane index crashed lavapipe 22.3 (the README's tracer notes).
+    vec2 offset = sample_offsets[0].xy;
+    [[unroll]] for (uint s = 1u; s < SAMPLES; ++s) {
+        offset = s == k % SAMPLES ? sample_offsets[s].xy : offset;
+    }
+    vec2 p = vec2(pixel) + 0.5 + offset;
+    float sx = 2.0 * p.x / size.x - 1.0;
+    float sy = 1.0 - 2.0 * p.y / size.y;
+    vec3 dir = camera_forward.xyz + camera_right.xyz * sx + camera_up.xyz * sy;
+    float len = length(dir);
+    dir = len > 0.0 ? dir / len : camera_forward.xyz;
+    // Clipped to near <= depth <= far along the forward axis, as the raster pass's clip
+    // volume: t from near / cos to far / cos (the reference's primary rays too).
+    float cos_forward = dot(dir, camera_forward.xyz);
+    item = trace_primary_item(vec3(0.0), dir, camera_size.z / cos_forward,
+                              camera_size.w / cos_forward);
+    return k < TRACE_ITEMS_PER_LANE * SAMPLES && pixel.x < uint(size.x)
+        && pixel.y < uint(size.y);
+}
+
+void trace_item_end(uint k, vec3 colour) {
+    sample_sum += colour;
+    if (k % SAMPLES == SAMPLES - 1u) {
+        imageStore(colour_target, ivec2(trace_item_pixel(k / SAMPLES)),
+                   vec4(sample_sum / float(SAMPLES), 1.0));
+        sample_sum = vec3(0.0);
+    }
+}
+
+void main() {
+#ifdef TRACE_COUNT_RAYS
+    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+        trace_level_rays[d] = uvec2(0u);
+    }
+#endif
+    trace_items();
+#ifdef TRACE_COUNT_RAYS
+    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+        uvec2 c = subgroupAdd(trace_level_rays[d]);
+        if (subgroupElect()) {
+            if (c.x != 0u) {
+                atomicAdd(level_rays[d].x, c.x);
+            }
+            if (c.y != 0u) {
+                atomicAdd(level_rays[d].y, c.y);
+            }
+        }
+    }
+#endif
+}
+
+#endif
