@@ -3,9 +3,10 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 // hybrid mode: each pixel's primary hit from the G-buffer (gbuffer.glsl), rebuilt as bvh.glsl's
 // SurfaceHit, then the seed's Trace from it (trace.glsl's trace_items, TRACE_ITEMS_PER_LANE pixels
-// per invocation: reflected and refracted rays over the BVH, shadow rays). The BVH holds the triangles the raster pass drew
-// (spheres tessellated), so no spawned ray starts inside a surface it was not drawn on. Rays are counted per
-// level as in trace.comp (hybrid casts no primary rays: its level 0 has only shadow rays).
+// per invocation: reflected and refracted rays over the BVH, shadow rays). The BVH holds the
+// triangles the raster pass drew (spheres tessellated), so no spawned ray starts inside a surface
+// it was not drawn on. Rays are counted per level as in trace_kernel.glsl (hybrid casts no primary
+// rays: its level 0 has only shadow rays).
 
 #define TRACE_COUNT_RAYS
 

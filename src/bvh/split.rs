@@ -147,9 +147,10 @@ fn subtree(bvh2: &Bvh2, top: u32) -> Bvh2 {
 }
 
 /// The slot (0..8) of each child so that a ray's octant gives the near-to-far order the
-/// traversal uses (bvh.glsl's `meta ^ oct_inv`): slot s is the child whose centre lies furthest
-/// along the direction of octant s from the node's centre, assigned greedily from the cheapest
-/// pair, as obvhs's conversion orders every other node. slots[s] is the child in slot s.
+/// traversal uses (bvh.glsl's `meta ^ oct_inv`): the cost of child c in slot s is the dot product
+/// of the octant's sign vector with c's centre offset from the node's centre, and the cheapest
+/// free pair is assigned first, as obvhs's conversion orders every other node. The order only
+/// speeds the walk up: any assignment finds the same hits. slots[s] is the child in slot s.
 fn order_slots(node: &Aabb, children: &[Aabb]) -> [Option<usize>; 8] {
     let p = node.center();
     let mut cost = [[f32::MAX; 8]; 8];

@@ -195,6 +195,24 @@ fn gpu_traversal_gives_the_cpu_hits() {
     assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 6000);
 }
 
+/// A tree of 65,536 primitives or more is collapsed a subtree a thread under a root lampa writes
+/// (src/bvh/split.rs): the GPU walks that root and the rebased subtrees as the CPU twin does.
+#[test]
+fn gpu_traversal_of_a_tree_collapsed_in_subtrees_gives_the_cpu_hits() {
+    let ctx = common::context();
+    let (mut prims, eye) = scene_primitives();
+    let mesh = lampa::scene::tessellate::sphere(DVec3::new(0.5, 1.0, -2.0), 1.5, 270);
+    prims.extend(mesh.triangles.iter().map(|t| Primitive::Triangle {
+        positions: t.map(|i| mesh.positions[i as usize]),
+        normals: t.map(|i| mesh.normals[i as usize]),
+        material: 1,
+    }));
+    assert!(prims.len() >= 1 << 16, "{} primitives", prims.len());
+    let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
+    let bvh = lampa::bvh::build(&prims, eye, &materials, Preset::Fast).unwrap();
+    assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000);
+}
+
 #[test]
 fn gpu_list_walk_gives_the_cpu_hits() {
     let ctx = common::context();
