@@ -370,19 +370,8 @@ pub fn build(
     check_extent(&boxes)?;
     // obvhs's build_cwbvh, with the conversion to the eight-wide layout on every core (split.rs).
     let params = preset.params();
-    let mut bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
-        params.ploc_search_distance,
-        &boxes,
-        (0..boxes.len() as u32).collect(),
-        params.sort_precision,
-        params.search_depth_threshold,
-    );
+    let bvh2 = binary_tree(&boxes, &params);
     drop(boxes);
-    obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(
-        &mut bvh2,
-        params.reinsertion_batch_ratio,
-        None,
-    );
     let tree = split::to_cwbvh(&bvh2, params.max_prims_per_leaf.clamp(1, 3));
     drop(bvh2);
     let source = tree.primitive_indices;
@@ -408,6 +397,24 @@ pub fn build(
         sah_cost,
         build_ms: start.elapsed().as_secs_f64() * 1e3,
     })
+}
+
+/// obvhs's binary tree over `boxes` (PLOC, then reinsertion), one primitive a leaf, as its
+/// build_cwbvh makes it before the collapse.
+fn binary_tree(boxes: &[Aabb], params: &BvhBuildParams) -> obvhs::bvh2::Bvh2 {
+    let mut bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
+        params.ploc_search_distance,
+        boxes,
+        (0..boxes.len() as u32).collect(),
+        params.sort_precision,
+        params.search_depth_threshold,
+    );
+    obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(
+        &mut bvh2,
+        params.reinsertion_batch_ratio,
+        None,
+    );
+    bvh2
 }
 
 /// Refuses geometry whose box is past what the f32 build can measure ([`MAX_HALF_AREA`]).
@@ -659,19 +666,13 @@ mod tests {
         assert!(hits > 100, "the rays meet the soup: {hits}");
 
         let boxes: Vec<Aabb> = prims.iter().map(|p| gpu_box(p, eye)).collect();
-        let params = Preset::Fast.params();
-        let bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
-            params.ploc_search_distance,
-            &boxes,
-            (0..boxes.len() as u32).collect(),
-            params.sort_precision,
-            params.search_depth_threshold,
-        );
+        let bvh2 = binary_tree(&boxes, &Preset::Fast.params());
         let whole = obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh(&bvh2, 3, true, false);
         let parts = split::to_cwbvh(&bvh2, 3);
         let (whole, parts) = (sah_cost(&whole.nodes), sah_cost(&parts.nodes));
-        // Only the root differs (measured: 68.62 against 68.67 for this soup, the split slightly
-        // better); a root of badly chosen children would cost several percent more.
+        // Only the root may differ (measured: equal, 68.50, for this soup; 68.62 against 68.67
+        // before the reinsertion pass); a root of badly chosen children would cost several
+        // percent more.
         assert!(
             (parts - whole).abs() <= 0.01 * whole,
             "split {parts} against whole {whole}"
