@@ -1,7 +1,9 @@
 //! The trace pass of raytrace mode: `shaders/trace/trace.comp` (`trace_list.comp` for a scene
 //! without a tree) casts each pixel's primary rays (the output's samples, at the raster pass's
-//! sub-pixel positions), runs the seed's Trace over the BVH and writes the mean into the colour target as a storage image. It counts the rays it
-//! casts by kind into the slot's ray-count buffer, which it zeroes first.
+//! sub-pixel positions), runs the seed's Trace over the BVH and writes the mean into the colour
+//! target as a storage image. It counts the rays it casts by kind into the slot's ray-count
+//! buffer, which it zeroes first. Hybrid mode's trace pass (`shaders/trace/hybrid.comp`, each
+//! pixel's G-buffer hit as its first ray's) is built here too.
 //!
 //! Reads: lights, materials, the BVH's three buffers, the trace camera, the frame push constants.
 //! Writes: the colour target (GENERAL layout), the ray counts. The barriers around it follow from
