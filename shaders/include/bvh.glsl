@@ -53,9 +53,10 @@ layout(set = 0, binding = 2) uniform usamplerBuffer bvh_nodes;
 // 4 texels per primitive (float bits): see GpuPrimitive in src/bvh/mod.rs; the last word is
 // kind << 30 | material.
 layout(set = 0, binding = 3) uniform usamplerBuffer bvh_primitives;
-// The list's records again (for a tree, the first primitives, never read) as a uniform block: the
-// list walk reads record i at a constant offset, which llvmpipe loads once for all lanes, where a
-// texel fetch is a gather per lane. Bound to at most LIST_LIMIT records (src/passes/trace.rs).
+// The list's records again (for a tree, the first primitives, never read) as a uniform block:
+// bvh_load_list reads each at a constant offset before any branch, which llvmpipe loads once for
+// all lanes, where a texel fetch is a gather per lane. Bound to at most LIST_LIMIT records
+// (src/passes/trace.rs).
 const uint LIST_COUNT = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES;
 const uint LIST_ROWS = 4u * (LIST_COUNT > 0u ? LIST_COUNT : 1u);
 layout(std140, set = 0, binding = 9) uniform BvhList { uvec4 bvh_list_rows[LIST_ROWS]; };
@@ -274,27 +275,33 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     return hits;
 }
 
-// Record i of the list's rows, from the uniform block.
-vec4 bvh_list_row(uint i, uint row) {
-    return uintBitsToFloat(bvh_list_rows[4u * i + row]);
+// The list's rows, loaded from the uniform block once per invocation by bvh_load_list, which
+// every kernel including this file calls first, before any branch. lavapipe (Mesa 22.3) reads a
+// uniform block inside a loop or branch as a gather per component and lane, whatever the offset
+// (a Whitted kernel's profile: read where the walks use them, the records' rows were most of its
+// gathers and the walks' loops a fifth of its samples); loaded before, each is one load for all
+// lanes, and the walks read them from registers.
+vec4 bvh_list_cache[LIST_ROWS];
+void bvh_load_list() {
+    [[unroll]] for (uint k = 0u; k < 4u * LIST_COUNT; ++k) {
+        bvh_list_cache[k] = uintBitsToFloat(bvh_list_rows[k]);
+    }
 }
 
-// A hit on list record i at t (with its barycentrics): kept if nearest; true to stop the walk.
-bool bvh_list_hit(uint i, float t, vec3 bary, bool any, inout float best_t, inout uint best_prim,
-                  inout vec3 best_bary) {
-    best_t = t;
-    best_prim = i;
-    best_bary = bary;
-    return any;
+// Record i of the list's rows.
+vec4 bvh_list_row(uint i, uint row) {
+    return bvh_list_cache[4u * i + row];
 }
 
 // bvh_walk without a tree: every record in turn, in record order (as walk in
-// src/bvh/traverse.rs). The loops are unrolled when the pipeline is built (their lengths are
-// specialisation constants), so each record's index is a constant and its rows are read at a
-// constant offset. Written out by hand instead, LIST_LIMIT steps at every call site, the dead
-// ones took lavapipe half a second to compile away.
-bool bvh_list_walk(BvhRay r, bool any, inout float best_t, inout uint best_prim,
-                   inout vec3 best_bary) {
+// src/bvh/traverse.rs), each hit nearer than the nearest so far kept. The loops are unrolled when
+// the pipeline is built (their lengths are specialisation constants), so each record's rows are
+// registers at a constant index. They hold no early exit for an any-hit query: with one (a return
+// in the loop), lavapipe 22.3 kept both walks' loops as loops, which read the rows at a per-lane
+// index. An any-hit query of a few records gains nothing from stopping early anyway: its lanes
+// run in lockstep until the last one stops. Written out by hand instead, LIST_LIMIT steps at every
+// call site, the dead ones took lavapipe half a second to compile away.
+bool bvh_list_walk(BvhRay r, inout float best_t, inout uint best_prim, inout vec3 best_bary) {
     float t;
     vec3 bary;
     [[unroll]] for (uint i = 0u; i < LIST_TRIANGLES; ++i) {
@@ -302,20 +309,21 @@ bool bvh_list_walk(BvhRay r, bool any, inout float best_t, inout uint best_prim,
         bvh_work_prims += 1u;
 #endif
         if (bvh_triangle(r, bvh_list_row(i, 0u), bvh_list_row(i, 1u), bvh_list_row(i, 2u),
-                         best_t, t, bary)
-            && bvh_list_hit(i, t, bary, any, best_t, best_prim, best_bary)) {
-            return true;
+                         best_t, t, bary)) {
+            best_t = t;
+            best_prim = i;
+            best_bary = bary;
         }
     }
-    bary = vec3(1.0, 0.0, 0.0);
     [[unroll]] for (uint i = LIST_TRIANGLES; i < LIST_TRIANGLES + LIST_SPHERES; ++i) {
 #ifdef BVH_COUNT_WORK
         bvh_work_prims += 1u;
 #endif
         if (bvh_sphere(r, bvh_list_row(i, 0u), bvh_list_row(i, 1u), bvh_list_row(i, 2u), best_t,
-                       t)
-            && bvh_list_hit(i, t, bary, any, best_t, best_prim, best_bary)) {
-            return true;
+                       t)) {
+            best_t = t;
+            best_prim = i;
+            best_bary = vec3(1.0, 0.0, 0.0);
         }
     }
     [[unroll]] for (uint i = LIST_TRIANGLES + LIST_SPHERES; i < LIST_COUNT; ++i) {
@@ -323,16 +331,18 @@ bool bvh_list_walk(BvhRay r, bool any, inout float best_t, inout uint best_prim,
         bvh_work_prims += 1u;
 #endif
         if (bvh_rectangle(r, bvh_list_row(i, 0u), bvh_list_row(i, 1u), bvh_list_row(i, 2u),
-                          bvh_list_row(i, 3u), best_t, t)
-            && bvh_list_hit(i, t, bary, any, best_t, best_prim, best_bary)) {
-            return true;
+                          bvh_list_row(i, 3u), best_t, t)) {
+            best_t = t;
+            best_prim = i;
+            best_bary = vec3(1.0, 0.0, 0.0);
         }
     }
     return best_prim != 0xffffffffu;
 }
 
 // The walk shared by the closest-hit and any-hit queries. On return `best_t`, `best_prim` and
-// `best_bary` describe the nearest hit found (with `any`, the first).
+// `best_bary` describe the nearest hit found (with `any`, the first the tree walk met; a list's
+// walk finds the nearest either way).
 bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_prim,
               out vec3 best_bary) {
     best_t = t_max;
@@ -340,10 +350,10 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     best_bary = vec3(0.0);
 #ifdef LAMPA_BVH_LIST_ONLY
     // A kernel for list scenes only (shaders/trace/trace_list.comp): the plan binds it to no tree.
-    return bvh_list_walk(r, any, best_t, best_prim, best_bary);
+    return bvh_list_walk(r, best_t, best_prim, best_bary);
 #else
     if (LIST) {
-        return bvh_list_walk(r, any, best_t, best_prim, best_bary);
+        return bvh_list_walk(r, best_t, best_prim, best_bary);
     }
     uvec2 stack[BVH_STACK_SIZE];
     uint sp = 0u;

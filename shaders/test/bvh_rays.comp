@@ -23,6 +23,7 @@ layout(std430, set = 0, binding = 0) readonly buffer BvhTestRays { Ray rays[]; }
 layout(std430, set = 0, binding = 1) writeonly buffer BvhTestResults { Result results[]; };
 
 void main() {
+    bvh_load_list();
     uint i = gl_GlobalInvocationID.x;
     if (i >= rays.length()) {
         return;

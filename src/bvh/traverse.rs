@@ -99,8 +99,8 @@ fn node_hits(node: &CwBvhNode, origin: Vec3, inv_dir: Vec3, oct_inv: u32, t_max:
     hits
 }
 
-/// Walks the tree; `test(primitive, t_max)` returns a hit distance below `t_max` or `None`, and
-/// returning `true` from `stop` after a hit ends the walk (any-hit).
+/// The nearest hit below `t_max` (bvh.glsl's bvh_walk): with `any`, the tree walk stops at the
+/// first hit it meets; a list is tested whole either way.
 fn walk(
     bvh: &Bvh,
     origin: Vec3,
@@ -113,7 +113,8 @@ fn walk(
         return None;
     }
     if bvh.list.is_some() {
-        // No tree: every primitive in turn, in record order, as bvh.glsl's list walk.
+        // No tree: every primitive in turn, in record order, the nearest kept, as bvh.glsl's list
+        // walk (which does not stop at an any-hit query's first hit either).
         let (o64, d64) = (origin.as_dvec3(), dir.as_dvec3());
         let mut best: Option<Hit> = None;
         for (index, p) in bvh.primitives.iter().enumerate() {
@@ -126,9 +127,6 @@ fn walk(
                     u,
                     v,
                 });
-                if any {
-                    return best;
-                }
             }
         }
         return best;
