@@ -286,6 +286,22 @@ void trace_item_end(uint k, vec3 colour);
 // The items each invocation of a trace kernel takes in turn (the plan's TRACE_ITEMS_PER_LANE).
 layout(constant_id = 24) const uint TRACE_ITEMS_PER_LANE = 1u;
 
+// The colours of an invocation's items, kept (trace_keep) until its loop is done, so that the
+// kernel writes its pixels after trace_items with all its lanes in step. An image store in
+// llvmpipe (Mesa 22.3) is a loop over the lanes with a branch per lane and component; inside the
+// Trace loop it ran every turn, its branches taken by whichever lanes had just finished an item,
+// and it was the hottest spot of a Whitted kernel's profile (7% of its samples).
+vec3 trace_kept[TRACE_ITEMS_PER_LANE];
+
+// Keeps item k's colour, through a compare and select per item (trace_push says why).
+void trace_keep(uint k, vec3 colour) {
+    [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
+        if (q == k) {
+            trace_kept[q] = colour;
+        }
+    }
+}
+
 // The pixel of an 8 x 8 workgroup's invocation for its item k: each workgroup covers 8 columns
 // and 8 * TRACE_ITEMS_PER_LANE rows, and an invocation's items are 8 rows apart, so the lanes run
 // side by side along a row, as one item each would.
@@ -313,6 +329,9 @@ uvec2 trace_item_pixel(uint k) {
 // lavapipe to inline and compile, not two. A lane whose first ray's hit is given still runs that
 // turn's walk, masked, beside the others.
 void trace_items() {
+    [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
+        trace_kept[q] = vec3(0.0);
+    }
     TraceItem item;
     uint k = 0u;
     if (!trace_item_begin(k, item)) {

@@ -74,8 +74,7 @@ bool trace_item_begin(uint k, out TraceItem item) {
 void trace_item_end(uint k, vec3 colour) {
     sample_sum += colour;
     if (k % SAMPLES == SAMPLES - 1u) {
-        imageStore(colour_target, ivec2(trace_item_pixel(k / SAMPLES)),
-                   vec4(sample_sum / float(SAMPLES), 1.0));
+        trace_keep(k / SAMPLES, sample_sum / float(SAMPLES));
         sample_sum = vec3(0.0);
     }
 }
@@ -88,6 +87,12 @@ void main() {
     }
 #endif
     trace_items();
+    [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
+        uvec2 pixel = trace_item_pixel(q);
+        if (pixel.x < uint(camera_size.x) && pixel.y < uint(camera_size.y)) {
+            imageStore(colour_target, ivec2(pixel), vec4(trace_kept[q], 1.0));
+        }
+    }
 #ifdef TRACE_COUNT_RAYS
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         uvec2 c = subgroupAdd(trace_level_rays[d]);

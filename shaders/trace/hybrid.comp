@@ -58,7 +58,7 @@ bool trace_item_begin(uint k, out TraceItem item) {
 }
 
 void trace_item_end(uint k, vec3 colour) {
-    imageStore(colour_target, ivec2(trace_item_pixel(k)), vec4(colour, 1.0));
+    trace_keep(k, colour);
 }
 
 void main() {
@@ -67,6 +67,13 @@ void main() {
         trace_level_rays[d] = uvec2(0u);
     }
     trace_items();
+    ivec2 size = imageSize(colour_target);
+    [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
+        ivec2 pixel = ivec2(trace_item_pixel(q));
+        if (all(lessThan(pixel, size))) {
+            imageStore(colour_target, pixel, vec4(trace_kept[q], 1.0));
+        }
+    }
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         uvec2 c = subgroupAdd(trace_level_rays[d]);
         if (subgroupElect()) {
