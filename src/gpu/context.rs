@@ -371,6 +371,30 @@ pub fn list_devices() -> Result<Vec<DeviceInfo>> {
     infos
 }
 
+/// Raises glibc's thresholds for handing freed heap memory back to the kernel, once per process,
+/// when the device is a CPU one. lavapipe's rasteriser threads allocate and free their binning
+/// memory every frame, and glibc returned each thread heap's free top to the kernel (madvise)
+/// once more than 128 KiB of it was free, so every frame faulted those pages back in and cleared
+/// them: a quarter of a raster frame's samples were in the kernel's page-fault and page-clearing
+/// code (`perf` over `lampa bench tests/bench/eight_lights.toml --shading vertex`), and with the
+/// thresholds raised that frame's raster pass went from 26-32 ms to 15-21 ms. The cost is up to
+/// 64 MiB of freed memory a heap keeps for reuse. It changes the whole process's allocator,
+/// which is what a program using lampa on lavapipe wants; elsewhere nothing is changed.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: mallopt only sets allocator parameters; these two take any positive size.
+            // A refusal (0) leaves glibc's defaults, which are correct, only slower.
+            unsafe {
+                libc::mallopt(libc::M_TRIM_THRESHOLD, 64 << 20);
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+            }
+        });
+    }
+}
+
 impl Context {
     /// Opens the device `options` choose (the first suitable one by kind if none is named), with
     /// validation if asked for.
@@ -457,6 +481,9 @@ impl Context {
             });
         }
         let queue_family = family.expect("suitable implies a queue family");
+        if info.kind == device_kind_name(vk::PhysicalDeviceType::CPU) {
+            keep_freed_memory();
+        }
 
         let priorities = [1.0f32];
         let queues = [vk::DeviceQueueCreateInfo::default()
