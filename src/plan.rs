@@ -107,6 +107,9 @@ pub enum Access {
     GraphicsStorageRead,
     /// Read as a uniform buffer by the vertex and fragment shaders.
     GraphicsUniformRead,
+    /// Read by the vertex and fragment shaders as a uniform texel buffer (`texelFetch` on a
+    /// `usamplerBuffer`).
+    GraphicsTexelRead,
     /// Written as a colour attachment (cleared, rendered, resolved).
     ColourAttachmentWrite,
     /// Written as the depth attachment (and tested against).
@@ -1391,8 +1394,16 @@ fn raster_passes(
     let mut raster = vec![
         u(Vertices, VertexInput),
         u(Indices, IndexInput),
-        // A uniform buffer: bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why.
-        u(Lights, GraphicsUniformRead),
+        // For the vertex stage a uniform buffer (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+        // says why), for the fragment stage texels (its LAMPA_LIGHTS_AS_TEXELS).
+        u(
+            Lights,
+            if vertex_shading {
+                GraphicsUniformRead
+            } else {
+                GraphicsTexelRead
+            },
+        ),
         // As a uniform and as a storage buffer (the shaders read one, MATERIALS_UNIFORM).
         u(Materials, GraphicsUniformRead),
         u(Materials, GraphicsStorageRead),
@@ -1804,15 +1815,30 @@ mod tests {
         assert_eq!(spec["POINT_COUNT"], (spec_id::POINT_COUNT, 2));
         assert_eq!(spec["SPOT_COUNT"], (spec_id::SPOT_COUNT, 1));
         assert_eq!(spec["LIGHT_CAPACITY"], (spec_id::LIGHT_CAPACITY, 5));
-        // The lights are a uniform buffer: the device's range bounds their number.
+        // With vertex shading the lights are a uniform buffer: the device's range bounds their
+        // number. Pixel shading reads them as texels, which it does not bound.
         let light_bytes = std::mem::size_of::<GpuLight>() as u64;
         let mut caps = DeviceCaps::unlimited();
         caps.max_uniform_buffer_range = 4 * light_bytes;
+        assert_eq!(s.render.shading, Shading::Pixel);
+        let pixel = plan(&s, &caps, &world).unwrap();
+        let lights_use = |p: &Plan| {
+            p.passes[0]
+                .uses
+                .iter()
+                .filter(|u| u.resource == ResourceId::Lights)
+                .map(|u| u.access)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(lights_use(&pixel), vec![Access::GraphicsTexelRead]);
+        s.render.shading = Shading::Vertex;
         let err = plan(&s, &caps, &world).unwrap_err();
         assert_eq!(err.exit_code(), 2);
         assert!(err.to_string().contains("5 lights"), "{err}");
         caps.max_uniform_buffer_range = 5 * light_bytes;
-        assert!(plan(&s, &caps, &world).is_ok());
+        let vertex = plan(&s, &caps, &world).unwrap();
+        assert_eq!(lights_use(&vertex), vec![Access::GraphicsUniformRead]);
+        s.render.shading = Shading::Pixel;
         // The trace kernel reads them from the uniform buffer where they fit, else from the
         // storage buffer, with no limit but its range.
         s.render.mode = Mode::Raytrace;

@@ -21,6 +21,28 @@ layout(constant_id = 11) const bool LIGHTS_UNIFORM = true;
 layout(std140, set = 0, binding = 0) uniform Lights { Light lights_uniform[LIGHT_CAPACITY]; };
 layout(std430, set = 0, binding = 10) readonly buffer LightsStorage { Light lights_storage[]; };
 Light light_at(uint i) { return LIGHTS_UNIFORM ? lights_uniform[i] : lights_storage[i]; }
+#elif defined(LAMPA_LIGHTS_AS_TEXELS)
+// The pixel-shading pass reads its lights as RGBA32UI texels, GpuLight's 7 vec4s in order:
+// Mesa 22.3's llvmpipe reads a uniform block in a fragment shader as a gather per component and
+// lane, whatever the offset (about 20 instructions each, 40% of the eight-light fragment
+// shader's samples), where a texel fetch is one 16-byte load per lane. The same buffer, so the
+// lights' number is bound by maxTexelBufferElements, not by the uniform range.
+layout(set = 0, binding = 3) uniform usamplerBuffer light_texels;
+const uint TEXELS_PER_LIGHT = 7u;
+vec4 light_row(uint i, uint row) {
+    return uintBitsToFloat(texelFetch(light_texels, int(TEXELS_PER_LIGHT * i + row)));
+}
+Light light_at(uint i) {
+    Light light;
+    light.position = light_row(i, 0u);
+    light.direction = light_row(i, 1u);
+    light.ambient = light_row(i, 2u);
+    light.diffuse = light_row(i, 3u);
+    light.specular = light_row(i, 4u);
+    light.attenuation = light_row(i, 5u);
+    light.kind = texelFetch(light_texels, int(TEXELS_PER_LIGHT * i + 6u));
+    return light;
+}
 #else
 layout(std430, set = 0, binding = 0) readonly buffer Lights { Light lights[]; };
 Light light_at(uint i) { return lights[i]; }

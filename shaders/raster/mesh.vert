@@ -1,6 +1,6 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
-#define LAMPA_LIGHTS_IN_UNIFORM_BUFFER
+#define LAMPA_LIGHTS_AS_TEXELS
 #define LAMPA_RASTER_DRAW
 // The forward pass's vertex stage for pixel shading: hands the camera-relative position and the
 // normal to the fragment stage, which lights every fragment.

@@ -224,19 +224,19 @@ pub fn buffer_layout(
         .map_err(vk_err("vkCreateDescriptorSetLayout"))
 }
 
-/// Points binding `i` of `set` at the buffer `buffers[i].1`, a descriptor of type
-/// `buffers[i].0`: the whole buffer, or for a uniform buffer at most its first
+/// Points each `(binding, type, buffer)` of `buffers` in `set` at its buffer, a descriptor of
+/// that type: the whole buffer, or for a uniform buffer at most its first
 /// `maxUniformBufferRange` bytes (VUID-VkWriteDescriptorSet-descriptorType-00332), which a shader
 /// that reads past them must not read (bindings.glsl's MATERIALS_UNIFORM).
 pub fn write_buffers(
     ctx: &Context,
     set: vk::DescriptorSet,
-    buffers: &[(vk::DescriptorType, &super::Buffer)],
+    buffers: &[(u32, vk::DescriptorType, &super::Buffer)],
 ) {
     let uniform_range = u64::from(ctx.limits().max_uniform_buffer_range);
     let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
         .iter()
-        .map(|&(ty, buffer)| {
+        .map(|&(_, ty, buffer)| {
             let range = if ty == vk::DescriptorType::UNIFORM_BUFFER {
                 buffer.size.min(uniform_range)
             } else {
@@ -252,11 +252,10 @@ pub fn write_buffers(
     let writes: Vec<_> = infos
         .iter()
         .zip(buffers)
-        .enumerate()
-        .map(|(binding, (info, &(ty, _)))| {
+        .map(|(info, &(binding, ty, _))| {
             vk::WriteDescriptorSet::default()
                 .dst_set(set)
-                .dst_binding(binding as u32)
+                .dst_binding(binding)
                 .descriptor_type(ty)
                 .buffer_info(info)
         })

@@ -61,6 +61,14 @@ pub fn info(access: Access) -> AccessInfo {
             B::UNIFORM_BUFFER,
             false,
         ),
+        Access::GraphicsTexelRead => (
+            S::VERTEX_SHADER | S::FRAGMENT_SHADER,
+            A::SHADER_SAMPLED_READ,
+            L::UNDEFINED,
+            I::empty(),
+            B::UNIFORM_TEXEL_BUFFER,
+            false,
+        ),
         // Load op CLEAR and the MSAA resolve are attachment writes in this stage too.
         Access::ColourAttachmentWrite => (
             S::COLOR_ATTACHMENT_OUTPUT,

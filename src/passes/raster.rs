@@ -27,16 +27,25 @@ const PUSH_BYTES: u32 = (size_of::<GpuFrame>() + 2 * size_of::<u32>()) as u32;
 /// Format of the depth attachment.
 pub const DEPTH_FORMAT: Format = Format::D32Float;
 
-/// The descriptor type of each binding, by binding number: the lights are a uniform buffer
-/// (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why), the materials the same buffer as a
-/// uniform and as a storage buffer (the shaders read one, by MATERIALS_UNIFORM).
-fn descriptor_types() -> [vk::DescriptorType; 3] {
+/// The descriptor type of each buffer binding, by binding number: the lights are a uniform
+/// buffer for vertex shading (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why), the
+/// materials the same buffer as a uniform and as a storage buffer (the shaders read one, by
+/// MATERIALS_UNIFORM). Binding LIGHT_TEXELS after them is the lights again as texels, for pixel
+/// shading's fragment stage (its LAMPA_LIGHTS_AS_TEXELS).
+fn buffer_types() -> [vk::DescriptorType; 3] {
     use crate::shaders::binding;
     let mut types = [vk::DescriptorType::STORAGE_BUFFER; 3];
     types[binding::LIGHTS as usize] = vk::DescriptorType::UNIFORM_BUFFER;
     types[binding::MATERIALS as usize] = vk::DescriptorType::UNIFORM_BUFFER;
     types[binding::MATERIALS_STORAGE as usize] = vk::DescriptorType::STORAGE_BUFFER;
     types
+}
+
+/// Every binding's descriptor type: the buffers', then the lights' texels.
+fn descriptor_types() -> [vk::DescriptorType; 4] {
+    let [a, b, c] = buffer_types();
+    const _: () = assert!(crate::shaders::binding::LIGHT_TEXELS == 3);
+    [a, b, c, vk::DescriptorType::UNIFORM_TEXEL_BUFFER]
 }
 
 /// The format the plan gave image `id`.
@@ -59,6 +68,10 @@ pub struct RasterPass {
     /// One descriptor set per frame slot (each slot has its own light buffer); none when the
     /// pass reads no buffer.
     sets: Vec<vk::DescriptorSet>,
+    /// Whether the fragment stage reads the lights as texels (the plan's GraphicsTexelRead).
+    light_texels: bool,
+    /// Per slot, the texel view of its light buffer (with `light_texels`).
+    views: Vec<vk::BufferView>,
     /// One draw per material, each with its material as a push constant.
     draws: Vec<Draw>,
     /// The single-sample image MSAA resolves into, when the plan has one.
@@ -131,6 +144,11 @@ impl RasterPass {
             pipeline: vk::Pipeline::null(),
             pool: vk::DescriptorPool::null(),
             sets: Vec::new(),
+            light_texels: pass_plan.uses.iter().any(|u| {
+                u.resource == ResourceId::Lights
+                    && u.access == crate::plan::Access::GraphicsTexelRead
+            }),
+            views: Vec::new(),
             draws: draws.to_vec(),
             resolve: samples > 1,
             targets,
@@ -142,7 +160,7 @@ impl RasterPass {
                 slot,
                 resources.buffer(ResourceId::Lights, slot),
                 resources.buffer(ResourceId::Materials, slot),
-            );
+            )?;
         }
         Ok(pass)
     }
@@ -227,12 +245,63 @@ impl RasterPass {
         Ok(())
     }
 
-    /// Points slot `slot`'s descriptor set at its light buffer and the shared materials.
-    fn bind_buffers(&self, slot: usize, lights: &Buffer, materials: &Buffer) {
+    /// Points slot `slot`'s descriptor set at its light buffer and the shared materials, and
+    /// with `light_texels` at a texel view of the lights made for it. Called once per slot in
+    /// slot order after the views of a previous binding were destroyed.
+    fn bind_buffers(&mut self, slot: usize, lights: &Buffer, materials: &Buffer) -> Result<()> {
         use crate::shaders::binding;
-        let mut by_binding = descriptor_types().map(|ty| (ty, materials));
-        by_binding[binding::LIGHTS as usize].1 = lights;
-        pipeline::write_buffers(&self.ctx, self.sets[slot], &by_binding);
+        let types = buffer_types();
+        let buffer = |b: u32, buffer| (b, types[b as usize], buffer);
+        let materials = [
+            buffer(binding::MATERIALS, materials),
+            buffer(binding::MATERIALS_STORAGE, materials),
+        ];
+        if !self.light_texels {
+            let all = [buffer(binding::LIGHTS, lights), materials[0], materials[1]];
+            pipeline::write_buffers(&self.ctx, self.sets[slot], &all);
+            return Ok(());
+        }
+        // The lights' uniform binding stays unwritten: the shaders that read them as texels do
+        // not declare it, and their buffer has no uniform usage.
+        pipeline::write_buffers(&self.ctx, self.sets[slot], &materials);
+        let texels = lights.size / 16;
+        let limit = u64::from(self.ctx.limits().max_texel_buffer_elements);
+        if texels > limit {
+            return Err(crate::gpu::GpuError::MissingFeature {
+                device: self.ctx.info().name.clone(),
+                feature: format!(
+                    "maxTexelBufferElements of at least {texels} (it has {limit}) for this \
+                     scene's {} lights with pixel shading",
+                    lights.size / std::mem::size_of::<crate::gpu::types::GpuLight>() as u64
+                ),
+            });
+        }
+        let info = vk::BufferViewCreateInfo::default()
+            .buffer(lights.raw)
+            .format(vk::Format::R32G32B32A32_UINT)
+            .offset(0)
+            .range(texels * 16);
+        // SAFETY: a valid device, and a live buffer created with UNIFORM_TEXEL_BUFFER usage (the
+        // plan's GraphicsTexelRead); its size, lights of 112 bytes, is a multiple of 16.
+        let view = unsafe { self.ctx.device().create_buffer_view(&info, None) }
+            .map_err(vk_err("vkCreateBufferView"))?;
+        self.views.push(view);
+        let views = [view];
+        let write = vk::WriteDescriptorSet::default()
+            .dst_set(self.sets[slot])
+            .dst_binding(binding::LIGHT_TEXELS)
+            .descriptor_type(vk::DescriptorType::UNIFORM_TEXEL_BUFFER)
+            .texel_buffer_view(&views);
+        // SAFETY: the set and the view are alive and the set is not in use by the GPU.
+        unsafe { self.ctx.device().update_descriptor_sets(&[write], &[]) };
+        Ok(())
+    }
+
+    fn destroy_views(&mut self) {
+        for view in self.views.drain(..) {
+            // SAFETY: the owner has waited for every submission that used the sets.
+            unsafe { self.ctx.device().destroy_buffer_view(view, None) };
+        }
     }
 }
 
@@ -240,12 +309,13 @@ impl Pass for RasterPass {
     fn rebind(&mut self, _plan: &Plan, resources: &Resources) -> Result<()> {
         // The viewport and scissor are dynamic, set from the target while recording: only the
         // buffers the sets name are pointed anew.
+        self.destroy_views();
         for slot in 0..self.sets.len() {
             self.bind_buffers(
                 slot,
                 resources.buffer(ResourceId::Lights, slot),
                 resources.buffer(ResourceId::Materials, slot),
-            );
+            )?;
         }
         Ok(())
     }
@@ -360,6 +430,7 @@ impl Pass for RasterPass {
 
 impl Drop for RasterPass {
     fn drop(&mut self) {
+        self.destroy_views();
         let ctx = &self.ctx;
         // SAFETY: the owner has waited for the GPU; null handles are ignored by Vulkan.
         unsafe {

@@ -381,6 +381,30 @@ fn a_thousand_lights_with_shadows_match_the_reference() {
     }
 }
 
+#[test]
+fn a_thousand_lights_in_raster_pixel_shading_match_the_reference() {
+    // The fragment stage reads its lights as texels (bindings.glsl's LAMPA_LIGHTS_AS_TEXELS), so
+    // more than a uniform buffer holds (585 on lavapipe) render.
+    let ctx = common::context();
+    let light_bytes = std::mem::size_of::<lampa::gpu::types::GpuLight>();
+    assert!(ctx.limits().max_uniform_buffer_range as usize / light_bytes < 1024);
+    let scene = with_mode(&many_lights(1024), Mode::Raster);
+    assert_eq!(scene.render.shading, lampa::Shading::Pixel);
+    let (frame, expected) = common::render_with_reference(&ctx, scene, 0.0);
+    common::assert_no_validation_messages(&ctx);
+    let (mut worst, mut compared) = (0.0f64, 0);
+    for (_, _, got, want) in common::interior_pixels(&frame, &expected) {
+        worst = worst.max((got - want).abs().max_element());
+        compared += 1;
+    }
+    eprintln!("1024 lights Raster: {compared} interior pixels, worst {worst:.2e}");
+    // The exercise scenes' bound (tests/it/exercise_scenes.rs): 1024 f32 terms against f64 ones
+    // stay far below it, and a light read from the wrong texels moves a pixel by its share,
+    // 2e-3, or more.
+    assert!(worst < 1e-3, "worst interior error {worst:.3e}");
+    assert!(compared > (frame.width * frame.height / 2) as usize);
+}
+
 /// A mirror panel of two triangles whose vertex normals are partly `vn 0 0 0`, and in front of
 /// it: a triangle with a repeated vertex index, one with two vertices at the same position
 /// (zero area, a repeated vertex), a triangle 1e-7 high, a needle 1e-7 wide, and a triangle whose
