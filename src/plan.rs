@@ -745,11 +745,13 @@ pub fn plan_with(
             lights_uniform,
         ),
         Some(bvh) => trace_passes(keep, scene, spec, bvh, lights_uniform),
-        None => raster_passes(
+        // Pixel shading reads the materials as texels: no uniform block to size.
+        None if vertex_shading => raster_passes(
             spec.into_iter().chain(raster_materials).collect(),
             vertex_shading,
             sampling.msaa,
         ),
+        None => raster_passes(spec, vertex_shading, sampling.msaa),
     };
     if keep {
         left_out = vec![LeftOut {
@@ -1394,22 +1396,24 @@ fn raster_passes(
     let mut raster = vec![
         u(Vertices, VertexInput),
         u(Indices, IndexInput),
-        // For the vertex stage a uniform buffer (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER
-        // says why), for the fragment stage texels (its LAMPA_LIGHTS_AS_TEXELS).
-        u(
-            Lights,
-            if vertex_shading {
-                GraphicsUniformRead
-            } else {
-                GraphicsTexelRead
-            },
-        ),
-        // As a uniform and as a storage buffer (the shaders read one, MATERIALS_UNIFORM).
-        u(Materials, GraphicsUniformRead),
-        u(Materials, GraphicsStorageRead),
         u(Colour, ColourAttachmentWrite),
         u(Depth, DepthAttachmentWrite),
     ];
+    if vertex_shading {
+        raster.extend([
+            // A uniform buffer: bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why.
+            u(Lights, GraphicsUniformRead),
+            // As a uniform and as a storage buffer (the shaders read one, MATERIALS_UNIFORM).
+            u(Materials, GraphicsUniformRead),
+            u(Materials, GraphicsStorageRead),
+        ]);
+    } else {
+        // As texels: bindings.glsl's LAMPA_LIGHTS_AS_TEXELS says why.
+        raster.extend([
+            u(Lights, GraphicsTexelRead),
+            u(Materials, GraphicsTexelRead),
+        ]);
+    }
     if msaa > 1 {
         raster.push(u(Resolve, ColourAttachmentWrite));
     }
@@ -1757,7 +1761,21 @@ mod tests {
 
     #[test]
     fn the_raster_pass_reads_materials_from_a_uniform_buffer_where_they_fit() {
-        let s = scene(SCENE);
+        let mut s = scene(SCENE);
+        // Pixel shading reads them as texels, whatever their number.
+        let world = crate::scene::tessellate::build_world(&s);
+        let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
+        let materials = p.buffers.iter().find(|b| b.id == ResourceId::Materials);
+        assert_eq!(
+            materials.unwrap().accesses,
+            vec![Access::TransferWrite, Access::GraphicsTexelRead]
+        );
+        assert!(!p.passes[0]
+            .specialisation
+            .iter()
+            .any(|c| c.name == "MATERIALS_UNIFORM"));
+        // Vertex shading reads them from a uniform block where they fit.
+        s.render.shading = Shading::Vertex;
         let world = crate::scene::tessellate::build_world(&s);
         let read = |caps: &DeviceCaps| {
             let p = plan(&s, caps, &world).unwrap();

@@ -48,10 +48,12 @@ layout(std430, set = 0, binding = 0) readonly buffer Lights { Light lights[]; };
 Light light_at(uint i) { return lights[i]; }
 #endif
 #if defined(LAMPA_MATERIALS_AS_TEXELS)
-// The traced kernels read a hit's material at a per-lane index inside the Trace loop. Mesa 22.3's
-// llvmpipe reads a storage buffer inside any branch or loop as a loop over the lanes with a
-// bounds-checked branch per lane and component, where a texel fetch is one 16-byte load per lane:
-// so they read the material buffer as RGBA32UI texels, GpuMaterial's 10 vec4s in order.
+// The traced kernels read a hit's material at a per-lane index inside the Trace loop, and pixel
+// shading's fragment stage reads its draw's. Mesa 22.3's llvmpipe reads a storage buffer inside
+// any branch or loop as a loop over the lanes with a bounds-checked branch per lane and
+// component, and a uniform block there or in a fragment shader as a gather per lane and
+// component, where a texel fetch is one 16-byte load per lane: so they read the material buffer
+// as RGBA32UI texels, GpuMaterial's 10 vec4s in order.
 layout(set = 0, binding = 1) uniform usamplerBuffer material_texels;
 const uint MATERIAL_TEXELS = 10u;
 vec4 material_row(uint i, uint row) {

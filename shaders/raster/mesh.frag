@@ -1,6 +1,7 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #define LAMPA_LIGHTS_AS_TEXELS
+#define LAMPA_MATERIALS_AS_TEXELS
 #define LAMPA_RASTER_DRAW
 // The forward pass's fragment stage for pixel shading: lights the fragment with the
 // interpolated, renormalised normal (unclamped).

@@ -1,6 +1,7 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
 #define LAMPA_LIGHTS_AS_TEXELS
+#define LAMPA_MATERIALS_AS_TEXELS
 #define LAMPA_RASTER_DRAW
 // The forward pass's vertex stage for pixel shading: hands the camera-relative position and the
 // normal to the fragment stage, which lights every fragment.

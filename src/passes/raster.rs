@@ -27,25 +27,26 @@ const PUSH_BYTES: u32 = (size_of::<GpuFrame>() + 2 * size_of::<u32>()) as u32;
 /// Format of the depth attachment.
 pub const DEPTH_FORMAT: Format = Format::D32Float;
 
-/// The descriptor type of each buffer binding, by binding number: the lights are a uniform
-/// buffer for vertex shading (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why), the
-/// materials the same buffer as a uniform and as a storage buffer (the shaders read one, by
-/// MATERIALS_UNIFORM). Binding LIGHT_TEXELS after them is the lights again as texels, for pixel
-/// shading's fragment stage (its LAMPA_LIGHTS_AS_TEXELS).
-fn buffer_types() -> [vk::DescriptorType; 3] {
+/// The descriptor type of each binding, by binding number. With vertex shading the lights are a
+/// uniform buffer (bindings.glsl's LAMPA_LIGHTS_IN_UNIFORM_BUFFER says why) and the materials the
+/// same buffer as a uniform and as a storage buffer (the shaders read one, by MATERIALS_UNIFORM).
+/// Pixel shading (`texels`) reads both as texels instead (its LAMPA_LIGHTS_AS_TEXELS and
+/// LAMPA_MATERIALS_AS_TEXELS, bindings LIGHT_TEXELS and MATERIAL_TEXELS); the other bindings stay
+/// in the layout, unwritten and unread.
+fn descriptor_types(texels: bool) -> [vk::DescriptorType; 4] {
     use crate::shaders::binding;
-    let mut types = [vk::DescriptorType::STORAGE_BUFFER; 3];
-    types[binding::LIGHTS as usize] = vk::DescriptorType::UNIFORM_BUFFER;
-    types[binding::MATERIALS as usize] = vk::DescriptorType::UNIFORM_BUFFER;
-    types[binding::MATERIALS_STORAGE as usize] = vk::DescriptorType::STORAGE_BUFFER;
+    use vk::DescriptorType as D;
+    const _: () = assert!(binding::MATERIAL_TEXELS == binding::MATERIALS);
+    let mut types = [D::UNIFORM_TEXEL_BUFFER; 4];
+    types[binding::LIGHTS as usize] = D::UNIFORM_BUFFER;
+    types[binding::MATERIALS as usize] = if texels {
+        D::UNIFORM_TEXEL_BUFFER
+    } else {
+        D::UNIFORM_BUFFER
+    };
+    types[binding::MATERIALS_STORAGE as usize] = D::STORAGE_BUFFER;
+    types[binding::LIGHT_TEXELS as usize] = D::UNIFORM_TEXEL_BUFFER;
     types
-}
-
-/// Every binding's descriptor type: the buffers', then the lights' texels.
-fn descriptor_types() -> [vk::DescriptorType; 4] {
-    let [a, b, c] = buffer_types();
-    const _: () = assert!(crate::shaders::binding::LIGHT_TEXELS == 3);
-    [a, b, c, vk::DescriptorType::UNIFORM_TEXEL_BUFFER]
 }
 
 /// The format the plan gave image `id`.
@@ -68,9 +69,10 @@ pub struct RasterPass {
     /// One descriptor set per frame slot (each slot has its own light buffer); none when the
     /// pass reads no buffer.
     sets: Vec<vk::DescriptorSet>,
-    /// Whether the fragment stage reads the lights as texels (the plan's GraphicsTexelRead).
-    light_texels: bool,
-    /// Per slot, the texel view of its light buffer (with `light_texels`).
+    /// Whether the shaders read the lights and materials as texels (the plan's
+    /// GraphicsTexelRead: pixel shading).
+    texels: bool,
+    /// With `texels`, the texel views the sets name (two per slot).
     views: Vec<vk::BufferView>,
     /// One draw per material, each with its material as a push constant.
     draws: Vec<Draw>,
@@ -131,9 +133,14 @@ impl RasterPass {
             .uses
             .iter()
             .any(|u| matches!(u.resource, ResourceId::Lights | ResourceId::Materials));
+        // Pixel shading reads the lights and materials as texels (the plan says so by its uses).
+        let texels = pass_plan
+            .uses
+            .iter()
+            .any(|u| u.access == crate::plan::Access::GraphicsTexelRead);
         let set_layout = if reads_buffers {
             let stages = vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT;
-            pipeline::buffer_layout(ctx, &descriptor_types(), stages)?
+            pipeline::buffer_layout(ctx, &descriptor_types(texels), stages)?
         } else {
             vk::DescriptorSetLayout::null()
         };
@@ -144,10 +151,7 @@ impl RasterPass {
             pipeline: vk::Pipeline::null(),
             pool: vk::DescriptorPool::null(),
             sets: Vec::new(),
-            light_texels: pass_plan.uses.iter().any(|u| {
-                u.resource == ResourceId::Lights
-                    && u.access == crate::plan::Access::GraphicsTexelRead
-            }),
+            texels,
             views: Vec::new(),
             draws: draws.to_vec(),
             resolve: samples > 1,
@@ -225,7 +229,7 @@ impl RasterPass {
         if set_layouts.is_empty() {
             return Ok(());
         }
-        let sizes = descriptor_types().map(|ty| vk::DescriptorPoolSize {
+        let sizes = descriptor_types(self.texels).map(|ty| vk::DescriptorPoolSize {
             ty,
             descriptor_count: slots as u32,
         });
@@ -245,56 +249,64 @@ impl RasterPass {
         Ok(())
     }
 
-    /// Points slot `slot`'s descriptor set at its light buffer and the shared materials, and
-    /// with `light_texels` at a texel view of the lights made for it. Called once per slot in
-    /// slot order after the views of a previous binding were destroyed.
+    /// Points slot `slot`'s descriptor set at its light buffer and the shared materials: as
+    /// buffers, or with `texels` through texel views made for it. Called once per slot after
+    /// the views of a previous binding were destroyed.
     fn bind_buffers(&mut self, slot: usize, lights: &Buffer, materials: &Buffer) -> Result<()> {
         use crate::shaders::binding;
-        let types = buffer_types();
-        let buffer = |b: u32, buffer| (b, types[b as usize], buffer);
-        let materials = [
-            buffer(binding::MATERIALS, materials),
-            buffer(binding::MATERIALS_STORAGE, materials),
-        ];
-        if !self.light_texels {
-            let all = [buffer(binding::LIGHTS, lights), materials[0], materials[1]];
+        let types = descriptor_types(self.texels);
+        if !self.texels {
+            let buffer = |b: u32, buffer| (b, types[b as usize], buffer);
+            let all = [
+                buffer(binding::LIGHTS, lights),
+                buffer(binding::MATERIALS, materials),
+                buffer(binding::MATERIALS_STORAGE, materials),
+            ];
             pipeline::write_buffers(&self.ctx, self.sets[slot], &all);
             return Ok(());
         }
-        // The lights' uniform binding stays unwritten: the shaders that read them as texels do
-        // not declare it, and their buffer has no uniform usage.
-        pipeline::write_buffers(&self.ctx, self.sets[slot], &materials);
-        let texels = lights.size / 16;
+        for (b, buffer, what) in [
+            (binding::LIGHT_TEXELS, lights, "lights"),
+            (binding::MATERIAL_TEXELS, materials, "materials"),
+        ] {
+            let view = self.texel_view(buffer, what)?;
+            let views = [view];
+            let write = vk::WriteDescriptorSet::default()
+                .dst_set(self.sets[slot])
+                .dst_binding(b)
+                .descriptor_type(vk::DescriptorType::UNIFORM_TEXEL_BUFFER)
+                .texel_buffer_view(&views);
+            // SAFETY: the set and the view are alive and the set is not in use by the GPU.
+            unsafe { self.ctx.device().update_descriptor_sets(&[write], &[]) };
+        }
+        Ok(())
+    }
+
+    /// A view of the whole of `buffer` as RGBA32UI texels, kept in `views` (the buffer created
+    /// with UNIFORM_TEXEL_BUFFER, the plan's GraphicsTexelRead; lights of 112 and materials of
+    /// 160 bytes fill whole texels). Fails when it holds more than maxTexelBufferElements.
+    fn texel_view(&mut self, buffer: &Buffer, what: &str) -> Result<vk::BufferView> {
+        let texels = buffer.size / 16;
         let limit = u64::from(self.ctx.limits().max_texel_buffer_elements);
         if texels > limit {
             return Err(crate::gpu::GpuError::MissingFeature {
                 device: self.ctx.info().name.clone(),
                 feature: format!(
                     "maxTexelBufferElements of at least {texels} (it has {limit}) for this \
-                     scene's {} lights with pixel shading",
-                    lights.size / std::mem::size_of::<crate::gpu::types::GpuLight>() as u64
+                     scene's {what} with pixel shading"
                 ),
             });
         }
         let info = vk::BufferViewCreateInfo::default()
-            .buffer(lights.raw)
+            .buffer(buffer.raw)
             .format(vk::Format::R32G32B32A32_UINT)
             .offset(0)
             .range(texels * 16);
-        // SAFETY: a valid device, and a live buffer created with UNIFORM_TEXEL_BUFFER usage (the
-        // plan's GraphicsTexelRead); its size, lights of 112 bytes, is a multiple of 16.
+        // SAFETY: a valid device and a live buffer created with UNIFORM_TEXEL_BUFFER usage.
         let view = unsafe { self.ctx.device().create_buffer_view(&info, None) }
             .map_err(vk_err("vkCreateBufferView"))?;
         self.views.push(view);
-        let views = [view];
-        let write = vk::WriteDescriptorSet::default()
-            .dst_set(self.sets[slot])
-            .dst_binding(binding::LIGHT_TEXELS)
-            .descriptor_type(vk::DescriptorType::UNIFORM_TEXEL_BUFFER)
-            .texel_buffer_view(&views);
-        // SAFETY: the set and the view are alive and the set is not in use by the GPU.
-        unsafe { self.ctx.device().update_descriptor_sets(&[write], &[]) };
-        Ok(())
+        Ok(view)
     }
 
     fn destroy_views(&mut self) {

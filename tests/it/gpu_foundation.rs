@@ -525,13 +525,14 @@ fn degenerate_triangles_render_finite_and_like_the_reference() {
 }
 
 /// More materials than one uniform buffer holds (65,536 bytes, 409 of them, on lavapipe): the
-/// plan has the raster shaders read them from the storage buffer instead (bindings.glsl's
-/// MATERIALS_UNIFORM), and every tile still shows its own colour, as the reference does, in both
-/// shadings and two-sided, under validation. (On lavapipe a uniform read past the bound range is
+/// plan has vertex shading read them from the storage buffer instead (bindings.glsl's
+/// MATERIALS_UNIFORM), pixel shading reads them as texels whatever their number, and every tile
+/// still shows its own colour, as the reference does, in both shadings and two-sided, under
+/// validation. (On lavapipe a uniform read past the bound range is
 /// not bounds-checked and finds the right bytes anyway, so this cannot catch a shader that ignored
 /// MATERIALS_UNIFORM; the plan's unit test holds the choice.)
 #[test]
-fn more_materials_than_a_uniform_buffer_holds_come_from_storage() {
+fn more_materials_than_a_uniform_buffer_holds_come_from_storage_or_texels() {
     let ctx = common::context();
     let range = u64::from(ctx.limits().max_uniform_buffer_range);
     let per_material = std::mem::size_of::<lampa::gpu::types::GpuMaterial>() as u64;
@@ -585,8 +586,12 @@ fn more_materials_than_a_uniform_buffer_holds_come_from_storage() {
         s.render.shading = shading;
         let renderer = Renderer::new(ctx.clone(), s.clone()).unwrap();
         let spec = &renderer.plan().passes[0].specialisation;
-        let value = |name: &str| spec.iter().find(|c| c.name == name).unwrap().value;
-        assert_eq!(value("MATERIALS_UNIFORM"), 0, "{count} materials");
+        let value = |name: &str| spec.iter().find(|c| c.name == name).map(|c| c.value);
+        let uniform = value("MATERIALS_UNIFORM");
+        match shading {
+            Shading::Vertex => assert_eq!(uniform, Some(0), "{count} materials"),
+            Shading::Pixel => assert_eq!(uniform, None, "texels: no uniform block"),
+        }
         drop(renderer);
         let (frame, expected) = common::render_with_reference(&ctx, s, 0.0);
         let mut compared = 0;
