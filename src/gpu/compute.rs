@@ -270,25 +270,7 @@ impl ComputePipeline {
     /// Fails when the buffer holds more texels than the device's `maxTexelBufferElements`.
     pub fn bind_texel_buffer(&mut self, set: usize, binding: u32, buffer: &Buffer) -> Result<()> {
         self.expect(binding, Binding::TexelBuffer);
-        let texels = buffer.size / 16;
-        let limit = u64::from(self.ctx.limits().max_texel_buffer_elements);
-        if texels > limit {
-            return Err(super::GpuError::MissingFeature {
-                device: self.ctx.info().name.clone(),
-                feature: format!(
-                    "maxTexelBufferElements of at least {texels} (it has {limit}) for this \
-                     scene's BVH"
-                ),
-            });
-        }
-        let info = vk::BufferViewCreateInfo::default()
-            .buffer(buffer.raw)
-            .format(vk::Format::R32G32B32A32_UINT)
-            .offset(0)
-            .range(texels * 16);
-        // SAFETY: a valid device, and a live buffer created with UNIFORM_TEXEL_BUFFER usage.
-        let view = unsafe { self.ctx.device().create_buffer_view(&info, None) }
-            .map_err(vk_err("vkCreateBufferView"))?;
+        let view = super::pipeline::texel_view(&self.ctx, buffer, "BVH or materials")?;
         self.views.push(view);
         let views = [view];
         self.write(

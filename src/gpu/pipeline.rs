@@ -263,3 +263,27 @@ pub fn write_buffers(
     // SAFETY: the set and buffers are alive and not in use by the GPU.
     unsafe { ctx.device().update_descriptor_sets(&writes, &[]) };
 }
+
+/// A view of the whole of `buffer` as RGBA32UI texels, for a `usamplerBuffer` (the buffer created
+/// with UNIFORM_TEXEL_BUFFER, its size a multiple of 16 bytes). Fails, naming `what` the scene's
+/// buffer holds, when it has more texels than the device's `maxTexelBufferElements`.
+pub fn texel_view(ctx: &Context, buffer: &super::Buffer, what: &str) -> Result<vk::BufferView> {
+    let texels = buffer.size / 16;
+    let limit = u64::from(ctx.limits().max_texel_buffer_elements);
+    if texels > limit {
+        return Err(GpuError::MissingFeature {
+            device: ctx.info().name.clone(),
+            feature: format!(
+                "maxTexelBufferElements of at least {texels} (it has {limit}) for this scene's \
+                 {what}"
+            ),
+        });
+    }
+    let info = vk::BufferViewCreateInfo::default()
+        .buffer(buffer.raw)
+        .format(vk::Format::R32G32B32A32_UINT)
+        .offset(0)
+        .range(texels * 16);
+    // SAFETY: a valid device, and a live buffer created with UNIFORM_TEXEL_BUFFER usage.
+    unsafe { ctx.device().create_buffer_view(&info, None) }.map_err(vk_err("vkCreateBufferView"))
+}

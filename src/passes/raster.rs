@@ -282,29 +282,10 @@ impl RasterPass {
         Ok(())
     }
 
-    /// A view of the whole of `buffer` as RGBA32UI texels, kept in `views` (the buffer created
-    /// with UNIFORM_TEXEL_BUFFER, the plan's GraphicsTexelRead; lights of 112 and materials of
-    /// 160 bytes fill whole texels). Fails when it holds more than maxTexelBufferElements.
+    /// A texel view of `buffer` (pipeline::texel_view), kept in `views`; lights of 112 and
+    /// materials of 160 bytes fill whole texels.
     fn texel_view(&mut self, buffer: &Buffer, what: &str) -> Result<vk::BufferView> {
-        let texels = buffer.size / 16;
-        let limit = u64::from(self.ctx.limits().max_texel_buffer_elements);
-        if texels > limit {
-            return Err(crate::gpu::GpuError::MissingFeature {
-                device: self.ctx.info().name.clone(),
-                feature: format!(
-                    "maxTexelBufferElements of at least {texels} (it has {limit}) for this \
-                     scene's {what} with pixel shading"
-                ),
-            });
-        }
-        let info = vk::BufferViewCreateInfo::default()
-            .buffer(buffer.raw)
-            .format(vk::Format::R32G32B32A32_UINT)
-            .offset(0)
-            .range(texels * 16);
-        // SAFETY: a valid device and a live buffer created with UNIFORM_TEXEL_BUFFER usage.
-        let view = unsafe { self.ctx.device().create_buffer_view(&info, None) }
-            .map_err(vk_err("vkCreateBufferView"))?;
+        let view = pipeline::texel_view(&self.ctx, buffer, &format!("{what} with pixel shading"))?;
         self.views.push(view);
         Ok(view)
     }
