@@ -745,13 +745,19 @@ pub fn plan_with(
             lights_uniform,
         ),
         Some(bvh) => trace_passes(keep, scene, spec, bvh, lights_uniform),
-        // Pixel shading reads the materials as texels: no uniform block to size.
         None if vertex_shading => raster_passes(
             spec.into_iter().chain(raster_materials).collect(),
             vertex_shading,
             sampling.msaa,
         ),
-        None => raster_passes(spec, vertex_shading, sampling.msaa),
+        // Pixel shading reads the lights and materials as texels: no uniform block to size.
+        None => raster_passes(
+            spec.into_iter()
+                .filter(|c| c.id != spec_id::LIGHT_CAPACITY)
+                .collect(),
+            vertex_shading,
+            sampling.msaa,
+        ),
     };
     if keep {
         left_out = vec![LeftOut {
@@ -1832,9 +1838,11 @@ mod tests {
         assert_eq!(spec["DIRECTIONAL_COUNT"], (spec_id::DIRECTIONAL_COUNT, 2));
         assert_eq!(spec["POINT_COUNT"], (spec_id::POINT_COUNT, 2));
         assert_eq!(spec["SPOT_COUNT"], (spec_id::SPOT_COUNT, 1));
-        assert_eq!(spec["LIGHT_CAPACITY"], (spec_id::LIGHT_CAPACITY, 5));
+        // Pixel shading reads them as texels: no uniform block to size.
+        assert!(!spec.contains_key("LIGHT_CAPACITY"));
         // With vertex shading the lights are a uniform buffer: the device's range bounds their
-        // number. Pixel shading reads them as texels, which it does not bound.
+        // number, and LIGHT_CAPACITY sizes the block. Pixel shading's texels are not bounded
+        // by it.
         let light_bytes = std::mem::size_of::<GpuLight>() as u64;
         let mut caps = DeviceCaps::unlimited();
         caps.max_uniform_buffer_range = 4 * light_bytes;
@@ -1856,6 +1864,12 @@ mod tests {
         caps.max_uniform_buffer_range = 5 * light_bytes;
         let vertex = plan(&s, &caps, &world).unwrap();
         assert_eq!(lights_use(&vertex), vec![Access::GraphicsUniformRead]);
+        let capacity = vertex.passes[0]
+            .specialisation
+            .iter()
+            .find(|c| c.name == "LIGHT_CAPACITY")
+            .map(|c| c.value);
+        assert_eq!(capacity, Some(5));
         s.render.shading = Shading::Pixel;
         // The trace kernel reads them from the uniform buffer where they fit, else from the
         // storage buffer, with no limit but its range.
