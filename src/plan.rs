@@ -695,7 +695,7 @@ pub fn plan_with(
                 &prims,
                 scene.camera.eye,
                 &gpu_index,
-                crate::bvh::DEFAULT_PRESET,
+                crate::bvh::preset_for(prims.len()),
             )
         }
         .map_err(|e| PlanError::Unsupported(e.to_string()))?;
@@ -789,9 +789,13 @@ pub fn plan_with(
     }
     if let Some(bvh) = &bvh {
         let bytes = |b: usize| b as u64;
+        let build = match bvh.preset {
+            Some(preset) => format!("BVH nodes (CWBVH8, {} build)", preset.name()),
+            None => "BVH nodes (CWBVH8)".to_string(),
+        };
         list.push(once(
             ResourceId::BvhNodes,
-            "BVH nodes (CWBVH8)",
+            &build,
             bytes(std::mem::size_of_val(bvh.nodes.as_slice())),
             Memory::DeviceLocal,
         ));

@@ -3,8 +3,10 @@
 //!
 //! The tree is obvhs's: PLOC with reinsertion, collapsed into the compressed eight-wide layout of
 //! Ylitie, Karras and Laine (2017), whose 80-byte nodes halve the node visits of a binary tree;
-//! a large tree's collapse runs on every core, a subtree a thread (split.rs). lampa adds what the
-//! GPU needs around it:
+//! a large tree's collapse runs on every core, a subtree a thread (split.rs). A scene of
+//! [`MORTON_MIN`] primitives or more gets lampa's own faster build instead, into the same layout:
+//! a Morton-order tree (morton.rs) collapsed greedily (collapse.rs), its big arrays on huge
+//! pages (pages.rs). lampa adds what the GPU needs around either:
 //! - Coordinates are relative to the camera eye (as the raster pass), rounded once to `f32`, so
 //!   a scene far from the origin keeps its precision near the camera.
 //! - Boxes are conservative in `f32`: widened past their rounding, so a ray that meets a
@@ -14,6 +16,9 @@
 //!   world-to-unit matrix, a rectangle's plane and dual axes. Shading normals sit in a second
 //!   array, read only for the closest hit.
 
+mod collapse;
+mod morton;
+mod pages;
 pub mod primitive;
 mod split;
 pub mod traverse;
@@ -90,6 +95,9 @@ pub struct GpuNormals {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Preset {
+    /// A Morton-order binary tree collapsed greedily (morton.rs, collapse.rs): lampa's build for
+    /// large meshes, several times faster than obvhs's fastest, with a costlier tree.
+    Morton,
     /// obvhs's fastest build: the quickest tree to build, the most expensive to traverse.
     Fastest,
     /// obvhs's very fast build.
@@ -106,7 +114,8 @@ pub enum Preset {
 
 impl Preset {
     /// Every preset, fastest build first: what the `bvh` bench sweeps.
-    pub const ALL: [Preset; 6] = [
+    pub const ALL: [Preset; 7] = [
+        Preset::Morton,
         Preset::Fastest,
         Preset::VeryFast,
         Preset::Fast,
@@ -118,6 +127,7 @@ impl Preset {
     /// The preset's snake_case name, as reports and the bench print it.
     pub fn name(self) -> &'static str {
         match self {
+            Preset::Morton => "morton",
             Preset::Fastest => "fastest",
             Preset::VeryFast => "very_fast",
             Preset::Fast => "fast",
@@ -127,20 +137,38 @@ impl Preset {
         }
     }
 
-    fn params(self) -> BvhBuildParams {
-        match self {
+    /// obvhs's build parameters; None for lampa's own build.
+    fn params(self) -> Option<BvhBuildParams> {
+        Some(match self {
+            Preset::Morton => return None,
             Preset::Fastest => BvhBuildParams::fastest_build(),
             Preset::VeryFast => BvhBuildParams::very_fast_build(),
             Preset::Fast => BvhBuildParams::fast_build(),
             Preset::Medium => BvhBuildParams::medium_build(),
             Preset::Slow => BvhBuildParams::slow_build(),
             Preset::VerySlow => BvhBuildParams::very_slow_build(),
-        }
+        })
     }
 }
 
-/// The preset lampa builds with: see the `bvh` bench for the build rate and SAH cost of each.
+/// The preset lampa builds with below [`MORTON_MIN`] primitives: see the `bvh` bench for the
+/// build rate, SAH cost and work per ray of each.
 pub const DEFAULT_PRESET: Preset = Preset::Fast;
+
+/// From this many traced primitives the plan builds with [`Preset::Morton`] ([`preset_for`]).
+/// Its tree is worse on a scanned mesh over a floor (the `bvh` bench: the bunny scene's rays
+/// test 25% more nodes than in the `fast` tree), but its build is 2.5-3x faster; from here up,
+/// `fast` takes more than about 80 ms on the 2-core build machine, longer than a frame's trace.
+pub const MORTON_MIN: usize = 1 << 17;
+
+/// The preset the plan builds a scene of `primitives` traced primitives with.
+pub fn preset_for(primitives: usize) -> Preset {
+    if primitives >= MORTON_MIN {
+        Preset::Morton
+    } else {
+        DEFAULT_PRESET
+    }
+}
 
 /// Why a scene's BVH cannot be handed to the GPU traversal.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -198,6 +226,8 @@ pub struct Bvh {
     pub list: Option<[u32; 3]>,
     /// Surface-area cost of the tree, see [`sah_cost`].
     pub sah_cost: f64,
+    /// The preset that built the tree; None for a list ([`build_list`]).
+    pub preset: Option<Preset>,
     /// Wall time of the whole build, from primitives to GPU layout.
     pub build_ms: f64,
 }
@@ -236,7 +266,8 @@ fn row(v: DVec3, w: f32) -> [f32; 4] {
     [v.x, v.y, v.z, w]
 }
 
-/// A primitive's conservative box, camera-relative: [`flatten_one`]'s, without the record.
+/// A primitive's conservative box, camera-relative: for a triangle, the box of its corners as
+/// [`record`] rounds them, the corners the shader intersects.
 fn gpu_box(p: &Primitive, eye: DVec3) -> Aabb {
     match p {
         Primitive::Triangle { positions, .. } => {
@@ -253,12 +284,8 @@ fn gpu_box(p: &Primitive, eye: DVec3) -> Aabb {
     }
 }
 
-/// A primitive's GPU record, normals and conservative box, camera-relative.
-fn flatten_one(
-    p: &Primitive,
-    eye: DVec3,
-    gpu_material: &[u32],
-) -> (GpuPrimitive, GpuNormals, Aabb) {
+/// A primitive's GPU record and normals, camera-relative.
+fn record(p: &Primitive, eye: DVec3, gpu_material: &[u32]) -> (GpuPrimitive, GpuNormals) {
     let material = gpu_material
         .get(p.material() as usize)
         .copied()
@@ -269,10 +296,7 @@ fn flatten_one(
         Primitive::Triangle {
             positions, normals, ..
         } => {
-            // The box of the rounded corners is the box of what the shader intersects.
             let corners = positions.map(|q| (q - eye).as_vec3().as_dvec3());
-            let lo = corners[0].min(corners[1]).min(corners[2]);
-            let hi = corners[0].max(corners[1]).max(corners[2]);
             let record = GpuPrimitive {
                 rows: [
                     row(corners[0], 0.0),
@@ -284,7 +308,7 @@ fn flatten_one(
             let n = GpuNormals {
                 rows: normals.map(|n| row(n, 0.0)),
             };
-            (record, n, conservative(lo, hi))
+            (record, n)
         }
         Primitive::Sphere { unit_to_world, .. } => {
             // Moved to the eye before it is inverted: W eye + t (the world inverse's offset on
@@ -296,7 +320,6 @@ fn flatten_one(
             let w = DMat3::from_mat4(to_unit);
             let offset = to_unit.w_axis.truncate();
             let rows_of_w = w.transpose();
-            let (lo, hi) = p.bounds();
             let record = GpuPrimitive {
                 rows: [
                     row(rows_of_w.x_axis, offset.x as f32),
@@ -305,11 +328,7 @@ fn flatten_one(
                     [0.0, 0.0, 0.0, header(PRIM_SPHERE)],
                 ],
             };
-            (
-                record,
-                GpuNormals::default(),
-                conservative(lo - eye, hi - eye),
-            )
+            (record, GpuNormals::default())
         }
         Primitive::Rectangle {
             center,
@@ -322,7 +341,6 @@ fn flatten_one(
             let n2 = n.length_squared();
             let du = half_v.cross(n) / n2;
             let dv = n.cross(*half_u) / n2;
-            let (lo, hi) = p.bounds();
             let record = GpuPrimitive {
                 rows: [
                     row(*center - eye, 0.0),
@@ -331,11 +349,7 @@ fn flatten_one(
                     row(dv, header(PRIM_RECTANGLE)),
                 ],
             };
-            (
-                record,
-                GpuNormals::default(),
-                conservative(lo - eye, hi - eye),
-            )
+            (record, GpuNormals::default())
         }
     }
 }
@@ -361,27 +375,41 @@ pub fn build(
             depth: 1,
             list: None,
             sah_cost: 0.0,
+            preset: Some(preset),
             build_ms: start.elapsed().as_secs_f64() * 1e3,
         });
     }
     // The boxes first and the records later, straight into leaf order: flattening everything up
     // front and reordering it after wrote (and first touched) 144 more bytes per primitive.
-    let boxes: Vec<Aabb> = primitives.par_iter().map(|p| gpu_box(p, eye)).collect();
-    check_extent(&boxes)?;
-    // obvhs's build_cwbvh, with the conversion to the eight-wide layout on every core (split.rs).
-    let params = preset.params();
-    let bvh2 = binary_tree(&boxes, &params);
-    drop(boxes);
-    let tree = split::to_cwbvh(&bvh2, params.max_prims_per_leaf.clamp(1, 3));
-    drop(bvh2);
-    let source = tree.primitive_indices;
-    let (records, normals): (Vec<GpuPrimitive>, Vec<GpuNormals>) = source
+    let mut boxes: Vec<Aabb> = pages::with_capacity(primitives.len());
+    primitives
         .par_iter()
-        .map(|&i| {
-            let (record, normals, _) = flatten_one(&primitives[i as usize], eye, gpu_material);
-            (record, normals)
-        })
-        .unzip();
+        .map(|p| gpu_box(p, eye))
+        .collect_into_vec(&mut boxes);
+    check_extent(&boxes)?;
+    let tree = match preset.params() {
+        // obvhs's build_cwbvh, with the conversion to the eight-wide layout on every core
+        // (split.rs).
+        Some(params) => {
+            let bvh2 = binary_tree(&boxes, &params);
+            drop(boxes);
+            let max_prims = params.max_prims_per_leaf.clamp(1, 3);
+            split::to_cwbvh(&bvh2, max_prims)
+        }
+        // lampa's: a Morton-order tree (morton.rs) collapsed greedily (collapse.rs).
+        None => {
+            let tree = morton::binary_tree(&boxes);
+            drop(boxes);
+            collapse::collapse(&tree, 3)
+        }
+    };
+    let source = tree.primitive_indices;
+    let mut records: Vec<GpuPrimitive> = pages::with_capacity(source.len());
+    let mut normals: Vec<GpuNormals> = pages::with_capacity(source.len());
+    source
+        .par_iter()
+        .map(|&i| record(&primitives[i as usize], eye, gpu_material))
+        .unzip_into_vecs(&mut records, &mut normals);
     let depth = depth(&tree.nodes, 0);
     if depth > STACK_SIZE {
         return Err(BvhError::TooDeep { depth });
@@ -395,6 +423,7 @@ pub fn build(
         depth,
         list: None,
         sah_cost,
+        preset: Some(preset),
         build_ms: start.elapsed().as_secs_f64() * 1e3,
     })
 }
@@ -457,11 +486,11 @@ pub fn build_list(
     if u32::try_from(primitives.len()).is_err() {
         return Err(BvhError::TooMany(primitives.len()));
     }
-    let flat: Vec<(GpuPrimitive, GpuNormals, Aabb)> = primitives
+    let flat: Vec<(GpuPrimitive, GpuNormals)> = primitives
         .iter()
-        .map(|p| flatten_one(p, eye, gpu_material))
+        .map(|p| record(p, eye, gpu_material))
         .collect();
-    let boxes: Vec<Aabb> = flat.iter().map(|f| f.2).collect();
+    let boxes: Vec<Aabb> = primitives.iter().map(|p| gpu_box(p, eye)).collect();
     check_extent(&boxes)?;
     let mut source: Vec<u32> = (0..primitives.len() as u32).collect();
     // Stable: a kind's primitives keep the scene's order.
@@ -479,6 +508,7 @@ pub fn build_list(
         list: Some(counts),
         // Every ray tests every primitive.
         sah_cost: primitives.len() as f64,
+        preset: None,
         build_ms: start.elapsed().as_secs_f64() * 1e3,
     })
 }
@@ -635,8 +665,43 @@ mod tests {
     fn every_primitive_is_in_exactly_one_leaf_and_boxes_enclose_it() {
         let prims = soup(3000, 7);
         let eye = DVec3::new(1.0, 2.0, 30.0);
-        let bvh = build(&prims, eye, &[0], Preset::Fast).unwrap();
-        check_leaves(&prims, &bvh);
+        for preset in Preset::ALL {
+            let bvh = build(&prims, eye, &[0], preset).unwrap();
+            check_leaves(&prims, &bvh);
+            assert_eq!(bvh.preset, Some(preset));
+        }
+    }
+
+    /// lampa's own build, large enough to be collapsed in parallel parts two levels deep
+    /// (collapse.rs), holds every primitive once in boxes that enclose it and finds what brute
+    /// force finds; so does a tree of one primitive and one of coincident triangles.
+    #[test]
+    fn a_morton_tree_is_whole_and_finds_what_brute_force_finds() {
+        use crate::bvh::traverse::{brute_force, closest, tests::Rng, Work};
+        let eye = DVec3::new(1.0, 2.0, 30.0);
+        let coincident = vec![soup(1, 5)[0].clone(); 300];
+        for prims in [soup(4 * 65536 + 77, 4), soup(1, 9), coincident] {
+            let bvh = build(&prims, eye, &[0], Preset::Morton).unwrap();
+            check_leaves(&prims, &bvh);
+            let mut rng = Rng(7);
+            let mut work = Work::default();
+            for i in 0..300 {
+                let origin = (rng.unit() * 4.0 - eye).as_vec3();
+                let dir = rng.unit().as_vec3();
+                assert_eq!(
+                    closest(&bvh, origin, dir, f64::INFINITY, &mut work),
+                    brute_force(&bvh, origin, dir, f64::INFINITY),
+                    "{} primitives, ray {i}",
+                    prims.len()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn large_scenes_get_the_morton_build() {
+        assert_eq!(preset_for(MORTON_MIN - 1), DEFAULT_PRESET);
+        assert_eq!(preset_for(MORTON_MIN), Preset::Morton);
     }
 
     /// A tree large enough to be converted in subtrees (split.rs) holds every primitive once, in
@@ -666,7 +731,7 @@ mod tests {
         assert!(hits > 100, "the rays meet the soup: {hits}");
 
         let boxes: Vec<Aabb> = prims.iter().map(|p| gpu_box(p, eye)).collect();
-        let bvh2 = binary_tree(&boxes, &Preset::Fast.params());
+        let bvh2 = binary_tree(&boxes, &Preset::Fast.params().unwrap());
         let whole = obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh(&bvh2, 3, true, false);
         let parts = split::to_cwbvh(&bvh2, 3);
         let (whole, parts) = (sah_cost(&whole.nodes), sah_cost(&parts.nodes));
@@ -707,30 +772,8 @@ mod tests {
             }
         }
         assert_eq!(leaf_prims, prims.len());
-        assert!(bvh.depth >= 2 && bvh.depth <= STACK_SIZE, "{}", bvh.depth);
+        assert!((1..=STACK_SIZE).contains(&bvh.depth), "{}", bvh.depth);
         assert!(bvh.sah_cost > 1.0);
-    }
-
-    #[test]
-    fn the_box_pass_gives_the_records_boxes() {
-        let mut prims = soup(50, 11);
-        prims.push(Primitive::Sphere {
-            unit_to_world: glam::DMat4::from_translation(DVec3::new(3.0, 1.0, -2.0))
-                * glam::DMat4::from_rotation_y(0.4)
-                * glam::DMat4::from_scale(DVec3::new(2.0, 0.5, 1.0)),
-            material: 0,
-        });
-        prims.push(Primitive::Rectangle {
-            center: DVec3::new(0.0, -1.0, 0.0),
-            half_u: DVec3::new(3.0, 0.0, 1.0),
-            half_v: DVec3::new(0.0, 0.0, -3.0),
-            normal: DVec3::Y,
-            material: 0,
-        });
-        let eye = DVec3::new(1e4, 2.0, 30.0);
-        for p in &prims {
-            assert_eq!(gpu_box(p, eye), flatten_one(p, eye, &[0]).2, "{p:?}");
-        }
     }
 
     #[test]

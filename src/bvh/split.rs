@@ -10,6 +10,7 @@
 //! give the root eight inner children of about the same boxes (the `bvh` bench prints the SAH
 //! cost beside the build time). Everything below the root is obvhs's conversion.
 
+use super::collapse::{assemble, order_slots, quantise, Part};
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::node::Bvh2Node;
 use obvhs::bvh2::Bvh2;
@@ -49,38 +50,18 @@ pub fn to_cwbvh(bvh2: &Bvh2, max_prims_per_leaf: u32) -> CwBvh {
         .map(|&top| bvh2_to_cwbvh(&subtree(bvh2, top), max_prims_per_leaf, true, false))
         .collect();
 
-    let mut root = encode_root(&root_box, &slots, |i| *bvh2.nodes[tops[i] as usize].aabb());
-    root.child_base_idx = 1;
-    root.primitive_base_idx = 0;
-    let k = parts.len();
-    let mut nodes = Vec::with_capacity(1 + parts.iter().map(|p| p.nodes.len()).sum::<usize>());
-    nodes.push(root);
-    let mut primitive_indices = Vec::with_capacity(bvh2.primitive_indices.len());
-    // Subtree j's root goes to 1 + j and its other nodes (from 1) after every subtree root and
-    // the nodes of the subtrees before it; its primitives after theirs.
-    let mut rest = 1 + k;
-    let mut offsets = Vec::with_capacity(k);
-    for part in &parts {
-        offsets.push((rest, primitive_indices.len()));
-        rest += part.nodes.len() - 1;
-        primitive_indices.extend_from_slice(&part.primitive_indices);
-    }
-    let rebase = |node: &CwBvhNode, (node_offset, prim_offset): (usize, usize)| {
-        let mut n = *node;
-        // Children of subtree node i live at its own indices from 1, now from node_offset.
-        n.child_base_idx = (n.child_base_idx as usize + node_offset - 1) as u32;
-        n.primitive_base_idx = (n.primitive_base_idx as usize + prim_offset) as u32;
-        n
-    };
-    for (part, &offset) in parts.iter().zip(&offsets) {
-        nodes.push(rebase(&part.nodes[0], offset));
-    }
-    for (part, &offset) in parts.iter().zip(&offsets) {
-        nodes.extend(part.nodes[1..].iter().map(|n| rebase(n, offset)));
-    }
+    let root = encode_root(&root_box, &slots, |i| *bvh2.nodes[tops[i] as usize].aabb());
+    let parts = parts
+        .into_iter()
+        .map(|p| Part {
+            nodes: p.nodes,
+            primitive_indices: p.primitive_indices,
+        })
+        .collect();
+    let whole = assemble(root, Vec::new(), parts);
     CwBvh {
-        nodes,
-        primitive_indices,
+        nodes: whole.nodes,
+        primitive_indices: whole.primitive_indices,
         total_aabb: root_box,
         exact_node_aabbs: None,
         uses_spatial_splits: bvh2.uses_spatial_splits,
@@ -146,48 +127,6 @@ fn subtree(bvh2: &Bvh2, top: u32) -> Bvh2 {
     }
 }
 
-/// The slot (0..8) of each child so that a ray's octant gives the near-to-far order the
-/// traversal uses (bvh.glsl's `meta ^ oct_inv`): the cost of child c in slot s is the dot product
-/// of the octant's sign vector with c's centre offset from the node's centre, and the cheapest
-/// free pair is assigned first, as obvhs's conversion orders every other node. The order only
-/// speeds the walk up: any assignment finds the same hits. slots[s] is the child in slot s.
-fn order_slots(node: &Aabb, children: &[Aabb]) -> [Option<usize>; 8] {
-    let p = node.center();
-    let mut cost = [[f32::MAX; 8]; 8];
-    for (c, child) in children.iter().enumerate() {
-        let v = child.center() - p;
-        for (s, slot_cost) in cost[c].iter_mut().enumerate() {
-            let d = glam::Vec3A::new(
-                if s & 0b100 != 0 { -1.0 } else { 1.0 },
-                if s & 0b010 != 0 { -1.0 } else { 1.0 },
-                if s & 0b001 != 0 { -1.0 } else { 1.0 },
-            );
-            *slot_cost = d.dot(v);
-        }
-    }
-    let mut slots = [None; 8];
-    let mut assigned = vec![false; children.len()];
-    loop {
-        let mut best: Option<(usize, usize, f32)> = None;
-        for (c, done) in assigned.iter().enumerate() {
-            if *done {
-                continue;
-            }
-            for (s, slot) in slots.iter().enumerate() {
-                if slot.is_none() && best.is_none_or(|(_, _, b)| cost[c][s] < b) {
-                    best = Some((c, s, cost[c][s]));
-                }
-            }
-        }
-        let Some((c, s, _)) = best else {
-            break;
-        };
-        slots[s] = Some(c);
-        assigned[c] = true;
-    }
-    slots
-}
-
 /// The compressed root node over `node` with an inner child `child(i)` in each filled slot, as
 /// obvhs's conversion quantises a node: the box's minimum and a power-of-two scale per axis, each
 /// child's planes rounded outward to 8 bits.
@@ -196,38 +135,12 @@ fn encode_root(
     slots: &[Option<usize>; 8],
     child: impl Fn(usize) -> Aabb,
 ) -> CwBvhNode {
-    use glam::Vec3A;
-    let e = ((node.max - node.min).max(Vec3A::splat(1e-20)) * (1.0 / 255.0))
-        .log2()
-        .ceil()
-        .exp2();
-    let rcp_e = 1.0 / e;
-    let exponent = |c: f32| (c.to_bits() >> 23) as u8;
-    let mut n = CwBvhNode {
-        p: node.min.into(),
-        e: [exponent(e.x), exponent(e.y), exponent(e.z)],
-        imask: 0,
-        ..Default::default()
-    };
+    let mut n = quantise(node, slots, child);
     for (s, c) in slots.iter().enumerate() {
-        let Some(c) = *c else {
-            continue;
-        };
-        let b = child(c);
-        let lo = ((b.min - node.min) * rcp_e)
-            .floor()
-            .clamp(Vec3A::ZERO, Vec3A::splat(255.0));
-        let hi = ((b.max - node.min) * rcp_e)
-            .ceil()
-            .clamp(Vec3A::ZERO, Vec3A::splat(255.0));
-        n.child_min_x[s] = lo.x as u8;
-        n.child_min_y[s] = lo.y as u8;
-        n.child_min_z[s] = lo.z as u8;
-        n.child_max_x[s] = hi.x as u8;
-        n.child_max_y[s] = hi.y as u8;
-        n.child_max_z[s] = hi.z as u8;
-        n.imask |= 1 << s;
-        n.child_meta[s] = (24 + s as u8) | 0b0010_0000;
+        if c.is_some() {
+            n.imask |= 1 << s;
+            n.child_meta[s] = (24 + s as u8) | 0b0010_0000;
+        }
     }
     n
 }

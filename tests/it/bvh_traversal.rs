@@ -191,12 +191,16 @@ fn gpu_traversal_gives_the_cpu_hits() {
         .iter()
         .any(|p| matches!(p, Primitive::Rectangle { .. })));
     let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
-    let bvh = lampa::bvh::build(&prims, eye, &materials, Preset::Fast).unwrap();
-    assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 6000);
+    // obvhs's tree and lampa's Morton tree, in the same layout.
+    for preset in [Preset::Fast, Preset::Morton] {
+        let bvh = lampa::bvh::build(&prims, eye, &materials, preset).unwrap();
+        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 6000);
+    }
 }
 
 /// A tree of 65,536 primitives or more is collapsed a subtree a thread under a root lampa writes
-/// (src/bvh/split.rs): the GPU walks that root and the rebased subtrees as the CPU twin does.
+/// (src/bvh/split.rs; src/bvh/collapse.rs for the Morton tree, two levels deep here): the GPU
+/// walks the joined, rebased subtrees as the CPU twin does.
 #[test]
 fn gpu_traversal_of_a_tree_collapsed_in_subtrees_gives_the_cpu_hits() {
     let ctx = common::context();
@@ -209,8 +213,10 @@ fn gpu_traversal_of_a_tree_collapsed_in_subtrees_gives_the_cpu_hits() {
     }));
     assert!(prims.len() >= 1 << 16, "{} primitives", prims.len());
     let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
-    let bvh = lampa::bvh::build(&prims, eye, &materials, Preset::Fast).unwrap();
-    assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000);
+    for preset in [Preset::Fast, Preset::Morton] {
+        let bvh = lampa::bvh::build(&prims, eye, &materials, preset).unwrap();
+        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000);
+    }
 }
 
 #[test]
