@@ -241,37 +241,48 @@ pub fn assemble(mut root: CwBvhNode, root_primitives: Vec<u32>, parts: Vec<Part>
 /// free pair is assigned first, as obvhs's conversion orders its nodes. The order only speeds the
 /// walk up: any assignment finds the same hits. slots[s] is the child in slot s.
 pub fn order_slots(node: &Aabb, children: &[Aabb]) -> [Option<usize>; 8] {
-    // Every (child, slot) pair as one key, by cost and then by child and slot: taking the pairs
-    // in key order, each whose child and slot are both still free, assigns the cheapest free
-    // pair each time (ties to the first child, then slot), as a search of all free pairs per
-    // step does, in a sort of 64 keys instead of 8 searches of 64.
+    // Every (child, slot) pair as one key, by cost and then by child and slot. Each unplaced
+    // child keeps the least key of its free slots (its head); placing the least head each time
+    // assigns the cheapest free pair (ties to the first child, then slot), as a search of all
+    // free pairs per step does, and only the children that wanted the slot just taken look
+    // again: about a hundred compares a node, where the search made eight passes of 64.
     let p = node.center();
-    let mut keys = [u64::MAX; 64];
+    let k = children.len();
+    let mut keys = [[0u64; 8]; 8];
     for (c, child) in children.iter().enumerate() {
         let v = child.center() - p;
-        for s in 0..8 {
+        for (s, key) in keys[c].iter_mut().enumerate() {
             let d = Vec3A::new(
                 if s & 0b100 != 0 { -1.0 } else { 1.0 },
                 if s & 0b010 != 0 { -1.0 } else { 1.0 },
                 if s & 0b001 != 0 { -1.0 } else { 1.0 },
             );
-            keys[c * 8 + s] = u64::from(ordered(d.dot(v))) << 32 | (c * 8 + s) as u64;
+            *key = u64::from(ordered(d.dot(v))) << 32 | (c * 8 + s) as u64;
         }
     }
-    let keys = &mut keys[..children.len() * 8];
-    keys.sort_unstable();
     let mut slots = [None; 8];
-    let mut assigned = 0u8;
-    let mut left = children.len();
-    for key in keys.iter() {
-        let (c, s) = ((key & 63) as usize >> 3, (key & 7) as usize);
-        if left == 0 {
-            break;
-        }
-        if assigned & (1 << c) == 0 && slots[s].is_none() {
-            slots[s] = Some(c);
-            assigned |= 1 << c;
-            left -= 1;
+    let least_free = |keys: &[u64; 8], slots: &[Option<usize>; 8]| {
+        keys.iter()
+            .zip(slots)
+            .filter(|(_, slot)| slot.is_none())
+            .map(|(key, _)| *key)
+            .min()
+            .expect("fewer children than slots")
+    };
+    let mut heads = [u64::MAX; 8];
+    for c in 0..k {
+        heads[c] = least_free(&keys[c], &slots);
+    }
+    for _ in 0..k {
+        // Placed children's heads are u64::MAX, above every key.
+        let head = *heads[..k].iter().min().expect("a child");
+        let (c, s) = ((head & 63) as usize >> 3, (head & 7) as usize);
+        slots[s] = Some(c);
+        heads[c] = u64::MAX;
+        for other in 0..k {
+            if heads[other] != u64::MAX && (heads[other] & 7) as usize == s {
+                heads[other] = least_free(&keys[other], &slots);
+            }
         }
     }
     slots

@@ -408,7 +408,15 @@ pub fn build(
     let mut normals: Vec<GpuNormals> = pages::with_capacity(source.len());
     source
         .par_iter()
-        .map(|&i| record(&primitives[i as usize], eye, gpu_material))
+        .enumerate()
+        .map(|(k, &i)| {
+            // Leaf order jumps around the scene's list: the primitive a few records ahead is
+            // asked for now, so its cache misses overlap this one's work.
+            if let Some(&ahead) = source.get(k + PREFETCH_AHEAD) {
+                prefetch(&primitives[ahead as usize]);
+            }
+            record(&primitives[i as usize], eye, gpu_material)
+        })
         .unzip_into_vecs(&mut records, &mut normals);
     let depth = depth(&tree.nodes, 0);
     if depth > STACK_SIZE {
@@ -446,12 +454,32 @@ fn binary_tree(boxes: &[Aabb], params: &BvhBuildParams) -> obvhs::bvh2::Bvh2 {
     bvh2
 }
 
+/// How many records ahead [`build`] prefetches a primitive.
+const PREFETCH_AHEAD: usize = 8;
+
+/// Asks the CPU to bring `p`'s cache lines in; never faults, and changes nothing but timing.
+fn prefetch(p: &Primitive) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let at = (p as *const Primitive).cast::<i8>();
+        for line in (0..std::mem::size_of::<Primitive>()).step_by(64) {
+            // SAFETY: SSE is in every x86_64 CPU, and a prefetch of any address is harmless;
+            // these lie inside `p`.
+            unsafe { _mm_prefetch(at.add(line), _MM_HINT_T0) };
+        }
+    }
+}
+
 /// Refuses geometry whose box is past what the f32 build can measure ([`MAX_HALF_AREA`]).
 fn check_extent(boxes: &[Aabb]) -> Result<(), BvhError> {
-    let (lo, hi) = boxes.iter().fold(
-        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-        |(lo, hi), b| (lo.min(b.min.as_dvec3()), hi.max(b.max.as_dvec3())),
-    );
+    let (lo, hi) = boxes
+        .par_iter()
+        .map(|b| (b.min.as_dvec3(), b.max.as_dvec3()))
+        .reduce(
+            || (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+            |a, b| (a.0.min(b.0), a.1.max(b.1)),
+        );
     let d = hi - lo;
     let half_area = d.x * d.y + d.y * d.z + d.z * d.x;
     // NaN (a box with an infinite corner) is refused as well.
