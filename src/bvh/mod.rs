@@ -156,9 +156,10 @@ impl Preset {
 pub const DEFAULT_PRESET: Preset = Preset::Fast;
 
 /// From this many traced primitives the plan builds with [`Preset::Morton`] ([`preset_for`]).
-/// Its tree is worse on a scanned mesh over a floor (the `bvh` bench: the bunny scene's rays
-/// test 25% more nodes than in the `fast` tree), but its build is 2.5-3x faster; from here up,
-/// `fast` takes more than about 80 ms on the 2-core build machine, longer than a frame's trace.
+/// Its tree costs a little more to walk (the `bvh` bench: the bunny scene's rays test 6% more
+/// nodes and 6% fewer primitives than in the `fast` tree, SAH cost 2.87 against 2.79), and its
+/// build is 2.5-3x faster; from here up, `fast` takes more than about 80 ms on the 2-core build
+/// machine, longer than a frame's trace.
 pub const MORTON_MIN: usize = 1 << 17;
 
 /// The preset the plan builds a scene of `primitives` traced primitives with.

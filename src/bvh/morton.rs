@@ -20,6 +20,14 @@ use obvhs::aabb::Aabb;
 use obvhs::ploc::morton::morton_encode_u64;
 use rayon::prelude::*;
 
+/// A primitive whose box is longer than this fraction of the centres' extent is large: the
+/// large ones are sorted before all the small ones, so the root splits them apart and the
+/// collapse meets them first. Placed by its centre among small ones, a floor under a mesh sat
+/// deep in the tree and stretched every box above it to its own size: the bunny scene's rays
+/// tested 25% more nodes than in obvhs's `fast` tree, 3% more with the floor at the top (the
+/// `bvh` bench).
+const LARGE: f32 = 1.0 / 8.0;
+
 /// Below this many primitives a subtree is built on the thread that reached it: a rayon task
 /// costs about a microsecond, a subtree of 4,096 primitives a few hundred.
 const PARALLEL_MIN: usize = 4096;
@@ -90,10 +98,11 @@ pub fn binary_tree(boxes: &[Aabb]) -> Tree {
     // One scale for all three axes: the grid's cells are cubes, so a flat scene is not split
     // across its thin axis as often as along its wide ones.
     let extent = (hi - lo).max_element();
-    // A key is the code above the index, in one u64: the index's bits, and three axes of
-    // at most 21 bits above them (14 for a million primitives, 13 at the scene's cap of 2^25).
+    // A key is, in one u64 from the top: a bit set for a small primitive, the code, and the
+    // index. The code has three axes of at most 21 bits (14 each for a million primitives, 13 at
+    // the scene's cap of 2^25).
     let index_bits = (usize::BITS - (n - 1).leading_zeros()).max(1);
-    let axis_bits = ((64 - index_bits) / 3).min(21);
+    let axis_bits = ((63 - index_bits) / 3).min(21);
     let cells = (1u32 << axis_bits) as f32;
     let scale = if extent > 0.0 {
         (cells - 1.0) / extent
@@ -108,7 +117,8 @@ pub fn binary_tree(boxes: &[Aabb]) -> Tree {
             // Saturating casts: a centre rounded past the grid's last cell stays in it.
             let q = ((b.center() - lo) * scale).min(Vec3A::splat(cells - 1.0));
             let code = morton_encode_u64(q.x as u32, q.y as u32, q.z as u32);
-            code << index_bits | i as u64
+            let small = (b.max - b.min).max_element() <= extent * LARGE;
+            u64::from(small) << 63 | code << index_bits | i as u64
         })
         .collect_into_vec(&mut keys);
     // By code, then by index: equal codes keep one order on every run and machine, whatever the
@@ -191,8 +201,9 @@ impl Build<'_> {
         }
     }
 
-    /// Where `lo..hi` splits: at the first code with the highest bit in which the range's codes
-    /// differ set, or in the middle of a run of equal codes.
+    /// Where `lo..hi` splits: at the first key with the highest bit in which the range's keys
+    /// differ above their indices set (the large primitives from the small, then by code), or
+    /// in the middle of a run of equal codes.
     fn split(&self, lo: usize, hi: usize) -> usize {
         let (a, b) = (self.keys[lo], self.keys[hi - 1]);
         if (a ^ b) >> self.index_bits == 0 {
@@ -273,6 +284,19 @@ pub(crate) mod tests {
         let b = vec![Aabb::new(Vec3A::ZERO, Vec3A::ONE); 10_000];
         let tree = binary_tree(&b);
         assert_eq!(check(&tree, b.len()), 15, "ceil(log2(10,000)) + 1 levels");
+    }
+
+    #[test]
+    fn large_primitives_are_split_from_the_small_at_the_root() {
+        // A floor under small boxes: the root's left child is the floor alone.
+        let mut b = boxes(5000, 3);
+        let floor = Aabb::new(Vec3A::new(-50.0, -1.0, -50.0), Vec3A::new(60.0, -0.9, 60.0));
+        b.insert(1234, floor);
+        let tree = binary_tree(&b);
+        check(&tree, b.len());
+        let [(left, lo, hi), _] = tree.children(tree.root, 0, b.len());
+        assert_eq!((left, lo, hi), (LEAF, 0, 1));
+        assert_eq!(tree.order[0], 1234);
     }
 
     #[test]
