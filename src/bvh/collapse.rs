@@ -251,13 +251,14 @@ pub fn order_slots(node: &Aabb, children: &[Aabb]) -> [Option<usize>; 8] {
     let mut keys = [[0u64; 8]; 8];
     for (c, child) in children.iter().enumerate() {
         let v = child.center() - p;
-        for (s, key) in keys[c].iter_mut().enumerate() {
-            let d = Vec3A::new(
-                if s & 0b100 != 0 { -1.0 } else { 1.0 },
-                if s & 0b010 != 0 { -1.0 } else { 1.0 },
-                if s & 0b001 != 0 { -1.0 } else { 1.0 },
-            );
-            *key = u64::from(ordered(d.dot(v))) << 32 | (c * 8 + s) as u64;
+        // Slot s's cost is d.v, d's signs from s's bits (-1 for a set bit: x in bit 2), which
+        // glam sums as (dx vx + dy vy) + dz vz. With the signs exact, that is one of four sums
+        // or its negation (rounding is symmetric), so four adds give the eight costs exactly.
+        let (a, b) = (v.x + v.y, v.x - v.y);
+        let costs = [a + v.z, a - v.z, b + v.z, b - v.z];
+        for (s, cost) in costs.into_iter().enumerate() {
+            keys[c][s] = u64::from(ordered(cost)) << 32 | (c * 8 + s) as u64;
+            keys[c][7 - s] = u64::from(ordered(-cost)) << 32 | (c * 8 + 7 - s) as u64;
         }
     }
     let mut slots = [None; 8];

@@ -407,23 +407,27 @@ pub fn build(
     let source = tree.primitive_indices;
     let mut records: Vec<GpuPrimitive> = pages::with_capacity(source.len());
     let mut normals: Vec<GpuNormals> = pages::with_capacity(source.len());
-    source
-        .par_iter()
-        .enumerate()
-        .map(|(k, &i)| {
-            // Leaf order jumps around the scene's list: the primitive a few records ahead is
-            // asked for now, so its cache misses overlap this one's work.
-            if let Some(&ahead) = source.get(k + PREFETCH_AHEAD) {
-                prefetch(&primitives[ahead as usize]);
-            }
-            record(&primitives[i as usize], eye, gpu_material)
-        })
-        .unzip_into_vecs(&mut records, &mut normals);
-    let depth = depth(&tree.nodes, 0);
+    // The tree's depth and cost (one thread) beside the records (the others).
+    let ((depth, sah_cost), ()) = rayon::join(
+        || (depth(&tree.nodes, 0), sah_cost(&tree.nodes)),
+        || {
+            source
+                .par_iter()
+                .enumerate()
+                .map(|(k, &i)| {
+                    // Leaf order jumps around the scene's list: the primitive a few records ahead is
+                    // asked for now, so its cache misses overlap this one's work.
+                    if let Some(&ahead) = source.get(k + PREFETCH_AHEAD) {
+                        prefetch(&primitives[ahead as usize]);
+                    }
+                    record(&primitives[i as usize], eye, gpu_material)
+                })
+                .unzip_into_vecs(&mut records, &mut normals)
+        },
+    );
     if depth > STACK_SIZE {
         return Err(BvhError::TooDeep { depth });
     }
-    let sah_cost = sah_cost(&tree.nodes);
     Ok(Bvh {
         nodes: tree.nodes,
         primitives: records,
