@@ -1,8 +1,9 @@
 //! The greedy collapse of the `morton` preset's binary tree into eight-wide nodes: each node's
 //! children are found by opening, of the binary descendants gathered so far, the one of largest
-//! surface area until there are eight (the rule Wald et al. 2008 give for wide trees), where
-//! obvhs's conversion (Ylitie et al. 2017) fills a table of the best cost of seven ways to split
-//! every binary node: a look at each node where the table writes 112 bytes per binary node.
+//! surface area until there are eight (the rule Wald et al. 2008 give for wide trees). obvhs's
+//! conversion (Ylitie et al. 2017) instead fills a table of the best cost of seven ways to
+//! distribute every binary node's subtree, 112 bytes per binary node; the greedy rule looks at
+//! each node once.
 //!
 //! Subtrees of at most `max_prims` primitives become leaves; nodes are encoded as obvhs encodes
 //! them (the same quantisation and child order), so the traversal reads both alike. Subtrees of

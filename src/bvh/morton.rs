@@ -24,7 +24,7 @@ use rayon::prelude::*;
 /// large ones are sorted before all the small ones, so the root splits them apart and the
 /// collapse meets them first. Placed by its centre among small ones, a floor under a mesh sat
 /// deep in the tree and stretched every box above it to its own size: the bunny scene's rays
-/// tested 25% more nodes than in obvhs's `fast` tree, 3% more with the floor at the top (the
+/// tested 25% more nodes than in obvhs's `fast` tree, 6% more with the floor at the top (the
 /// `bvh` bench).
 const LARGE: f32 = 1.0 / 8.0;
 
