@@ -1,8 +1,9 @@
 //! Large build arrays on transparent huge pages. A first touch of a fresh 4 KiB page costs about
 //! 4 us on the 2-core build machine (a virtual machine: 31 ms to fault in 32 MiB, against 5.5 ms
-//! on 2 MiB pages), and a 1M-triangle build writes about 300 MiB of fresh arrays, so the page
+//! on 2 MiB pages), and a 1M-triangle build writes about 260 MiB of fresh arrays, so the page
 //! faults had been most of its time. Linux gives huge pages to a range that asks for them
-//! (`madvise`, the kernel's default `madvise` mode); elsewhere this is a no-op.
+//! (`madvise`) in its `always` and `madvise` modes (this machine's is `madvise`); elsewhere this
+//! is a no-op.
 
 /// Arrays smaller than this keep the allocator's pages: a huge page is 2 MiB.
 const MIN_BYTES: usize = 8 << 20;
