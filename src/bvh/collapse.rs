@@ -67,10 +67,7 @@ impl Collapse<'_> {
             return part;
         }
         let (root, inner) = self.encode(sub, &mut part.primitive_indices);
-        let parts: Vec<Part> = inner.subs[..inner.len]
-            .par_iter()
-            .map(|&c| self.part(c))
-            .collect();
+        let parts: Vec<Part> = inner.as_slice().par_iter().map(|&c| self.part(c)).collect();
         assemble(root, part.primitive_indices, parts)
     }
 
@@ -82,7 +79,7 @@ impl Collapse<'_> {
         node.child_base_idx = first as u32;
         part.nodes.resize(first + inner.len(), CwBvhNode::default());
         part.nodes[at] = node;
-        for (k, &child) in inner.iter().enumerate() {
+        for (k, &child) in inner.as_slice().iter().enumerate() {
             self.node(part, first + k, child);
         }
     }
@@ -113,7 +110,7 @@ impl Collapse<'_> {
                 offset += count;
             } else {
                 out.imask |= 1 << s;
-                out.child_meta[s] = (24 + s as u8) | 0b0010_0000;
+                out.child_meta[s] = inner_meta(s);
                 inner.push((r, lo, hi));
             }
         }
@@ -189,8 +186,8 @@ impl Inner {
         self.subs[self.len] = sub;
         self.len += 1;
     }
-    fn iter(&self) -> std::slice::Iter<'_, Sub> {
-        self.subs[..self.len].iter()
+    fn as_slice(&self) -> &[Sub] {
+        &self.subs[..self.len]
     }
     fn len(&self) -> usize {
         self.len
@@ -299,6 +296,12 @@ fn ordered(x: f32) -> u32 {
     } else {
         bits | 1 << 31
     }
+}
+
+/// The meta byte of an inner child in slot `s`: 001 in the top three bits, 24 + s in the low
+/// five (the layout's marker, as obvhs writes it).
+pub fn inner_meta(s: usize) -> u8 {
+    (24 + s as u8) | 0b0010_0000
 }
 
 /// A compressed node over `node` with the planes of `child(i)` in each filled slot, as obvhs's

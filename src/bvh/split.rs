@@ -10,7 +10,7 @@
 //! give the root eight inner children of about the same boxes (the `bvh` bench prints the SAH
 //! cost beside the build time). Everything below the root is obvhs's conversion.
 
-use super::collapse::{assemble, order_slots, quantise, Part};
+use super::collapse::{assemble, inner_meta, order_slots, quantise, Part};
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::node::Bvh2Node;
 use obvhs::bvh2::Bvh2;
@@ -139,7 +139,7 @@ fn encode_root(
     for (s, c) in slots.iter().enumerate() {
         if c.is_some() {
             n.imask |= 1 << s;
-            n.child_meta[s] = (24 + s as u8) | 0b0010_0000;
+            n.child_meta[s] = inner_meta(s);
         }
     }
     n
