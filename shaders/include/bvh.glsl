@@ -352,9 +352,11 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     // A kernel for list scenes only (shaders/trace/trace_list.comp): the plan binds it to no tree.
     return bvh_list_walk(r, best_t, best_prim, best_bary);
 #else
+#ifndef LAMPA_BVH_TREE_ONLY
     if (LIST) {
         return bvh_list_walk(r, best_t, best_prim, best_bary);
     }
+#endif
     uvec2 stack[BVH_STACK_SIZE];
     uint sp = 0u;
     uvec2 current = uvec2(0u, 0x80000000u);
