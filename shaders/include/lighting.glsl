@@ -68,18 +68,19 @@ vec3 directional_contribution(Light light, Material m, vec3 n, vec3 v) {
     return light_terms(light, m, -light.direction.xyz, n, v);
 }
 
-// A point light (spot = false) or a spot (spot = true; a constant at every call, so the cone
-// test is compiled in or out). A light at x has L = n; the attenuation denominator is at least
+// A point light's (spot = false) or a spot's (spot = true; a constant at every call, so the cone
+// test is compiled in or out) attenuation times its spot factor at x, and in `l` the unit vector
+// to it. A light at x has L = n; the attenuation denominator is at least
 // MIN_ATTENUATION_DENOMINATOR; the spot's cos(cutoff) comes from the host in double precision
 // (exactly 0 at 90 degrees).
-vec3 positional_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v, bool spot_light) {
+float positional_factor(Light light, vec3 x, vec3 n, bool spot_light, out vec3 l) {
     vec3 to_light = light.position.xyz - x;
     // Scaled by its largest component first: length() squares the components, which overflows
     // beyond 1.8e19 and left a far light lighting nothing (issue 15).
     float largest = max(abs(to_light.x), max(abs(to_light.y), abs(to_light.z)));
     vec3 scaled = largest > 0.0 ? to_light / largest : vec3(0.0);
     float scaled_len = length(scaled);
-    vec3 l = largest > 0.0 ? scaled / scaled_len : n;
+    l = largest > 0.0 ? scaled / scaled_len : n;
     // Finite, so that a zero coefficient times it stays 0 rather than NaN.
     float d = min(largest * scaled_len, FLT_MAX);
     vec3 k = light.attenuation.xyz;
@@ -89,7 +90,13 @@ vec3 positional_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v, bo
         float c = dot(-l, light.direction.xyz);
         spot = c >= light.direction.w ? spec_power(max(c, 0.0), light.ambient.w) : 0.0;
     }
-    return saturate_colour((att * spot) * light_terms(light, m, l, n, v));
+    return att * spot;
+}
+
+vec3 positional_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v, bool spot_light) {
+    vec3 l;
+    float factor = positional_factor(light, x, n, spot_light, l);
+    return saturate_colour(factor * light_terms(light, m, l, n, v));
 }
 
 // Light `light` at surface point x (camera-relative) with unit normal n and unit view vector v,
@@ -101,6 +108,25 @@ vec3 light_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v) {
         return directional_contribution(light, m, n, v);
     }
     return positional_contribution(light, m, x, n, v, HAS_SPOT && kind == LIGHT_SPOT);
+}
+
+// light_contribution, and in `ambient_only` what it is for m without its diffuse and specular
+// colours (a shadowed light's term, SPEC 3), from the same evaluation of the light. With those two
+// zero, light_terms adds +0 to the ambient product (finite colours times finite cosines) and
+// returns that product, so this equals light_contribution of such a material to the bit; the
+// light's attenuation, spot factor and direction are computed once rather than twice.
+vec3 light_contribution_split(Light light, Material m, vec3 x, vec3 n, vec3 v,
+                              out vec3 ambient_only) {
+    vec3 ambient = saturate_colour(m.ambient.xyz * light.ambient.xyz);
+    uint kind = light.kind.x;
+    if (HAS_DIRECTIONAL && kind == LIGHT_DIRECTIONAL) {
+        ambient_only = ambient;
+        return directional_contribution(light, m, n, v);
+    }
+    vec3 l;
+    float factor = positional_factor(light, x, n, HAS_SPOT && kind == LIGHT_SPOT, l);
+    ambient_only = saturate_colour(factor * ambient);
+    return saturate_colour(factor * light_terms(light, m, l, n, v));
 }
 
 vec3 shade(Material m, vec3 global_ambient, vec3 x, vec3 n, vec3 v) {

@@ -96,7 +96,8 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
     vec3 colour = m.emission.xyz + m.ambient.xyz * frame.global_ambient.xyz;
     for (uint i = 0u; i < LIGHT_COUNT; ++i) {
         Light light = light_at(i);
-        vec3 full = light_contribution(light, m, x, n, v);
+        vec3 ambient_only;
+        vec3 full = light_contribution_split(light, m, x, n, v, ambient_only);
         if (SHADOWS && any(greaterThan(full, vec3(0.0)))) {
             bool directional = HAS_DIRECTIONAL && light.kind.x == LIGHT_DIRECTIONAL;
             vec3 l = directional ? -light.direction.xyz : light.position.xyz - x;
@@ -120,10 +121,7 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
                 }
                 TRACE_COUNT_SHADOW(trace_depth);
                 if (t_max > 0.0 && scene_any(o, dir, t_max)) {
-                    Material ambient_only = m;
-                    ambient_only.diffuse = vec4(0.0);
-                    ambient_only.specular.xyz = vec3(0.0);
-                    full = light_contribution(light, ambient_only, x, n, v);
+                    full = ambient_only;
                 }
             }
         }
