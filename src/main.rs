@@ -220,6 +220,8 @@ struct BenchArgs {
 }
 
 fn main() -> ExitCode {
+    // First of all: it may start the process again (cli/heap.rs says why).
+    cli::heap::on_huge_pages();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     cli::interrupt::install();
     // One line in place of the default hook's message and backtrace (SPEC 1: no panic or backtrace

@@ -3,6 +3,7 @@
 //! the binary's own (main.rs declares them); the library knows nothing of processes or signals.
 
 pub mod frames;
+pub mod heap;
 pub mod interrupt;
 pub mod output;
 pub mod sequence;

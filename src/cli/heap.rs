@@ -1,0 +1,46 @@
+//! glibc's allocator on transparent huge pages, for the whole process (lavapipe and LLVM included).
+//!
+//! On the 2-core build machine (a virtual machine), faulting in a fresh 4 KiB page costs about
+//! 4 us, and a `lampa render` of a traced scene faults in about 13,600 of them: 55 ms of a process
+//! of 0.2-0.4 s. Most are lavapipe building its shaders (NIR, on the heap) and the dynamic loader
+//! relocating the driver. glibc can ask for huge pages for its heaps itself (the tunable
+//! `glibc.malloc.hugetlb=1`, glibc 2.35 and later: `madvise` on every heap it grows, which Linux
+//! honours in its `always` and `madvise` THP modes), which leaves about 5,100 faults. A tunable is
+//! read only when a program starts, so `lampa` starts itself again with it set, before it does
+//! anything else; the exec costs about 2 ms.
+//!
+//! Whitted's and the bunny's `lampa render` processes, ten alternating runs each, median: 0.245 ->
+//! 0.22 s and 0.40 -> 0.345 s (the README's tracer notes). A `GLIBC_TUNABLES` that already names
+//! `glibc.malloc.hugetlb` (`=0` turns it off) is left as it is, and so is a program that uses
+//! lampa as a library.
+
+/// Execs this program again with `glibc.malloc.hugetlb=1` added to `GLIBC_TUNABLES`, unless the
+/// variable names that tunable already (then the exec has been done, or the user chose). Returns
+/// only when no exec happened, or it failed: lampa then runs on ordinary pages, as correctly.
+pub fn on_huge_pages() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        use std::os::unix::process::CommandExt as _;
+        const TUNABLE: &str = "glibc.malloc.hugetlb";
+        let tunables = std::env::var_os("GLIBC_TUNABLES").unwrap_or_default();
+        if tunables.to_string_lossy().contains(TUNABLE) {
+            return;
+        }
+        let mut value = tunables;
+        if !value.is_empty() {
+            value.push(":");
+        }
+        value.push(format!("{TUNABLE}=1"));
+        let mut args = std::env::args_os();
+        let Some(arg0) = args.next() else {
+            return;
+        };
+        // The same executable, arguments, descriptors and process; `exec` returns only on
+        // failure (no /proc, say), and then the run goes on here.
+        let _ = std::process::Command::new("/proc/self/exe")
+            .arg0(arg0)
+            .args(args)
+            .env("GLIBC_TUNABLES", value)
+            .exec();
+    }
+}
