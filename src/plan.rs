@@ -170,6 +170,9 @@ pub struct PassPlan {
     pub kind: PassKind,
     /// Its shaders, as paths under `shaders/` (a description of the copy for a readback pass).
     pub pipeline: String,
+    /// The macros its shader is compiled with (a variant build.rs made: `// lampa-variants:`),
+    /// in the order the shader lists them: code the scene cannot reach, left out of the SPIR-V.
+    pub defines: Vec<String>,
     /// The specialisation constants its pipeline is built with.
     pub specialisation: Vec<SpecConstant>,
     /// What the pass reads and writes, in the order it does: the barriers before it follow.
@@ -1272,6 +1275,7 @@ fn trace_passes(
                 "trace/trace.comp"
             }
             .into(),
+            defines: trace_variant(&specialisation),
             specialisation,
             uses: vec![
                 // As a uniform and as a storage buffer (the kernel reads one, see LIGHTS_UNIFORM).
@@ -1295,6 +1299,7 @@ fn trace_passes(
             name: "readback".into(),
             kind: PassKind::Readback,
             pipeline: "copy image to buffer".into(),
+            defines: Vec::new(),
             specialisation: Vec::new(),
             uses: vec![u(Colour, TransferRead), u(Readback, TransferWrite)],
         },
@@ -1349,6 +1354,7 @@ fn hybrid_passes(
             name: "gbuffer".into(),
             kind: PassKind::GBuffer,
             pipeline: pipeline.into(),
+            defines: Vec::new(),
             specialisation: gbuffer_specialisation,
             uses: gbuffer,
         },
@@ -1356,6 +1362,7 @@ fn hybrid_passes(
             name: "trace".into(),
             kind: PassKind::HybridTrace,
             pipeline: "trace/hybrid.comp".into(),
+            defines: Vec::new(),
             specialisation: trace_specialisation(
                 keep,
                 scene,
@@ -1386,10 +1393,28 @@ fn hybrid_passes(
             name: "readback".into(),
             kind: PassKind::Readback,
             pipeline: "copy image to buffer".into(),
+            defines: Vec::new(),
             specialisation: Vec::new(),
             uses: vec![u(Colour, TransferRead), u(Readback, TransferWrite)],
         },
     ]
+}
+
+/// The raytrace kernel's variant (its `// lampa-variants:` macros, in their order): without the
+/// code of a primitive kind the scene has none of, and without exact Fresnel where no material
+/// asks for it, as its specialisation constants already say (`--no-plan` keeps them all, so it
+/// gets the kernel with everything).
+fn trace_variant(specialisation: &[SpecConstant]) -> Vec<String> {
+    let off = |id| specialisation.iter().any(|c| c.id == id && c.value == 0);
+    [
+        (spec_id::HAS_TRIANGLES, "LAMPA_WITHOUT_TRIANGLES"),
+        (spec_id::HAS_SPHERES, "LAMPA_WITHOUT_SPHERES"),
+        (spec_id::HAS_EXACT_FRESNEL, "LAMPA_WITHOUT_EXACT_FRESNEL"),
+    ]
+    .into_iter()
+    .filter(|&(id, _)| off(id))
+    .map(|(_, define)| define.to_string())
+    .collect()
 }
 
 /// Raster mode's pass list: the forward pass, then the copy of the finished image to the host.
@@ -1437,6 +1462,7 @@ fn raster_passes(
                 RASTER_PIXEL_SHADING
             }
             .into(),
+            defines: Vec::new(),
             specialisation,
             uses: raster,
         },
@@ -1444,6 +1470,7 @@ fn raster_passes(
             name: "readback".into(),
             kind: PassKind::Readback,
             pipeline: "copy image to buffer".into(),
+            defines: Vec::new(),
             specialisation: Vec::new(),
             uses: vec![u(output, TransferRead), u(Readback, TransferWrite)],
         },
@@ -1631,9 +1658,10 @@ impl Plan {
                 .iter()
                 .map(|c| format!("{}={}", c.name, c.value))
                 .collect();
+            let defines: String = pass.defines.iter().map(|d| format!(" -D{d}")).collect();
             let _ = writeln!(
                 s,
-                "  {}: {} [{}]",
+                "  {}: {}{defines} [{}]",
                 pass.name,
                 pass.pipeline,
                 spec.join(", ")
@@ -2098,7 +2126,9 @@ mod tests {
     }
 
     /// A scene of a few primitives gets the kernel compiled without the tree walk; a tree, or
-    /// `--no-plan` (which builds a tree for every scene), the kernel with it.
+    /// `--no-plan` (which builds a tree for every scene), the kernel with it. Either way the
+    /// kernel's variant leaves out what the scene lacks (one sphere: triangles and exact
+    /// Fresnel), but for `--no-plan`, which keeps everything.
     #[test]
     fn a_list_scene_gets_the_trace_kernel_without_the_tree_walk() {
         let mut s = scene(SCENE);
@@ -2107,6 +2137,13 @@ mod tests {
         let planned = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
         assert!(planned.bvh.as_ref().unwrap().list.is_some());
         assert_eq!(planned.passes[0].pipeline, "trace/trace_list.comp");
+        assert_eq!(
+            planned.passes[0].defines,
+            ["LAMPA_WITHOUT_TRIANGLES", "LAMPA_WITHOUT_EXACT_FRESNEL"]
+        );
+        assert!(planned.describe().contains(
+            "trace/trace_list.comp -DLAMPA_WITHOUT_TRIANGLES -DLAMPA_WITHOUT_EXACT_FRESNEL"
+        ));
         let options = PlanOptions {
             keep_everything: true,
             ..Default::default()
@@ -2114,6 +2151,7 @@ mod tests {
         let kept = plan_with(&s, &DeviceCaps::unlimited(), &world, options).unwrap();
         assert!(kept.bvh.as_ref().unwrap().list.is_none());
         assert_eq!(kept.passes[0].pipeline, "trace/trace.comp");
+        assert!(kept.passes[0].defines.is_empty());
     }
 
     #[test]

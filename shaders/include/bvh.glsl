@@ -30,8 +30,19 @@ layout(constant_id = 40) const uint BVH_STACK_SIZE = 32u;
 // The kinds of primitive the scene has (the plan reads them off the BVH's records): llvmpipe runs
 // both sides of a branch its lanes may split on, masked, so every primitive test would otherwise
 // pay for all three intersection routines, and every hit for all three normals.
+// A kernel compiled with LAMPA_WITHOUT_TRIANGLES or LAMPA_WITHOUT_SPHERES (a variant, build.rs)
+// has no code for that kind at all, not only code a constant makes dead: lavapipe inlines and
+// optimises dead code at every call site before it drops it.
+#ifdef LAMPA_WITHOUT_TRIANGLES
+const bool HAS_TRIANGLES = false;
+#else
 layout(constant_id = 42) const bool HAS_TRIANGLES = true;
+#endif
+#ifdef LAMPA_WITHOUT_SPHERES
+const bool HAS_SPHERES = false;
+#else
 layout(constant_id = 43) const bool HAS_SPHERES = true;
+#endif
 layout(constant_id = 44) const bool HAS_RECTANGLES = true;
 // With one kind, no header is read to tell them apart.
 const bool ONE_KIND = uint(HAS_TRIANGLES) + uint(HAS_SPHERES) + uint(HAS_RECTANGLES) == 1u;
@@ -209,12 +220,16 @@ bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary)
     vec4 r0 = bvh_prim_row(prim, 0u);
     vec4 r1 = bvh_prim_row(prim, 1u);
     vec4 r2 = bvh_prim_row(prim, 2u);
+#ifndef LAMPA_WITHOUT_TRIANGLES
     if (HAS_TRIANGLES && (ONE_KIND || kind == PRIM_TRIANGLE)) {
         return bvh_triangle(r, r0, r1, r2, t_max, t, bary);
     }
+#endif
+#ifndef LAMPA_WITHOUT_SPHERES
     if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {
         return bvh_sphere(r, r0, r1, r2, t_max, t);
     }
+#endif
     if (HAS_RECTANGLES) {
         return bvh_rectangle(r, r0, r1, r2, bvh_prim_row(prim, 3u), t_max, t);
     }
@@ -304,6 +319,7 @@ vec4 bvh_list_row(uint i, uint row) {
 bool bvh_list_walk(BvhRay r, inout float best_t, inout uint best_prim, inout vec3 best_bary) {
     float t;
     vec3 bary;
+#ifndef LAMPA_WITHOUT_TRIANGLES
     [[unroll]] for (uint i = 0u; i < LIST_TRIANGLES; ++i) {
 #ifdef BVH_COUNT_WORK
         bvh_work_prims += 1u;
@@ -315,6 +331,8 @@ bool bvh_list_walk(BvhRay r, inout float best_t, inout uint best_prim, inout vec
             best_bary = bary;
         }
     }
+#endif
+#ifndef LAMPA_WITHOUT_SPHERES
     [[unroll]] for (uint i = LIST_TRIANGLES; i < LIST_TRIANGLES + LIST_SPHERES; ++i) {
 #ifdef BVH_COUNT_WORK
         bvh_work_prims += 1u;
@@ -326,6 +344,7 @@ bool bvh_list_walk(BvhRay r, inout float best_t, inout uint best_prim, inout vec
             best_bary = vec3(1.0, 0.0, 0.0);
         }
     }
+#endif
     [[unroll]] for (uint i = LIST_TRIANGLES + LIST_SPHERES; i < LIST_COUNT; ++i) {
 #ifdef BVH_COUNT_WORK
         bvh_work_prims += 1u;
@@ -425,6 +444,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     hit.t = t;
     hit.material = header & PRIM_MATERIAL_MASK;
     hit.primitive = prim;
+#ifndef LAMPA_WITHOUT_TRIANGLES
     if (HAS_TRIANGLES && (ONE_KIND || kind == PRIM_TRIANGLE)) {
         vec3 p0 = bvh_prim_row(prim, 0u).xyz;
         vec3 p1 = bvh_prim_row(prim, 1u).xyz;
@@ -440,7 +460,10 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
                + bary.z * bvh_normal(prim, 2u);
         float s_len = length(s);
         hit.shading_normal = s_len > 0.0 ? s / s_len : hit.geometric_normal;
-    } else if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {
+    } else
+#endif
+#ifndef LAMPA_WITHOUT_SPHERES
+    if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {
         vec4 r0 = bvh_prim_row(prim, 0u);
         vec4 r1 = bvh_prim_row(prim, 1u);
         vec4 r2 = bvh_prim_row(prim, 2u);
@@ -452,7 +475,9 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
         vec3 g = safe_normalize(q.x * r0.xyz + q.y * r1.xyz + q.z * r2.xyz);
         hit.geometric_normal = g != vec3(0.0) ? g : -dir;
         hit.shading_normal = hit.geometric_normal;
-    } else if (HAS_RECTANGLES) {
+    } else
+#endif
+    if (HAS_RECTANGLES) {
         hit.position = origin + t * dir;
         hit.geometric_normal = bvh_prim_row(prim, 1u).xyz;
         hit.shading_normal = hit.geometric_normal;

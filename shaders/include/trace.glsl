@@ -27,7 +27,13 @@ layout(constant_id = 21) const float BACKGROUND_B = 0.0;
 // The plan turns these off where no material refracts or asks for exact Fresnel, so the
 // compiler drops that code (a material without the flag never takes it either way).
 layout(constant_id = 22) const bool HAS_REFRACTION = true;
+// A kernel compiled with LAMPA_WITHOUT_EXACT_FRESNEL (a variant, build.rs) has no exact-Fresnel
+// code at all (bvh.glsl's kinds say why).
+#ifdef LAMPA_WITHOUT_EXACT_FRESNEL
+const bool HAS_EXACT_FRESNEL = false;
+#else
 layout(constant_id = 23) const bool HAS_EXACT_FRESNEL = true;
+#endif
 
 // The most entries a local array is read or written through an unrolled compare-and-select
 // ladder (trace_push) rather than at a per-lane index: llvmpipe runs every step of the ladder, so
@@ -189,9 +195,12 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir, bool with_local, vec3 v) {
     if ((flags & MATERIAL_MIRROR) != 0u) {
         f = m.reflectance.xyz;
     } else if ((flags & MATERIAL_FRESNEL) != 0u) {
+#ifndef LAMPA_WITHOUT_EXACT_FRESNEL
         if (HAS_EXACT_FRESNEL && (flags & MATERIAL_EXACT) != 0u) {
             f = fresnel_exact3(cos_i, m.ior.xyz, m.kappa.xyz, leaving);
-        } else if (tir) {
+        } else
+#endif
+        if (tir) {
             f = vec3(1.0);
         } else {
             // Into a less dense medium the cosine of the larger (transmitted) angle.

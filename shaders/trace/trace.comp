@@ -5,4 +5,7 @@
 // walk, which lavapipe would otherwise inline at both query sites and optimise before dropping it
 // as dead (trace_list.comp is the converse).
 #define LAMPA_BVH_TREE_ONLY
+// Also compiled without the triangle code, the sphere code and the exact-Fresnel code, in every
+// combination (build.rs); the plan picks the variant without what its scene lacks.
+// lampa-variants: LAMPA_WITHOUT_TRIANGLES LAMPA_WITHOUT_SPHERES LAMPA_WITHOUT_EXACT_FRESNEL
 #include "trace_kernel.glsl"

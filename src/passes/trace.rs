@@ -140,15 +140,20 @@ impl TracePass {
         for &(b, _, _) in &uniforms {
             bindings[b as usize] = Binding::UniformBuffer;
         }
+        let defines: Vec<&str> = pass.defines.iter().map(String::as_str).collect();
+        let code = match pass.pipeline.as_str() {
+            "trace/hybrid.comp" => crate::shaders::TRACE_HYBRID_COMP,
+            // build.rs makes every subset of a kernel's variants (a test holds it to that); the
+            // kernel with everything in renders the same image, only its pipeline builds slower.
+            path => crate::shaders::variant(path, &defines)
+                .or_else(|| crate::shaders::variant(path, &[]))
+                .unwrap_or(crate::shaders::TRACE_TRACE_COMP),
+        };
         let mut compute = ComputePipeline::new(
             ctx,
             &ComputeDesc {
                 name: if hybrid { "hybrid trace" } else { "trace" },
-                code: match pass.pipeline.as_str() {
-                    "trace/hybrid.comp" => crate::shaders::TRACE_HYBRID_COMP,
-                    "trace/trace_list.comp" => crate::shaders::TRACE_TRACE_LIST_COMP,
-                    _ => crate::shaders::TRACE_TRACE_COMP,
-                },
+                code,
                 spec: &spec,
                 bindings: &bindings,
                 push_constant_bytes: std::mem::size_of::<GpuFrame>() as u32,
