@@ -4,7 +4,8 @@
 //! short turns (R rounds of N frames of each), so that both see the same machine load.
 //!
 //! ```text
-//! cargo bench --bench versus_opengl [-- --frames N --rounds R --shading vertex|pixel --samples 1|4]
+//! cargo bench --bench versus_opengl [-- --frames N --rounds R --shading vertex|pixel --samples 1|4
+//!     --target float|8-bit]
 //! ```
 //!
 //! For vertex and pixel shading at 1 and 4 samples it prints, in milliseconds per frame (medians):
@@ -46,6 +47,8 @@ struct Options {
     /// Only this shading (`vertex` or `pixel`), only this sample count; all when `None`.
     shading: Option<String>,
     samples: Option<u32>,
+    /// Only this colour target (`float` or `8-bit`); both when `None`.
+    target: Option<String>,
 }
 
 fn options() -> Result<Options, String> {
@@ -54,6 +57,7 @@ fn options() -> Result<Options, String> {
         rounds: 8,
         shading: None,
         samples: None,
+        target: None,
     };
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
@@ -68,6 +72,7 @@ fn options() -> Result<Options, String> {
             "--rounds" => o.rounds = number("--rounds")?,
             "--shading" => o.shading = args.next(),
             "--samples" => o.samples = args.next().and_then(|v| v.parse().ok()),
+            "--target" => o.target = args.next(),
             // cargo bench passes --bench; other harness flags mean nothing here.
             _ => {}
         }
@@ -309,13 +314,14 @@ fn bench() -> Result<(), String> {
             }
             // Side by side: the float target every output had before issue 10 (the library's
             // default), then the 8-bit target the plan now picks for a PNG.
-            for output in [FrameOutput::Float, FrameOutput::Png] {
+            for (output, target, flag) in [
+                (FrameOutput::Float, "RGBA32F", "float"),
+                (FrameOutput::Png, "8-bit", "8-bit"),
+            ] {
+                if o.target.as_ref().is_some_and(|t| t != flag) {
+                    continue;
+                }
                 let s = run(&ctx, &gl, &scene, (shading, samples), output, &o)?;
-                let target = if output == FrameOutput::Float {
-                    "RGBA32F"
-                } else {
-                    "8-bit"
-                };
                 let gl_ms = median(&s.gl);
                 println!(
                 "| {name}, {samples}, {target} | {gl_ms:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1}, {:.1} |",
