@@ -9,28 +9,42 @@
 //! read only when a program starts, so `lampa` starts itself again with it set, before it does
 //! anything else; the exec costs about 2 ms.
 //!
-//! Whitted's and the bunny's `lampa render` processes, ten alternating runs each, median: 0.245 ->
-//! 0.22 s and 0.40 -> 0.345 s (the README's tracer notes). A `GLIBC_TUNABLES` that already names
+//! Whitted's and the bunny's `lampa render` processes, twelve alternating runs each with the
+//! tunable at 0 and at 1, median: 0.245 -> 0.22 s and 0.395 -> 0.355 s (the README's tracer
+//! notes). A `GLIBC_TUNABLES` that already names
 //! `glibc.malloc.hugetlb` (`=0` turns it off) is left as it is, and so is a program that uses
 //! lampa as a library.
 
+/// The tunable this sets.
+#[cfg_attr(not(all(target_os = "linux", target_env = "gnu")), allow(dead_code))]
+const TUNABLE: &str = "glibc.malloc.hugetlb";
+
+/// `GLIBC_TUNABLES` with `glibc.malloc.hugetlb=1` added after what it holds, or `None` where it
+/// names that tunable already (the exec has been done, or the user chose a value).
+#[cfg_attr(not(all(target_os = "linux", target_env = "gnu")), allow(dead_code))]
+fn with_huge_pages(tunables: &std::ffi::OsStr) -> Option<std::ffi::OsString> {
+    if tunables.to_string_lossy().contains(TUNABLE) {
+        return None;
+    }
+    let mut value = tunables.to_os_string();
+    if !value.is_empty() {
+        value.push(":");
+    }
+    value.push(format!("{TUNABLE}=1"));
+    Some(value)
+}
+
 /// Execs this program again with `glibc.malloc.hugetlb=1` added to `GLIBC_TUNABLES`, unless the
-/// variable names that tunable already (then the exec has been done, or the user chose). Returns
-/// only when no exec happened, or it failed: lampa then runs on ordinary pages, as correctly.
+/// variable names that tunable already. Returns only when no exec happened, or it failed: lampa
+/// then runs on ordinary pages, as correctly.
 pub fn on_huge_pages() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
         use std::os::unix::process::CommandExt as _;
-        const TUNABLE: &str = "glibc.malloc.hugetlb";
         let tunables = std::env::var_os("GLIBC_TUNABLES").unwrap_or_default();
-        if tunables.to_string_lossy().contains(TUNABLE) {
+        let Some(value) = with_huge_pages(&tunables) else {
             return;
-        }
-        let mut value = tunables;
-        if !value.is_empty() {
-            value.push(":");
-        }
-        value.push(format!("{TUNABLE}=1"));
+        };
         let mut args = std::env::args_os();
         let Some(arg0) = args.next() else {
             return;
@@ -42,5 +56,29 @@ pub fn on_huge_pages() {
             .args(args)
             .env("GLIBC_TUNABLES", value)
             .exec();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::with_huge_pages;
+    use std::ffi::OsStr;
+
+    #[test]
+    fn the_tunable_is_added_once_and_a_users_choice_kept() {
+        assert_eq!(
+            with_huge_pages(OsStr::new("")).unwrap(),
+            "glibc.malloc.hugetlb=1"
+        );
+        assert_eq!(
+            with_huge_pages(OsStr::new("glibc.malloc.trim_threshold=1")).unwrap(),
+            "glibc.malloc.trim_threshold=1:glibc.malloc.hugetlb=1"
+        );
+        // After the exec, and where the user turned it off.
+        assert_eq!(with_huge_pages(OsStr::new("glibc.malloc.hugetlb=1")), None);
+        assert_eq!(
+            with_huge_pages(OsStr::new("x=1:glibc.malloc.hugetlb=0")),
+            None
+        );
     }
 }
