@@ -49,13 +49,20 @@ fn main() {
         };
         let rel = file.strip_prefix(&root).unwrap_or(file);
         let under = file.strip_prefix(&shader_dir).unwrap_or(file);
-        let macros = variant_macros(file);
+        let text = match std::fs::read_to_string(file) {
+            Ok(text) => text,
+            Err(e) => {
+                failures.push(format!("{}: cannot read: {e}", rel.display()));
+                continue;
+            }
+        };
+        let macros = variant_macros(&text);
         for mask in 0..1u32 << macros.len() {
             let defines: Vec<&str> = (0..macros.len())
                 .filter(|i| mask & (1 << i) != 0)
                 .map(|i| macros[i].as_str())
                 .collect();
-            match compile(compiler, &shader_dir, file, rel, stage, &defines) {
+            match compile(compiler, &shader_dir, &text, rel, stage, &defines) {
                 Ok(words) => {
                     let mut name = const_name(under);
                     for d in &defines {
@@ -320,8 +327,7 @@ impl IncludeHandler for Includes {
 }
 
 /// The macros of a shader's `// lampa-variants:` line, in the order written; none without one.
-fn variant_macros(file: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(file).unwrap_or_default();
+fn variant_macros(text: &str) -> Vec<String> {
     text.lines()
         .find_map(|l| l.trim().strip_prefix("// lampa-variants:"))
         .map(|rest| rest.split_whitespace().map(str::to_string).collect())
@@ -331,13 +337,12 @@ fn variant_macros(file: &Path) -> Vec<String> {
 fn compile(
     compiler: &Compiler,
     shader_dir: &Path,
-    file: &Path,
+    text: &str,
     rel: &Path,
     stage: ShaderStage,
     defines: &[&str],
 ) -> Result<Vec<u32>, String> {
-    let mut text = std::fs::read_to_string(file)
-        .map_err(|e| format!("{}: cannot read: {e}", rel.display()))?;
+    let mut text = text.to_string();
     if !defines.is_empty() {
         // After `#version` (GLSL wants it first), then `#line 2` so that messages keep the
         // file's own line numbers.

@@ -1400,21 +1400,25 @@ fn hybrid_passes(
     ]
 }
 
+/// The raytrace kernels' `// lampa-variants:` macros, in their order, each with the
+/// specialisation constant whose 0 lets the plan pick the kernel without that code.
+pub(crate) const TRACE_VARIANTS: [(u32, &str); 3] = [
+    (spec_id::HAS_TRIANGLES, "LAMPA_WITHOUT_TRIANGLES"),
+    (spec_id::HAS_SPHERES, "LAMPA_WITHOUT_SPHERES"),
+    (spec_id::HAS_EXACT_FRESNEL, "LAMPA_WITHOUT_EXACT_FRESNEL"),
+];
+
 /// The raytrace kernel's variant (its `// lampa-variants:` macros, in their order): without the
 /// code of a primitive kind the scene has none of, and without exact Fresnel where no material
 /// asks for it, as its specialisation constants already say (`--no-plan` keeps them all, so it
 /// gets the kernel with everything).
 fn trace_variant(specialisation: &[SpecConstant]) -> Vec<String> {
     let off = |id| specialisation.iter().any(|c| c.id == id && c.value == 0);
-    [
-        (spec_id::HAS_TRIANGLES, "LAMPA_WITHOUT_TRIANGLES"),
-        (spec_id::HAS_SPHERES, "LAMPA_WITHOUT_SPHERES"),
-        (spec_id::HAS_EXACT_FRESNEL, "LAMPA_WITHOUT_EXACT_FRESNEL"),
-    ]
-    .into_iter()
-    .filter(|&(id, _)| off(id))
-    .map(|(_, define)| define.to_string())
-    .collect()
+    TRACE_VARIANTS
+        .into_iter()
+        .filter(|&(id, _)| off(id))
+        .map(|(_, define)| define.to_string())
+        .collect()
 }
 
 /// Raster mode's pass list: the forward pass, then the copy of the finished image to the host.

@@ -20,11 +20,7 @@ mod tests {
     /// kernel with everything.
     #[test]
     fn every_subset_of_the_trace_kernels_variants_is_built() {
-        const MACROS: [&str; 3] = [
-            "LAMPA_WITHOUT_TRIANGLES",
-            "LAMPA_WITHOUT_SPHERES",
-            "LAMPA_WITHOUT_EXACT_FRESNEL",
-        ];
+        let macros = crate::plan::TRACE_VARIANTS.map(|(_, m)| m);
         for (path, base) in [
             ("trace/trace.comp", super::TRACE_TRACE_COMP),
             ("trace/trace_list.comp", super::TRACE_TRACE_LIST_COMP),
@@ -33,7 +29,7 @@ mod tests {
             for mask in 1..8u32 {
                 let defines: Vec<&str> = (0..3)
                     .filter(|i| mask & (1 << i) != 0)
-                    .map(|i| MACROS[i])
+                    .map(|i| macros[i])
                     .collect();
                 let words = super::variant(path, &defines)
                     .unwrap_or_else(|| panic!("no {path} with {defines:?}"));
