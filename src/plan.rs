@@ -1349,6 +1349,14 @@ fn hybrid_passes(
     } else {
         (RASTER_GBUFFER_PIXEL_SHADING, ComputeStorageWrite)
     };
+    let trace_spec = trace_specialisation(
+        keep,
+        scene,
+        lighting,
+        bvh,
+        Some(vertex_shading),
+        lights_uniform,
+    );
     vec![
         PassPlan {
             name: "gbuffer".into(),
@@ -1362,15 +1370,8 @@ fn hybrid_passes(
             name: "trace".into(),
             kind: PassKind::HybridTrace,
             pipeline: "trace/hybrid.comp".into(),
-            defines: Vec::new(),
-            specialisation: trace_specialisation(
-                keep,
-                scene,
-                lighting,
-                bvh,
-                Some(vertex_shading),
-                lights_uniform,
-            ),
+            defines: trace_variant(&trace_spec),
+            specialisation: trace_spec,
             uses: vec![
                 // As a uniform and as a storage buffer (the kernel reads one, see LIGHTS_UNIFORM).
                 u(Lights, ComputeUniformRead),

@@ -15,7 +15,7 @@ pub fn variant(path: &str, defines: &[&str]) -> Option<&'static [u32]> {
 
 #[cfg(test)]
 mod tests {
-    /// The plan asks for any subset of the raytrace kernels' macros (plan.rs's trace_variant), so
+    /// The plan asks for any subset of the trace kernels' macros (plan.rs's trace_variant), so
     /// build.rs must have made each, and each must be its own SPIR-V with less in it than the
     /// kernel with everything.
     #[test]
@@ -24,6 +24,7 @@ mod tests {
         for (path, base) in [
             ("trace/trace.comp", super::TRACE_TRACE_COMP),
             ("trace/trace_list.comp", super::TRACE_TRACE_LIST_COMP),
+            ("trace/hybrid.comp", super::TRACE_HYBRID_COMP),
         ] {
             assert!(std::ptr::eq(super::variant(path, &[]).unwrap(), base));
             for mask in 1..8u32 {
@@ -37,6 +38,6 @@ mod tests {
                 assert!(words.len() < base.len(), "{path} with {defines:?}");
             }
         }
-        assert!(super::variant("trace/hybrid.comp", &[]).is_none());
+        assert!(super::variant("raster/mesh.vert", &[]).is_none());
     }
 }

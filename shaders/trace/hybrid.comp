@@ -8,6 +8,10 @@
 // it was not drawn on. Rays are counted per level as in trace_kernel.glsl (hybrid casts no primary
 // rays: its level 0 has only shadow rays).
 
+// Also compiled without the triangle code, the sphere code and the exact-Fresnel code, in every
+// combination (build.rs); the plan picks the variant without what its scene lacks.
+// lampa-variants: LAMPA_WITHOUT_TRIANGLES LAMPA_WITHOUT_SPHERES LAMPA_WITHOUT_EXACT_FRESNEL
+
 #define TRACE_COUNT_RAYS
 
 // Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).

@@ -141,14 +141,15 @@ impl TracePass {
             bindings[b as usize] = Binding::UniformBuffer;
         }
         let defines: Vec<&str> = pass.defines.iter().map(String::as_str).collect();
-        let code = match pass.pipeline.as_str() {
-            "trace/hybrid.comp" => crate::shaders::TRACE_HYBRID_COMP,
-            // build.rs makes every subset of a kernel's variants (a test holds it to that); the
-            // kernel with everything in renders the same image, only its pipeline builds slower.
-            path => crate::shaders::variant(path, &defines)
-                .or_else(|| crate::shaders::variant(path, &[]))
-                .unwrap_or(crate::shaders::TRACE_TRACE_COMP),
-        };
+        // build.rs makes every subset of a kernel's variants (a test holds it to that); the
+        // kernel with everything in renders the same image, only its pipeline builds slower.
+        let code = crate::shaders::variant(&pass.pipeline, &defines)
+            .or_else(|| crate::shaders::variant(&pass.pipeline, &[]))
+            .unwrap_or(if hybrid {
+                crate::shaders::TRACE_HYBRID_COMP
+            } else {
+                crate::shaders::TRACE_TRACE_COMP
+            });
         let mut compute = ComputePipeline::new(
             ctx,
             &ComputeDesc {
