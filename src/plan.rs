@@ -1401,7 +1401,7 @@ fn hybrid_passes(
     ]
 }
 
-/// The raytrace kernels' `// lampa-variants:` macros, in their order, each with the
+/// The trace kernels' `// lampa-variants:` macros, in their order, each with the
 /// specialisation constant whose 0 lets the plan pick the kernel without that code.
 pub(crate) const TRACE_VARIANTS: [(u32, &str); 3] = [
     (spec_id::HAS_TRIANGLES, "LAMPA_WITHOUT_TRIANGLES"),
@@ -1409,7 +1409,7 @@ pub(crate) const TRACE_VARIANTS: [(u32, &str); 3] = [
     (spec_id::HAS_EXACT_FRESNEL, "LAMPA_WITHOUT_EXACT_FRESNEL"),
 ];
 
-/// The raytrace kernel's variant (its `// lampa-variants:` macros, in their order): without the
+/// A trace kernel's variant (its `// lampa-variants:` macros, in their order): without the
 /// code of a primitive kind the scene has none of, and without exact Fresnel where no material
 /// asks for it, as its specialisation constants already say (`--no-plan` keeps them all, so it
 /// gets the kernel with everything).
