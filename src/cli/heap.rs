@@ -45,6 +45,15 @@ pub fn on_huge_pages() {
         let Some(value) = with_huge_pages(&tunables) else {
             return;
         };
+        // Run through the dynamic loader (`ld-linux-x86-64.so.2 lampa ...`), the executable is
+        // the loader, and starting it again with lampa's arguments would not start lampa.
+        let exe = std::fs::read_link("/proc/self/exe").unwrap_or_default();
+        if exe
+            .file_name()
+            .is_none_or(|name| name.to_string_lossy().starts_with("ld-"))
+        {
+            return;
+        }
         let mut args = std::env::args_os();
         let Some(arg0) = args.next() else {
             return;

@@ -76,6 +76,29 @@ fn render_a_scene_file_to_exr() {
     assert!(image.pixels().all(|p| p.0.iter().all(|c| c.is_finite())));
 }
 
+/// lampa starts itself again for glibc's huge-page tunable (src/cli/heap.rs); run through the
+/// dynamic loader, the executable is the loader, and that exec had started the loader with
+/// lampa's arguments (`lampa render ...` exited 127, `--version` printed the loader's version).
+#[test]
+fn run_through_the_dynamic_loader_it_is_still_lampa() {
+    let loader = Path::new("/lib64/ld-linux-x86-64.so.2");
+    if !cfg!(all(target_os = "linux", target_arch = "x86_64")) || !loader.exists() {
+        return;
+    }
+    for tunables in [None, Some("glibc.malloc.hugetlb=0")] {
+        let mut command = Command::new(loader);
+        command.arg(env!("CARGO_BIN_EXE_lampa")).arg("--version");
+        command.env_remove("GLIBC_TUNABLES");
+        if let Some(t) = tunables {
+            command.env("GLIBC_TUNABLES", t);
+        }
+        let out = command.output().expect("the loader runs");
+        assert!(out.status.success(), "{}", stderr(&out));
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.starts_with("lampa "), "{text}");
+    }
+}
+
 #[test]
 fn info_names_the_device() {
     let out = lampa(&["info"], &repo());
