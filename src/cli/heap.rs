@@ -10,10 +10,12 @@
 //! anything else; the exec costs about 2 ms.
 //!
 //! Whitted's and the bunny's `lampa render` processes, twelve alternating runs each with the
-//! tunable at 0 and at 1, median: 0.245 -> 0.22 s and 0.395 -> 0.355 s (the README's tracer
-//! notes). A `GLIBC_TUNABLES` that already names
-//! `glibc.malloc.hugetlb` (`=0` turns it off) is left as it is, and so is a program that uses
-//! lampa as a library.
+//! tunable at 0 and at 1, median: 0.245 -> 0.22 s and 0.395 -> 0.355 s (the README's "The whole
+//! process, profiled with symbols").
+//!
+//! Left as they are: a `GLIBC_TUNABLES` that already names `glibc.malloc.hugetlb` (`=0` turns
+//! it off, for a debugger that should not see the exec), a run through the dynamic loader (the
+//! executable is then the loader), and a program that uses lampa as a library.
 
 /// The tunable this sets.
 #[cfg_attr(not(all(target_os = "linux", target_env = "gnu")), allow(dead_code))]
