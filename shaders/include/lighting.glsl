@@ -100,21 +100,12 @@ vec3 positional_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v, bo
 }
 
 // Light `light` at surface point x (camera-relative) with unit normal n and unit view vector v,
-// of whichever kind it is. Degenerate cases are those of the reference (src/reference/light.rs
-// lists them).
-vec3 light_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v) {
-    uint kind = light.kind.x;
-    if (HAS_DIRECTIONAL && kind == LIGHT_DIRECTIONAL) {
-        return directional_contribution(light, m, n, v);
-    }
-    return positional_contribution(light, m, x, n, v, HAS_SPOT && kind == LIGHT_SPOT);
-}
-
-// light_contribution, and in `ambient_only` what it is for m without its diffuse and specular
-// colours (a shadowed light's term, SPEC 3), from the same evaluation of the light. With those two
-// zero, light_terms adds +0 to the ambient product (finite colours times finite cosines) and
-// returns that product, so this equals light_contribution of such a material to the bit; the
-// light's attenuation, spot factor and direction are computed once rather than twice.
+// of whichever kind it is, and in `ambient_only` what it is for m without its diffuse and
+// specular colours (a shadowed light's term, SPEC 3), from the same evaluation of the light. With
+// those two zero, light_terms adds +0 to the ambient product (finite colours times finite
+// cosines) and returns that product, so `ambient_only` equals this function's result for such a
+// material to the bit. Degenerate cases are those of the reference (src/reference/light.rs lists
+// them).
 vec3 light_contribution_split(Light light, Material m, vec3 x, vec3 n, vec3 v,
                               out vec3 ambient_only) {
     vec3 ambient = saturate_colour(m.ambient.xyz * light.ambient.xyz);
@@ -127,6 +118,12 @@ vec3 light_contribution_split(Light light, Material m, vec3 x, vec3 n, vec3 v,
     float factor = positional_factor(light, x, n, HAS_SPOT && kind == LIGHT_SPOT, l);
     ambient_only = saturate_colour(factor * ambient);
     return saturate_colour(factor * light_terms(light, m, l, n, v));
+}
+
+// light_contribution_split without the shadowed term (the compiler drops it).
+vec3 light_contribution(Light light, Material m, vec3 x, vec3 n, vec3 v) {
+    vec3 unused;
+    return light_contribution_split(light, m, x, n, v, unused);
 }
 
 vec3 shade(Material m, vec3 global_ambient, vec3 x, vec3 n, vec3 v) {
