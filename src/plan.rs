@@ -4,7 +4,7 @@
 
 use crate::gpu::types::{GpuLight, GpuMaterial, GpuVertex};
 use crate::scene::tessellate::WorldMesh;
-use crate::scene::{LightKind, Mode, Scene, Shading};
+use crate::scene::{Geometry, LightKind, Mode, Scene, Shading};
 use serde::Serialize;
 
 /// What the planner needs to know of the device.
@@ -368,6 +368,10 @@ pub struct Plan {
     /// Indices into `Scene::materials` of the materials uploaded: those some triangle uses, and
     /// their back materials with two-sided lighting. The GPU's material `i` is `materials[i]`.
     pub materials: Vec<usize>,
+    /// Indices into `Scene::objects` of the objects whose back faces the raster pass culls:
+    /// closed surfaces wholly beyond the near plane, whose back faces their front faces always
+    /// hide ([`hidden_back_faces`]). Empty without a raster pass and with `--no-plan`.
+    pub culled_objects: Vec<usize>,
     /// What the scene has that is not rendered, and why.
     pub left_out: Vec<LeftOut>,
     /// The buffers to allocate.
@@ -427,6 +431,55 @@ fn contributes(light: &crate::scene::Light) -> bool {
     light.ambient.max_element() > 0.0
         || light.diffuse.max_element() > 0.0
         || light.specular.max_element() > 0.0
+}
+
+/// The objects whose back faces can never show, so the raster pass may cull them: spheres (lampa
+/// tessellates a sphere as a closed surface, and a transform, whose scale is non-zero, keeps it
+/// closed with its fronts outward: `build_world` keeps fronts counter-clockwise under mirroring)
+/// whose every vertex lies beyond the near plane. The eye is then outside the sphere and the near
+/// plane cuts no hole in it, so a ray from the eye leaves the closed surface through a back face
+/// only after entering it through a front face, nearer: the depth test would reject every back
+/// face's fragment anyway. (The far plane cannot uncover one either: it clips the farther of
+/// the two first.) Culling them spares the rasteriser their setup, about half a sphere's
+/// triangles. Open meshes and planes are never culled: their back faces may be what the eye
+/// sees; a closed OBJ mesh is not detected, as a mesh's winding alone does not prove that.
+///
+/// The margin covers the single-precision camera-relative positions the GPU clips: a thousandth
+/// of the near distance, plus 1e-5 of the farthest vertex's distance (f32 keeps 6e-8 of it).
+pub fn hidden_back_faces(scene: &Scene, world: &WorldMesh) -> Vec<usize> {
+    let camera = &scene.camera;
+    let forward = (camera.target - camera.eye).normalize_or_zero();
+    if forward == glam::DVec3::ZERO {
+        return Vec::new();
+    }
+    let spheres: Vec<bool> = scene
+        .objects
+        .iter()
+        .map(|o| matches!(o.geometry, Geometry::Sphere { .. }))
+        .collect();
+    // Per object: the nearest vertex depth along the view and the farthest vertex distance.
+    let mut nearest = vec![f64::INFINITY; scene.objects.len()];
+    let mut farthest = vec![0.0f64; scene.objects.len()];
+    for (triangle, &object) in world.triangles.iter().zip(&world.object) {
+        let o = object as usize;
+        if !spheres.get(o).copied().unwrap_or(false) {
+            continue;
+        }
+        for &v in triangle {
+            let Some(&p) = world.positions.get(v as usize) else {
+                continue;
+            };
+            let offset = p - camera.eye;
+            nearest[o] = nearest[o].min(offset.dot(forward));
+            farthest[o] = farthest[o].max(offset.length());
+        }
+    }
+    (0..scene.objects.len())
+        .filter(|&o| {
+            let margin = 1e-3 * camera.near + 1e-5 * farthest[o];
+            spheres[o] && nearest[o].is_finite() && nearest[o] > camera.near + margin
+        })
+        .collect()
 }
 
 /// Why a static point or spot light lights nothing, if it does not: its attenuation at the nearest
@@ -683,6 +736,20 @@ pub fn plan_with(
                 "the device offers {:?} samples; {} jittered renders of {}x MSAA are averaged",
                 caps.sample_counts, sampling.jitter_passes, sampling.msaa
             ),
+        });
+    }
+
+    let culled_objects = if raytrace || keep {
+        Vec::new()
+    } else {
+        hidden_back_faces(scene, world)
+    };
+    if !culled_objects.is_empty() {
+        left_out.push(LeftOut {
+            what: format!("back faces of object(s) {culled_objects:?} (culled in the raster pass)"),
+            reason: "closed spheres wholly beyond the near plane: their front faces hide every \
+                     back face"
+                .into(),
         });
     }
 
@@ -1004,6 +1071,7 @@ pub fn plan_with(
         passes,
         lights,
         materials,
+        culled_objects,
         left_out,
         buffers,
         images,
@@ -1542,10 +1610,14 @@ pub struct Draw {
     pub material: u32,
     /// Its back material's GPU index (itself without one), pushed beside it.
     pub back: u32,
+    /// Whether its back faces are culled: its triangles are of objects in
+    /// [`Plan::culled_objects`], whose back faces the front faces always hide.
+    pub cull_back: bool,
 }
 
-/// The raster pass's index buffer and its draws, one per GPU material: the world's triangles
-/// sorted by material, in their order within each. The material is a push constant per draw
+/// The raster pass's index buffer and its draws, one per GPU material and culling (the triangles
+/// of `culled_objects` in a draw of their own): the world's triangles sorted by material, then
+/// culling, in their order within each. The material is a push constant per draw
 /// rather than a per-vertex attribute, so a shader's material loads are uniform (llvmpipe loads
 /// a storage buffer at an index it cannot prove uniform lane by lane, lp_bld_nir_soa.c), as
 /// OpenGL's glMaterial is state per draw, and a vertex shared by two materials is uploaded once.
@@ -1555,21 +1627,34 @@ pub fn raster_draws(
     world: &WorldMesh,
     gpu_index: &[u32],
     materials: &[GpuMaterial],
+    culled_objects: &[usize],
 ) -> (Vec<u32>, Vec<Draw>) {
     let material_of = |t: usize| {
         let m = world.triangle_material[t] as usize;
         gpu_index.get(m).copied().unwrap_or(0)
     };
+    let mut object_culled = Vec::new();
+    for &o in culled_objects {
+        if object_culled.len() <= o {
+            object_culled.resize(o + 1, false);
+        }
+        object_culled[o] = true;
+    }
+    let culled = |t: usize| {
+        let object = world.object.get(t).map_or(usize::MAX, |&o| o as usize);
+        object_culled.get(object).copied().unwrap_or(false)
+    };
     let mut order: Vec<usize> = (0..world.triangles.len()).collect();
     // Stable: each material's triangles keep the mesh's order, and with it the vertex reuse
     // the rasteriser's vertex cache sees.
-    order.sort_by_key(|&t| material_of(t));
+    order.sort_by_key(|&t| (material_of(t), culled(t)));
     let mut indices = Vec::with_capacity(world.triangles.len() * 3);
     let mut draws: Vec<Draw> = Vec::new();
     for t in order {
         let material = material_of(t);
+        let cull_back = culled(t);
         match draws.last_mut() {
-            Some(d) if d.material == material => d.index_count += 3,
+            Some(d) if d.material == material && d.cull_back == cull_back => d.index_count += 3,
             _ => draws.push(Draw {
                 first_index: indices.len() as u32,
                 index_count: 3,
@@ -1577,6 +1662,7 @@ pub fn raster_draws(
                 back: materials
                     .get(material as usize)
                     .map_or(material, |m| m.back.x),
+                cull_back,
             }),
         }
         indices.extend_from_slice(&world.triangles[t]);
@@ -1731,12 +1817,13 @@ mod tests {
             m.back.x = g as u32;
         }
         materials[1].back.x = 0;
-        let (indices, draws) = raster_draws(&world, &gpu_index, &materials);
+        let (indices, draws) = raster_draws(&world, &gpu_index, &materials, &[]);
         let draw = |first_index, index_count, material, back| Draw {
             first_index,
             index_count,
             material,
             back,
+            cull_back: false,
         };
         assert_eq!(
             draws,
@@ -1746,6 +1833,73 @@ mod tests {
         // Every triangle once, each material's in the mesh's order.
         let triangles: Vec<u32> = indices.chunks(3).map(|t| t[0]).collect();
         assert_eq!(triangles, [1, 4, 3, 0, 2, 5]);
+
+        // Triangles 0, 2 and 4 of object 1, culled: each material's culled triangles make a
+        // draw of their own after its others.
+        let world = WorldMesh {
+            object: vec![1, 0, 1, 0, 1, 0],
+            ..world
+        };
+        let (indices, draws) = raster_draws(&world, &gpu_index, &materials, &[1]);
+        let culled = |d: Draw| Draw {
+            cull_back: true,
+            ..d
+        };
+        assert_eq!(
+            draws,
+            [
+                draw(0, 3, 0, 0),
+                culled(draw(3, 3, 0, 0)),
+                draw(6, 3, 1, 0),
+                draw(9, 3, 2, 2),
+                culled(draw(12, 6, 2, 2)),
+            ]
+        );
+        let triangles: Vec<u32> = indices.chunks(3).map(|t| t[0]).collect();
+        assert_eq!(triangles, [1, 4, 3, 5, 0, 2]);
+    }
+
+    #[test]
+    fn only_spheres_wholly_beyond_the_near_plane_lose_their_back_faces() {
+        let at = |eye: &str, near: f64| {
+            let scene = scene(&format!(
+                r#"
+                [camera]
+                eye = {eye}
+                target = [0, 0, 0]
+                near = {near}
+                [[object]]
+                sphere = {{ center = [0, 0, 0], radius = 1 }}
+                [[object]]
+                sphere = {{ center = [0, 0, 0], radius = 1 }}
+                translate = [3, 0, 0]
+                scale = [-1, 2, 0.5]
+                [[object]]
+                plane = {{ center = [0, -1, 0], normal = [0, 1, 0], size = [4, 4] }}
+                [[object]]
+                sphere = {{ center = [0, 0, -30], radius = 1 }}
+                "#
+            ));
+            let world = crate::scene::tessellate::build_world(&scene);
+            let plan = plan(&scene, &DeviceCaps::unlimited(), &world).unwrap();
+            assert_eq!(
+                plan.left_out
+                    .iter()
+                    .any(|l| l.what.starts_with("back faces")),
+                !plan.culled_objects.is_empty()
+            );
+            plan.culled_objects
+        };
+        // The plane never; a sphere behind the camera neither (its depths are negative).
+        assert_eq!(at("[0, 0, 10]", 0.1), [0, 1, 3]);
+        assert_eq!(at("[0, 0, -20]", 0.1), [0, 1]);
+        // The eye inside sphere 0 (and the near plane through sphere 1 beside it); then the
+        // near plane through sphere 0 only (sphere 1's nearest depth is 9.5).
+        assert_eq!(at("[0, 0, 0.5]", 0.1), [3]);
+        assert_eq!(at("[0, 0, 10]", 9.2), [1, 3]);
+        // Within the margin of the near plane: kept.
+        assert_eq!(at("[0, 0, 10]", 8.999), [1, 3]);
+        assert_eq!(at("[0, 0, 10]", 8.98), [0, 1, 3]);
     }
 
     const SCENE: &str = r#"

@@ -1061,7 +1061,8 @@ impl InitialData {
     fn new(scene: &Scene, plan: &Plan, world: &WorldMesh) -> InitialData {
         let gpu_index = plan::gpu_material_index(scene.materials.len(), &plan.materials);
         let material_data = gpu_materials(scene, &plan.materials, &gpu_index);
-        let (index_data, draws) = plan::raster_draws(world, &gpu_index, &material_data);
+        let (index_data, draws) =
+            plan::raster_draws(world, &gpu_index, &material_data, &plan.culled_objects);
         let eye = scene.camera.eye;
         let vertex_data = world
             .positions

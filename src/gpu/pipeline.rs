@@ -68,8 +68,9 @@ pub struct GraphicsDesc<'a> {
     pub vertex_attributes: &'a [vk::VertexInputAttributeDescription],
 }
 
-/// A triangle-list pipeline for dynamic rendering, no culling (two-sided lighting needs both
-/// faces), reversed-Z depth (GREATER), counter-clockwise fronts as OpenGL's default.
+/// A triangle-list pipeline for dynamic rendering, reversed-Z depth (GREATER), counter-clockwise
+/// fronts as OpenGL's default. The cull mode is dynamic state (core in Vulkan 1.3), set per draw:
+/// only the plan knows which draws' back faces can never show (see `plan::hidden_back_faces`).
 pub fn graphics_pipeline(ctx: &Context, desc: &GraphicsDesc<'_>) -> Result<vk::Pipeline> {
     let vert = shader_module(ctx, desc.vertex)?;
     let frag = match shader_module(ctx, desc.fragment) {
@@ -126,7 +127,11 @@ pub fn graphics_pipeline(ctx: &Context, desc: &GraphicsDesc<'_>) -> Result<vk::P
         })
         .collect();
     let blend = vk::PipelineColorBlendStateCreateInfo::default().attachments(&attachments);
-    let dynamic_states = [vk::DynamicState::VIEWPORT, vk::DynamicState::SCISSOR];
+    let dynamic_states = [
+        vk::DynamicState::VIEWPORT,
+        vk::DynamicState::SCISSOR,
+        vk::DynamicState::CULL_MODE,
+    ];
     let dynamic = vk::PipelineDynamicStateCreateInfo::default().dynamic_states(&dynamic_states);
     let colour_formats = desc.colour_formats;
     let mut rendering = vk::PipelineRenderingCreateInfo::default()

@@ -405,7 +405,17 @@ impl Pass for RasterPass {
             d.cmd_push_constants(cmd, self.layout, stages, 0, bytemuck::bytes_of(input.frame));
             d.cmd_bind_vertex_buffers(cmd, 0, &[vertices.raw], &[0]);
             d.cmd_bind_index_buffer(cmd, indices.raw, 0, vk::IndexType::UINT32);
+            let mut culling = None;
             for draw in &self.draws {
+                if culling != Some(draw.cull_back) {
+                    let mode = if draw.cull_back {
+                        vk::CullModeFlags::BACK
+                    } else {
+                        vk::CullModeFlags::NONE
+                    };
+                    d.cmd_set_cull_mode(cmd, mode);
+                    culling = Some(draw.cull_back);
+                }
                 let materials = [draw.material, draw.back];
                 d.cmd_push_constants(
                     cmd,

@@ -5,8 +5,13 @@
 //!
 //! ```text
 //! cargo bench --bench versus_opengl [-- --frames N --rounds R --shading vertex|pixel --samples 1|4
-//!     --target float|8-bit]
+//!     --target float|8-bit --gl-cull]
 //! ```
+//!
+//! lampa's plan culls the back faces of closed spheres wholly beyond the near plane (the scene's
+//! four spheres here), which the depth test would reject anyway; GL draws every triangle, as the
+//! OpenGL 1.x program it stands for would. `--gl-cull` has GL cull the same back faces, for the
+//! ratio with that work taken out of both sides.
 //!
 //! For vertex and pixel shading at 1 and 4 samples it prints, in milliseconds per frame (medians):
 //!
@@ -49,6 +54,9 @@ struct Options {
     samples: Option<u32>,
     /// Only this colour target (`float` or `8-bit`); both when `None`.
     target: Option<String>,
+    /// GL culls the back faces lampa's plan culls (`--gl-cull`); by default it draws them all,
+    /// as the OpenGL 1.x program it stands for, which knows nothing of closed surfaces, would.
+    gl_cull: bool,
 }
 
 fn options() -> Result<Options, String> {
@@ -58,6 +66,7 @@ fn options() -> Result<Options, String> {
         shading: None,
         samples: None,
         target: None,
+        gl_cull: false,
     };
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
@@ -73,6 +82,7 @@ fn options() -> Result<Options, String> {
             "--shading" => o.shading = args.next(),
             "--samples" => o.samples = args.next().and_then(|v| v.parse().ok()),
             "--target" => o.target = args.next(),
+            "--gl-cull" => o.gl_cull = true,
             // cargo bench passes --bench; other harness flags mean nothing here.
             _ => {}
         }
@@ -163,15 +173,20 @@ fn run(
         .iter()
         .map(|l| scene::animation::pose(l, 0.0))
         .collect();
-    let gl_frame = gl::scene::gl_frame(&scene, &world, &lights);
-    let replay = gl.replay(&gl_frame, samples)?;
-    let mut rgba = vec![0u8; width as usize * height as usize * 4];
     let options = PlanOptions {
         output,
         ..Default::default()
     };
     let mut renderer =
-        Renderer::with_options(ctx.clone(), scene, options).map_err(|e| e.to_string())?;
+        Renderer::with_options(ctx.clone(), scene.clone(), options).map_err(|e| e.to_string())?;
+    let gl_culled = if o.gl_cull {
+        renderer.plan().culled_objects.clone()
+    } else {
+        Vec::new()
+    };
+    let gl_frame = gl::scene::gl_frame_culling(&scene, &world, &lights, &gl_culled);
+    let replay = gl.replay(&gl_frame, samples)?;
+    let mut rgba = vec![0u8; width as usize * height as usize * 4];
     let format = renderer.plan().target.format;
     let times = vec![0.0; o.frames];
 
@@ -299,6 +314,14 @@ fn bench() -> Result<(), String> {
     println!(
         "OpenGL: {gl_renderer}, {gl_version}; Vulkan: {}",
         ctx.info().name
+    );
+    println!(
+        "GL culls {}",
+        if o.gl_cull {
+            "the back faces lampa's plan culls (--gl-cull)"
+        } else {
+            "nothing (lampa culls the back faces its plan lists; --gl-cull has GL cull them too)"
+        }
     );
     println!();
     println!(

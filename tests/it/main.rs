@@ -10,6 +10,7 @@ mod bad_input;
 mod bvh_traversal;
 mod cli;
 mod colour_target;
+mod culling;
 mod exercise_scenes;
 mod faults;
 mod fuzz_replay;

@@ -209,6 +209,8 @@ pub struct Batch {
     pub front: GlMaterial,
     pub back: GlMaterial,
     pub indices: Vec<u32>,
+    /// Drawn with GL_CULL_FACE (back faces), as lampa culls them (`Plan::culled_objects`).
+    pub cull_back: bool,
 }
 
 /// Everything one fixed-function frame needs. Matrices are column-major, as `glLoadMatrixf` takes.
@@ -446,6 +448,12 @@ impl Gl {
             (gl.glVertexPointer)(3, GL_FLOAT, 0, frame.positions.as_ptr().cast());
             (gl.glNormalPointer)(GL_FLOAT, 0, frame.normals.as_ptr().cast());
             for batch in &frame.batches {
+                // glCullFace's default is GL_BACK and glFrontFace's GL_CCW, lampa's fronts.
+                if batch.cull_back {
+                    (gl.glEnable)(GL_CULL_FACE);
+                } else {
+                    (gl.glDisable)(GL_CULL_FACE);
+                }
                 for (face, m) in [(GL_FRONT, &batch.front), (GL_BACK, &batch.back)] {
                     (gl.glMaterialfv)(face, GL_AMBIENT, m.ambient.as_ptr());
                     (gl.glMaterialfv)(face, GL_DIFFUSE, m.diffuse.as_ptr());

@@ -32,6 +32,17 @@ pub fn gl_frame(
     world: &tessellate::WorldMesh,
     lights: &[scene::PosedLight],
 ) -> GlFrame {
+    gl_frame_culling(scene, world, lights, &[])
+}
+
+/// [`gl_frame`] with the back faces of `culled_objects` culled (in batches of their own), as
+/// lampa's raster pass culls those its plan lists.
+pub fn gl_frame_culling(
+    scene: &Scene,
+    world: &tessellate::WorldMesh,
+    lights: &[scene::PosedLight],
+    culled_objects: &[usize],
+) -> GlFrame {
     let cam = &scene.camera;
     let (forward, _, up) = camera::basis(cam);
     let view = glam::dcamera::rh::view::look_to_mat4(DVec3::ZERO, forward, up);
@@ -77,19 +88,29 @@ pub fn gl_frame(
         })
         .collect();
 
-    let mut by_material: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
-    for (tri, &m) in world.triangles.iter().zip(&world.triangle_material) {
-        by_material.entry(m).or_default().extend_from_slice(tri);
+    let mut by_material: BTreeMap<(u32, bool), Vec<u32>> = BTreeMap::new();
+    for ((tri, &m), &o) in world
+        .triangles
+        .iter()
+        .zip(&world.triangle_material)
+        .zip(&world.object)
+    {
+        let cull = culled_objects.contains(&(o as usize));
+        by_material
+            .entry((m, cull))
+            .or_default()
+            .extend_from_slice(tri);
     }
     let batches = by_material
         .into_iter()
-        .map(|(m, indices)| {
+        .map(|((m, cull_back), indices)| {
             let front = &scene.materials[m as usize];
             let back = &scene.materials[front.back.unwrap_or(m as usize)];
             Batch {
                 front: gl_material(front),
                 back: gl_material(back),
                 indices,
+                cull_back,
             }
         })
         .collect();
