@@ -374,6 +374,34 @@ fn open_context(device: Option<String>) -> Result<Arc<Context>, Error> {
     Ok(Arc::new(Context::new(&options)?))
 }
 
+/// Runs `load` (the scene's files read and parsed, the command line checked) while the device
+/// opens on a thread of its own: the Vulkan loader and drivers take 35-55 ms to start on lavapipe
+/// here, and a large OBJ as long again to parse. `load`'s error comes first, as it would with
+/// the two in turn (a bad scene is exit status 2 whatever the device); the device is then
+/// dropped once open.
+fn load_while_opening<T>(
+    device: Option<String>,
+    load: impl FnOnce() -> anyhow::Result<T>,
+) -> anyhow::Result<(T, Arc<Context>)> {
+    let fallback = device.clone();
+    let opening = std::thread::Builder::new()
+        .name("lampa-device".into())
+        .spawn(move || open_context(device));
+    let loaded = load();
+    let opened = match opening {
+        Ok(thread) => thread
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
+        // No thread to be had: in turn, then.
+        Err(_) => {
+            let loaded = loaded?;
+            return Ok((loaded, open_context(fallback)?));
+        }
+    };
+    let loaded = loaded?;
+    Ok((loaded, opened?))
+}
+
 /// With LAMPA_VALIDATION=1 every message was printed as it came; any at all fails the run.
 fn validation_verdict(ctx: &Context) -> ExitCode {
     let messages = ctx.validation_messages();
@@ -401,33 +429,37 @@ fn interrupted_verdict(ctx: &Context, signal: i32, line: &str) -> ExitCode {
 }
 
 fn render(args: RenderArgs) -> anyhow::Result<ExitCode> {
-    let mut scene = load(args.scene.as_deref())?;
-    apply_overrides(&mut scene, &args.overrides)?;
-    let kind = capture::output_kind(Path::new(&args.output)).map_err(Error::from)?;
-    let frames = cli::frames::Selection::new(
-        &scene.animation,
-        args.time,
-        args.frames.as_deref(),
-        args.all_frames,
-        kind,
-        &args.output,
-    )?;
-    if args.skip_existing && kind == OutputKind::Gif {
-        return Err(Error::Usage(format!(
-            "--skip-existing: {} is one file holding every frame, so there are no frames to skip; \
-             write numbered frames (frames/room_{{frame:04}}.png) to render a sequence that can \
-             resume",
-            args.output
-        ))
-        .into());
-    }
-    // A typo in the output folder fails now, not after a long render.
-    frames.check_targets()?;
-    let ctx = open_context(args.overrides.device.clone())?;
-    let fps = scene.animation.fps;
-    let encoding = scene.output.encoding;
-    let mut renderer =
-        Renderer::with_options(ctx.clone(), scene, args.overrides.plan_options(kind.into()))?;
+    let ((prepared, kind, frames), ctx) =
+        load_while_opening(args.overrides.device.clone(), || {
+            let mut scene = load(args.scene.as_deref())?;
+            apply_overrides(&mut scene, &args.overrides)?;
+            let kind = capture::output_kind(Path::new(&args.output)).map_err(Error::from)?;
+            let frames = cli::frames::Selection::new(
+                &scene.animation,
+                args.time,
+                args.frames.as_deref(),
+                args.all_frames,
+                kind,
+                &args.output,
+            )?;
+            if args.skip_existing && kind == OutputKind::Gif {
+                return Err(Error::Usage(format!(
+                "--skip-existing: {} is one file holding every frame, so there are no frames to \
+                 skip; write numbered frames (frames/room_{{frame:04}}.png) to render a sequence \
+                 that can resume",
+                args.output
+            ))
+                .into());
+            }
+            // A typo in the output folder fails now, not after a long render.
+            frames.check_targets()?;
+            let prepared =
+                lampa::plan::Prepared::new(scene, args.overrides.plan_options(kind.into()))?;
+            Ok((prepared, kind, frames))
+        })?;
+    let fps = prepared.scene().animation.fps;
+    let encoding = prepared.scene().output.encoding;
+    let mut renderer = Renderer::from_prepared(ctx.clone(), prepared)?;
     if args.explain {
         cli::output::eprint(&renderer.plan().describe());
     }
@@ -490,9 +522,11 @@ fn progress_bar(count: usize, unit: &str, quiet: bool) -> indicatif::ProgressBar
 }
 
 fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
-    let mut scene = load(args.scene.as_deref())?;
-    apply_overrides(&mut scene, &args.overrides)?;
-    let ctx = open_context(args.overrides.device.clone())?;
+    let (scene, ctx) = load_while_opening(args.overrides.device.clone(), || {
+        let mut scene = load(args.scene.as_deref())?;
+        apply_overrides(&mut scene, &args.overrides)?;
+        Ok(scene)
+    })?;
     let label = args
         .scene
         .as_ref()

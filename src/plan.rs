@@ -563,6 +563,112 @@ pub fn plan_with(
     world: &WorldMesh,
     options: PlanOptions,
 ) -> Result<Plan, PlanError> {
+    plan_over(scene, caps, world, None, options)
+}
+
+/// The mode a plan renders `scene` in: SPEC 4's `auto` is raster when nothing is traced, else
+/// hybrid (and always hybrid with `--no-plan`, `keep`).
+fn planned_mode(scene: &Scene, keep: bool) -> Mode {
+    let traced = keep || scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows;
+    match scene.render.mode {
+        Mode::Auto if traced => Mode::Hybrid,
+        Mode::Auto => Mode::Raster,
+        other => other,
+    }
+}
+
+/// The BVH a plan of `scene` traces over `world`, `None` where nothing is traced: the part of
+/// planning that no device limit decides (and the longest for a large mesh), so that
+/// [`Prepared`] can build it before a device is open.
+fn traced_bvh(
+    scene: &Scene,
+    world: &WorldMesh,
+    options: PlanOptions,
+) -> Result<Option<std::sync::Arc<crate::bvh::Bvh>>, PlanError> {
+    let keep = options.keep_everything;
+    let mode = planned_mode(scene, keep);
+    if !matches!(mode, Mode::Raytrace | Mode::Hybrid) {
+        return Ok(None);
+    }
+    let materials = if keep {
+        (0..scene.materials.len()).collect()
+    } else {
+        used_materials(scene, world)
+    };
+    let gpu_index = gpu_material_index(scene.materials.len(), &materials);
+    let hybrid = mode == Mode::Hybrid;
+    let prims = crate::bvh::primitives_with(scene, world, !hybrid);
+    let bvh = if (1..=crate::bvh::LIST_LIMIT).contains(&prims.len()) && !keep {
+        crate::bvh::build_list(&prims, scene.camera.eye, &gpu_index)
+    } else {
+        crate::bvh::build(
+            &prims,
+            scene.camera.eye,
+            &gpu_index,
+            crate::bvh::preset_for(prims.len()),
+        )
+    }
+    .map_err(|e| PlanError::Unsupported(e.to_string()))?;
+    Ok(Some(std::sync::Arc::new(bvh)))
+}
+
+/// A scene made ready for planning without a device: validated, flattened into its world mesh,
+/// and its BVH built where it traces rays. The command line prepares the scene while the device
+/// opens on another thread (the Vulkan loader and drivers take 35-55 ms to start on lavapipe, a
+/// 59k-triangle OBJ about as long to parse and its BVH longer to build);
+/// [`crate::Renderer::from_prepared`] plans and builds from it.
+#[derive(Debug)]
+pub struct Prepared {
+    pub(crate) scene: Scene,
+    pub(crate) world: WorldMesh,
+    pub(crate) bvh: Option<std::sync::Arc<crate::bvh::Bvh>>,
+    pub(crate) options: PlanOptions,
+    /// Wall time of the preparation, in milliseconds.
+    pub(crate) ms: f64,
+}
+
+impl Prepared {
+    /// Validates `scene` ([`Scene::validate`]), flattens it and builds its BVH for `options`.
+    pub fn new(scene: Scene, options: PlanOptions) -> Result<Prepared, crate::Error> {
+        scene.validate()?;
+        let started = std::time::Instant::now();
+        let world = crate::scene::tessellate::build_world(&scene);
+        let bvh = traced_bvh(&scene, &world, options)?;
+        Ok(Prepared {
+            scene,
+            world,
+            bvh,
+            options,
+            ms: started.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+
+    /// The scene prepared.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Plans the prepared scene for a device with `caps`.
+    pub fn plan(&self, caps: &DeviceCaps) -> Result<Plan, PlanError> {
+        plan_over(
+            &self.scene,
+            caps,
+            &self.world,
+            self.bvh.clone().map(Some),
+            self.options,
+        )
+    }
+}
+
+/// [`plan_with`], over a BVH already built by [`traced_bvh`] for the same scene, world and
+/// options where `bvh` is `Some`.
+fn plan_over(
+    scene: &Scene,
+    caps: &DeviceCaps,
+    world: &WorldMesh,
+    bvh: Option<Option<std::sync::Arc<crate::bvh::Bvh>>>,
+    options: PlanOptions,
+) -> Result<Plan, PlanError> {
     let keep = options.keep_everything;
     let triangles = world.triangles.len() as u64;
     // Indices are 32-bit.
@@ -580,12 +686,7 @@ pub fn plan_with(
         )));
     }
     let traced = keep || scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows;
-    // SPEC 4: auto is raster when nothing is traced, else hybrid.
-    let mode = match scene.render.mode {
-        Mode::Auto if traced => Mode::Hybrid,
-        Mode::Auto => Mode::Raster,
-        other => other,
-    };
+    let mode = planned_mode(scene, keep);
     let raytrace = mode == Mode::Raytrace;
     let hybrid = mode == Mode::Hybrid;
     let vertex_shading = scene.render.shading == Shading::Vertex;
@@ -754,24 +855,10 @@ pub fn plan_with(
     }
 
     let target = colour_target(options.output, scene.output.encoding, mode, sampling);
-    let gpu_index = gpu_material_index(scene.materials.len(), &materials);
     let vertices = world.positions.len() as u64;
-    let bvh = if raytrace || hybrid {
-        let prims = crate::bvh::primitives_with(scene, world, !hybrid);
-        let bvh = if (1..=crate::bvh::LIST_LIMIT).contains(&prims.len()) && !keep {
-            crate::bvh::build_list(&prims, scene.camera.eye, &gpu_index)
-        } else {
-            crate::bvh::build(
-                &prims,
-                scene.camera.eye,
-                &gpu_index,
-                crate::bvh::preset_for(prims.len()),
-            )
-        }
-        .map_err(|e| PlanError::Unsupported(e.to_string()))?;
-        Some(std::sync::Arc::new(bvh))
-    } else {
-        None
+    let bvh = match bvh {
+        Some(prepared) => prepared,
+        None => traced_bvh(scene, world, options)?,
     };
     if bvh.is_some() && !keep {
         left_out.extend(traced_code_left_out(scene));

@@ -165,11 +165,32 @@ impl Renderer {
         scene: Scene,
         options: plan::PlanOptions,
     ) -> Result<Renderer, Error> {
-        scene.validate()?;
+        Renderer::from_prepared(ctx, plan::Prepared::new(scene, options)?)
+    }
+
+    /// [`Renderer::with_options`] of a scene prepared (validated, flattened, its BVH built)
+    /// beforehand, perhaps on another thread while `ctx` was opening.
+    ///
+    /// ```no_run
+    /// # fn main() -> Result<(), lampa::Error> {
+    /// let opening = std::thread::spawn(|| lampa::Context::new(&lampa::ContextOptions::from_env()));
+    /// let scene = lampa::Scene::load("assets/scenes/bunny.toml")?;
+    /// let prepared = lampa::plan::Prepared::new(scene, Default::default())?;
+    /// let ctx = std::sync::Arc::new(opening.join().expect("no panic")?);
+    /// let mut renderer = lampa::Renderer::from_prepared(ctx, prepared)?;
+    /// let frame = renderer.render(0.0)?;
+    /// # Ok(()) }
+    /// ```
+    pub fn from_prepared(ctx: Arc<Context>, prepared: plan::Prepared) -> Result<Renderer, Error> {
         let started = std::time::Instant::now();
-        let world = build_world(&scene);
-        let plan = plan::plan_with(&scene, &device_caps(&ctx), &world, options)?;
-        let plan_ms = ms_since(started);
+        let plan = prepared.plan(&device_caps(&ctx))?;
+        let plan_ms = prepared.ms + ms_since(started);
+        let plan::Prepared {
+            scene,
+            world,
+            options,
+            ..
+        } = prepared;
         let mut renderer = Renderer::with_plan(ctx, scene, plan, &world, options)?;
         renderer.build.plan_ms = plan_ms;
         Ok(renderer)

@@ -49,6 +49,40 @@ fn a_bad_scene_built_in_code_is_an_input_error_before_any_gpu_work() {
 /// Posing the scene's own lights at `t` and handing them in renders what `render(t)` renders;
 /// lights posed elsewhere render something else.
 #[test]
+fn a_scene_prepared_before_the_device_opened_renders_as_one_given_to_the_renderer() {
+    // Prepared on a thread of its own, before any device: the world, and the BVH of a traced
+    // scene (a mirror makes it hybrid).
+    let mut scene = sphere_on_plane(48, 32);
+    let mirror = scene.add_material(Material::mirror("mirror", [0.8; 3]));
+    scene.objects[1].material = Some(mirror);
+    let given = scene.clone();
+    let prepared = std::thread::spawn(move || {
+        lampa::plan::Prepared::new(scene, lampa::plan::PlanOptions::default())
+    })
+    .join()
+    .unwrap()
+    .unwrap();
+    let ctx = common::context();
+    let mut from_prepared = Renderer::from_prepared(ctx.clone(), prepared).unwrap();
+    assert_eq!(from_prepared.plan().mode, "hybrid");
+    assert!(from_prepared.plan().bvh.is_some());
+    let mut from_scene = Renderer::new(ctx.clone(), given).unwrap();
+    assert_eq!(from_prepared.plan().passes, from_scene.plan().passes);
+    let (a, b) = (
+        from_prepared.render(0.5).unwrap(),
+        from_scene.render(0.5).unwrap(),
+    );
+    assert_eq!(a.pixels, b.pixels, "the same plan over the same BVH");
+    common::assert_no_validation_messages(&ctx);
+
+    // A bad scene is refused before any device is involved.
+    let mut bad = sphere_on_plane(48, 32);
+    bad.output.height = 0;
+    let e = lampa::plan::Prepared::new(bad, Default::default()).unwrap_err();
+    assert!(matches!(e, lampa::Error::Scene(_)), "{e}");
+}
+
+#[test]
 fn lights_posed_by_the_caller_light_the_frame() {
     let ctx = common::context();
     let scene = sphere_on_plane(32, 24);
