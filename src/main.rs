@@ -443,13 +443,13 @@ fn render(args: RenderArgs) -> anyhow::Result<ExitCode> {
                 &args.output,
             )?;
             if args.skip_existing && kind == OutputKind::Gif {
-                return Err(Error::Usage(format!(
-                "--skip-existing: {} is one file holding every frame, so there are no frames to \
-                 skip; write numbered frames (frames/room_{{frame:04}}.png) to render a sequence \
-                 that can resume",
-                args.output
-            ))
-                .into());
+                let message = format!(
+                    "--skip-existing: {} is one file holding every frame, so there are no frames \
+                     to skip; write numbered frames (frames/room_{{frame:04}}.png) to render a \
+                     sequence that can resume",
+                    args.output
+                );
+                return Err(Error::Usage(message).into());
             }
             // A typo in the output folder fails now, not after a long render.
             frames.check_targets()?;

@@ -46,8 +46,6 @@ fn a_bad_scene_built_in_code_is_an_input_error_before_any_gpu_work() {
     common::assert_no_validation_messages(&ctx);
 }
 
-/// Posing the scene's own lights at `t` and handing them in renders what `render(t)` renders;
-/// lights posed elsewhere render something else.
 #[test]
 fn a_scene_prepared_before_the_device_opened_renders_as_one_given_to_the_renderer() {
     // Prepared on a thread of its own, before any device: the world, and the BVH of a traced
@@ -82,6 +80,8 @@ fn a_scene_prepared_before_the_device_opened_renders_as_one_given_to_the_rendere
     assert!(matches!(e, lampa::Error::Scene(_)), "{e}");
 }
 
+/// Posing the scene's own lights at `t` and handing them in renders what `render(t)` renders;
+/// lights posed elsewhere render something else.
 #[test]
 fn lights_posed_by_the_caller_light_the_frame() {
     let ctx = common::context();
