@@ -378,8 +378,12 @@ pub struct Plan {
     pub buffers: Vec<BufferPlan>,
     /// The images to allocate.
     pub images: Vec<ImagePlan>,
-    /// Triangles uploaded to the raster pass.
+    /// Triangles of the scene's world mesh.
     pub triangles: u64,
+    /// Triangles in the raster pass's index buffer: all but the back faces of
+    /// [`Plan::culled_objects`] that face away from the eye beyond doubt ([`drawn_triangles`]);
+    /// 0 without a raster pass.
+    pub raster_triangles: u64,
     /// Vertices uploaded to the raster pass.
     pub vertices: u64,
     /// The BVH the trace pass uploads, built while planning (its sizes are the plan's); `None`
@@ -478,6 +482,43 @@ pub fn hidden_back_faces(scene: &Scene, world: &WorldMesh) -> Vec<usize> {
         .filter(|&o| {
             let margin = 1e-3 * camera.near + 1e-5 * farthest[o];
             spheres[o] && nearest[o].is_finite() && nearest[o] > camera.near + margin
+        })
+        .collect()
+}
+
+/// Whether the raster pass draws each triangle of `world`: all but the triangles of
+/// `culled_objects` (whose back faces never show, [`hidden_back_faces`]) that face away from
+/// `eye`. Those are left out of the index buffer, not only culled on the GPU, so a vertex that
+/// only back faces use is not lit either: about half a sphere's vertices. The test is the f64
+/// sign of the face normal against the eye; a triangle within a margin of edge-on (its plane
+/// within about 0.06 degrees of the eye) is kept for the GPU's own culling to decide in its
+/// precision, so no front face is ever left out. A triangle whose vertices are not in `world`
+/// is kept.
+pub fn drawn_triangles(world: &WorldMesh, culled_objects: &[usize], eye: glam::DVec3) -> Vec<bool> {
+    let mut culled = Vec::new();
+    for &o in culled_objects {
+        if culled.len() <= o {
+            culled.resize(o + 1, false);
+        }
+        culled[o] = true;
+    }
+    world
+        .triangles
+        .iter()
+        .enumerate()
+        .map(|(t, triangle)| {
+            let object = world.object.get(t).map_or(usize::MAX, |&o| o as usize);
+            if !culled.get(object).copied().unwrap_or(false) {
+                return true;
+            }
+            let corner = |i: usize| world.positions.get(triangle[i] as usize).copied();
+            let (Some(a), Some(b), Some(c)) = (corner(0), corner(1), corner(2)) else {
+                return true;
+            };
+            // Counter-clockwise fronts: the normal (b - a) x (c - a) points out of the front.
+            let normal = (b - a).cross(c - a);
+            let to_eye = eye - a;
+            normal.dot(to_eye) >= -1e-3 * normal.length() * to_eye.length()
         })
         .collect()
 }
@@ -845,12 +886,23 @@ fn plan_over(
     } else {
         hidden_back_faces(scene, world)
     };
+    let raster_triangles = if raytrace {
+        0
+    } else {
+        drawn_triangles(world, &culled_objects, scene.camera.eye)
+            .iter()
+            .filter(|&&d| d)
+            .count() as u64
+    };
     if !culled_objects.is_empty() {
         left_out.push(LeftOut {
             what: format!("back faces of object(s) {culled_objects:?} (culled in the raster pass)"),
-            reason: "closed spheres wholly beyond the near plane: their front faces hide every \
-                     back face"
-                .into(),
+            reason: format!(
+                "closed spheres wholly beyond the near plane: their front faces hide every back \
+                 face ({} of the world's {triangles} triangles face away from the eye and are \
+                 not drawn; the GPU culls those near edge-on)",
+                triangles - raster_triangles
+            ),
         });
     }
 
@@ -940,7 +992,7 @@ fn plan_over(
         list.push(once(
             ResourceId::Indices,
             "indices",
-            bytes_of::<u32>(triangles * 3),
+            bytes_of::<u32>(raster_triangles * 3),
             Memory::DeviceLocal,
         ));
     }
@@ -1163,6 +1215,7 @@ fn plan_over(
         buffers,
         images,
         triangles,
+        raster_triangles,
         vertices: if raytrace { 0 } else { vertices },
         bvh_build_ms: bvh.as_ref().map(|b| b.build_ms),
         bvh,
@@ -1715,6 +1768,7 @@ pub fn raster_draws(
     gpu_index: &[u32],
     materials: &[GpuMaterial],
     culled_objects: &[usize],
+    eye: glam::DVec3,
 ) -> (Vec<u32>, Vec<Draw>) {
     let material_of = |t: usize| {
         let m = world.triangle_material[t] as usize;
@@ -1731,7 +1785,8 @@ pub fn raster_draws(
         let object = world.object.get(t).map_or(usize::MAX, |&o| o as usize);
         object_culled.get(object).copied().unwrap_or(false)
     };
-    let mut order: Vec<usize> = (0..world.triangles.len()).collect();
+    let drawn = drawn_triangles(world, culled_objects, eye);
+    let mut order: Vec<usize> = (0..world.triangles.len()).filter(|&t| drawn[t]).collect();
     // Stable: each material's triangles keep the mesh's order, and with it the vertex reuse
     // the rasteriser's vertex cache sees.
     order.sort_by_key(|&t| (material_of(t), culled(t)));
@@ -1819,9 +1874,17 @@ impl Plan {
             self.sampling.msaa,
             self.sampling.jitter_passes
         );
+        let drawn = if self.raster_triangles != self.triangles && self.raster_triangles > 0 {
+            format!(
+                " ({} in the raster pass's index buffer)",
+                self.raster_triangles
+            )
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             s,
-            "geometry: {} triangles, {} vertices",
+            "geometry: {} triangles{drawn}, {} vertices",
             self.triangles, self.vertices
         );
         let _ = writeln!(
@@ -1904,7 +1967,7 @@ mod tests {
             m.back.x = g as u32;
         }
         materials[1].back.x = 0;
-        let (indices, draws) = raster_draws(&world, &gpu_index, &materials, &[]);
+        let (indices, draws) = raster_draws(&world, &gpu_index, &materials, &[], glam::DVec3::ZERO);
         let draw = |first_index, index_count, material, back| Draw {
             first_index,
             index_count,
@@ -1927,7 +1990,9 @@ mod tests {
             object: vec![1, 0, 1, 0, 1, 0],
             ..world
         };
-        let (indices, draws) = raster_draws(&world, &gpu_index, &materials, &[1]);
+        // No positions: nothing is left out of the index buffer.
+        let (indices, draws) =
+            raster_draws(&world, &gpu_index, &materials, &[1], glam::DVec3::ZERO);
         let culled = |d: Draw| Draw {
             cull_back: true,
             ..d
@@ -1944,6 +2009,58 @@ mod tests {
         );
         let triangles: Vec<u32> = indices.chunks(3).map(|t| t[0]).collect();
         assert_eq!(triangles, [1, 4, 3, 5, 0, 2]);
+    }
+
+    #[test]
+    fn back_faces_beyond_doubt_leave_the_index_buffer_and_no_front_face_does() {
+        let scene = scene(
+            r#"
+            [camera]
+            eye = [0, 0, 10]
+            target = [0, 0, 0]
+            [[object]]
+            sphere = { center = [0, 0, 0], radius = 1, segments = 48 }
+            [[object]]
+            plane = { center = [0, -1, 0], normal = [0, 1, 0], size = [4, 4] }
+            "#,
+        );
+        let world = crate::scene::tessellate::build_world(&scene);
+        let eye = scene.camera.eye;
+        let plan = plan(&scene, &DeviceCaps::unlimited(), &world).unwrap();
+        assert_eq!(plan.culled_objects, [0]);
+        let drawn = drawn_triangles(&world, &plan.culled_objects, eye);
+        assert_eq!(
+            plan.raster_triangles,
+            drawn.iter().filter(|&&d| d).count() as u64
+        );
+        let mut left_out = 0;
+        for (t, triangle) in world.triangles.iter().enumerate() {
+            let [a, b, c] = triangle.map(|i| world.positions[i as usize]);
+            let normal = (b - a).cross(c - a);
+            // Cosine of the angle between the face normal and the way to the eye.
+            let facing = normal.dot(eye - a) / (normal.length() * (eye - a).length());
+            if world.object[t] == 1 || facing >= 0.0 {
+                assert!(
+                    drawn[t],
+                    "triangle {t}: a front face or the plane's, always drawn"
+                );
+            } else if facing < -1e-3 {
+                assert!(!drawn[t], "triangle {t} faces away (cosine {facing})");
+                left_out += 1;
+            }
+        }
+        // A sphere seen from 10 radii away shows a little less than half of itself.
+        let sphere = world.object.iter().filter(|&&o| o == 0).count();
+        assert!(
+            left_out > sphere / 2 && left_out < sphere * 6 / 10,
+            "{left_out} of {sphere}"
+        );
+        assert!(plan
+            .left_out
+            .iter()
+            .any(|l| l.reason.contains(&format!("{left_out} of the world's"))));
+        let indices = plan.buffer(ResourceId::Indices).unwrap().bytes_each;
+        assert_eq!(indices, plan.raster_triangles * 12);
     }
 
     #[test]

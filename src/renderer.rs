@@ -305,7 +305,7 @@ impl Renderer {
         }
         // A pass is kept where everything it was built from is the same; its descriptor sets are
         // pointed at the new resources below.
-        let old_key = |p: &PassPlan| PassKey::of(&self.plan, p, &self.draws);
+        let old_key = |p: &PassPlan| PassKey::of(&self.plan, p);
         let mut old_passes: Vec<Option<(PassKey, Box<dyn Pass>)>> = self
             .plan
             .passes
@@ -317,7 +317,7 @@ impl Renderer {
         let mut kept_from: Vec<Option<usize>> = Vec::new();
         let mut passes: Vec<Option<Box<dyn Pass>>> = Vec::new();
         for p in &plan.passes {
-            let key = PassKey::of(&plan, p, &data.draws);
+            let key = PassKey::of(&plan, p);
             let found = old_passes
                 .iter()
                 .position(|old| old.as_ref().is_some_and(|(k, _)| *k == key));
@@ -342,7 +342,9 @@ impl Renderer {
                     if let (Some(mut pass), Some(j)) = (pass, from) {
                         // It may point at the new resources already: back at the old ones,
                         // which it was built over and fitted.
-                        pointed_back &= pass.rebind(&self.plan, &self.resources).is_ok();
+                        pointed_back &= pass
+                            .rebind(&self.plan, &self.resources, &self.draws)
+                            .is_ok();
                         let key = old_key(&self.plan.passes[j]);
                         old_passes[j] = Some((key, pass));
                     }
@@ -439,7 +441,7 @@ impl Renderer {
         build.upload_ms = ms_since(started);
         // Last: an error before it leaves the kept passes pointing at the old resources.
         for pass in passes.iter_mut().flatten() {
-            pass.rebind(plan, fresh)?;
+            pass.rebind(plan, fresh, &data.draws)?;
         }
         let passes = passes
             .iter_mut()
@@ -997,26 +999,26 @@ fn ms_since(started: std::time::Instant) -> f64 {
 }
 
 /// Everything a built pass's pipeline depends on: its plan, and what of the whole plan its
-/// constructor reads (samples, shading, every image's format, the draws it records). The
-/// size is not in it: [`Pass::rebind`] gives a kept pass the new one (the raster pass's viewport
-/// and scissor are dynamic; the trace pass's dispatch is recorded from it).
+/// constructor reads (samples, shading, every image's format). The size and the draws are not
+/// in it: [`Pass::rebind`] gives a kept pass the new ones (the raster pass's viewport, scissor
+/// and cull mode are dynamic, and it records the draws it was given; the trace pass's dispatch
+/// is recorded from the size), so a camera move that changes which back faces the index buffer
+/// holds keeps the pipeline.
 #[derive(PartialEq)]
 struct PassKey {
     pass: PassPlan,
     sampling: plan::Sampling,
     shading: String,
     formats: Vec<(ResourceId, plan::Format)>,
-    draws: Vec<Draw>,
 }
 
 impl PassKey {
-    fn of(plan: &Plan, pass: &PassPlan, draws: &[Draw]) -> PassKey {
+    fn of(plan: &Plan, pass: &PassPlan) -> PassKey {
         PassKey {
             pass: pass.clone(),
             sampling: plan.sampling,
             shading: plan.shading.clone(),
             formats: plan.images.iter().map(|i| (i.id, i.format)).collect(),
-            draws: draws.to_vec(),
         }
     }
 }
@@ -1082,8 +1084,13 @@ impl InitialData {
     fn new(scene: &Scene, plan: &Plan, world: &WorldMesh) -> InitialData {
         let gpu_index = plan::gpu_material_index(scene.materials.len(), &plan.materials);
         let material_data = gpu_materials(scene, &plan.materials, &gpu_index);
-        let (index_data, draws) =
-            plan::raster_draws(world, &gpu_index, &material_data, &plan.culled_objects);
+        let (index_data, draws) = plan::raster_draws(
+            world,
+            &gpu_index,
+            &material_data,
+            &plan.culled_objects,
+            scene.camera.eye,
+        );
         let eye = scene.camera.eye;
         let vertex_data = world
             .positions

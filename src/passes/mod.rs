@@ -31,10 +31,16 @@ pub trait Pass {
     /// before, and the label and timestamps around it.
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>);
 
-    /// Points its descriptor sets at `resources` and takes `plan`'s size, for a re-plan that
-    /// keeps the pass (its pipeline) while buffers or images it reads may be new objects. The
-    /// GPU is idle: no submission uses the sets.
-    fn rebind(&mut self, plan: &Plan, resources: &Resources) -> Result<()>;
+    /// Points its descriptor sets at `resources` and takes `plan`'s size and the raster pass's
+    /// `draws`, for a re-plan that keeps the pass (its pipeline) while buffers or images it reads
+    /// may be new objects and the index buffer new triangles. The GPU is idle: no submission
+    /// uses the sets.
+    fn rebind(
+        &mut self,
+        plan: &Plan,
+        resources: &Resources,
+        draws: &[crate::plan::Draw],
+    ) -> Result<()>;
 }
 
 /// Builds the implementation of `pass`.

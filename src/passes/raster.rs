@@ -299,9 +299,11 @@ impl RasterPass {
 }
 
 impl Pass for RasterPass {
-    fn rebind(&mut self, _plan: &Plan, resources: &Resources) -> Result<()> {
-        // The viewport and scissor are dynamic, set from the target while recording: only the
-        // buffers the sets name are pointed anew.
+    fn rebind(&mut self, _plan: &Plan, resources: &Resources, draws: &[Draw]) -> Result<()> {
+        // The viewport, scissor and cull mode are dynamic, set while recording: only the
+        // buffers the sets name are pointed anew, and the draws (a camera move changes which
+        // back faces the index buffer holds, plan::drawn_triangles) are taken as they are.
+        self.draws = draws.to_vec();
         self.destroy_views();
         for slot in 0..self.sets.len() {
             self.bind_buffers(

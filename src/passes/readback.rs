@@ -31,7 +31,12 @@ impl ReadbackPass {
 }
 
 impl Pass for ReadbackPass {
-    fn rebind(&mut self, _plan: &Plan, _resources: &Resources) -> crate::gpu::Result<()> {
+    fn rebind(
+        &mut self,
+        _plan: &Plan,
+        _resources: &Resources,
+        _draws: &[crate::plan::Draw],
+    ) -> crate::gpu::Result<()> {
         // It looks its image and buffer up while recording: nothing to point anew.
         Ok(())
     }

@@ -184,7 +184,12 @@ impl TracePass {
 }
 
 impl Pass for TracePass {
-    fn rebind(&mut self, plan: &Plan, resources: &Resources) -> Result<()> {
+    fn rebind(
+        &mut self,
+        plan: &Plan,
+        resources: &Resources,
+        _draws: &[crate::plan::Draw],
+    ) -> Result<()> {
         self.extent = (plan.width, plan.height);
         self.compute.release_views();
         self.bindings.bind(&mut self.compute, resources)

@@ -9,8 +9,9 @@
 //! ```
 //!
 //! lampa's plan culls the back faces of closed spheres wholly beyond the near plane (the scene's
-//! four spheres here), which the depth test would reject anyway; GL draws every triangle, as the
-//! OpenGL 1.x program it stands for would. `--gl-cull` has GL cull the same back faces, for the
+//! four spheres here), which the depth test would reject anyway, and leaves those that face away
+//! beyond doubt out of its index buffer; GL draws every triangle, as the OpenGL 1.x program it
+//! stands for would. `--gl-cull` has GL draw the same triangles with the same culling, for the
 //! ratio with that work taken out of both sides.
 //!
 //! For vertex and pixel shading at 1 and 4 samples it prints, in milliseconds per frame (medians):

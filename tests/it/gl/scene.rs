@@ -35,8 +35,8 @@ pub fn gl_frame(
     gl_frame_culling(scene, world, lights, &[])
 }
 
-/// [`gl_frame`] with the back faces of `culled_objects` culled (in batches of their own), as
-/// lampa's raster pass culls those its plan lists.
+/// [`gl_frame`] with the back faces of `culled_objects` left out and culled (in batches of their
+/// own), as lampa's raster pass does for those its plan lists.
 pub fn gl_frame_culling(
     scene: &Scene,
     world: &tessellate::WorldMesh,
@@ -88,12 +88,17 @@ pub fn gl_frame_culling(
         })
         .collect();
 
+    // The triangles lampa's index buffer holds: its plan leaves out the back faces of the
+    // culled objects that face away beyond doubt, and culls the rest of them on the GPU.
+    let drawn = lampa::plan::drawn_triangles(world, culled_objects, cam.eye);
     let mut by_material: BTreeMap<(u32, bool), Vec<u32>> = BTreeMap::new();
-    for ((tri, &m), &o) in world
+    for (((tri, &m), &o), _) in world
         .triangles
         .iter()
         .zip(&world.triangle_material)
         .zip(&world.object)
+        .zip(&drawn)
+        .filter(|(_, &drawn)| drawn)
     {
         let cull = culled_objects.contains(&(o as usize));
         by_material
