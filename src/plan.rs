@@ -495,20 +495,13 @@ pub fn hidden_back_faces(scene: &Scene, world: &WorldMesh) -> Vec<usize> {
 /// precision, so no front face is ever left out. A triangle whose vertices are not in `world`
 /// is kept.
 pub fn drawn_triangles(world: &WorldMesh, culled_objects: &[usize], eye: glam::DVec3) -> Vec<bool> {
-    let mut culled = Vec::new();
-    for &o in culled_objects {
-        if culled.len() <= o {
-            culled.resize(o + 1, false);
-        }
-        culled[o] = true;
-    }
+    let culled = triangle_of(world, culled_objects);
     world
         .triangles
         .iter()
         .enumerate()
         .map(|(t, triangle)| {
-            let object = world.object.get(t).map_or(usize::MAX, |&o| o as usize);
-            if !culled.get(object).copied().unwrap_or(false) {
+            if !culled(t) {
                 return true;
             }
             let corner = |i: usize| world.positions.get(triangle[i] as usize).copied();
@@ -521,6 +514,21 @@ pub fn drawn_triangles(world: &WorldMesh, culled_objects: &[usize], eye: glam::D
             normal.dot(to_eye) >= -1e-3 * normal.length() * to_eye.length()
         })
         .collect()
+}
+
+/// Whether triangle `t` of `world` belongs to one of `objects`.
+fn triangle_of<'a>(world: &'a WorldMesh, objects: &[usize]) -> impl Fn(usize) -> bool + 'a {
+    let mut member = Vec::new();
+    for &o in objects {
+        if member.len() <= o {
+            member.resize(o + 1, false);
+        }
+        member[o] = true;
+    }
+    move |t| {
+        let object = world.object.get(t).map_or(usize::MAX, |&o| o as usize);
+        member.get(object).copied().unwrap_or(false)
+    }
 }
 
 /// Why a static point or spot light lights nothing, if it does not: its attenuation at the nearest
@@ -1774,17 +1782,7 @@ pub fn raster_draws(
         let m = world.triangle_material[t] as usize;
         gpu_index.get(m).copied().unwrap_or(0)
     };
-    let mut object_culled = Vec::new();
-    for &o in culled_objects {
-        if object_culled.len() <= o {
-            object_culled.resize(o + 1, false);
-        }
-        object_culled[o] = true;
-    }
-    let culled = |t: usize| {
-        let object = world.object.get(t).map_or(usize::MAX, |&o| o as usize);
-        object_culled.get(object).copied().unwrap_or(false)
-    };
+    let culled = triangle_of(world, culled_objects);
     let drawn = drawn_triangles(world, culled_objects, eye);
     let mut order: Vec<usize> = (0..world.triangles.len()).filter(|&t| drawn[t]).collect();
     // Stable: each material's triangles keep the mesh's order, and with it the vertex reuse
