@@ -618,12 +618,17 @@ pub fn plan_with(
 /// The mode a plan renders `scene` in: SPEC 4's `auto` is raster when nothing is traced, else
 /// hybrid (and always hybrid with `--no-plan`, `keep`).
 fn planned_mode(scene: &Scene, keep: bool) -> Mode {
-    let traced = keep || scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows;
     match scene.render.mode {
-        Mode::Auto if traced => Mode::Hybrid,
+        Mode::Auto if traces(scene, keep) => Mode::Hybrid,
         Mode::Auto => Mode::Raster,
         other => other,
     }
+}
+
+/// Whether `scene` has anything to trace (a traced material, or shadows), or `--no-plan`
+/// (`keep`) builds the traced machinery anyway.
+fn traces(scene: &Scene, keep: bool) -> bool {
+    keep || scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows
 }
 
 /// The BVH a plan of `scene` traces over `world`, `None` where nothing is traced: the part of
@@ -703,14 +708,14 @@ impl Prepared {
             &self.scene,
             caps,
             &self.world,
-            self.bvh.clone().map(Some),
+            Some(self.bvh.clone()),
             self.options,
         )
     }
 }
 
-/// [`plan_with`], over a BVH already built by [`traced_bvh`] for the same scene, world and
-/// options where `bvh` is `Some`.
+/// [`plan_with`], over the result of [`traced_bvh`] for the same scene, world and options where
+/// `bvh` is `Some` (its `None` inside: nothing traced); with `None` it calls it.
 fn plan_over(
     scene: &Scene,
     caps: &DeviceCaps,
@@ -734,7 +739,7 @@ fn plan_over(
             out.width, out.height, caps.max_image_dimension, caps.name
         )));
     }
-    let traced = keep || scene.materials.iter().any(|m| m.is_traced()) || scene.render.shadows;
+    let traced = traces(scene, keep);
     let mode = planned_mode(scene, keep);
     let raytrace = mode == Mode::Raytrace;
     let hybrid = mode == Mode::Hybrid;
