@@ -366,8 +366,9 @@ pub fn build(
     preset: Preset,
 ) -> Result<Bvh, BvhError> {
     let start = Instant::now();
-    if u32::try_from(primitives.len()).is_err() {
-        return Err(BvhError::TooMany(primitives.len()));
+    let traced = Traced::new(primitives);
+    if u32::try_from(traced.len()).is_err() {
+        return Err(BvhError::TooMany(traced.len()));
     }
     if primitives.is_empty() {
         return Ok(Bvh {
@@ -384,10 +385,10 @@ pub fn build(
     }
     // The boxes first and the records later, straight into leaf order: flattening everything up
     // front and reordering it after wrote (and first touched) 144 more bytes per primitive.
-    let mut boxes: Vec<Aabb> = pages::with_capacity(primitives.len());
-    primitives
-        .par_iter()
-        .map(|p| gpu_box(p, eye))
+    let mut boxes: Vec<Aabb> = pages::with_capacity(traced.len());
+    (0..traced.len())
+        .into_par_iter()
+        .map(|j| gpu_box(&traced.get(j), eye))
         .collect_into_vec(&mut boxes);
     check_extent(&boxes)?;
     let tree = match preset.params() {
@@ -420,9 +421,9 @@ pub fn build(
                     // Leaf order jumps around the scene's list: the primitive a few records ahead is
                     // asked for now, so its cache misses overlap this one's work.
                     if let Some(&ahead) = source.get(k + PREFETCH_AHEAD) {
-                        prefetch(&primitives[ahead as usize]);
+                        prefetch(&primitives[traced.origin(ahead as usize) as usize]);
                     }
-                    record(&primitives[i as usize], eye, gpu_material)
+                    record(&traced.get(i as usize), eye, gpu_material)
                 })
                 .unzip_into_vecs(&mut records, &mut normals)
         },
@@ -430,6 +431,11 @@ pub fn build(
     if depth > STACK_SIZE {
         return Err(BvhError::TooDeep { depth });
     }
+    let source = if traced.seconds.is_empty() {
+        source
+    } else {
+        source.iter().map(|&j| traced.origin(j as usize)).collect()
+    };
     Ok(Bvh {
         nodes: tree.nodes,
         primitives: records,
@@ -441,6 +447,60 @@ pub fn build(
         preset: Some(preset),
         build_ms: start.elapsed().as_secs_f64() * 1e3,
     })
+}
+
+/// The primitives a tree is built over. Where there are triangles, each rectangle is traced as
+/// the two triangles it is made of (the same points, so the same hits) and the tree holds one kind
+/// fewer: llvmpipe runs every kind's intersection routine, masked, wherever a subgroup's lanes
+/// test primitives of different kinds, and with one kind left bvh.glsl reads no header to tell
+/// them apart (the bunny over its mirror floor traced 15-20% faster). A rectangle's first
+/// triangle takes its place and its second comes after the scene's primitives, so a mesh is
+/// neither copied nor moved. A list ([`build_list`]) keeps its rectangles: each of its records is
+/// a step of its own, of a kind known when the pipeline is built.
+struct Traced<'a> {
+    scene: &'a [Primitive],
+    /// The scene's indices of the rectangles, in order, when they are split; else empty.
+    seconds: Vec<u32>,
+}
+
+impl<'a> Traced<'a> {
+    fn new(scene: &'a [Primitive]) -> Self {
+        let rectangle = |p: &Primitive| matches!(p, Primitive::Rectangle { .. });
+        let triangles = scene
+            .iter()
+            .any(|p| matches!(p, Primitive::Triangle { .. }));
+        let seconds = if triangles {
+            (0..scene.len() as u32)
+                .filter(|&i| rectangle(&scene[i as usize]))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Traced { scene, seconds }
+    }
+
+    fn len(&self) -> usize {
+        self.scene.len() + self.seconds.len()
+    }
+
+    /// The scene's index of primitive `j`.
+    fn origin(&self, j: usize) -> u32 {
+        match j.checked_sub(self.scene.len()) {
+            Some(k) => self.seconds[k],
+            None => j as u32,
+        }
+    }
+
+    fn get(&self, j: usize) -> std::borrow::Cow<'a, Primitive> {
+        let (p, half) = match j.checked_sub(self.scene.len()) {
+            Some(k) => (&self.scene[self.seconds[k] as usize], 1),
+            None => (&self.scene[j], 0),
+        };
+        match p.rectangle_as_triangles() {
+            Some(pair) if !self.seconds.is_empty() => std::borrow::Cow::Owned(pair[half].clone()),
+            _ => std::borrow::Cow::Borrowed(p),
+        }
+    }
 }
 
 /// obvhs's binary tree over `boxes` (PLOC, then reinsertion), one primitive a leaf, as its
@@ -976,6 +1036,84 @@ mod tests {
             );
         }
         assert!(hits > 500, "{hits} of 2000 rays hit");
+    }
+
+    /// Beside triangles a rectangle is traced as its two triangles (one kind fewer for the
+    /// shader), wound about its normal under a mirroring transform too, hit where the rectangle
+    /// is hit; without triangles it stays a rectangle.
+    #[test]
+    fn beside_triangles_a_rectangle_becomes_two_triangles_with_the_same_hits() {
+        let eye = DVec3::new(0.3, 4.0, 12.0);
+        for mirrored in [false, true] {
+            let half_v = DVec3::new(0.0, 0.0, if mirrored { 6.0 } else { -6.0 });
+            let rectangle = Primitive::Rectangle {
+                center: DVec3::new(0.5, -6.0, 0.0),
+                half_u: DVec3::new(7.0, 0.0, 0.0),
+                half_v,
+                normal: DVec3::Y,
+                material: 1,
+            };
+            let mut prims = soup(40, 3);
+            prims.insert(17, rectangle.clone());
+            let tree = build(&prims, eye, &[0, 1], Preset::Fast).unwrap();
+            assert!(!tree.has_kind(PRIM_RECTANGLE));
+            assert_eq!(tree.source.len(), 42);
+            let halves: Vec<&GpuPrimitive> = (0..tree.source.len())
+                .filter(|&k| tree.source[k] == 17)
+                .map(|k| &tree.primitives[k])
+                .collect();
+            assert_eq!(halves.len(), 2);
+            for h in &halves {
+                assert_eq!((h.kind(), h.material()), (PRIM_TRIANGLE, 1));
+                let g = (h.row(1) - h.row(0)).cross(h.row(2) - h.row(0));
+                assert!(
+                    g.normalize().dot(DVec3::Y) > 0.999_999,
+                    "{g} mirrored {mirrored}"
+                );
+            }
+            // The rectangle alone keeps its kind: the oracle for the halves' hits.
+            let alone = build(&[rectangle], eye, &[0, 1], Preset::Fast).unwrap();
+            assert!(alone.has_kind(PRIM_RECTANGLE));
+            let mut rng = crate::bvh::traverse::tests::Rng(41);
+            let mut hits = 0;
+            for _ in 0..4000 {
+                let aim = DVec3::new(rng.range(-9.0, 9.0), -6.0, rng.range(-9.0, 9.0));
+                let dir = (aim - eye).normalize();
+                let want = intersect_f64(&alone.primitives[0], DVec3::ZERO, dir, f64::INFINITY);
+                let got = halves
+                    .iter()
+                    .filter_map(|h| intersect_f64(h, DVec3::ZERO, dir, f64::INFINITY))
+                    .map(|(t, _, _)| t)
+                    .reduce(f64::min);
+                match (want, got) {
+                    (Some((a, _, _)), Some(b)) => {
+                        hits += 1;
+                        assert!((a - b).abs() <= 1e-12 * a, "{a} {b}");
+                    }
+                    (None, None) => {}
+                    // One alone only on an edge, within the rounding of the records to f32.
+                    (a, b) => assert!(
+                        (aim.x - 0.5).abs() > 7.0 - 1e-4 || (aim.z.abs() - 6.0).abs() < 1e-4,
+                        "{a:?} {b:?} at {aim}"
+                    ),
+                }
+            }
+            assert!(hits > 1500, "{hits}");
+        }
+        let sphere = Primitive::Sphere {
+            unit_to_world: glam::DMat4::IDENTITY,
+            material: 0,
+        };
+        let rectangle = Primitive::Rectangle {
+            center: DVec3::NEG_Y,
+            half_u: DVec3::X,
+            half_v: DVec3::Z,
+            normal: DVec3::NEG_Y,
+            material: 0,
+        };
+        let no_triangles = build(&[sphere, rectangle], eye, &[0], Preset::Fast).unwrap();
+        assert!(no_triangles.has_kind(PRIM_RECTANGLE));
+        assert_eq!(no_triangles.source.len(), 2);
     }
 
     #[test]

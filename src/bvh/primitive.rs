@@ -83,6 +83,39 @@ impl Primitive {
             }
         }
     }
+
+    /// A rectangle as the two triangles it is made of (corners `c - u - v`, `c + u - v`,
+    /// `c + u + v` and `c - u - v`, `c + u + v`, `c - u + v`), wound counter-clockwise about its
+    /// normal, which every corner takes as its shading normal; `None` for the other kinds.
+    pub fn rectangle_as_triangles(&self) -> Option<[Primitive; 2]> {
+        let Primitive::Rectangle {
+            center,
+            half_u,
+            half_v,
+            normal,
+            material,
+        } = *self
+        else {
+            return None;
+        };
+        let corners = [
+            center - half_u - half_v,
+            center + half_u - half_v,
+            center + half_u + half_v,
+            center - half_u + half_v,
+        ];
+        // Under a mirroring transform u x v points against the normal: the other winding.
+        let order = if half_u.cross(half_v).dot(normal) >= 0.0 {
+            [[0, 1, 2], [0, 2, 3]]
+        } else {
+            [[0, 2, 1], [0, 3, 2]]
+        };
+        Some(order.map(|[a, b, c]| Primitive::Triangle {
+            positions: [corners[a], corners[b], corners[c]],
+            normals: [normal; 3],
+            material,
+        }))
+    }
 }
 
 /// The traced primitives of `scene`, in a fixed order: for each object in turn, its triangles (in

@@ -191,10 +191,21 @@ fn gpu_traversal_gives_the_cpu_hits() {
         .iter()
         .any(|p| matches!(p, Primitive::Rectangle { .. })));
     let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
-    // obvhs's tree and lampa's Morton tree, in the same layout.
+    // obvhs's tree and lampa's Morton tree, in the same layout. Beside triangles a tree takes
+    // its rectangles as triangle pairs, so the scene without its triangles keeps rectangles in a
+    // tree too (build makes a tree of any size; only the plan picks a list).
+    let no_triangles: Vec<Primitive> = prims
+        .iter()
+        .filter(|p| !matches!(p, Primitive::Triangle { .. }))
+        .cloned()
+        .collect();
     for preset in [Preset::Fast, Preset::Morton] {
         let bvh = lampa::bvh::build(&prims, eye, &materials, preset).unwrap();
+        assert!(!bvh.has_kind(lampa::bvh::PRIM_RECTANGLE));
         assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 6000);
+        let bvh = lampa::bvh::build(&no_triangles, eye, &materials, preset).unwrap();
+        assert!(bvh.has_kind(lampa::bvh::PRIM_RECTANGLE));
+        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &no_triangles, eye, 3000);
     }
 }
 
@@ -296,12 +307,29 @@ fn assert_gpu_gives_the_cpu_hits(
                 // slanted hit stays well inside 1e-4 relative.
                 let tolerance = 1e-4 * c.t.max(1.0);
                 if prim != c.primitive {
-                    // Only where two primitives meet at the same distance: a shared edge.
-                    other_primitive += 1;
+                    // Only where two primitives meet at the same distance: a shared edge, or
+                    // two coplanar ones overlapping (the two scenes' floors, each two triangles),
+                    // where f32 and f64 arithmetic may pick either. The GPU's primitive is
+                    // really there, and only an edge counts against the budget below.
                     assert!(
                         (f64::from(t) - c.t).abs() <= tolerance,
                         "ray {i}: {t} {c:?}"
                     );
+                    let (p, q) = (
+                        &bvh.primitives[prim as usize],
+                        &bvh.primitives[c.primitive as usize],
+                    );
+                    // In f64 the GPU's primitive is met at the same distance, or (on its edge)
+                    // missed.
+                    let tp = lampa::bvh::intersect_f64(p, o.as_dvec3(), d.as_dvec3(), 1e30);
+                    assert!(
+                        tp.is_none_or(|(tp, _, _)| (tp - c.t).abs() <= tolerance),
+                        "ray {i}: primitive {prim} at {tp:?}, not {}",
+                        c.t
+                    );
+                    if !coplanar(p, q) {
+                        other_primitive += 1;
+                    }
                     continue;
                 }
                 assert!(
@@ -350,6 +378,29 @@ fn assert_gpu_gives_the_cpu_hits(
         (ratio - 1.0).abs() < 0.01,
         "node visits: gpu {gpu_nodes}, cpu {cpu_nodes}"
     );
+}
+
+/// Whether two triangle records lie in one plane (a rectangle's halves, or overlapping floors).
+fn coplanar(p: &lampa::bvh::GpuPrimitive, q: &lampa::bvh::GpuPrimitive) -> bool {
+    use lampa::bvh::PRIM_TRIANGLE;
+    if p.kind() != PRIM_TRIANGLE || q.kind() != PRIM_TRIANGLE {
+        return false;
+    }
+    let corner = |r: &lampa::bvh::GpuPrimitive, k: usize| {
+        DVec3::new(
+            f64::from(r.rows[k][0]),
+            f64::from(r.rows[k][1]),
+            f64::from(r.rows[k][2]),
+        )
+    };
+    let normal = |r| {
+        (corner(r, 1) - corner(r, 0))
+            .cross(corner(r, 2) - corner(r, 0))
+            .normalize()
+    };
+    let (np, nq) = (normal(p), normal(q));
+    np.dot(nq).abs() > 1.0 - 1e-9
+        && (0..3).all(|k| (corner(q, k) - corner(p, 0)).dot(np).abs() < 1e-5)
 }
 
 #[test]

@@ -65,7 +65,9 @@ fn a_camera_move_keeps_every_pass_and_resource_and_renders_the_moved_view() {
         assert!(report.built_passes.is_empty(), "{report:?}");
         let geometry = match mode {
             Mode::Raster => ResourceId::Vertices,
-            _ => ResourceId::BvhNodes,
+            // The primitives' count is the scene's; the tree over the moved, camera-relative
+            // boxes may have a node more or fewer, and then gets a buffer of its new size.
+            _ => ResourceId::BvhPrimitives,
         };
         assert!(report.kept_buffers.contains(&geometry), "{report:?}");
         assert!(
