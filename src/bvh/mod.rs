@@ -13,7 +13,8 @@
 //!   primitive always meets every box above it.
 //! - Primitives are stored in leaf order (a leaf's primitives are consecutive), 64 bytes each,
 //!   holding exactly what the intersection test reads: a triangle's three corners, a sphere's
-//!   world-to-unit matrix, a rectangle's plane and dual axes. Shading normals sit in a second
+//!   world-to-unit matrix, a rectangle's plane and dual axes (in a tree with triangles, a
+//!   rectangle is its two triangles instead: see `Traced` in mod.rs). Shading normals sit in a second
 //!   array, read only for the closest hit.
 
 mod collapse;
