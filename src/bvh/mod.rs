@@ -14,7 +14,7 @@
 //! - Primitives are stored in leaf order (a leaf's primitives are consecutive), 64 bytes each,
 //!   holding exactly what the intersection test reads: a triangle's three corners, a sphere's
 //!   world-to-unit matrix, a rectangle's plane and dual axes (in a tree with triangles, a
-//!   rectangle is its two triangles instead: see `Traced` in mod.rs). Shading normals sit in a second
+//!   rectangle is its two triangles instead: `Traced` below). Shading normals sit in a second
 //!   array, read only for the closest hit.
 
 mod collapse;
@@ -451,13 +451,14 @@ pub fn build(
 }
 
 /// The primitives a tree is built over. Where there are triangles, each rectangle is traced as
-/// the two triangles it is made of (the same points, so the same hits) and the tree holds one kind
-/// fewer: llvmpipe runs every kind's intersection routine, masked, wherever a subgroup's lanes
-/// test primitives of different kinds, and with one kind left bvh.glsl reads no header to tell
-/// them apart (the bunny over its mirror floor traced 15-20% faster). A rectangle's first
-/// triangle takes its place and its second comes after the scene's primitives, so a mesh is
-/// neither copied nor moved. A list ([`build_list`]) keeps its rectangles: each of its records is
-/// a step of its own, of a kind known when the pipeline is built.
+/// the two triangles it is made of (the same points, so the same hits) and the tree holds one
+/// kind fewer: llvmpipe runs every kind's intersection routine, masked, wherever a subgroup's
+/// lanes test primitives of different kinds, and with one kind left bvh.glsl reads no header to
+/// tell them apart (the bunny over its mirror floor: trace pass 100-102 -> 86-88 ms). A
+/// rectangle's first triangle takes its place and its second comes after the scene's
+/// primitives, so a mesh is neither copied nor moved. A list ([`build_list`]) keeps its
+/// rectangles: each of its records is a step of its own, of a kind known when the pipeline is
+/// built.
 struct Traced<'a> {
     scene: &'a [Primitive],
     /// The scene's indices of the rectangles, in order, when they are split; else empty.
@@ -466,13 +467,16 @@ struct Traced<'a> {
 
 impl<'a> Traced<'a> {
     fn new(scene: &'a [Primitive]) -> Self {
-        let rectangle = |p: &Primitive| matches!(p, Primitive::Rectangle { .. });
         let triangles = scene
             .iter()
             .any(|p| matches!(p, Primitive::Triangle { .. }));
         let seconds = if triangles {
-            (0..scene.len() as u32)
-                .filter(|&i| rectangle(&scene[i as usize]))
+            let rectangle = |(_, p): &(usize, &Primitive)| matches!(p, Primitive::Rectangle { .. });
+            scene
+                .iter()
+                .enumerate()
+                .filter(rectangle)
+                .map(|(i, _)| i as u32)
                 .collect()
         } else {
             Vec::new()

@@ -309,8 +309,9 @@ fn assert_gpu_gives_the_cpu_hits(
                 if prim != c.primitive {
                     // Only where two primitives meet at the same distance: a shared edge, or
                     // two coplanar ones overlapping (the two scenes' floors, each two triangles),
-                    // where f32 and f64 arithmetic may pick either. The GPU's primitive is
-                    // really there, and only an edge counts against the budget below.
+                    // where f32 and f64 arithmetic may pick either. The GPU's primitive must
+                    // really be there, and only picks between primitives in different planes
+                    // count against the budget below.
                     assert!(
                         (f64::from(t) - c.t).abs() <= tolerance,
                         "ray {i}: {t} {c:?}"
