@@ -497,13 +497,16 @@ impl<'a> Traced<'a> {
     }
 
     fn get(&self, j: usize) -> std::borrow::Cow<'a, Primitive> {
+        if self.seconds.is_empty() {
+            return std::borrow::Cow::Borrowed(&self.scene[j]);
+        }
         let (p, half) = match j.checked_sub(self.scene.len()) {
             Some(k) => (&self.scene[self.seconds[k] as usize], 1),
             None => (&self.scene[j], 0),
         };
         match p.rectangle_as_triangles() {
-            Some(pair) if !self.seconds.is_empty() => std::borrow::Cow::Owned(pair[half].clone()),
-            _ => std::borrow::Cow::Borrowed(p),
+            Some(pair) => std::borrow::Cow::Owned(pair[half].clone()),
+            None => std::borrow::Cow::Borrowed(p),
         }
     }
 }
