@@ -236,8 +236,9 @@ bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary)
     return false;
 }
 
-uint bvh_byte(uint word, uint i) {
-    return (word >> (8u * i)) & 0xffu;
+// A word's four bytes, lowest first.
+uvec4 bvh_bytes(uint word) {
+    return (uvec4(word) >> uvec4(0u, 8u, 16u, 24u)) & 0xffu;
 }
 
 // The hit mask of one node, as node_hits in src/bvh/traverse.rs: bits 24..32 the inner children
@@ -265,27 +266,24 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     uvec2 hi_y = r.inv_dir.y < 0.0 ? n3.xy : n3.zw;
     uvec2 lo_z = r.inv_dir.z < 0.0 ? n4.zw : n4.xy;
     uvec2 hi_z = r.inv_dir.z < 0.0 ? n4.xy : n4.zw;
+    // Four children at a time, one byte of each word a component: the same arithmetic per child
+    // as one at a time, in a quarter of the instructions for lavapipe's NIR passes to run over
+    // (its SoA code is the same). An empty slot's meta byte is 0, which adds no bit.
     uint hits = 0u;
-    for (uint i = 0u; i < 8u; ++i) {
-        uint half_word = i >> 2;
-        uint k = i & 3u;
-        uint meta = bvh_byte(half_word == 0u ? n1.z : n1.w, k);
-        if (meta == 0u) {
-            continue;
-        }
-        vec3 near_q = vec3(bvh_byte(lo_x[half_word], k), bvh_byte(lo_y[half_word], k),
-                           bvh_byte(lo_z[half_word], k));
-        vec3 far_q = vec3(bvh_byte(hi_x[half_word], k), bvh_byte(hi_y[half_word], k),
-                          bvh_byte(hi_z[half_word], k));
-        vec3 t_near = near_q * adjusted_inv + adjusted_origin;
-        vec3 t_far = far_q * adjusted_inv + adjusted_origin;
-        float t0 = max(max(t_near.x, t_near.y), max(t_near.z, 0.0));
-        float t1 = min(min(t_far.x, t_far.y), min(t_far.z, t_max));
-        if (t0 <= t1) {
-            bool inner = ((meta & (meta << 1)) & 0x10u) != 0u;
-            uint bit = (meta ^ (inner ? r.oct_inv : 0u)) & 0x1fu;
-            hits |= ((meta >> 5) & 7u) << bit;
-        }
+    [[unroll]] for (uint h = 0u; h < 2u; ++h) {
+        uvec4 meta = bvh_bytes(h == 0u ? n1.z : n1.w);
+        vec4 t_near_x = vec4(bvh_bytes(lo_x[h])) * adjusted_inv.x + adjusted_origin.x;
+        vec4 t_near_y = vec4(bvh_bytes(lo_y[h])) * adjusted_inv.y + adjusted_origin.y;
+        vec4 t_near_z = vec4(bvh_bytes(lo_z[h])) * adjusted_inv.z + adjusted_origin.z;
+        vec4 t_far_x = vec4(bvh_bytes(hi_x[h])) * adjusted_inv.x + adjusted_origin.x;
+        vec4 t_far_y = vec4(bvh_bytes(hi_y[h])) * adjusted_inv.y + adjusted_origin.y;
+        vec4 t_far_z = vec4(bvh_bytes(hi_z[h])) * adjusted_inv.z + adjusted_origin.z;
+        vec4 t0 = max(max(t_near_x, t_near_y), max(t_near_z, vec4(0.0)));
+        vec4 t1 = min(min(t_far_x, t_far_y), min(t_far_z, vec4(t_max)));
+        bvec4 inner = notEqual((meta & (meta << 1u)) & 0x10u, uvec4(0u));
+        uvec4 bit = (meta ^ mix(uvec4(0u), uvec4(r.oct_inv), inner)) & 0x1fu;
+        uvec4 add = mix(uvec4(0u), ((meta >> 5u) & 7u) << bit, lessThanEqual(t0, t1));
+        hits |= (add.x | add.y) | (add.z | add.w);
     }
     return hits;
 }
