@@ -159,10 +159,12 @@ pub const DEFAULT_PRESET: Preset = Preset::Fast;
 /// From this many traced primitives the plan builds with [`Preset::Morton`] ([`preset_for`]).
 /// Its build is 2.5-4x faster. On the 3,676-primitive bunny scene its tree costs a little more
 /// to walk (the `bvh` bench: 6% more nodes and 6% fewer primitives per ray than in the `fast`
-/// tree, SAH cost 2.87 against 2.79), but on the same scene with the bunny Loop-subdivided to
-/// 58,786 primitives the GPU walked it faster: `lampa bench --frames 10 --no-encode`, six
-/// alternating runs, trace pass 124-131 ms against `fast`'s 136-145 ms, build 12-15 ms against
-/// 28-64 ms. Hence 2^15, between the two (the room in hybrid mode, 18k, stays with `fast`).
+/// tree; SAH cost 2.87 against 2.79 with the floor a rectangle, 3.31 against 3.24 with it two
+/// triangles, as a tree holds it beside triangles), but on the same scene with the bunny
+/// Loop-subdivided to 58,786 primitives the GPU walked it faster: `lampa bench --frames 10
+/// --no-encode`, six alternating runs, trace pass 124-131 ms against `fast`'s 136-145 ms, build
+/// 12-15 ms against 28-64 ms. Hence 2^15, between the two (the room in hybrid mode, 18k, stays
+/// with `fast`).
 pub const MORTON_MIN: usize = 1 << 15;
 
 /// The preset the plan builds a scene of `primitives` traced primitives with.
