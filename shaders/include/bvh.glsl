@@ -150,25 +150,24 @@ bool bvh_triangle(BvhRay r, vec4 p0, vec4 p1, vec4 p2, float t_max, out float t,
     vec3 a = p0.xyz - r.origin;
     vec3 b = p1.xyz - r.origin;
     vec3 c = p2.xyz - r.origin;
-    float ax = a[r.kx] - r.shear.x * a[r.kz];
-    float ay = a[r.ky] - r.shear.y * a[r.kz];
-    float bx = b[r.kx] - r.shear.x * b[r.kz];
-    float by = b[r.ky] - r.shear.y * b[r.kz];
-    float cx = c[r.kx] - r.shear.x * c[r.kz];
-    float cy = c[r.ky] - r.shear.y * c[r.kz];
-    float u = cx * by - cy * bx;
-    float v = ax * cy - ay * cx;
-    float w = bx * ay - by * ax;
-    if ((u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0)) {
+    // The three corners side by side (a, b, c as x, y, z): the same arithmetic per corner as one
+    // at a time, in fewer instructions for lavapipe's NIR passes (bvh_node_hits says why).
+    vec3 z = vec3(a[r.kz], b[r.kz], c[r.kz]);
+    vec3 x = vec3(a[r.kx], b[r.kx], c[r.kx]) - r.shear.x * z;
+    vec3 y = vec3(a[r.ky], b[r.ky], c[r.ky]) - r.shear.y * z;
+    // u = cx by - cy bx, v = ax cy - ay cx, w = bx ay - by ax.
+    vec3 uvw = x.zxy * y.yzx - y.zxy * x.yzx;
+    if (any(lessThan(uvw, vec3(0.0))) && any(greaterThan(uvw, vec3(0.0)))) {
         return false;
     }
-    float det = u + v + w;
+    float det = uvw.x + uvw.y + uvw.z;
     if (det == 0.0) {
         return false;
     }
-    float tz = u * (r.shear.z * a[r.kz]) + v * (r.shear.z * b[r.kz]) + w * (r.shear.z * c[r.kz]);
+    vec3 sz = r.shear.z * z;
+    float tz = uvw.x * sz.x + uvw.y * sz.y + uvw.z * sz.z;
     t = tz / det;
-    bary = vec3(u, v, w) / det;
+    bary = uvw / det;
     return t > 0.0 && t < t_max;
 }
 
