@@ -310,11 +310,16 @@ void trace_keep(uint k, vec3 colour) {
 }
 
 // The pixel of an 8 x 8 workgroup's invocation for its item k: each workgroup covers 8 columns
-// and 8 * TRACE_ITEMS_PER_LANE rows, and an invocation's items are 8 rows apart, so the lanes run
-// side by side along a row, as one item each would.
+// and 8 * TRACE_ITEMS_PER_LANE rows, an 8 x 8 block per item, and an invocation's items are 8
+// rows apart. Within a block, llvmpipe's batches of eight lanes (consecutive invocations) each
+// take a 4 x 2 tile rather than a row of 8: nearer pixels, more alike rays, so a batch's lanes
+// part ways in the tree less often.
 uvec2 trace_item_pixel(uint k) {
-    return uvec2(gl_GlobalInvocationID.x,
-                 (gl_WorkGroupID.y * TRACE_ITEMS_PER_LANE + k) * 8u + gl_LocalInvocationID.y);
+    uint batch = gl_LocalInvocationIndex >> 3;
+    uint lane = gl_LocalInvocationIndex & 7u;
+    uvec2 in_block = uvec2((batch & 1u) * 4u + (lane & 3u), (batch >> 1) * 2u + (lane >> 2));
+    return uvec2(gl_WorkGroupID.x * 8u + in_block.x,
+                 (gl_WorkGroupID.y * TRACE_ITEMS_PER_LANE + k) * 8u + in_block.y);
 }
 
 // The seed's Trace for every work item of this invocation, as one loop over the rays of their ray
