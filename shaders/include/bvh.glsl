@@ -378,20 +378,28 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     uvec2 current = uvec2(0u, 0x80000000u);
     uvec2 prims = uvec2(0u);
     while (true) {
-        while (prims.y != 0u) {
-            uint k = uint(findMSB(prims.y));
-            prims.y &= ~(1u << k);
-            float t;
-            vec3 bary;
-            if (bvh_primitive(r, prims.x + k, best_t, t, bary)) {
-                best_t = t;
-                best_prim = prims.x + k;
-                best_bary = bary;
-                if (any) {
-                    return true;
+        // The leaf primitives in a do-while, its test at the end: lavapipe (Mesa 22.3) runs a
+        // loop's body until no lane is left in it, and a while loop's lanes leave only at the test
+        // at its top, so its body (a primitive's fetches and test) ran once more, masked, after the
+        // last lane's last primitive, and once with no lane in it wherever no lane had any: one
+        // idle primitive test per node visited. Here it runs once where no lane has any and never
+        // after the last.
+        do {
+            if (prims.y != 0u) {
+                uint k = uint(findMSB(prims.y));
+                prims.y &= ~(1u << k);
+                float t;
+                vec3 bary;
+                if (bvh_primitive(r, prims.x + k, best_t, t, bary)) {
+                    best_t = t;
+                    best_prim = prims.x + k;
+                    best_bary = bary;
+                    if (any) {
+                        return true;
+                    }
                 }
             }
-        }
+        } while (prims.y != 0u);
         if ((current.y & 0xff000000u) != 0u) {
             uint hits_imask = current.y;
             uint offset = uint(findMSB(hits_imask));
