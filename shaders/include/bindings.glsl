@@ -5,6 +5,9 @@
 #include "types.glsl"
 #include "normalize.glsl"
 
+// The scene's number of lights: lighting.glsl's light loop runs over them.
+layout(constant_id = 0) const uint LIGHT_COUNT = 1u;
+
 #if defined(LAMPA_LIGHTS_IN_UNIFORM_BUFFER)
 // The raster pass reads its lights from a uniform buffer: every fragment reads the same light, and
 // llvmpipe loads a uniform-buffer value at a uniform offset once for all lanes, where a storage
@@ -20,7 +23,24 @@ layout(constant_id = 10) const uint LIGHT_CAPACITY = 1u;
 layout(constant_id = 11) const bool LIGHTS_UNIFORM = true;
 layout(std140, set = 0, binding = 0) uniform Lights { Light lights_uniform[LIGHT_CAPACITY]; };
 layout(std430, set = 0, binding = 10) readonly buffer LightsStorage { Light lights_storage[]; };
-Light light_at(uint i) { return LIGHTS_UNIFORM ? lights_uniform[i] : lights_storage[i]; }
+// A scene's only light is loaded once, before any branch (lights_load, which each such kernel
+// calls first): read inside the Trace loop, even at a constant index, llvmpipe (Mesa 22.3)
+// gathered each of its components lane by lane, as it reads a uniform block anywhere inside
+// control flow (Whitted's trace pass 6% faster loaded first). With more lights they are read
+// where the light loop reads them: the first light loaded first and the others there made
+// glass.toml's two 10% slower (the README's tracer notes).
+Light light_only;
+void lights_load() {
+    if (LIGHT_COUNT == 1u) {
+        light_only = LIGHTS_UNIFORM ? lights_uniform[0] : lights_storage[0];
+    }
+}
+Light light_at(uint i) {
+    if (LIGHT_COUNT == 1u) {
+        return light_only;
+    }
+    return LIGHTS_UNIFORM ? lights_uniform[i] : lights_storage[i];
+}
 #elif defined(LAMPA_LIGHTS_AS_TEXELS)
 // The pixel-shading pass reads its lights as RGBA32UI texels, GpuLight's 7 vec4s in order:
 // Mesa 22.3's llvmpipe reads a uniform block in a fragment shader as a gather per component and

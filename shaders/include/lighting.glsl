@@ -8,7 +8,7 @@
 
 #include "bindings.glsl"
 
-layout(constant_id = 0) const uint LIGHT_COUNT = 1u;
+// LIGHT_COUNT (constant 0) is bindings.glsl's.
 layout(constant_id = 1) const bool HAS_DIRECTIONAL = true;
 layout(constant_id = 2) const bool HAS_POINT = true;
 layout(constant_id = 3) const bool HAS_SPOT = true;

@@ -81,6 +81,7 @@ void trace_item_end(uint k, vec3 colour) {
 
 void main() {
     bvh_load_list();
+    lights_load();
 #ifdef TRACE_COUNT_RAYS
     for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         trace_level_rays[d] = uvec2(0u);
