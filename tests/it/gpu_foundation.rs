@@ -120,9 +120,13 @@ fn readback_is_exact_at_odd_sizes() {
 }
 
 /// A context of its own, so its teardown (allocator, device, messenger, instance) runs inside
-/// the test; the layer reports leaked objects at vkDestroyDevice, into the log we keep.
+/// the test; the layer reports leaked objects at vkDestroyDevice, into the log we keep. In a
+/// process of its own (common::in_a_process_of_its_own says why).
 #[test]
 fn teardown_leaks_nothing() {
+    if !common::in_a_process_of_its_own("gpu_foundation::teardown_leaks_nothing") {
+        return;
+    }
     let options = ContextOptions {
         validation: true,
         device: None,

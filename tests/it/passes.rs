@@ -163,9 +163,13 @@ fn retired_resources_live_until_their_slot_fence() {
 }
 
 /// A context of its own, since this test provokes validation messages on purpose: they must name
-/// the object (and the pass label it was recorded under), not only hex handles.
+/// the object (and the pass label it was recorded under), not only hex handles. In a process of
+/// its own (common::in_a_process_of_its_own says why).
 #[test]
 fn validation_messages_name_objects_and_passes() {
+    if !common::in_a_process_of_its_own("passes::validation_messages_name_objects_and_passes") {
+        return;
+    }
     use ash::vk;
     let options = lampa::gpu::ContextOptions {
         validation: true,

@@ -22,6 +22,35 @@ pub fn context() -> Arc<Context> {
         .clone()
 }
 
+/// Whether the calling test, `module::name` in this binary, should do its work here: in the test
+/// run it starts the same test again alone in a process of its own, waits for it (failing if it
+/// fails) and returns false; in that process it returns true. For the tests that create and
+/// destroy a Vulkan instance and device of their own: the Khronos validation layer (1.3.239,
+/// Debian's) looks its per-instance and per-device data up in a map that it changes, unlocked,
+/// when a device or instance is created or destroyed (`GetLayerDataPtr`, "TODO: We probably
+/// should lock here"; KhronosGroup/Vulkan-ValidationLayers#4391), so beside the shared device's
+/// tests on other threads a teardown crashed the whole binary inside the layer (once in about
+/// a dozen runs).
+pub fn in_a_process_of_its_own(test: &str) -> bool {
+    const CHILD: &str = "LAMPA_TEST_OWN_PROCESS";
+    if std::env::var_os(CHILD).is_some() {
+        return true;
+    }
+    let output = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([test, "--exact", "--test-threads=1", "--nocapture"])
+        .env(CHILD, "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success() && stdout.contains("1 passed"),
+        "{test} in a process of its own: {}\n{stdout}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    false
+}
+
 /// Fails the test if the validation layer has reported anything so far in this binary.
 #[track_caller]
 pub fn assert_no_validation_messages(ctx: &Context) {
