@@ -28,9 +28,9 @@ pub fn context() -> Arc<Context> {
 /// destroy a Vulkan instance and device of their own: the Khronos validation layer (1.3.239,
 /// Debian's) looks its per-instance and per-device data up in a map that it changes, unlocked,
 /// when a device or instance is created or destroyed (`GetLayerDataPtr`, "TODO: We probably
-/// should lock here"; KhronosGroup/Vulkan-ValidationLayers#4391), so beside the shared device's
-/// tests on other threads a teardown crashed the whole binary inside the layer (once in about
-/// a dozen runs).
+/// should lock here"; KhronosGroup/Vulkan-ValidationLayers#4391), so a device created or
+/// destroyed beside the shared device's tests on other threads crashed the whole binary inside
+/// the layer (once in eight runs of it in one session).
 pub fn in_a_process_of_its_own(test: &str) -> bool {
     const CHILD: &str = "LAMPA_TEST_OWN_PROCESS";
     if std::env::var_os(CHILD).is_some() {
