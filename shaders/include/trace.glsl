@@ -100,38 +100,46 @@ vec3 offset_ray_origin(vec3 p, vec3 g, vec3 dir) {
 // ray, and where anything lies between x and the light, the light keeps only its ambient term.
 vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
     vec3 colour = m.emission.xyz + m.ambient.xyz * frame.global_ambient.xyz;
-    for (uint i = 0u; i < LIGHT_COUNT; ++i) {
-        Light light = light_at(i);
-        vec3 ambient_only;
-        vec3 full = light_contribution_split(light, m, x, n, v, ambient_only);
-        if (SHADOWS && any(greaterThan(full, vec3(0.0)))) {
-            bool directional = HAS_DIRECTIONAL && light.kind.x == LIGHT_DIRECTIONAL;
-            vec3 l = directional ? -light.direction.xyz : light.position.xyz - x;
-            // A light at x (l = 0) has nothing between it and x.
-            if (dot(n, l) > 0.0) {
-                vec3 o = offset_ray_origin(x, g, l);
-                vec3 dir;
-                float t_max;
-                if (directional) {
-                    dir = l;
-                    t_max = TRACE_INFINITY;
-                } else {
-                    vec3 to_light = light.position.xyz - o;
-                    float len = length(to_light);
-                    dir = to_light / len;
-                    // The far end is pulled in as the near end is pushed out: a light placed on a
-                    // surface (a lamp on a ceiling) lies on it to the hit's rounding, which
-                    // shadowed a random half of the points it lights.
-                    vec3 a = abs(light.position.xyz);
-                    t_max = len - max(max(a.x, a.y), a.z) * SPAWN_OFFSET;
-                }
-                TRACE_COUNT_SHADOW(trace_depth);
-                if (t_max > 0.0 && scene_any(o, dir, t_max)) {
-                    full = ambient_only;
+    // A do-while, its test at the end (bvh_walk's leaf loop says why): as a for loop, which
+    // lavapipe kept a loop with two lights or more, its whole body, the shadow walk included, ran
+    // once more with every lane masked (glass.toml's trace pass 197-219 -> 169-182 ms). Not
+    // unrolled: unrolled, glass.toml's kernel grew from 11,210 instructions to 14,141, and was no
+    // faster than the for loop.
+    uint i = 0u;
+    if (LIGHT_COUNT > 0u) {
+        [[dont_unroll]] do {
+            Light light = light_at(i);
+            vec3 ambient_only;
+            vec3 full = light_contribution_split(light, m, x, n, v, ambient_only);
+            if (SHADOWS && any(greaterThan(full, vec3(0.0)))) {
+                bool directional = HAS_DIRECTIONAL && light.kind.x == LIGHT_DIRECTIONAL;
+                vec3 l = directional ? -light.direction.xyz : light.position.xyz - x;
+                // A light at x (l = 0) has nothing between it and x.
+                if (dot(n, l) > 0.0) {
+                    vec3 o = offset_ray_origin(x, g, l);
+                    vec3 dir;
+                    float t_max;
+                    if (directional) {
+                        dir = l;
+                        t_max = TRACE_INFINITY;
+                    } else {
+                        vec3 to_light = light.position.xyz - o;
+                        float len = length(to_light);
+                        dir = to_light / len;
+                        // The far end is pulled in as the near end is pushed out: a light placed
+                        // on a surface (a lamp on a ceiling) lies on it to the hit's rounding,
+                        // which shadowed a random half of the points it lights.
+                        vec3 a = abs(light.position.xyz);
+                        t_max = len - max(max(a.x, a.y), a.z) * SPAWN_OFFSET;
+                    }
+                    TRACE_COUNT_SHADOW(trace_depth);
+                    if (t_max > 0.0 && scene_any(o, dir, t_max)) {
+                        full = ambient_only;
+                    }
                 }
             }
-        }
-        colour += full;
+            colour += full;
+        } while (++i < LIGHT_COUNT);
     }
     return colour;
 }
