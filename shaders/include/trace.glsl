@@ -104,7 +104,10 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
     // lavapipe kept a loop with two lights or more, its whole body, the shadow walk included, ran
     // once more with every lane masked (glass.toml's trace pass 197-219 -> 169-182 ms). Not
     // unrolled: unrolled, glass.toml's kernel grew from 11,210 instructions to 14,141, and was no
-    // faster than the for loop.
+    // faster than the for loop. A single light is a loop of one turn too: 43 instructions more
+    // than none, and mirrors.toml's trace pass about 1.5% longer. A second call site for a single
+    // light took lavapipe 10 ms longer to build the bunny's kernel (setup_ms 57-70 -> 67-88),
+    // which costs its process more than that.
     uint i = 0u;
     if (LIGHT_COUNT > 0u) {
         [[dont_unroll]] do {
