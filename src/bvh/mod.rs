@@ -473,11 +473,10 @@ impl<'a> Traced<'a> {
             .iter()
             .any(|p| matches!(p, Primitive::Triangle { .. }));
         let seconds = if triangles {
-            let rectangle = |(_, p): &(usize, &Primitive)| matches!(p, Primitive::Rectangle { .. });
             scene
                 .iter()
                 .enumerate()
-                .filter(rectangle)
+                .filter(|(_, p)| matches!(p, Primitive::Rectangle { .. }))
                 .map(|(i, _)| i as u32)
                 .collect()
         } else {
