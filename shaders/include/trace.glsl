@@ -8,7 +8,8 @@
 // including it. Positions are camera-relative, directions unit length.
 //
 // A kernel may define TRACE_COUNT_RAYS before including this file to count the rays it casts, per
-// level of the ray tree (bench's `rays` and their levels): see trace_level_rays.
+// level of the ray tree (bench's `rays` and their levels): it then has the TraceRays buffer at
+// binding 6 and calls trace_count_begin first and trace_count_end last (see trace_level_rays).
 #ifndef LAMPA_TRACE_GLSL
 #define LAMPA_TRACE_GLSL
 
@@ -46,11 +47,17 @@ const uint TRACE_LEVEL_LADDER = MAX_DEPTH + 1u > TRACE_LADDER_LIMIT ? 0u : MAX_D
 const uint TRACE_STACK_LADDER = TRACE_LEVEL_LADDER;
 
 #ifdef TRACE_COUNT_RAYS
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_KHR_shader_subgroup_basic : require
+// Per frame and level of the ray tree: x closest-hit rays, y shadow rays; sized on the host for
+// the deepest max_depth the scene format allows.
+layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
+
 // This invocation's rays per level d (0..MAX_DEPTH), as the reference's ray tree counts them:
 // x the closest-hit rays of depth d (the primary ray at 0, reflected and refracted ones deeper), y
-// the shadow rays cast from hits of depth d. The kernel zeroes them first and sums them over its
-// subgroup at the end, one atomic per level and subgroup: a counter per ray would be an atomic
-// per lane, which lavapipe runs lane by lane.
+// the shadow rays cast from hits of depth d. The kernel zeroes them first (trace_count_begin) and
+// adds them to level_rays at the end (trace_count_end): a counter per ray would be an atomic per
+// lane, which lavapipe runs lane by lane.
 uvec2 trace_level_rays[MAX_DEPTH + 1u];
 // A compare and select per level up to TRACE_LADDER_LIMIT levels (trace_push says why), else an
 // add at a per-lane index.
@@ -60,6 +67,37 @@ void trace_count(uint depth, uvec2 add) {
     }
     [[unroll]] for (uint d = 0u; d < TRACE_LEVEL_LADDER; ++d) {
         trace_level_rays[d] += d == depth ? add : uvec2(0u);
+    }
+}
+
+void trace_count_begin() {
+    [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+        trace_level_rays[d] = uvec2(0u);
+    }
+}
+
+// Each level summed over the subgroup, then lane i adds level first + i of the sums, a round of
+// as many levels as the subgroup has lanes. llvmpipe (Mesa 22.3) runs an atomic as a loop over
+// the eight lanes with a branch per lane, whatever lanes are active, so one elected lane adding
+// each level's two counts, 14 such loops at max_depth 6 and 130 at 64, took as long as all lanes
+// adding theirs: Whitted's trace pass min 26.1 -> 24.7 ms, two facing mirrors (depth 64) 92.1 ->
+// 85.8 (alternating runs; with no atomics at all Whitted's is 23.9).
+void trace_count_end() {
+    [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+        trace_level_rays[d] = subgroupAdd(trace_level_rays[d]);
+    }
+    for (uint first = 0u; first <= MAX_DEPTH; first += gl_SubgroupSize) {
+        uint level = first + gl_SubgroupInvocationID;
+        uvec2 mine = uvec2(0u);
+        [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
+            mine = d == level ? trace_level_rays[d] : mine;
+        }
+        if (mine.x != 0u) {
+            atomicAdd(level_rays[level].x, mine.x);
+        }
+        if (mine.y != 0u) {
+            atomicAdd(level_rays[level].y, mine.y);
+        }
     }
 }
 #define TRACE_COUNT_CLOSEST(depth) trace_count(depth, uvec2(1u, 0u))

@@ -2,7 +2,6 @@
 // after #version and the include extension.
 #ifndef LAMPA_TRACE_KERNEL_GLSL
 #define LAMPA_TRACE_KERNEL_GLSL
-#extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_control_flow_attributes : require
 // raytrace mode: the primary rays from the camera through each pixel's samples, the seed's Trace
 // (trace.glsl's trace_items, each sample an item, TRACE_ITEMS_PER_LANE pixels per invocation) over
@@ -36,10 +35,6 @@ layout(std140, set = 0, binding = 5) uniform TraceCamera {
     vec4 camera_size;        // xy: width, height; zw: near, far (distances along forward)
     vec4 sample_offsets[8];  // xy: sub-pixel offsets from the pixel centre
 };
-
-// Per frame and level of the ray tree (trace.glsl's trace_level_rays): x closest-hit rays, y
-// shadow rays; sized on the host for the deepest max_depth the scene format allows.
-layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 
 layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
 
@@ -83,9 +78,7 @@ void main() {
     bvh_load_list();
     lights_load();
 #ifdef TRACE_COUNT_RAYS
-    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
-        trace_level_rays[d] = uvec2(0u);
-    }
+    trace_count_begin();
 #endif
     trace_items();
     [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
@@ -95,17 +88,7 @@ void main() {
         }
     }
 #ifdef TRACE_COUNT_RAYS
-    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
-        uvec2 c = subgroupAdd(trace_level_rays[d]);
-        if (subgroupElect()) {
-            if (c.x != 0u) {
-                atomicAdd(level_rays[d].x, c.x);
-            }
-            if (c.y != 0u) {
-                atomicAdd(level_rays[d].y, c.y);
-            }
-        }
-    }
+    trace_count_end();
 #endif
 }
 

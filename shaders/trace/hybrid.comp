@@ -1,6 +1,5 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
-#extension GL_KHR_shader_subgroup_arithmetic : require
 // hybrid mode: each pixel's primary hit from the G-buffer (gbuffer.glsl), rebuilt as bvh.glsl's
 // SurfaceHit, then the seed's Trace from it (trace.glsl's trace_items, TRACE_ITEMS_PER_LANE pixels
 // per invocation: reflected and refracted rays over the BVH, shadow rays). The BVH holds the
@@ -26,7 +25,6 @@ layout(local_size_x = 8, local_size_y = 8) in;
 layout(constant_id = 6) const bool VERTEX_SHADING = false;
 
 layout(set = 0, binding = 5, rgba32ui) readonly uniform uimage2D gbuffer_hit;
-layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 layout(set = 0, binding = 7, rgba32f) uniform image2D colour_target;
 layout(set = 0, binding = 8, rg32ui) readonly uniform uimage2D gbuffer_normals;
 
@@ -68,9 +66,7 @@ void trace_item_end(uint k, vec3 colour) {
 void main() {
     bvh_load_list();
     lights_load();
-    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
-        trace_level_rays[d] = uvec2(0u);
-    }
+    trace_count_begin();
     trace_items();
     ivec2 size = imageSize(colour_target);
     [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
@@ -79,15 +75,5 @@ void main() {
             imageStore(colour_target, pixel, vec4(trace_kept[q], 1.0));
         }
     }
-    for (uint d = 0u; d <= MAX_DEPTH; ++d) {
-        uvec2 c = subgroupAdd(trace_level_rays[d]);
-        if (subgroupElect()) {
-            if (c.x != 0u) {
-                atomicAdd(level_rays[d].x, c.x);
-            }
-            if (c.y != 0u) {
-                atomicAdd(level_rays[d].y, c.y);
-            }
-        }
-    }
+    trace_count_end();
 }
