@@ -44,7 +44,7 @@ const uint TRACE_LADDER_LIMIT = 8u;
 // The ladders' lengths, 0 where the array is longer: a loop over the levels or the ray stack
 // unrolled for max_depth 64 would be for nothing.
 const uint TRACE_LEVEL_LADDER = MAX_DEPTH + 1u > TRACE_LADDER_LIMIT ? 0u : MAX_DEPTH + 1u;
-const uint TRACE_STACK_LADDER = TRACE_LEVEL_LADDER;
+const uint TRACE_STACK_LADDER = MAX_DEPTH > TRACE_LADDER_LIMIT ? 0u : (MAX_DEPTH > 0u ? MAX_DEPTH : 1u);
 
 #ifdef TRACE_COUNT_RAYS
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -281,9 +281,10 @@ struct TracePending {
 };
 
 // Depth-first: each hit makes at most two rays one level deeper and the loop continues with the
-// reflected one, so at most one sibling (a refracted ray) per level waits: MAX_DEPTH + 1 entries
-// suffice.
-const uint TRACE_STACK_SIZE = MAX_DEPTH + 1u;
+// reflected one, so a waiting ray (a refracted one) is deeper than every ray below it on the
+// stack, and no deeper than MAX_DEPTH: at most one per level 1..MAX_DEPTH waits. (At least one
+// entry: a GLSL array is never empty.) Each entry costs every push and pop a step of its ladder.
+const uint TRACE_STACK_SIZE = MAX_DEPTH > 0u ? MAX_DEPTH : 1u;
 
 // The stack is written and read through a loop over its entries unrolled at pipeline build time,
 // an entry moved where its index is the lane's top: llvmpipe (Mesa 22.3) turns a local array read
