@@ -76,15 +76,28 @@ void trace_count_begin() {
     }
 }
 
-// Each level summed over the subgroup, then lane i adds level first + i of the sums, a round of
-// as many levels as the subgroup has lanes. llvmpipe (Mesa 22.3) runs an atomic as a loop over
-// the eight lanes with a branch per lane, whatever lanes are active, so one elected lane adding
-// each level's two counts, 14 such loops at max_depth 6 and 130 at 64, took as long as all lanes
+// The most lanes a subgroup has (Vulkan's limit on maxSubgroupSize), for trace_count_end's bound.
+const uint TRACE_SUBGROUP_LIMIT = 128u;
+
+// The counts added to level_rays, by an invocation that takes at most `items` items. Each level
+// is summed over the subgroup, then lane i adds level first + i of the sums, a round of as many
+// levels as the subgroup has lanes. llvmpipe (Mesa 22.3) runs an atomic as a loop over the eight
+// lanes with a branch per lane, whatever lanes are active, so one elected lane adding each
+// level's two counts, 14 such loops at max_depth 6 and 130 at 64, took as long as all lanes
 // adding theirs: Whitted's trace pass min 26.1 -> 24.7 ms, two facing mirrors (depth 64) 92.1 ->
-// 85.8 (alternating runs; with no atomics at all Whitted's is 23.9).
-void trace_count_end() {
+// 85.8 (alternating runs; with no atomics at all Whitted's is 23.9). A subgroup sum is such a loop
+// too, so a level's two counts are summed as one word where the sums fit its halves: a lane casts
+// at most items * 2^d closest-hit rays of depth d (a ray makes at most two one level deeper), and
+// up to LIGHT_COUNT shadow rays from each of their hits.
+void trace_count_end(uint items) {
     [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
-        trace_level_rays[d] = subgroupAdd(trace_level_rays[d]);
+        uint per_hit = SHADOWS ? max(LIGHT_COUNT, 1u) : 1u;
+        if (d < 16u && items <= ((0xffffu >> d) / TRACE_SUBGROUP_LIMIT) / per_hit) {
+            uint both = subgroupAdd(trace_level_rays[d].x | (trace_level_rays[d].y << 16u));
+            trace_level_rays[d] = uvec2(both & 0xffffu, both >> 16u);
+        } else {
+            trace_level_rays[d] = subgroupAdd(trace_level_rays[d]);
+        }
     }
     for (uint first = 0u; first <= MAX_DEPTH; first += gl_SubgroupSize) {
         uint level = first + gl_SubgroupInvocationID;

@@ -88,7 +88,7 @@ void main() {
         }
     }
 #ifdef TRACE_COUNT_RAYS
-    trace_count_end();
+    trace_count_end(TRACE_ITEMS_PER_LANE * SAMPLES);
 #endif
 }
 

@@ -75,5 +75,5 @@ void main() {
             imageStore(colour_target, pixel, vec4(trace_kept[q], 1.0));
         }
     }
-    trace_count_end();
+    trace_count_end(TRACE_ITEMS_PER_LANE);
 }
