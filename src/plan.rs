@@ -1412,6 +1412,7 @@ fn trace_specialisation(
                 spec_id::BVH_STACK_SIZE,
                 bvh_stack_size(bvh.depth),
             ),
+            ("BVH_SMALL", spec_id::BVH_SMALL, bvh.small() as u32),
             (
                 "HAS_TRIANGLES",
                 spec_id::HAS_TRIANGLES,
@@ -2551,6 +2552,7 @@ mod tests {
         let bvh = p.bvh.as_ref().expect("a BVH for the trace pass");
         assert!((bvh.depth..bvh.depth + 4).contains(&spec["BVH_STACK_SIZE"]));
         assert_eq!(spec["BVH_STACK_SIZE"] % 4, 0);
+        assert_eq!(spec["BVH_SMALL"], 1, "{} nodes", bvh.nodes.len());
         let ids: Vec<ResourceId> = p.buffers.iter().map(|b| b.id).collect();
         for id in [
             ResourceId::BvhNodes,

@@ -27,6 +27,14 @@
 // depth so lavapipe keeps a smaller stack per lane.
 layout(constant_id = 40) const uint BVH_STACK_SIZE = 32u;
 
+// Whether every node index fits 16 bits (at most BVH_SMALL_NODES nodes, src/bvh/mod.rs): a stack
+// entry is then one word, its child base in bits 8..23 between the hit bits (24..31) and the
+// inner mask (0..7). llvmpipe (Mesa 22.3) writes and reads a private array at a per-lane index
+// lane by lane with a branch each, per component, so a one-word entry halves the push's and the
+// pop's cost: the bunny's trace pass min 72.4 -> 70.9 ms, the 58,784-triangle bunny's 91.9 ->
+// 89.5 (alternating runs, every run faster).
+layout(constant_id = 48) const bool BVH_SMALL = false;
+
 // The kinds of primitive the scene has (the plan reads them off the BVH's records): llvmpipe runs
 // both sides of a branch its lanes may split on, masked, so every primitive test would otherwise
 // pay for all three intersection routines, and every hit for all three normals.
@@ -373,7 +381,10 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         return bvh_list_walk(r, best_t, best_prim, best_bary);
     }
 #endif
-    uvec2 stack[BVH_STACK_SIZE];
+    // Entries: the word of BVH_SMALL, else the child base here and the hit and inner mask bits
+    // in stack_masks.
+    uint stack[BVH_STACK_SIZE];
+    uint stack_masks[BVH_SMALL ? 1u : BVH_STACK_SIZE];
     uint sp = 0u;
     uvec2 current = uvec2(0u, 0x80000000u);
     uvec2 prims = uvec2(0u);
@@ -405,7 +416,12 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
             uint offset = uint(findMSB(hits_imask));
             current.y &= ~(1u << offset);
             if ((current.y & 0xff000000u) != 0u) {
-                stack[sp] = current;
+                if (BVH_SMALL) {
+                    stack[sp] = (current.x << 8u) | current.y;
+                } else {
+                    stack[sp] = current.x;
+                    stack_masks[sp] = current.y;
+                }
                 sp += 1u;
             }
             uint slot = (offset - 24u) ^ r.oct_inv;
@@ -423,7 +439,8 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                 break;
             }
             sp -= 1u;
-            current = stack[sp];
+            current = BVH_SMALL ? uvec2((stack[sp] >> 8u) & 0xffffu, stack[sp] & 0xff0000ffu)
+                                : uvec2(stack[sp], stack_masks[sp]);
         }
     }
     return best_prim != 0xffffffffu;

@@ -49,6 +49,10 @@ pub const MATERIAL_MASK: u32 = (1 << 30) - 1;
 /// wrong.
 pub const STACK_SIZE: u32 = 32;
 
+/// The most nodes a tree may have for bvh.glsl's one-word stack entries (`BVH_SMALL`): every node
+/// index then fits the entry's 16 bits. About half a million triangles' worth of tree.
+pub const SMALL_NODES: usize = 1 << 16;
+
 /// One primitive as bvh.glsl reads it: four vec4 rows; `rows[3][3]`'s bits are the header
 /// (`kind << 30 | material`).
 /// - triangle: rows 0-2 the corners (xyz), camera-relative;
@@ -242,6 +246,10 @@ impl Bvh {
     /// Whether the scene has no traced primitive (the tree is then a single empty root).
     pub fn is_empty(&self) -> bool {
         self.source.is_empty()
+    }
+    /// Whether every node index fits bvh.glsl's one-word stack entry (`BVH_SMALL`).
+    pub fn small(&self) -> bool {
+        self.nodes.len() <= SMALL_NODES
     }
     /// Whether some primitive is of `kind` (one of the `PRIM_*` constants).
     pub fn has_kind(&self, kind: u32) -> bool {

@@ -43,7 +43,14 @@ struct Answer {
     shading: Vec3,
 }
 
-fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Vec<Answer> {
+/// With `small` the walk's stack entries are one word each (bvh.glsl's `BVH_SMALL`, which the plan
+/// sets where [`Bvh::small`]), else two.
+fn trace_on_gpu(
+    ctx: &Arc<Context>,
+    bvh: &Bvh,
+    rays: &[(Vec3, Vec3, f32)],
+    small: bool,
+) -> Vec<Answer> {
     let gpu_rays: Vec<GpuRay> = rays
         .iter()
         .map(|&(o, d, t_max)| GpuRay {
@@ -80,8 +87,10 @@ fn trace_on_gpu(ctx: &Arc<Context>, bvh: &Bvh, rays: &[(Vec3, Vec3, f32)]) -> Ve
         .unwrap(),
     ];
     use lampa::shaders::{binding, spec_id};
-    let mut spec =
-        SpecConstants::default().u32(spec_id::BVH_STACK_SIZE, "BVH_STACK_SIZE", bvh.depth);
+    assert!(!small || bvh.small(), "{} nodes", bvh.nodes.len());
+    let mut spec = SpecConstants::default()
+        .u32(spec_id::BVH_STACK_SIZE, "BVH_STACK_SIZE", bvh.depth)
+        .u32(spec_id::BVH_SMALL, "BVH_SMALL", small as u32);
     if let Some([triangles, spheres, rectangles]) = bvh.list {
         spec = spec
             .u32(spec_id::LIST_TRIANGLES, "LIST_TRIANGLES", triangles)
@@ -202,10 +211,13 @@ fn gpu_traversal_gives_the_cpu_hits() {
     for preset in [Preset::Fast, Preset::Morton] {
         let bvh = lampa::bvh::build(&prims, eye, &materials, preset).unwrap();
         assert!(!bvh.has_kind(lampa::bvh::PRIM_RECTANGLE));
-        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 6000);
+        assert!(bvh.small());
+        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 6000, true);
+        // Two-word stack entries, as a tree of more than SMALL_NODES nodes has them.
+        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 2000, false);
         let bvh = lampa::bvh::build(&no_triangles, eye, &materials, preset).unwrap();
         assert!(bvh.has_kind(lampa::bvh::PRIM_RECTANGLE));
-        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &no_triangles, eye, 3000);
+        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &no_triangles, eye, 3000, bvh.small());
     }
 }
 
@@ -226,7 +238,7 @@ fn gpu_traversal_of_a_tree_collapsed_in_subtrees_gives_the_cpu_hits() {
     let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
     for preset in [Preset::Fast, Preset::Morton] {
         let bvh = lampa::bvh::build(&prims, eye, &materials, preset).unwrap();
-        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000);
+        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000, bvh.small());
     }
 }
 
@@ -246,17 +258,18 @@ fn gpu_list_walk_gives_the_cpu_hits() {
     let materials: Vec<u32> = (0..64).map(|i| 100 + i).collect();
     let bvh = lampa::bvh::build_list(&prims, eye, &materials).unwrap();
     assert_eq!(bvh.list, Some([5, 6, 5]));
-    assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000);
+    assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000, bvh.small());
 }
 
 /// `count` random rays through `bvh` (built from `prims` around `eye`): the GPU's hits against
-/// the CPU twin's.
+/// the CPU twin's (`small` as for [`trace_on_gpu`]).
 fn assert_gpu_gives_the_cpu_hits(
     ctx: &Arc<Context>,
     bvh: &Bvh,
     prims: &[Primitive],
     eye: DVec3,
     count: usize,
+    small: bool,
 ) {
     let (lo, hi) = prims.iter().fold(
         (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
@@ -283,7 +296,7 @@ fn assert_gpu_gives_the_cpu_hits(
         };
         rays.push((origin.as_vec3(), dir.as_vec3(), t_max as f32));
     }
-    let answers = trace_on_gpu(ctx, bvh, &rays);
+    let answers = trace_on_gpu(ctx, bvh, &rays, small);
     common::assert_no_validation_messages(ctx);
 
     let (mut hits, mut other_primitive, mut hit_or_miss, mut cpu_nodes, mut gpu_nodes) =
@@ -444,7 +457,7 @@ fn a_closed_mesh_does_not_leak_through_shared_edges_or_vertices() {
             (d.length() > 1e-3).then(|| (origin, d.normalize(), f32::MAX))
         })
         .collect();
-    let answers = trace_on_gpu(&ctx, &bvh, &rays);
+    let answers = trace_on_gpu(&ctx, &bvh, &rays, bvh.small());
     common::assert_no_validation_messages(&ctx);
     for (i, a) in answers.iter().enumerate() {
         let (t, _) = a
