@@ -107,13 +107,14 @@ pub enum Preset {
     Fastest,
     /// obvhs's very fast build.
     VeryFast,
-    /// obvhs's fast build: lampa's default ([`DEFAULT_PRESET`]).
+    /// obvhs's fast build: lampa's default for mid-sized scenes ([`DEFAULT_PRESET`]).
     Fast,
     /// obvhs's medium build.
     Medium,
     /// obvhs's slow build.
     Slow,
-    /// obvhs's slowest build: the best tree by SAH cost, for static scenes rendered many times.
+    /// obvhs's slowest build: the best tree by SAH cost; lampa's for small scenes
+    /// ([`BEST_TREE_MAX`]).
     VerySlow,
 }
 
@@ -156,9 +157,18 @@ impl Preset {
     }
 }
 
-/// The preset lampa builds with below [`MORTON_MIN`] primitives: see the `bvh` bench for the
-/// build rate, SAH cost and work per ray of each.
+/// The preset lampa builds with from [`BEST_TREE_MAX`] to [`MORTON_MIN`] primitives: see the
+/// `bvh` bench for the build rate, SAH cost and work per ray of each.
 pub const DEFAULT_PRESET: Preset = Preset::Fast;
+
+/// Below this many traced primitives the plan builds obvhs's best tree ([`Preset::VerySlow`]),
+/// whose build then costs a few milliseconds more than [`DEFAULT_PRESET`]'s, fewer than its walk
+/// saves in one frame (a camera move rebuilds the tree, so a frame may pay for a build). `lampa
+/// bench --no-encode`, trace pass min of six or five alternating runs against `fast`, and
+/// `bvh_build_ms`: the 3,676-primitive bunny scene 72.0 -> 67.6 ms for 4.6 -> 6.2 ms of build;
+/// with the bunny Loop-subdivided once (14,698) 81.0 -> 77.3 ms for 16 -> 24 ms of build, where
+/// `fast` stays. `slow` and `medium` walked no faster than `fast` on either.
+pub const BEST_TREE_MAX: usize = 1 << 13;
 
 /// From this many traced primitives the plan builds with [`Preset::Morton`] ([`preset_for`]).
 /// Its build is 2.5-4x faster. On the 3,676-primitive bunny scene its tree costs a little more
@@ -175,8 +185,10 @@ pub const MORTON_MIN: usize = 1 << 15;
 pub fn preset_for(primitives: usize) -> Preset {
     if primitives >= MORTON_MIN {
         Preset::Morton
-    } else {
+    } else if primitives >= BEST_TREE_MAX {
         DEFAULT_PRESET
+    } else {
+        Preset::VerySlow
     }
 }
 
@@ -811,7 +823,10 @@ mod tests {
     }
 
     #[test]
-    fn large_scenes_get_the_morton_build() {
+    fn small_scenes_get_the_best_tree_and_large_ones_the_morton_build() {
+        assert_eq!(preset_for(1), Preset::VerySlow);
+        assert_eq!(preset_for(BEST_TREE_MAX - 1), Preset::VerySlow);
+        assert_eq!(preset_for(BEST_TREE_MAX), DEFAULT_PRESET);
         assert_eq!(preset_for(MORTON_MIN - 1), DEFAULT_PRESET);
         assert_eq!(preset_for(MORTON_MIN), Preset::Morton);
     }
