@@ -27,7 +27,7 @@
 // depth so lavapipe keeps a smaller stack per lane.
 layout(constant_id = 40) const uint BVH_STACK_SIZE = 32u;
 
-// Whether every node index fits 16 bits (at most BVH_SMALL_NODES nodes, src/bvh/mod.rs): a stack
+// Whether every node index fits 16 bits (at most bvh::SMALL_NODES nodes, src/bvh/mod.rs): a stack
 // entry is then one word, its child base in bits 8..23 between the hit bits (24..31) and the
 // inner mask (0..7). llvmpipe (Mesa 22.3) writes and reads a private array at a per-lane index
 // lane by lane with a branch each, per component, so a one-word entry halves the push's and the

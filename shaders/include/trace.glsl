@@ -44,7 +44,8 @@ const uint TRACE_LADDER_LIMIT = 8u;
 // The ladders' lengths, 0 where the array is longer: a loop over the levels or the ray stack
 // unrolled for max_depth 64 would be for nothing.
 const uint TRACE_LEVEL_LADDER = MAX_DEPTH + 1u > TRACE_LADDER_LIMIT ? 0u : MAX_DEPTH + 1u;
-const uint TRACE_STACK_LADDER = MAX_DEPTH > TRACE_LADDER_LIMIT ? 0u : (MAX_DEPTH > 0u ? MAX_DEPTH : 1u);
+const uint TRACE_STACK_LADDER =
+    MAX_DEPTH > TRACE_LADDER_LIMIT ? 0u : (MAX_DEPTH > 0u ? MAX_DEPTH : 1u); // TRACE_STACK_SIZE
 
 #ifdef TRACE_COUNT_RAYS
 #extension GL_KHR_shader_subgroup_arithmetic : require
