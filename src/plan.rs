@@ -1412,7 +1412,12 @@ fn trace_specialisation(
                 spec_id::BVH_STACK_SIZE,
                 bvh_stack_size(bvh.depth),
             ),
-            ("BVH_SMALL", spec_id::BVH_SMALL, bvh.small() as u32),
+            // With --no-plan the general two-word stack entries, which any tree takes.
+            (
+                "BVH_SMALL",
+                spec_id::BVH_SMALL,
+                (!keep && bvh.small()) as u32,
+            ),
             (
                 "HAS_TRIANGLES",
                 spec_id::HAS_TRIANGLES,
