@@ -44,8 +44,13 @@ const uint TRACE_LADDER_LIMIT = 8u;
 // The ladders' lengths, 0 where the array is longer: a loop over the levels or the ray stack
 // unrolled for max_depth 64 would be for nothing.
 const uint TRACE_LEVEL_LADDER = MAX_DEPTH + 1u > TRACE_LADDER_LIMIT ? 0u : MAX_DEPTH + 1u;
-const uint TRACE_STACK_LADDER =
-    MAX_DEPTH > TRACE_LADDER_LIMIT ? 0u : (MAX_DEPTH > 0u ? MAX_DEPTH : 1u); // TRACE_STACK_SIZE
+// The Trace stack's entries (trace_items): depth-first, each hit makes at most two rays one level
+// deeper and the loop continues with the reflected one, so a waiting ray (a refracted one) is
+// deeper than every ray below it on the stack, and no deeper than MAX_DEPTH: at most one per level
+// 1..MAX_DEPTH waits. (At least one entry: a GLSL array is never empty.) Each entry costs every
+// push and pop a step of its ladder.
+const uint TRACE_STACK_SIZE = MAX_DEPTH > 0u ? MAX_DEPTH : 1u;
+const uint TRACE_STACK_LADDER = TRACE_STACK_SIZE > TRACE_LADDER_LIMIT ? 0u : TRACE_STACK_SIZE;
 
 #ifdef TRACE_COUNT_RAYS
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -91,8 +96,8 @@ const uint TRACE_SUBGROUP_LIMIT = 128u;
 // at most items * 2^d closest-hit rays of depth d (a ray makes at most two one level deeper), and
 // up to LIGHT_COUNT shadow rays from each of their hits.
 void trace_count_end(uint items) {
+    uint per_hit = SHADOWS ? max(LIGHT_COUNT, 1u) : 1u;
     [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
-        uint per_hit = SHADOWS ? max(LIGHT_COUNT, 1u) : 1u;
         if (d < 16u && items <= ((0xffffu >> d) / TRACE_SUBGROUP_LIMIT) / per_hit) {
             uint both = subgroupAdd(trace_level_rays[d].x | (trace_level_rays[d].y << 16u));
             trace_level_rays[d] = uvec2(both & 0xffffu, both >> 16u);
@@ -294,11 +299,7 @@ struct TracePending {
     uint depth;
 };
 
-// Depth-first: each hit makes at most two rays one level deeper and the loop continues with the
-// reflected one, so a waiting ray (a refracted one) is deeper than every ray below it on the
-// stack, and no deeper than MAX_DEPTH: at most one per level 1..MAX_DEPTH waits. (At least one
-// entry: a GLSL array is never empty.) Each entry costs every push and pop a step of its ladder.
-const uint TRACE_STACK_SIZE = MAX_DEPTH > 0u ? MAX_DEPTH : 1u;
+// TRACE_STACK_SIZE (the Trace stack's entries) is defined with the ladders' lengths, above.
 
 // The stack is written and read through a loop over its entries unrolled at pipeline build time,
 // an entry moved where its index is the lane's top: llvmpipe (Mesa 22.3) turns a local array read
