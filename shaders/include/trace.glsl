@@ -374,17 +374,48 @@ void trace_keep(uint k, vec3 colour) {
     }
 }
 
+// The row of workgroups, counted from the image's top, that this workgroup takes
+// (trace_group_begin sets it). lavapipe (Mesa 22.3's lp_cs_tpool_queue_task) splits a dispatch
+// into one contiguous range of workgroups per thread, in gl_WorkGroupID order with x fastest, so
+// with the rows in image order each of its two threads here took one half of the image, and
+// where the halves differ (the bunny's mirror floor below it, glass.toml's glass) one thread sat
+// idle for a quarter to a third of the pass (the bunny's trace pass min 69.9 -> 55.0 ms in
+// alternating runs once it was not; the README's tracer notes). The rows are taken in a golden-ratio stride order instead,
+// y * s mod rows with s coprime to rows and near rows / phi, a bijection under which every
+// contiguous run of workgroups is spread over the whole image, whatever the thread count.
+uint trace_group_row = 0u;
+
+void trace_group_begin() {
+    uint rows = gl_NumWorkGroups.y;
+    uint s = max(uint(float(rows) * 0.618034), 1u);
+    // The first stride from there coprime to rows: rows - 1 is, so the loop ends below it.
+    for (;; ++s) {
+        uint a = s;
+        uint b = rows;
+        while (b != 0u) {
+            uint r = a % b;
+            a = b;
+            b = r;
+        }
+        if (a == 1u) {
+            break;
+        }
+    }
+    // output.height is at most 65,536 pixels, so rows is at most 8,192 and the product fits.
+    trace_group_row = (gl_WorkGroupID.y * s) % rows;
+}
+
 // The pixel of an 8 x 8 workgroup's invocation for its item k: each workgroup covers 8 columns
-// and 8 * TRACE_ITEMS_PER_LANE rows, an 8 x 8 block per item, and an invocation's items are 8
-// rows apart. Within a block, llvmpipe's batches of eight lanes (consecutive invocations) each
-// take a 4 x 2 tile rather than a row of 8: nearer pixels, more alike rays, so a batch's lanes
-// part ways in the tree less often.
+// and 8 * TRACE_ITEMS_PER_LANE rows (of its row trace_group_row), an 8 x 8 block per item, and an
+// invocation's items are 8 rows apart. Within a block, llvmpipe's batches of eight lanes
+// (consecutive invocations) each take a 4 x 2 tile rather than a row of 8: nearer pixels, more
+// alike rays, so a batch's lanes part ways in the tree less often.
 uvec2 trace_item_pixel(uint k) {
     uint batch = gl_LocalInvocationIndex >> 3;
     uint lane = gl_LocalInvocationIndex & 7u;
     uvec2 in_block = uvec2((batch & 1u) * 4u + (lane & 3u), (batch >> 1) * 2u + (lane >> 2));
     return uvec2(gl_WorkGroupID.x * 8u + in_block.x,
-                 (gl_WorkGroupID.y * TRACE_ITEMS_PER_LANE + k) * 8u + in_block.y);
+                 (trace_group_row * TRACE_ITEMS_PER_LANE + k) * 8u + in_block.y);
 }
 
 // The seed's Trace for every work item of this invocation, as one loop over the rays of their ray

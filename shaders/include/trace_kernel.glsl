@@ -75,6 +75,7 @@ void trace_item_end(uint k, vec3 colour) {
 }
 
 void main() {
+    trace_group_begin();
     bvh_load_list();
     lights_load();
 #ifdef TRACE_COUNT_RAYS
