@@ -116,6 +116,10 @@ Material material_at(uint i) { return materials[i]; }
 // its back material's, after the frame: indices llvmpipe knows to be uniform, so a material in
 // the uniform block is loaded once for all lanes.
 layout(push_constant) uniform PushFrame { Frame frame; uint draw_material; uint draw_back_material; };
+#elif defined(LAMPA_TRACE_PUSH)
+// The trace kernels get the stride of their rows' order after the frame (trace.glsl's
+// trace_group_begin; src/passes/trace.rs's row_stride computes it once per dispatch).
+layout(push_constant) uniform PushFrame { Frame frame; uint trace_row_stride; };
 #else
 layout(push_constant) uniform PushFrame { Frame frame; };
 #endif

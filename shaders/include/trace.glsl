@@ -374,36 +374,32 @@ void trace_keep(uint k, vec3 colour) {
     }
 }
 
-// The row of workgroups, counted from the image's top, that this workgroup takes
-// (trace_group_begin sets it). lavapipe (Mesa 22.3's lp_cs_tpool_queue_task) splits a dispatch
-// into one contiguous range of workgroups per thread, in gl_WorkGroupID order with x fastest, so
-// with the rows in image order each of its two threads here took one half of the image, and
-// where the halves differ (the bunny's mirror floor below it, glass.toml's glass) one thread sat
-// idle for a quarter to a third of the pass (the bunny's trace pass min 69.9 -> 55.0 ms in
-// alternating runs once it was not; the README's tracer notes). The rows are taken in a golden-ratio stride order instead,
-// y * s mod rows with s coprime to rows and near rows / phi, a bijection under which every
-// contiguous run of workgroups is spread over the whole image, whatever the thread count.
+// The row of workgroups, counted from the image's top, that this workgroup takes. lavapipe (Mesa
+// 22.3's lp_cs_tpool_queue_task) splits a dispatch into one contiguous run of workgroups per
+// thread, in gl_WorkGroupID order with x fastest, so with the rows in image order each of its two
+// threads here took one half of the image, and where the halves differ (the bunny's mirror floor
+// below it, glass.toml's glass) one thread sat idle for a quarter to a third of the pass. A kernel
+// that defines LAMPA_TRACE_PUSH takes its rows in a golden-ratio stride order instead
+// (trace_group_begin), a bijection under which every contiguous run of workgroups is spread over
+// the whole image, whatever the thread count. (Single tiles or runs of eight rather than rows were
+// slower: the README's tracer notes.)
 uint trace_group_row = 0u;
 
+#ifdef LAMPA_TRACE_PUSH
+// Row y takes the image's row y * s mod rows, s = trace_row_stride (coprime to rows, from the
+// host: a gcd search here ran once per eight lanes, with llvmpipe's integer divisions one scalar
+// division per lane, and cost Whitted 20%). The remainder without an integer division: y * s is
+// below rows^2 <= 2^26 (output.height is at most 65,536, rows at most 8,192), so the float
+// quotient is within one of the true one.
 void trace_group_begin() {
-    uint rows = gl_NumWorkGroups.y;
-    uint s = max(uint(float(rows) * 0.618034), 1u);
-    // The first stride from there coprime to rows: rows - 1 is, so the loop ends below it.
-    for (;; ++s) {
-        uint a = s;
-        uint b = rows;
-        while (b != 0u) {
-            uint r = a % b;
-            a = b;
-            b = r;
-        }
-        if (a == 1u) {
-            break;
-        }
-    }
-    // output.height is at most 65,536 pixels, so rows is at most 8,192 and the product fits.
-    trace_group_row = (gl_WorkGroupID.y * s) % rows;
+    int rows = int(gl_NumWorkGroups.y);
+    int p = int(gl_WorkGroupID.y * trace_row_stride);
+    int r = p - rows * int(float(p) / float(rows));
+    r += r < 0 ? rows : 0;
+    r -= r >= rows ? rows : 0;
+    trace_group_row = uint(r);
 }
+#endif
 
 // The pixel of an 8 x 8 workgroup's invocation for its item k: each workgroup covers 8 columns
 // and 8 * TRACE_ITEMS_PER_LANE rows (of its row trace_group_row), an 8 x 8 block per item, and an

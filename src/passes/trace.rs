@@ -157,7 +157,7 @@ impl TracePass {
                 code,
                 spec: &spec,
                 bindings: &bindings,
-                push_constant_bytes: std::mem::size_of::<GpuFrame>() as u32,
+                push_constant_bytes: PUSH_BYTES as u32,
                 sets: slots,
             },
         )?;
@@ -222,10 +222,36 @@ impl Pass for TracePass {
             self.extent.1.div_ceil(TILE * self.items_per_lane),
             1,
         ];
+        let mut push = [0u8; PUSH_BYTES];
+        let frame = bytemuck::bytes_of(input.frame);
+        push[..frame.len()].copy_from_slice(frame);
+        push[frame.len()..].copy_from_slice(&row_stride(groups[1]).to_ne_bytes());
         let slot = rec.slot();
-        self.compute
-            .dispatch(rec, slot, bytemuck::bytes_of(input.frame), groups);
+        self.compute.dispatch(rec, slot, &push, groups);
     }
+}
+
+/// The trace kernels' push constants: the frame, then `trace_row_stride` (bindings.glsl's
+/// LAMPA_TRACE_PUSH block).
+const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 4;
+
+/// The stride of the order the trace kernels take `rows` rows of workgroups in (trace.glsl's
+/// trace_group_begin): dispatch row y traces the image's row y * s mod rows. lavapipe gives each
+/// thread one contiguous run of a dispatch's workgroups, so the order must spread every such run
+/// over the whole image: s near rows / phi (the golden ratio's stride, whose multiples mod rows
+/// are the most evenly spread), and coprime to rows, which makes the order a bijection.
+pub fn row_stride(rows: u32) -> u32 {
+    let gcd = |mut a: u32, mut b: u32| {
+        while b != 0 {
+            (a, b) = (b, a % b);
+        }
+        a
+    };
+    let start = ((f64::from(rows) * 0.618_034) as u32).max(1);
+    // rows - 1 is coprime to rows, so the search ends by it (1 for one row or two).
+    (start..rows.max(2))
+        .find(|&s| gcd(s, rows) == 1)
+        .unwrap_or(1)
 }
 
 /// The kernel's camera for `scene`: the basis of `CameraBasis::ray` with the field of view and
@@ -329,6 +355,47 @@ impl RayCounts {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every row is traced exactly once in the order of every row count the scene format allows
+    /// (output.height up to 65,536 at 8 pixel rows per workgroup), and the shader's remainder
+    /// (trace.glsl's trace_group_begin, an f32 quotient and two corrections) is exact there.
+    #[test]
+    fn the_row_order_is_a_bijection_whose_shader_remainder_is_exact() {
+        for rows in 1..=8192u32 {
+            let s = row_stride(rows);
+            assert!(s >= 1 && (s < rows || rows <= 2), "rows {rows}: stride {s}");
+            let mut seen = vec![false; rows as usize];
+            for y in 0..rows {
+                let p = (y * s) as i32;
+                let n = rows as i32;
+                let mut r = p - n * ((p as f32) / (n as f32)) as i32;
+                r += if r < 0 { n } else { 0 };
+                r -= if r >= n { n } else { 0 };
+                assert_eq!(r as u32, (y * s) % rows, "rows {rows}, y {y}");
+                assert!(!seen[r as usize], "rows {rows}: row {r} twice");
+                seen[r as usize] = true;
+            }
+        }
+    }
+
+    /// Each half of the dispatch (lavapipe's two threads here) takes rows from all over the image:
+    /// in every eighth of its rows, each half has between a third and two thirds.
+    #[test]
+    fn each_half_of_the_row_order_spreads_over_the_image() {
+        for rows in [15u32, 30, 60, 64, 100, 135, 2048] {
+            let s = row_stride(rows);
+            let first: Vec<u32> = (0..rows / 2).map(|y| (y * s) % rows).collect();
+            for band in 0..8 {
+                let (lo, hi) = (band * rows / 8, (band + 1) * rows / 8);
+                let mine = first.iter().filter(|&&r| r >= lo && r < hi).count() as f64;
+                let all = f64::from(hi - lo);
+                assert!(
+                    mine >= (all / 3.0).floor() && mine <= (2.0 * all / 3.0).ceil(),
+                    "rows {rows}, band {band}: {mine} of {all}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn kinds_are_the_sums_of_the_levels() {

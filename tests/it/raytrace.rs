@@ -288,11 +288,11 @@ fn four_samples_at_a_size_no_workgroup_divides_match_the_reference_tracer() {
 }
 
 /// The trace kernels take their rows of workgroups in a golden-ratio stride order, not the
-/// image's (trace.glsl's trace_group_begin), so that each of lavapipe's threads gets rows from
-/// all over the image: the order must still give every row to exactly one workgroup. At 128 x 80
-/// the 3 rows are taken in image order; 6 rows (of 32 pixels at four items per lane, the last one
-/// partial) take the stride search two steps (3 and 4 share factors with 6), 30 rows one (18
-/// shares 6 with 30). A row traced twice or not at all leaves its pixels black against the
+/// image's (trace.glsl's trace_group_begin, the stride from src/passes/trace.rs's row_stride), so
+/// that each of lavapipe's threads gets rows from all over the image: the order must still give
+/// every row to exactly one workgroup. At 128 x 80 the 3 rows are taken in image order; 6 rows (of
+/// 32 pixels at four items per lane, the last one partial) take the stride search two steps (3
+/// and 4 share factors with 6), 30 rows one (18 shares 6 with 30). A row traced twice or not at all leaves its pixels black against the
 /// reference's, or counts its rays twice.
 #[test]
 fn rows_of_workgroups_out_of_image_order_cover_every_pixel_once() {
