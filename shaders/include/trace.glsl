@@ -381,16 +381,16 @@ void trace_keep(uint k, vec3 colour) {
 // below it, glass.toml's glass) one thread sat idle for a quarter to a third of the pass. A kernel
 // that defines LAMPA_TRACE_PUSH takes its rows in a golden-ratio stride order instead
 // (trace_group_begin), a bijection under which every contiguous run of workgroups is spread over
-// the whole image, whatever the thread count. (Single tiles or runs of eight rather than rows were
-// slower: the README's tracer notes.)
+// the whole image, whatever the thread count. (Quarter rows as the unit were slower, glass.toml
+// by 6%: neighbouring workgroups along a row trace alike rays. The README's tracer notes.)
 uint trace_group_row = 0u;
 
 #ifdef LAMPA_TRACE_PUSH
 // Row y takes the image's row y * s mod rows, s = trace_row_stride (coprime to rows, from the
-// host: a gcd search here ran once per eight lanes, with llvmpipe's integer divisions one scalar
-// division per lane, and cost Whitted 20%). The remainder without an integer division: y * s is
-// below rows^2 <= 2^26 (output.height is at most 65,536, rows at most 8,192), so the float
-// quotient is within one of the true one.
+// host: a gcd search here ran once per eight lanes, each llvmpipe integer division one scalar
+// division per lane, and cost Whitted's trace pass 5%). The remainder without an integer
+// division, for the same reason: y * s is below rows^2 <= 2^26 (output.height is at most 65,536,
+// rows at most 8,192), so the float quotient is within one of the true one.
 void trace_group_begin() {
     int rows = int(gl_NumWorkGroups.y);
     int p = int(gl_WorkGroupID.y * trace_row_stride);
