@@ -5,7 +5,8 @@
 //! buffer, which it zeroes first. Hybrid mode's trace pass (`shaders/trace/hybrid.comp`, each
 //! pixel's G-buffer hit as its first ray's) is built here too.
 //!
-//! Reads: lights, materials, the BVH's three buffers, the trace camera, the frame push constants.
+//! Reads: lights, materials, the BVH's three buffers, the trace camera, the push constants (the
+//! frame, and the stride of the order its rows of workgroups are taken in: `row_stride`).
 //! Writes: the colour target (GENERAL layout), the ray counts. The barriers around it follow from
 //! the plan's declared uses; inside, it orders its own fill of the counters before the dispatch.
 
