@@ -1346,6 +1346,25 @@ fn bvh_stack_size(depth: u32) -> u32 {
 /// workgroups to share out between the cores at the frame's end.
 pub const TRACE_ITEMS_PER_LANE: u32 = 4;
 
+/// The most lights a scene with shadows may have and still get [`TRACE_ITEMS_PER_LANE`] pixels
+/// per invocation; past it each invocation takes one. llvmpipe (Mesa 22.3) cuts every loop of an
+/// invocation batch short once its loops together have run 65,535 turns
+/// (`LP_MAX_TGSI_LOOP_ITERATIONS`, the README's Limits), and every hit runs the light loop once per
+/// light with a shadow walk inside: 1024 shadowed lights over a tessellated ball in hybrid mode,
+/// four pixels a lane, left a speckle (tests/it/stability_traced.rs); one pixel a lane did not.
+pub const MANY_SHADOWED_LIGHTS: usize = 64;
+
+/// The pixels each invocation of `scene`'s trace kernel takes: [`TRACE_ITEMS_PER_LANE`], or one
+/// with shadows and more than [`MANY_SHADOWED_LIGHTS`] lights (the scene's, dark ones too: an
+/// upper bound of those the plan keeps).
+pub fn trace_items_per_lane(scene: &Scene) -> u32 {
+    if scene.render.shadows && scene.lights.len() > MANY_SHADOWED_LIGHTS {
+        1
+    } else {
+        TRACE_ITEMS_PER_LANE
+    }
+}
+
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
 /// `VERTEX_SHADING` where the kernel reads it (hybrid: `Some(shading is vertex)`). With
 /// `lights_uniform` the kernel reads the lights from their uniform buffer, else from the storage
@@ -1439,7 +1458,7 @@ fn trace_specialisation(
             (
                 "TRACE_ITEMS_PER_LANE",
                 spec_id::TRACE_ITEMS_PER_LANE,
-                TRACE_ITEMS_PER_LANE,
+                trace_items_per_lane(scene),
             ),
         ]
         .into_iter()
@@ -1959,6 +1978,26 @@ mod tests {
             &crate::scene::obj::load_with_options,
         )
         .unwrap()
+    }
+
+    /// Many shadowed lights take one pixel per invocation (lavapipe's loop limit); without
+    /// shadows, or with few lights, the usual number.
+    #[test]
+    fn many_shadowed_lights_take_one_item_per_lane() {
+        let with = |lights: usize, shadows: bool| {
+            let mut text = format!(
+                "[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[render]\nmode = \"raytrace\"\n\
+                 shadows = {shadows}\n"
+            );
+            for i in 0..lights {
+                text += &format!("[[light]]\ntype = \"point\"\nposition = [{i}, 1, 1]\n");
+            }
+            text += "[[object]]\nsphere = { center = [0, 0, 0], radius = 1 }\n";
+            trace_items_per_lane(&scene(&text))
+        };
+        assert_eq!(with(MANY_SHADOWED_LIGHTS, true), TRACE_ITEMS_PER_LANE);
+        assert_eq!(with(MANY_SHADOWED_LIGHTS + 1, true), 1);
+        assert_eq!(with(MANY_SHADOWED_LIGHTS + 1, false), TRACE_ITEMS_PER_LANE);
     }
 
     #[test]

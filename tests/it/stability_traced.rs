@@ -310,7 +310,10 @@ fn many_lights(count: usize) -> Scene {
             }
             .segments(16),
         ],
-        ..Stage::new(24, 16)
+        // 32 rows: every lane has a pixel for each of the four items it would take at the
+        // plan's usual TRACE_ITEMS_PER_LANE, so the test fails (a speckle, lavapipe's loop limit)
+        // unless the plan gives such a scene one item a lane (plan::MANY_SHADOWED_LIGHTS).
+        ..Stage::new(24, 32)
     };
     let mut text = String::new();
     let share = 2.0 / count as f64;
