@@ -23,7 +23,7 @@ use glam::{DVec3, Vec4};
 use std::sync::Arc;
 
 /// The kernels' workgroup: 8 x 8 invocations (trace.comp's and hybrid.comp's local size), each
-/// taking `TRACE_ITEMS_PER_LANE` pixels 8 rows apart (trace.glsl's trace_item_pixel).
+/// taking `TRACE_ITEMS_PER_LANE` pixels 8 columns apart (trace.glsl's trace_item_pixel).
 const TILE: u32 = 8;
 
 /// The compute pass that ray-traces reflections, refractions and shadows over the BVH.
@@ -219,8 +219,8 @@ impl Pass for TracePass {
             .size(vk::WHOLE_SIZE)];
         rec.barrier(&vk::DependencyInfo::default().buffer_memory_barriers(&zeroed));
         let groups = [
-            self.extent.0.div_ceil(TILE),
-            self.extent.1.div_ceil(TILE * self.items_per_lane),
+            self.extent.0.div_ceil(TILE * self.items_per_lane),
+            self.extent.1.div_ceil(TILE),
             1,
         ];
         let mut push = [0u8; PUSH_BYTES];

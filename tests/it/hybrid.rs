@@ -88,20 +88,20 @@ fn hybrid_matches_the_reference() {
 
 /// Hybrid's trace kernel takes its rows of workgroups out of image order as raytrace's does
 /// (raytrace.rs's rows_of_workgroups_out_of_image_order_cover_every_pixel_once says why and
-/// which sizes): every row must still be traced once, here where 96 x 72's three rows keep the
-/// image's order.
+/// which sizes): every row must still be traced once.
 #[test]
 fn hybrid_rows_of_workgroups_out_of_image_order_cover_every_pixel_once() {
-    for (width, height) in [(24, 6 * 32 - 5), (16, 30 * 32)] {
+    for (width, height) in [(24, 6 * 8 - 5), (16, 30 * 8)] {
         let mut scene = shipped("whitted", Mode::Hybrid, Shading::Pixel);
         scene.output.width = width;
         scene.output.height = height;
         let want = lampa::reference::hybrid_image(&scene, 0.0, &Default::default());
         let e = errors(&render(scene).0, &want);
-        // A row left out keeps the target's clear colour, 256 pixels of every 32 rows, over 1%
-        // of either image, where the reference has at least the floor's ambient 0.03 or the
-        // sky's 0.3. Elsewhere the two differ as in check_against_reference (measured p99 here:
-        // 1.0e-4; these narrow images have relatively more edge pixels than 96 x 72).
+        // A row left out keeps the target's clear colour in 8 of the image's rows, over 3% of
+        // either image, where the reference has at least the floor's ambient 0.03 or the sky's
+        // 0.3. Elsewhere the two differ as in check_against_reference (measured p99 at the
+        // earlier 32-pixel rows' sizes: 1.0e-4; narrow images have relatively more edge pixels
+        // than 96 x 72).
         let p99 = e[e.len() * 99 / 100];
         assert!(p99 <= 1e-2, "{width}x{height}: 99th percentile error {p99}");
     }

@@ -290,18 +290,13 @@ fn four_samples_at_a_size_no_workgroup_divides_match_the_reference_tracer() {
 /// The trace kernels take their rows of workgroups in a golden-ratio stride order, not the
 /// image's (trace.glsl's trace_group_begin, the stride from src/passes/trace.rs's row_stride), so
 /// that each of lavapipe's threads gets rows from all over the image: the order must still give
-/// every row to exactly one workgroup. At 128 x 80 the 3 rows are taken in image order; 6 rows (of
-/// 32 pixels at four items per lane, the last one partial) take the stride search two steps (3
-/// and 4 share factors with 6), 30 rows one (18 shares 6 with 30). A row traced twice or not at all leaves its pixels black against the
+/// every row to exactly one workgroup. Rows of workgroups are 8 pixels high: 6 rows (the last one
+/// partial) take the stride search two steps (3 and 4 share factors with 6), 30 rows one (18
+/// shares 6 with 30). A row traced twice or not at all leaves its pixels black against the
 /// reference's, or counts its rays twice.
 #[test]
 fn rows_of_workgroups_out_of_image_order_cover_every_pixel_once() {
-    assert_eq!(
-        lampa::plan::TRACE_ITEMS_PER_LANE,
-        4,
-        "the row counts above assume 4 items"
-    );
-    for (width, height) in [(24, 6 * 32 - 5), (16, 30 * 32)] {
+    for (width, height) in [(24, 6 * 8 - 5), (16, 30 * 8)] {
         let (diffs, gpu, cpu, _, _) = against_reference("whitted", width, height, 1);
         // The GPU counts a primary ray for each pixel it traces: a row traced twice adds its
         // pixels again, a row left out takes them away.
@@ -311,8 +306,8 @@ fn rows_of_workgroups_out_of_image_order_cover_every_pixel_once() {
             "{width}x{height}: primary rays"
         );
         assert_eq!(gpu[0], cpu[0], "{width}x{height}: primary rays");
-        // A row left out is black, the target's clear colour, 256 pixels of every 32 rows, over
-        // 1% of either image; elsewhere the two differ by f32 rounding (as in
+        // A row left out is black, the target's clear colour: 8 of the image's rows, over 3% of
+        // either image; elsewhere the two differ by f32 rounding (as in
         // check_against_reference_at; these narrow images have relatively more grazing
         // pixels, so its mean bound does not hold here).
         let p99 = diffs[diffs.len() * 99 / 100];
