@@ -404,11 +404,11 @@ void trace_group_begin() {
 // The pixel of an 8 x 8 workgroup's invocation for its item k: each workgroup covers 8 *
 // TRACE_ITEMS_PER_LANE columns and 8 rows (of its row trace_group_row), an 8 x 8 block per item,
 // and an invocation's items are 8 columns apart. Side by side rather than 8 rows apart, so that
-// the rows of workgroups are 8 pixels high, not 32: four times as many rows for the order above
-// to share out, which the room in hybrid mode took 223.2 -> 190.6 ms and glass.toml in hybrid
-// mode 455.8 -> 433.4 (alternating runs; the others within the noise). Within a block, llvmpipe's batches of eight lanes
-// (consecutive invocations) each take a 4 x 2 tile rather than a row of 8: nearer pixels, more
-// alike rays, so a batch's lanes part ways in the tree less often.
+// the rows of workgroups are 8 pixels high, not 32: four times as many rows for the order above to
+// share out, which the room in hybrid mode took 223.2 -> 190.6 ms and glass.toml in hybrid mode
+// 455.8 -> 433.4 (alternating runs; the others within the noise). Within a block, llvmpipe's
+// batches of eight lanes (consecutive invocations) each take a 4 x 2 tile rather than a row of 8:
+// nearer pixels, more alike rays, so a batch's lanes part ways in the tree less often.
 uvec2 trace_item_pixel(uint k) {
     uint batch = gl_LocalInvocationIndex >> 3;
     uint lane = gl_LocalInvocationIndex & 7u;
