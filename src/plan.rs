@@ -1352,6 +1352,10 @@ pub const TRACE_ITEMS_PER_LANE: u32 = 4;
 /// (`LP_MAX_TGSI_LOOP_ITERATIONS`, the README's Limits), and every hit runs the light loop once per
 /// light with a shadow walk inside: 1024 shadowed lights over a tessellated ball in hybrid mode,
 /// four pixels a lane, left a speckle (tests/it/stability_traced.rs); one pixel a lane did not.
+/// Why 64: a shadow walk over such a tree runs about 16 turns and a pixel's ray tree a few hits,
+/// so four pixels of four hits each stay under the limit up to about 65,535 / (4 x 4 x 16) = 256
+/// lights; 64 keeps a factor of four for deeper trees and larger meshes (a lane of the shipped
+/// room in hybrid mode runs at most 5,738 turns with its two lights, the README's Limits).
 pub const MANY_SHADOWED_LIGHTS: usize = 64;
 
 /// The pixels each invocation of `scene`'s trace kernel takes: [`TRACE_ITEMS_PER_LANE`], or one
