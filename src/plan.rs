@@ -956,17 +956,16 @@ fn plan_over(
         ),
         spec!(MATERIALS_UNIFORM = materials_uniform),
     ];
-    let passes = match &bvh {
-        Some(bvh) if hybrid => hybrid_passes(
-            keep,
-            scene,
-            spec,
-            raster_materials,
-            bvh,
-            vertex_shading,
-            lights_uniform,
-        ),
-        Some(bvh) => trace_passes(keep, scene, spec, bvh, lights_uniform),
+    let traced = bvh.as_deref().map(|bvh| Traced {
+        bvh,
+        lights_uniform,
+        materials: material_specialisation(scene, &materials, keep),
+    });
+    let passes = match &traced {
+        Some(traced) if hybrid => {
+            hybrid_passes(keep, scene, spec, raster_materials, traced, vertex_shading)
+        }
+        Some(traced) => trace_passes(keep, scene, spec, traced),
         None if vertex_shading => raster_passes(
             spec.into_iter().chain(raster_materials).collect(),
             vertex_shading,
@@ -1369,6 +1368,15 @@ pub fn trace_items_per_lane(scene: &Scene) -> u32 {
     }
 }
 
+/// What the trace kernels are specialised to beyond the lighting: the scene's BVH, whether they
+/// read the lights from their uniform buffer, and the materials' constants
+/// ([`material_specialisation`]).
+struct Traced<'a> {
+    bvh: &'a crate::bvh::Bvh,
+    lights_uniform: bool,
+    materials: Vec<SpecConstant>,
+}
+
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
 /// `VERTEX_SHADING` where the kernel reads it (hybrid: `Some(shading is vertex)`). With
 /// `lights_uniform` the kernel reads the lights from their uniform buffer, else from the storage
@@ -1377,10 +1385,10 @@ fn trace_specialisation(
     keep: bool,
     scene: &Scene,
     lighting: Vec<SpecConstant>,
-    bvh: &crate::bvh::Bvh,
+    traced: &Traced,
     vertex_shading: Option<bool>,
-    lights_uniform: bool,
 ) -> Vec<SpecConstant> {
+    let (bvh, lights_uniform) = (traced.bvh, traced.lights_uniform);
     let r = &scene.render;
     let bg = scene.output.background.as_vec3();
     let refracts = keep || scene.materials.iter().any(|m| m.transparent);
@@ -1472,7 +1480,82 @@ fn trace_specialisation(
             value,
         }),
     );
+    specialisation.extend(list_specialisation(bvh));
+    specialisation.extend(traced.materials.iter().cloned());
     specialisation
+}
+
+/// The most materials the trace kernels take as specialisation constants
+/// (shaders/include/material_constants.glsl); a scene with more reads them as texels.
+pub const MATERIAL_CONSTANT_LIMIT: usize = 8;
+
+/// The uploaded `materials` (GPU order) as the trace kernels' `MATERIAL_*` constants and their
+/// number as `MATERIAL_CONSTANTS`, where there are at most [`MATERIAL_CONSTANT_LIMIT`]; else
+/// (and with `keep`) `MATERIAL_CONSTANTS = 0`, and the kernels read them as texels. A hit's
+/// material is then a select among constants rather than ten texel fetches, each of which is a
+/// function call in llvmpipe with every live vector register saved around it.
+pub fn material_specialisation(
+    scene: &Scene,
+    materials: &[usize],
+    keep: bool,
+) -> Vec<SpecConstant> {
+    let count = if keep || materials.len() > MATERIAL_CONSTANT_LIMIT {
+        0
+    } else {
+        materials.len()
+    };
+    let mut out = vec![SpecConstant {
+        name: "MATERIAL_CONSTANTS".into(),
+        id: spec_id::MATERIAL_CONSTANTS,
+        value: count as u32,
+    }];
+    if count == 0 {
+        return out;
+    }
+    let gpu_index = gpu_material_index(scene.materials.len(), materials);
+    let gpu = crate::renderer::gpu_materials(scene, materials, &gpu_index);
+    for (m, material) in gpu.iter().enumerate() {
+        let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(material));
+        for (k, &value) in words.iter().enumerate() {
+            let (r, c) = (k / 4, k % 4);
+            out.push(SpecConstant {
+                name: format!("MATERIAL_{m}_{r}_{}", ["X", "Y", "Z", "W"][c]),
+                id: spec_id::MATERIAL_0_0_X + (40 * m + k) as u32,
+                value,
+            });
+        }
+    }
+    out
+}
+
+/// A list's records as the trace kernels' constants (shaders/include/bvh_list_rows.glsl): every
+/// word of each record's rows as `LIST_ROW_*`, its header (`rows[3][3]`) as `LIST_HEADER_*`; none
+/// for a tree. Specialised, the rows are constants lavapipe folds into the list walks' arithmetic
+/// (a sphere's transform is mostly zeros) and keeps in no register: read from a uniform block
+/// into registers before the Trace loop, they were 80 live vectors of Whitted's kernel, whose
+/// profile had a third of its samples on moves to and from the spill area. A closest hit takes
+/// its record's header and rows from them too, not from four texel fetches.
+pub fn list_specialisation(bvh: &crate::bvh::Bvh) -> Vec<SpecConstant> {
+    if bvh.list.is_none() {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for (i, p) in bvh.primitives.iter().enumerate() {
+        let words: &[u32] = bytemuck::cast_slice(&p.rows);
+        for (k, &value) in words.iter().enumerate() {
+            let name = if k == 15 {
+                format!("LIST_HEADER_{i}")
+            } else {
+                format!("LIST_ROW_{}_{}", 4 * i + k / 4, ["X", "Y", "Z", "W"][k % 4])
+            };
+            out.push(SpecConstant {
+                name,
+                id: spec_id::LIST_ROW_0_X + (16 * i + k) as u32,
+                value,
+            });
+        }
+    }
+    out
 }
 
 /// What the trace constants leave out, with reasons (for `check` and `--explain`).
@@ -1502,12 +1585,12 @@ fn trace_passes(
     keep: bool,
     scene: &Scene,
     lighting: Vec<SpecConstant>,
-    bvh: &crate::bvh::Bvh,
-    lights_uniform: bool,
+    traced: &Traced,
 ) -> Vec<PassPlan> {
     use Access::*;
     use ResourceId::*;
-    let mut specialisation = trace_specialisation(keep, scene, lighting, bvh, None, lights_uniform);
+    let bvh = traced.bvh;
+    let mut specialisation = trace_specialisation(keep, scene, lighting, traced, None);
     specialisation.push(SpecConstant {
         name: "SAMPLES".into(),
         id: spec_id::SAMPLES,
@@ -1535,8 +1618,6 @@ fn trace_passes(
                 u(Materials, ComputeTexelRead),
                 u(BvhNodes, ComputeTexelRead),
                 u(BvhPrimitives, ComputeTexelRead),
-                // The list's records (bvh.glsl's BvhList), read at constant offsets.
-                u(BvhPrimitives, ComputeUniformRead),
                 u(BvhNormals, ComputeTexelRead),
                 u(TraceCamera, ComputeUniformRead),
                 // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
@@ -1564,9 +1645,8 @@ fn hybrid_passes(
     scene: &Scene,
     lighting: Vec<SpecConstant>,
     raster_materials: Vec<SpecConstant>,
-    bvh: &crate::bvh::Bvh,
+    traced: &Traced,
     vertex_shading: bool,
-    lights_uniform: bool,
 ) -> Vec<PassPlan> {
     use Access::*;
     use ResourceId::*;
@@ -1599,14 +1679,7 @@ fn hybrid_passes(
     } else {
         (RASTER_GBUFFER_PIXEL_SHADING, ComputeStorageWrite)
     };
-    let trace_spec = trace_specialisation(
-        keep,
-        scene,
-        lighting,
-        bvh,
-        Some(vertex_shading),
-        lights_uniform,
-    );
+    let trace_spec = trace_specialisation(keep, scene, lighting, traced, Some(vertex_shading));
     vec![
         PassPlan {
             name: "gbuffer".into(),
@@ -1630,8 +1703,6 @@ fn hybrid_passes(
                 u(Materials, ComputeTexelRead),
                 u(BvhNodes, ComputeTexelRead),
                 u(BvhPrimitives, ComputeTexelRead),
-                // The list's records (bvh.glsl's BvhList), read at constant offsets.
-                u(BvhPrimitives, ComputeUniformRead),
                 u(BvhNormals, ComputeTexelRead),
                 u(GBufferHit, ComputeStorageRead),
                 u(GBufferNormals, ComputeStorageRead),
@@ -1926,11 +1997,21 @@ impl Plan {
         );
         let _ = writeln!(s, "passes:");
         for pass in &self.passes {
-            let spec: Vec<String> = pass
+            // The list's records (list_specialisation) as their count: their words are in the
+            // JSON report.
+            let rows = |c: &&SpecConstant| {
+                c.name.starts_with("LIST_ROW_") || c.name.starts_with("LIST_HEADER_")
+            };
+            let words = pass.specialisation.iter().filter(rows).count();
+            let mut spec: Vec<String> = pass
                 .specialisation
                 .iter()
+                .filter(|c| !rows(c))
                 .map(|c| format!("{}={}", c.name, c.value))
                 .collect();
+            if words > 0 {
+                spec.push(format!("LIST_ROW_*, LIST_HEADER_*: {words} words"));
+            }
             let defines: String = pass.defines.iter().map(|d| format!(" -D{d}")).collect();
             let _ = writeln!(
                 s,
@@ -2183,6 +2264,90 @@ mod tests {
         sphere = { radius = 1 }
         material = "used"
     "#;
+
+    /// The trace kernels take a list's records and up to MATERIAL_CONSTANT_LIMIT materials as
+    /// specialisation constants, word for word what the buffers hold; a tree's records and more
+    /// materials (or `--no-plan`) stay in the buffers.
+    #[test]
+    fn lists_and_few_materials_become_specialisation_constants() {
+        let traced = |materials: usize, spheres: usize, keep: bool| {
+            let mut text = String::from(
+                "[camera]\neye = [0, 0, 30]\ntarget = [0, 0, 0]\n[render]\nmode = \"raytrace\"\n\
+                 [[light]]\ntype = \"point\"\nposition = [1, 1, 1]\n",
+            );
+            for m in 0..materials {
+                text +=
+                    &format!("[[material]]\nname = \"m{m}\"\nreflectance = [0.{m}, 0.5, 0.5]\n");
+            }
+            for k in 0..spheres {
+                let m = k % materials;
+                text += &format!(
+                    "[[object]]\nsphere = {{ center = [{k}, 0, 0], radius = 0.4 }}\nmaterial = \"m{m}\"\n"
+                );
+            }
+            let s = scene(&text);
+            let world = crate::scene::tessellate::build_world(&s);
+            let options = PlanOptions {
+                keep_everything: keep,
+                ..Default::default()
+            };
+            let bvh = traced_bvh(&s, &world, options).unwrap().unwrap();
+            let p = plan_with(&s, &DeviceCaps::unlimited(), &world, options).unwrap();
+            let spec = p.passes[0].specialisation.clone();
+            (s, bvh, p.materials, spec)
+        };
+        let value = |spec: &[SpecConstant], name: &str| {
+            spec.iter()
+                .find(|c| c.name == name)
+                .map(|c| (c.id, c.value))
+        };
+        // A list of three spheres, three materials: every record's word but the header, and
+        // every material's 40.
+        let (s, bvh, materials, spec) = traced(3, 3, false);
+        assert_eq!(bvh.list, Some([0, 3, 0]));
+        let rows: Vec<&SpecConstant> = spec
+            .iter()
+            .filter(|c| c.name.starts_with("LIST_ROW_"))
+            .collect();
+        assert_eq!(rows.len(), 3 * 15);
+        for (i, p) in bvh.primitives.iter().enumerate() {
+            for k in 0..15 {
+                let (r, c) = (k / 4, k % 4);
+                let name = format!("LIST_ROW_{}_{}", 4 * i + r, ["X", "Y", "Z", "W"][c]);
+                let want = spec_id::LIST_ROW_0_X + (16 * i + k) as u32;
+                assert_eq!(value(&spec, &name), Some((want, p.rows[r][c].to_bits())));
+            }
+            let header = spec_id::LIST_ROW_0_X + (16 * i + 15) as u32;
+            let name = format!("LIST_HEADER_{i}");
+            assert_eq!(value(&spec, &name), Some((header, p.header())));
+            assert_eq!(header, spec_id::LIST_HEADER_0 + 16 * i as u32);
+        }
+        assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, 3);
+        let gpu_index = gpu_material_index(s.materials.len(), &materials);
+        let gpu = crate::renderer::gpu_materials(&s, &materials, &gpu_index);
+        for (m, g) in gpu.iter().enumerate() {
+            let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(g));
+            for (k, &w) in words.iter().enumerate() {
+                let name = format!("MATERIAL_{m}_{}_{}", k / 4, ["X", "Y", "Z", "W"][k % 4]);
+                let want = spec_id::MATERIAL_0_0_X + (40 * m + k) as u32;
+                assert_eq!(value(&spec, &name), Some((want, w)), "{name}");
+            }
+        }
+        assert!(value(&spec, "MATERIAL_3_0_X").is_none());
+        // A tree (more records than a list takes), and more materials than the limit.
+        let limit = MATERIAL_CONSTANT_LIMIT;
+        let (_, bvh, _, spec) = traced(limit + 1, crate::bvh::LIST_LIMIT + 1, false);
+        assert_eq!(bvh.list, None);
+        assert!(!spec.iter().any(|c| c.name.starts_with("LIST_ROW_")));
+        assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, 0);
+        assert!(!spec.iter().any(|c| c.name.starts_with("MATERIAL_0_")));
+        // At the limit, constants; with --no-plan, neither.
+        let (_, _, _, spec) = traced(limit, limit, false);
+        assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, limit as u32);
+        let (_, _, _, spec) = traced(3, 3, true);
+        assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, 0);
+        assert!(!spec.iter().any(|c| c.name.starts_with("LIST_ROW_")));
+    }
 
     #[test]
     fn a_raster_scene_leaves_out_the_tracer_dark_lights_and_unused_materials() {

@@ -1156,7 +1156,11 @@ fn v4(v: DVec3, w: f32) -> Vec4 {
 
 /// The uploaded materials in GPU order; a back index points at the back material's GPU index,
 /// or at the material itself when it has none.
-fn gpu_materials(scene: &Scene, uploaded: &[usize], gpu_index: &[u32]) -> Vec<GpuMaterial> {
+pub(crate) fn gpu_materials(
+    scene: &Scene,
+    uploaded: &[usize],
+    gpu_index: &[u32],
+) -> Vec<GpuMaterial> {
     let mut out: Vec<GpuMaterial> = uploaded
         .iter()
         .enumerate()

@@ -22,7 +22,7 @@ Light light_at(uint i) { return lights[i]; }
 layout(constant_id = 10) const uint LIGHT_CAPACITY = 1u;
 layout(constant_id = 11) const bool LIGHTS_UNIFORM = true;
 layout(std140, set = 0, binding = 0) uniform Lights { Light lights_uniform[LIGHT_CAPACITY]; };
-layout(std430, set = 0, binding = 10) readonly buffer LightsStorage { Light lights_storage[]; };
+layout(std430, set = 0, binding = 9) readonly buffer LightsStorage { Light lights_storage[]; };
 // A scene's only light is loaded once, before any branch (lights_load, which each such kernel
 // calls first): read inside the Trace loop, even at a constant index, llvmpipe (Mesa 22.3)
 // gathered each of its components lane by lane, as it reads a uniform block anywhere inside
@@ -79,7 +79,23 @@ const uint MATERIAL_TEXELS = 10u;
 vec4 material_row(uint i, uint row) {
     return uintBitsToFloat(texelFetch(material_texels, int(MATERIAL_TEXELS * i + row)));
 }
+#ifdef LAMPA_MATERIAL_CONSTANTS
+// The trace kernels' materials where a scene has at most 8 (the plan's material_specialisation):
+// specialisation constants, and a hit's material a select among them (material_at below). The
+// ten texel fetches are each a function call in llvmpipe (Mesa 22.3's lp_bld_sample_soa.c calls
+// one for every fetch of a non-RGBA8 format), around which every live vector register is saved and
+// restored; a select of constants is a few instructions, and a field every material shares folds
+// away. MATERIAL_CONSTANTS = 0: read them as texels.
+layout(constant_id = 25) const uint MATERIAL_CONSTANTS = 0u;
+#include "material_constants.glsl"
+#else
+const uint MATERIAL_CONSTANTS = 0u;
+Material material_constant(uint i) { Material m; return m; }
+#endif
 Material material_at(uint i) {
+    if (MATERIAL_CONSTANTS > 0u) {
+        return material_constant(i);
+    }
     Material m;
     m.ambient = material_row(i, 0u);
     m.diffuse = material_row(i, 1u);

@@ -13,6 +13,7 @@
 // Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).
 #define LAMPA_LIGHTS_IN_EITHER_BUFFER
 #define LAMPA_MATERIALS_AS_TEXELS
+#define LAMPA_MATERIAL_CONSTANTS
 // The frame and trace_row_stride as push constants (bindings.glsl).
 #define LAMPA_TRACE_PUSH
 #include "bvh.glsl"

@@ -148,18 +148,25 @@ type Levels = Vec<(u64, u64)>;
 /// The GPU's image of a shipped traced scene at `width` x `height`, `samples` per pixel, against
 /// the f64 reference tracer's, with the rays each cast: (per-pixel largest channel differences,
 /// sorted; GPU rays; reference rays; GPU rays per level; the reference ray tree's rays per level).
-fn against_reference(
-    name: &str,
-    width: u32,
-    height: u32,
-    samples: u32,
-) -> (Vec<f32>, [u64; 3], [u64; 3], Levels, Levels) {
+type Compared = (Vec<f32>, [u64; 3], [u64; 3], Levels, Levels);
+
+fn shipped_scene(name: &str, width: u32, height: u32, samples: u32) -> Scene {
     let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
     let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
     scene.output.width = width;
     scene.output.height = height;
     scene.output.samples = samples;
     scene.render.mode = Mode::Raytrace;
+    scene
+}
+
+fn against_reference(name: &str, width: u32, height: u32, samples: u32) -> Compared {
+    against_reference_of(shipped_scene(name, width, height, samples))
+}
+
+/// The sorted per-pixel differences from the reference, the ray counts of the GPU and of the
+/// reference (primary, secondary, shadow), and their closest and shadow rays per level.
+fn against_reference_of(scene: Scene) -> Compared {
     let tracer = lampa::reference::trace::RayTracer::new(&scene, 0.0);
     let expected = tracer.image(&Default::default());
     let mut cpu_levels = Levels::new();
@@ -204,7 +211,11 @@ fn check_against_reference(name: &str) {
 }
 
 fn check_against_reference_at(name: &str, width: u32, height: u32, samples: u32) {
-    let (diffs, gpu, cpu, gpu_levels, cpu_levels) = against_reference(name, width, height, samples);
+    check_compared(name, against_reference(name, width, height, samples));
+}
+
+fn check_compared(name: &str, compared: Compared) {
+    let (diffs, gpu, cpu, gpu_levels, cpu_levels) = compared;
     let n = diffs.len();
     let mean = diffs.iter().map(|&d| f64::from(d)).sum::<f64>() / n as f64;
     let p99 = diffs[n * 99 / 100];
@@ -277,6 +288,46 @@ fn glass_metal_and_mirror_match_the_reference_tracer() {
 #[test]
 fn the_whitted_spheres_match_the_reference_tracer() {
     check_against_reference("whitted");
+}
+
+/// A scene of at most eight materials gets them as specialisation constants (the plan's
+/// material_specialisation), every scene above among them; one of more reads them as texels.
+/// Whitted's spheres with five more materials, on five small spheres hidden inside its large
+/// mirror sphere (no ray reaches them: the mirror is opaque and casts no ray inwards), must match
+/// the reference as closely as the scene itself.
+#[test]
+fn nine_materials_read_as_texels_match_the_reference_tracer() {
+    let mut scene = shipped_scene("whitted", 128, 80, 1);
+    let red = scene
+        .materials
+        .iter()
+        .position(|m| m.name == "red")
+        .unwrap();
+    for k in 0..5 {
+        let mut m = scene.materials[red].clone();
+        m.name = format!("red {k}");
+        m.diffuse.y += 0.1 * f64::from(k);
+        scene.materials.push(m);
+        scene.objects.push(lampa::scene::Object {
+            geometry: lampa::scene::Geometry::Sphere {
+                center: DVec3::new(-0.3 + 0.15 * f64::from(k), 1.2, -1.8),
+                radius: 0.05,
+                segments: 16,
+            },
+            material: Some(scene.materials.len() - 1),
+            transform: Default::default(),
+        });
+    }
+    let world = lampa::scene::tessellate::build_world(&scene);
+    let caps = lampa::plan::DeviceCaps::unlimited();
+    let plan = lampa::plan::plan(&scene, &caps, &world).unwrap();
+    let constants = plan.passes[0]
+        .specialisation
+        .iter()
+        .find(|c| c.name == "MATERIAL_CONSTANTS")
+        .unwrap();
+    assert_eq!((plan.materials.len(), constants.value), (9, 0));
+    check_compared("whitted with nine materials", against_reference_of(scene));
 }
 
 /// Each invocation traces several pixels' samples in turn (trace.glsl's trace_items): at a size
