@@ -1480,7 +1480,6 @@ fn trace_specialisation(
             value,
         }),
     );
-    specialisation.extend(list_specialisation(bvh));
     specialisation.extend(traced.materials.iter().cloned());
     specialisation
 }
@@ -1521,36 +1520,6 @@ pub fn material_specialisation(
             out.push(SpecConstant {
                 name: format!("MATERIAL_{m}_{r}_{}", ["X", "Y", "Z", "W"][c]),
                 id: spec_id::MATERIAL_0_0_X + (40 * m + k) as u32,
-                value,
-            });
-        }
-    }
-    out
-}
-
-/// A list's records as the trace kernels' constants (shaders/include/bvh_list_rows.glsl): every
-/// word of each record's rows as `LIST_ROW_*`, its header (`rows[3][3]`) as `LIST_HEADER_*`; none
-/// for a tree. Specialised, the rows are constants lavapipe folds into the list walks' arithmetic
-/// (a sphere's transform is mostly zeros) and keeps in no register: read from a uniform block
-/// into registers before the Trace loop, they were 80 live vectors of Whitted's kernel, whose
-/// profile had a third of its samples on moves to and from the spill area. A closest hit takes
-/// its record's header and rows from them too, not from four texel fetches.
-pub fn list_specialisation(bvh: &crate::bvh::Bvh) -> Vec<SpecConstant> {
-    if bvh.list.is_none() {
-        return Vec::new();
-    }
-    let mut out = Vec::new();
-    for (i, p) in bvh.primitives.iter().enumerate() {
-        let words: &[u32] = bytemuck::cast_slice(&p.rows);
-        for (k, &value) in words.iter().enumerate() {
-            let name = if k == 15 {
-                format!("LIST_HEADER_{i}")
-            } else {
-                format!("LIST_ROW_{}_{}", 4 * i + k / 4, ["X", "Y", "Z", "W"][k % 4])
-            };
-            out.push(SpecConstant {
-                name,
-                id: spec_id::LIST_ROW_0_X + (16 * i + k) as u32,
                 value,
             });
         }
@@ -1618,6 +1587,8 @@ fn trace_passes(
                 u(Materials, ComputeTexelRead),
                 u(BvhNodes, ComputeTexelRead),
                 u(BvhPrimitives, ComputeTexelRead),
+                // The list's records (bvh.glsl's BvhList), read at constant offsets.
+                u(BvhPrimitives, ComputeUniformRead),
                 u(BvhNormals, ComputeTexelRead),
                 u(TraceCamera, ComputeUniformRead),
                 // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
@@ -1703,6 +1674,8 @@ fn hybrid_passes(
                 u(Materials, ComputeTexelRead),
                 u(BvhNodes, ComputeTexelRead),
                 u(BvhPrimitives, ComputeTexelRead),
+                // The list's records (bvh.glsl's BvhList), read at constant offsets.
+                u(BvhPrimitives, ComputeUniformRead),
                 u(BvhNormals, ComputeTexelRead),
                 u(GBufferHit, ComputeStorageRead),
                 u(GBufferNormals, ComputeStorageRead),
@@ -1997,20 +1970,22 @@ impl Plan {
         );
         let _ = writeln!(s, "passes:");
         for pass in &self.passes {
-            // The list's records (list_specialisation) as their count: their words are in the
-            // JSON report.
-            let rows = |c: &&SpecConstant| {
-                c.name.starts_with("LIST_ROW_") || c.name.starts_with("LIST_HEADER_")
+            // The materials the trace kernels are specialised to (material_specialisation) as a
+            // count: their words are in the JSON report.
+            let material = |c: &&SpecConstant| {
+                c.name
+                    .strip_prefix("MATERIAL_")
+                    .is_some_and(|rest| rest.starts_with(|c: char| c.is_ascii_digit()))
             };
-            let words = pass.specialisation.iter().filter(rows).count();
+            let words = pass.specialisation.iter().filter(material).count();
             let mut spec: Vec<String> = pass
                 .specialisation
                 .iter()
-                .filter(|c| !rows(c))
+                .filter(|c| !material(c))
                 .map(|c| format!("{}={}", c.name, c.value))
                 .collect();
             if words > 0 {
-                spec.push(format!("LIST_ROW_*, LIST_HEADER_*: {words} words"));
+                spec.push(format!("MATERIAL_*_*_*: {words} words"));
             }
             let defines: String = pass.defines.iter().map(|d| format!(" -D{d}")).collect();
             let _ = writeln!(
@@ -2265,11 +2240,11 @@ mod tests {
         material = "used"
     "#;
 
-    /// The trace kernels take a list's records and up to MATERIAL_CONSTANT_LIMIT materials as
-    /// specialisation constants, word for word what the buffers hold; a tree's records and more
-    /// materials (or `--no-plan`) stay in the buffers.
+    /// The trace kernels take up to MATERIAL_CONSTANT_LIMIT materials as specialisation
+    /// constants, word for word what the material buffer holds; more materials (or
+    /// `--no-plan`) stay in the buffer.
     #[test]
-    fn lists_and_few_materials_become_specialisation_constants() {
+    fn few_materials_become_specialisation_constants() {
         let traced = |materials: usize, spheres: usize, keep: bool| {
             let mut text = String::from(
                 "[camera]\neye = [0, 0, 30]\ntarget = [0, 0, 0]\n[render]\nmode = \"raytrace\"\n\
@@ -2291,37 +2266,18 @@ mod tests {
                 keep_everything: keep,
                 ..Default::default()
             };
-            let bvh = traced_bvh(&s, &world, options).unwrap().unwrap();
             let p = plan_with(&s, &DeviceCaps::unlimited(), &world, options).unwrap();
             let spec = p.passes[0].specialisation.clone();
-            (s, bvh, p.materials, spec)
+            let text = p.describe();
+            (s, p.materials, spec, text)
         };
         let value = |spec: &[SpecConstant], name: &str| {
             spec.iter()
                 .find(|c| c.name == name)
                 .map(|c| (c.id, c.value))
         };
-        // A list of three spheres, three materials: every record's word but the header, and
-        // every material's 40.
-        let (s, bvh, materials, spec) = traced(3, 3, false);
-        assert_eq!(bvh.list, Some([0, 3, 0]));
-        let rows: Vec<&SpecConstant> = spec
-            .iter()
-            .filter(|c| c.name.starts_with("LIST_ROW_"))
-            .collect();
-        assert_eq!(rows.len(), 3 * 15);
-        for (i, p) in bvh.primitives.iter().enumerate() {
-            for k in 0..15 {
-                let (r, c) = (k / 4, k % 4);
-                let name = format!("LIST_ROW_{}_{}", 4 * i + r, ["X", "Y", "Z", "W"][c]);
-                let want = spec_id::LIST_ROW_0_X + (16 * i + k) as u32;
-                assert_eq!(value(&spec, &name), Some((want, p.rows[r][c].to_bits())));
-            }
-            let header = spec_id::LIST_ROW_0_X + (16 * i + 15) as u32;
-            let name = format!("LIST_HEADER_{i}");
-            assert_eq!(value(&spec, &name), Some((header, p.header())));
-            assert_eq!(header, spec_id::LIST_HEADER_0 + 16 * i as u32);
-        }
+        // Three materials: every one of their 40 words.
+        let (s, materials, spec, text) = traced(3, 3, false);
         assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, 3);
         let gpu_index = gpu_material_index(s.materials.len(), &materials);
         let gpu = crate::renderer::gpu_materials(&s, &materials, &gpu_index);
@@ -2334,19 +2290,19 @@ mod tests {
             }
         }
         assert!(value(&spec, "MATERIAL_3_0_X").is_none());
-        // A tree (more records than a list takes), and more materials than the limit.
+        // The text report counts their words rather than listing them.
+        assert!(text.contains("MATERIAL_CONSTANTS=3,"), "{text}");
+        assert!(text.contains("MATERIAL_*_*_*: 120 words]"), "{text}");
+        assert!(!text.contains("MATERIAL_0_0_X"), "{text}");
+        // More materials than the limit; at the limit; with --no-plan.
         let limit = MATERIAL_CONSTANT_LIMIT;
-        let (_, bvh, _, spec) = traced(limit + 1, crate::bvh::LIST_LIMIT + 1, false);
-        assert_eq!(bvh.list, None);
-        assert!(!spec.iter().any(|c| c.name.starts_with("LIST_ROW_")));
+        let (_, _, spec, _) = traced(limit + 1, limit + 1, false);
         assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, 0);
         assert!(!spec.iter().any(|c| c.name.starts_with("MATERIAL_0_")));
-        // At the limit, constants; with --no-plan, neither.
-        let (_, _, _, spec) = traced(limit, limit, false);
+        let (_, _, spec, _) = traced(limit, limit, false);
         assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, limit as u32);
-        let (_, _, _, spec) = traced(3, 3, true);
+        let (_, _, spec, _) = traced(3, 3, true);
         assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, 0);
-        assert!(!spec.iter().any(|c| c.name.starts_with("LIST_ROW_")));
     }
 
     #[test]

@@ -22,7 +22,7 @@ Light light_at(uint i) { return lights[i]; }
 layout(constant_id = 10) const uint LIGHT_CAPACITY = 1u;
 layout(constant_id = 11) const bool LIGHTS_UNIFORM = true;
 layout(std140, set = 0, binding = 0) uniform Lights { Light lights_uniform[LIGHT_CAPACITY]; };
-layout(std430, set = 0, binding = 9) readonly buffer LightsStorage { Light lights_storage[]; };
+layout(std430, set = 0, binding = 10) readonly buffer LightsStorage { Light lights_storage[]; };
 // A scene's only light is loaded once, before any branch (lights_load, which each such kernel
 // calls first): read inside the Trace loop, even at a constant index, llvmpipe (Mesa 22.3)
 // gathered each of its components lane by lane, as it reads a uniform block anywhere inside

@@ -15,7 +15,8 @@
 #include "normalize.glsl"
 
 // The BVH's three buffers are bindings 2..4 of set 0, right after bindings.glsl's lights (0) and
-// materials (1); build.rs makes them `shaders::binding::BVH_*`.
+// materials (1), and a list's records are 9 (BvhList below); build.rs makes them
+// `shaders::binding::BVH_*`.
 
 #define PRIM_TRIANGLE 0u
 #define PRIM_SPHERE 1u
@@ -71,7 +72,13 @@ layout(set = 0, binding = 2) uniform usamplerBuffer bvh_nodes;
 // 4 texels per primitive (float bits): see GpuPrimitive in src/bvh/mod.rs; the last word is
 // kind << 30 | material.
 layout(set = 0, binding = 3) uniform usamplerBuffer bvh_primitives;
+// The list's records again (for a tree, the first primitives, never read) as a uniform block:
+// bvh_load_list reads each at a constant offset before any branch, which llvmpipe loads once for
+// all lanes, where a texel fetch is a gather per lane. Bound to at most LIST_LIMIT records
+// (src/passes/trace.rs).
 const uint LIST_COUNT = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES;
+const uint LIST_ROWS = 4u * (LIST_COUNT > 0u ? LIST_COUNT : 1u);
+layout(std140, set = 0, binding = 9) uniform BvhList { uvec4 bvh_list_rows[LIST_ROWS]; };
 // 3 texels per primitive (float bits): a triangle's corner shading normals. Read at a closest
 // triangle hit, inside the walk's branches, so a texel buffer for the same reason.
 layout(set = 0, binding = 4) uniform usamplerBuffer bvh_normals;
@@ -288,17 +295,18 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     return hits;
 }
 
-// The list's rows are specialisation constants (the plan's list_specialisation), copied into an
-// array by bvh_load_list, which every kernel including this file calls first, and read from it at
-// the constant indices of the unrolled walks, so lavapipe sees constants. Read from a uniform
-// block inside the loops, they were gathers per component and lane (Mesa 22.3 reads a uniform
-// block inside any loop or branch so, whatever the offset: a Whitted kernel's profile had most of
-// its gathers there); loaded into registers before the Trace loop, they were 80 vectors live
-// across it, spilled and reloaded (a third of that profile's samples were such moves). As
-// constants they take no register and fold into the tests (a sphere's transform is mostly
-// zeros): Whitted's trace pass 23.7 -> 21.3 ms, the images byte-identical (the README's tracer
-// notes).
-#include "bvh_list_rows.glsl"
+// The list's rows, loaded from the uniform block once per invocation by bvh_load_list, which
+// every kernel including this file calls first, before any branch. lavapipe (Mesa 22.3) reads a
+// uniform block inside a loop or branch as a gather per component and lane, whatever the offset
+// (a Whitted kernel's profile: read where the walks use them, the records' rows were most of its
+// gathers and the walks' loops a fifth of its samples); loaded before, each is one load for all
+// lanes, and the walks read them from registers.
+vec4 bvh_list_cache[LIST_ROWS];
+void bvh_load_list() {
+    [[unroll]] for (uint k = 0u; k < 4u * LIST_COUNT; ++k) {
+        bvh_list_cache[k] = uintBitsToFloat(bvh_list_rows[k]);
+    }
+}
 
 // Record i of the list's rows.
 vec4 bvh_list_row(uint i, uint row) {
@@ -453,33 +461,16 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     if (!bvh_walk(r, t_max, false, t, prim, bary)) {
         return false;
     }
-    // A list's hit record from its constants, a select per record: in llvmpipe each of the
-    // four texel fetches (the header, three rows) is a function call with the live vector
-    // registers saved around it.
-    uint header = 0u;
-    vec4 row0 = vec4(0.0), row1 = vec4(0.0), row2 = vec4(0.0);
-#ifndef LAMPA_BVH_TREE_ONLY
-    [[unroll]] for (uint i = 0u; i < LIST_COUNT; ++i) {
-        if (prim == i) {
-            header = bvh_list_headers[i];
-            row0 = bvh_list_row(i, 0u);
-            row1 = bvh_list_row(i, 1u);
-            row2 = bvh_list_row(i, 2u);
-        }
-    }
-#endif
-    if (!LIST) {
-        header = bvh_prim_header(prim);
-    }
+    uint header = bvh_prim_header(prim);
     uint kind = header >> 30;
     hit.t = t;
     hit.material = header & PRIM_MATERIAL_MASK;
     hit.primitive = prim;
 #ifndef LAMPA_WITHOUT_TRIANGLES
     if (HAS_TRIANGLES && (ONE_KIND || kind == PRIM_TRIANGLE)) {
-        vec3 p0 = LIST ? row0.xyz : bvh_prim_row(prim, 0u).xyz;
-        vec3 p1 = LIST ? row1.xyz : bvh_prim_row(prim, 1u).xyz;
-        vec3 p2 = LIST ? row2.xyz : bvh_prim_row(prim, 2u).xyz;
+        vec3 p0 = bvh_prim_row(prim, 0u).xyz;
+        vec3 p1 = bvh_prim_row(prim, 1u).xyz;
+        vec3 p2 = bvh_prim_row(prim, 2u).xyz;
         // On the triangle's own plane, not the ray's rounding of it.
         hit.position = bary.x * p0 + bary.y * p1 + bary.z * p2;
         // safe_normalize: |g|^2 is an edge length to the fourth power, out of f32's range for
@@ -495,9 +486,9 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
 #endif
 #ifndef LAMPA_WITHOUT_SPHERES
     if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {
-        vec4 r0 = LIST ? row0 : bvh_prim_row(prim, 0u);
-        vec4 r1 = LIST ? row1 : bvh_prim_row(prim, 1u);
-        vec4 r2 = LIST ? row2 : bvh_prim_row(prim, 2u);
+        vec4 r0 = bvh_prim_row(prim, 0u);
+        vec4 r1 = bvh_prim_row(prim, 1u);
+        vec4 r2 = bvh_prim_row(prim, 2u);
         hit.position = origin + t * dir;
         vec3 q = vec3(dot(r0.xyz, hit.position), dot(r1.xyz, hit.position),
                       dot(r2.xyz, hit.position)) + vec3(r0.w, r1.w, r2.w);
@@ -510,7 +501,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
 #endif
     if (HAS_RECTANGLES) {
         hit.position = origin + t * dir;
-        hit.geometric_normal = LIST ? row1.xyz : bvh_prim_row(prim, 1u).xyz;
+        hit.geometric_normal = bvh_prim_row(prim, 1u).xyz;
         hit.shading_normal = hit.geometric_normal;
     }
     return true;

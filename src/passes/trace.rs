@@ -101,12 +101,20 @@ impl TracePass {
             (binding::MATERIAL_TEXELS, ResourceId::Materials),
         ];
         // The lights as far as a uniform buffer reaches (the kernel reads them there only where
-        // they all fit, see the plan's LIGHTS_UNIFORM); raytrace's camera.
-        let mut uniforms = vec![(
-            binding::LIGHTS,
-            ResourceId::Lights,
-            u64::from(ctx.limits().max_uniform_buffer_range),
-        )];
+        // they all fit, see the plan's LIGHTS_UNIFORM); of the primitives, the list's records at
+        // most (bvh.glsl's BvhList); raytrace's camera.
+        let mut uniforms = vec![
+            (
+                binding::LIGHTS,
+                ResourceId::Lights,
+                u64::from(ctx.limits().max_uniform_buffer_range),
+            ),
+            (
+                binding::BVH_LIST,
+                ResourceId::BvhPrimitives,
+                (crate::bvh::LIST_LIMIT * std::mem::size_of::<crate::bvh::GpuPrimitive>()) as u64,
+            ),
+        ];
         if !hybrid {
             uniforms.push((
                 binding::TRACE_CAMERA,

@@ -96,18 +96,18 @@ fn trace_on_gpu(
             .u32(spec_id::LIST_TRIANGLES, "LIST_TRIANGLES", triangles)
             .u32(spec_id::LIST_SPHERES, "LIST_SPHERES", spheres)
             .u32(spec_id::LIST_RECTANGLES, "LIST_RECTANGLES", rectangles);
-        for c in lampa::plan::list_specialisation(bvh) {
-            spec = spec.u32(c.id, &c.name, c.value);
-        }
     }
-    // Bindings 0..=4 as listed below.
-    let bindings = vec![
+    // Bindings 0..=4 as listed below; 5..=8 are other kernels' (unused here); 9 is the list's
+    // uniform block, bound for a tree too (the shader declares it either way).
+    let mut bindings = vec![
         Binding::StorageBuffer,
         Binding::StorageBuffer,
         Binding::TexelBuffer,
         Binding::TexelBuffer,
         Binding::TexelBuffer,
     ];
+    bindings.resize(binding::BVH_LIST as usize, Binding::StorageBuffer);
+    bindings.push(Binding::UniformBuffer);
     let mut compute = ComputePipeline::new(
         ctx,
         &ComputeDesc {
@@ -142,6 +142,8 @@ fn trace_on_gpu(
             compute.bind_buffer(0, b, buffer);
         }
     }
+    let list_bytes = lampa::bvh::LIST_LIMIT * std::mem::size_of::<lampa::bvh::GpuPrimitive>();
+    compute.bind_uniform_buffer(0, binding::BVH_LIST, &buffers[3], list_bytes as u64);
     let mut commands = Commands::new(ctx, 1).unwrap();
     let mut rec = commands.begin(0).unwrap();
     compute.dispatch(&mut rec, 0, &[], [(rays.len() as u32).div_ceil(64), 1, 1]);

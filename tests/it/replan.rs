@@ -81,6 +81,35 @@ fn a_camera_move_keeps_every_pass_and_resource_and_renders_the_moved_view() {
     common::assert_no_validation_messages(&ctx);
 }
 
+/// A scene of a few primitives has no tree but a list (bvh.glsl), whose camera-relative records
+/// are read from a buffer, not baked into the kernel: a camera move (`lampa view` orbiting)
+/// keeps the trace pipeline, where building it again would cost lavapipe a third of a second.
+/// Its materials are specialisation constants (the plan's material_specialisation), so a
+/// material edit builds the trace pass again.
+#[test]
+fn a_list_scene_keeps_its_trace_pipeline_across_a_camera_move_not_a_material_edit() {
+    let ctx = common::context();
+    let path = format!("{}/assets/scenes/whitted.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+    scene.output.width = 40;
+    scene.output.height = 30;
+    let mut renderer = Renderer::new(ctx.clone(), scene.clone()).unwrap();
+    assert!(renderer.plan().bvh.as_ref().unwrap().list.is_some());
+    let mut moved = scene.clone();
+    moved.camera.eye += lampa::glam::DVec3::new(0.3, -0.2, 0.1);
+    let report = replan_matches_fresh(&mut renderer, &moved);
+    assert!(report.built_passes.is_empty(), "{report:?}");
+    assert!(
+        report.kept_passes.contains(&"trace".to_string()),
+        "{report:?}"
+    );
+    let mut edited = moved.clone();
+    edited.materials[0].diffuse.x += 0.25;
+    let report = replan_matches_fresh(&mut renderer, &edited);
+    assert_eq!(report.built_passes, ["trace"], "{report:?}");
+    common::assert_no_validation_messages(&ctx);
+}
+
 #[test]
 fn shadows_mode_shading_and_size_changes_rebuild_only_what_changed() {
     let ctx = common::context();
