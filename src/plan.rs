@@ -1480,6 +1480,7 @@ fn trace_specialisation(
             value,
         }),
     );
+    specialisation.extend(list_specialisation(bvh));
     specialisation.extend(traced.materials.iter().cloned());
     specialisation
 }
@@ -1525,6 +1526,50 @@ pub fn material_specialisation(
         }
     }
     out
+}
+
+/// A list's records as the trace kernels' constants (shaders/include/bvh_list_rows.glsl): the
+/// words of each record that do not move with the camera as `LIST_FIXED_*`
+/// ([`crate::bvh::list_eye_free_words`]) and its header as `LIST_HEADER_*`; none for a tree.
+/// The camera-relative words stay in the buffer, so that a camera move keeps the pipeline.
+pub fn list_specialisation(bvh: &crate::bvh::Bvh) -> Vec<SpecConstant> {
+    if bvh.list.is_none() {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for (i, p) in bvh.primitives.iter().enumerate() {
+        for (k, w) in crate::bvh::list_eye_free_words(p).into_iter().enumerate() {
+            out.push(SpecConstant {
+                name: format!("LIST_FIXED_{i}_{k}"),
+                id: spec_id::LIST_FIXED_0_0 + (16 * i + k) as u32,
+                value: w.to_bits(),
+            });
+        }
+        out.push(SpecConstant {
+            name: format!("LIST_HEADER_{i}"),
+            id: spec_id::LIST_HEADER_0 + 16 * i as u32,
+            value: p.header(),
+        });
+    }
+    out
+}
+
+/// The kinds of scene data the trace kernels take as specialisation constants, as the text
+/// report names them.
+const DATA_CONSTANTS: [&str; 2] = ["materials", "list records"];
+
+/// The kind of scene data (one of [`DATA_CONSTANTS`]) a constant named `name` holds, if any.
+fn data_constant(name: &str) -> Option<&'static str> {
+    let material = name
+        .strip_prefix("MATERIAL_")
+        .is_some_and(|rest| rest.starts_with(|c: char| c.is_ascii_digit()));
+    if material {
+        Some(DATA_CONSTANTS[0])
+    } else if name.starts_with("LIST_FIXED_") || name.starts_with("LIST_HEADER_") {
+        Some(DATA_CONSTANTS[1])
+    } else {
+        None
+    }
 }
 
 /// What the trace constants leave out, with reasons (for `check` and `--explain`).
@@ -1970,22 +2015,23 @@ impl Plan {
         );
         let _ = writeln!(s, "passes:");
         for pass in &self.passes {
-            // The materials the trace kernels are specialised to (material_specialisation) as a
-            // count: their words are in the JSON report.
-            let material = |c: &&SpecConstant| {
-                c.name
-                    .strip_prefix("MATERIAL_")
-                    .is_some_and(|rest| rest.starts_with(|c: char| c.is_ascii_digit()))
-            };
-            let words = pass.specialisation.iter().filter(material).count();
+            // The scene data the trace kernels are specialised to (materials, a list's records)
+            // as a count of words per kind: the words are in the JSON report.
             let mut spec: Vec<String> = pass
                 .specialisation
                 .iter()
-                .filter(|c| !material(c))
+                .filter(|c| data_constant(&c.name).is_none())
                 .map(|c| format!("{}={}", c.name, c.value))
                 .collect();
-            if words > 0 {
-                spec.push(format!("MATERIAL_*_*_*: {words} words"));
+            for kind in DATA_CONSTANTS {
+                let words = pass
+                    .specialisation
+                    .iter()
+                    .filter(|c| data_constant(&c.name) == Some(kind))
+                    .count();
+                if words > 0 {
+                    spec.push(format!("{kind}: {words} words"));
+                }
             }
             let defines: String = pass.defines.iter().map(|d| format!(" -D{d}")).collect();
             let _ = writeln!(
@@ -2240,6 +2286,58 @@ mod tests {
         material = "used"
     "#;
 
+    /// A list's eye-free words and headers are the trace kernels' LIST_FIXED_* and LIST_HEADER_*
+    /// constants, word for word the records'; a tree has none.
+    #[test]
+    fn a_lists_eye_free_words_become_specialisation_constants() {
+        let with = |spheres: usize| {
+            let mut text = String::from(
+                "[camera]\neye = [0, 0, 30]\ntarget = [0, 0, 0]\n[render]\nmode = \"raytrace\"\n\
+                 [[material]]\nname = \"m\"\nreflectance = [0.5, 0.5, 0.5]\n\
+                 [[object]]\nplane = { size = [4, 4] }\nmaterial = \"m\"\n",
+            );
+            for k in 0..spheres {
+                text += &format!(
+                    "[[object]]\nsphere = {{ center = [{k}, 1, 0], radius = 0.4 }}\nmaterial = \"m\"\n"
+                );
+            }
+            let s = scene(&text);
+            let world = crate::scene::tessellate::build_world(&s);
+            let options = PlanOptions::default();
+            let bvh = traced_bvh(&s, &world, options).unwrap().unwrap();
+            let p = plan_with(&s, &DeviceCaps::unlimited(), &world, options).unwrap();
+            (bvh, p.passes[0].specialisation.clone())
+        };
+        let (bvh, spec) = with(2);
+        assert_eq!(bvh.list, Some([0, 2, 1]));
+        let value = |name: &str| {
+            spec.iter()
+                .find(|c| c.name == name)
+                .map(|c| (c.id, c.value))
+        };
+        for (i, p) in bvh.primitives.iter().enumerate() {
+            let words = crate::bvh::list_eye_free_words(p);
+            assert_eq!(words.len(), 9);
+            for (k, w) in words.iter().enumerate() {
+                let id = spec_id::LIST_FIXED_0_0 + (16 * i + k) as u32;
+                assert_eq!(
+                    value(&format!("LIST_FIXED_{i}_{k}")),
+                    Some((id, w.to_bits()))
+                );
+            }
+            let id = spec_id::LIST_HEADER_0 + 16 * i as u32;
+            assert_eq!(value(&format!("LIST_HEADER_{i}")), Some((id, p.header())));
+        }
+        assert!(value("LIST_HEADER_3").is_none());
+        let (bvh, spec) = with(crate::bvh::LIST_LIMIT);
+        assert_eq!(bvh.list, None);
+        assert!(!spec.iter().any(|c| c.name.starts_with("LIST_")
+            && !matches!(
+                c.name.as_str(),
+                "LIST_TRIANGLES" | "LIST_SPHERES" | "LIST_RECTANGLES"
+            )));
+    }
+
     /// The trace kernels take up to MATERIAL_CONSTANT_LIMIT materials as specialisation
     /// constants, word for word what the material buffer holds; more materials (or
     /// `--no-plan`) stay in the buffer.
@@ -2292,7 +2390,10 @@ mod tests {
         assert!(value(&spec, "MATERIAL_3_0_X").is_none());
         // The text report counts their words rather than listing them.
         assert!(text.contains("MATERIAL_CONSTANTS=3,"), "{text}");
-        assert!(text.contains("MATERIAL_*_*_*: 120 words]"), "{text}");
+        assert!(
+            text.contains("materials: 120 words, list records: 30 words]"),
+            "{text}"
+        );
         assert!(!text.contains("MATERIAL_0_0_X"), "{text}");
         // More materials than the limit; at the limit; with --no-plan.
         let limit = MATERIAL_CONSTANT_LIMIT;

@@ -301,16 +301,38 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
 // (a Whitted kernel's profile: read where the walks use them, the records' rows were most of its
 // gathers and the walks' loops a fifth of its samples); loaded before, each is one load for all
 // lanes, and the walks read them from registers.
+//
+// The words of the records that do not move with the camera (a sphere's linear map, a rectangle's
+// normal and edge duals: src/bvh's list_eye_free_words) and the headers are specialisation
+// constants instead (the plan's list_specialisation, bvh_list_rows.glsl): lavapipe folds them
+// into the tests (a sphere's map is mostly zeros) and they take no register across the Trace
+// loop, where the rows loaded from the block were 80 live vectors for Whitted's five records (its
+// profile had a third of its samples on moves to and from the spill area). The camera-relative
+// words (a sphere's offset, a rectangle's centre, a triangle's corners) stay in the block, so a
+// camera move keeps the pipeline (tests/it/replan.rs); as constants too they made every camera
+// move build it again, a third of a second on lavapipe.
 vec4 bvh_list_cache[LIST_ROWS];
+#include "bvh_list_rows.glsl"
 void bvh_load_list() {
     [[unroll]] for (uint k = 0u; k < 4u * LIST_COUNT; ++k) {
         bvh_list_cache[k] = uintBitsToFloat(bvh_list_rows[k]);
     }
+    bvh_list_load_constants();
 }
 
-// Record i of the list's rows.
+// Record i of the list's rows: the same values as the buffer's, the eye-free words from the
+// constants (i's kind is known once the loops are unrolled).
 vec4 bvh_list_row(uint i, uint row) {
-    return bvh_list_cache[4u * i + row];
+    vec4 cached = bvh_list_cache[4u * i + row];
+    bool sphere = i >= LIST_TRIANGLES && i < LIST_TRIANGLES + LIST_SPHERES;
+    bool rectangle = i >= LIST_TRIANGLES + LIST_SPHERES;
+    if (sphere && row < 3u) {
+        return vec4(bvh_list_fixed[3u * i + row], cached.w);
+    }
+    if (rectangle && row > 0u) {
+        return vec4(bvh_list_fixed[3u * i + row - 1u], cached.w);
+    }
+    return cached;
 }
 
 // bvh_walk without a tree: every record in turn, in record order (as walk in
@@ -461,7 +483,17 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     if (!bvh_walk(r, t_max, false, t, prim, bary)) {
         return false;
     }
-    uint header = bvh_prim_header(prim);
+    // A list's hit header from the constants, a select per record: in llvmpipe a texel fetch is a
+    // function call with the live vector registers saved around it.
+    uint header = 0u;
+#ifndef LAMPA_BVH_TREE_ONLY
+    [[unroll]] for (uint i = 0u; i < LIST_COUNT; ++i) {
+        header = prim == i ? bvh_list_headers[i] : header;
+    }
+#endif
+    if (!LIST) {
+        header = bvh_prim_header(prim);
+    }
     uint kind = header >> 30;
     hit.t = t;
     hit.material = header & PRIM_MATERIAL_MASK;

@@ -380,6 +380,20 @@ fn record(p: &Primitive, eye: DVec3, gpu_material: &[u32]) -> (GpuPrimitive, Gpu
     }
 }
 
+/// The nine words of a list record that do not move with the camera, in the order the trace
+/// kernels take them (shaders/include/bvh_list_rows.glsl): a sphere's linear map (the xyz of its
+/// three rows), a rectangle's normal and edge duals (the xyz of rows 1 to 3); none for a
+/// triangle, whose corners are all camera-relative. The rest of a record, and the header, are
+/// read from the list's buffer.
+pub fn list_eye_free_words(p: &GpuPrimitive) -> Vec<f32> {
+    let rows: &[[f32; 4]] = match p.kind() {
+        PRIM_SPHERE => &p.rows[0..3],
+        PRIM_RECTANGLE => &p.rows[1..4],
+        _ => &[],
+    };
+    rows.iter().flat_map(|r| [r[0], r[1], r[2]]).collect()
+}
+
 /// Builds the tree over `primitives` with coordinates relative to `eye`; `gpu_material` maps a
 /// scene material index to the GPU's (the renderer uploads only the materials in use).
 pub fn build(
@@ -911,6 +925,58 @@ mod tests {
         let one = build(&soup(1, 3), DVec3::ZERO, &[0], Preset::Fast).unwrap();
         assert_eq!(one.source, vec![0]);
         assert!(!one.nodes.is_empty());
+    }
+
+    /// The plan bakes the words of a list's records that do not move with the camera into the
+    /// trace kernel (`list_eye_free_words`): a sphere's linear map and a rectangle's normal and
+    /// edge duals must come out bit for bit the same from any eye, or every camera move would
+    /// build the pipeline again. Spheres scaled, squashed and rotated, far from the origin and
+    /// near it, seen from eyes near and far.
+    #[test]
+    fn the_eye_free_words_of_a_record_do_not_depend_on_the_eye() {
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for trial in 0..200 {
+            let far = [1.0, 1e3, 1e5][trial % 3];
+            let mut v = || DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5);
+            let centre = v() * far;
+            let unit_to_world = glam::DMat4::from_translation(centre)
+                * glam::DMat4::from_quat(glam::DQuat::from_scaled_axis(v() * 6.0))
+                * glam::DMat4::from_scale(v().abs() * 4.0 + DVec3::splat(0.01));
+            let prims = [
+                Primitive::Sphere {
+                    unit_to_world,
+                    material: 0,
+                },
+                Primitive::Rectangle {
+                    center: centre,
+                    half_u: v(),
+                    half_v: v().cross(DVec3::Z),
+                    normal: DVec3::Z,
+                    material: 0,
+                },
+            ];
+            let eyes = [DVec3::ZERO, centre + v() * 10.0, v() * far * 3.0];
+            for p in &prims {
+                let words: Vec<Vec<u32>> = eyes
+                    .iter()
+                    .map(|&eye| {
+                        let r = record(p, eye, &[0]).0;
+                        list_eye_free_words(&r)
+                            .iter()
+                            .map(|w| w.to_bits())
+                            .collect()
+                    })
+                    .collect();
+                assert_eq!(words[0].len(), 9);
+                assert!(words.iter().all(|w| *w == words[0]), "trial {trial}: {p:?}");
+            }
+        }
     }
 
     #[test]

@@ -96,6 +96,9 @@ fn trace_on_gpu(
             .u32(spec_id::LIST_TRIANGLES, "LIST_TRIANGLES", triangles)
             .u32(spec_id::LIST_SPHERES, "LIST_SPHERES", spheres)
             .u32(spec_id::LIST_RECTANGLES, "LIST_RECTANGLES", rectangles);
+        for c in lampa::plan::list_specialisation(bvh) {
+            spec = spec.u32(c.id, &c.name, c.value);
+        }
     }
     // Bindings 0..=4 as listed below; 5..=8 are other kernels' (unused here); 9 is the list's
     // uniform block, bound for a tree too (the shader declares it either way).

@@ -81,11 +81,12 @@ fn a_camera_move_keeps_every_pass_and_resource_and_renders_the_moved_view() {
     common::assert_no_validation_messages(&ctx);
 }
 
-/// A scene of a few primitives has no tree but a list (bvh.glsl), whose camera-relative records
-/// are read from a buffer, not baked into the kernel: a camera move (`lampa view` orbiting)
-/// keeps the trace pipeline, where building it again would cost lavapipe a third of a second.
-/// Its materials are specialisation constants (the plan's material_specialisation), so a
-/// material edit builds the trace pass again.
+/// A scene of a few primitives has no tree but a list (bvh.glsl): the words of its records that
+/// do not move with the camera are specialisation constants, the camera-relative ones are read
+/// from a buffer, so a camera move (`lampa view` orbiting) keeps the trace pipeline, where
+/// building it again would cost lavapipe a third of a second. Its materials are specialisation
+/// constants too (the plan's material_specialisation), so a material edit builds the trace pass
+/// again.
 #[test]
 fn a_list_scene_keeps_its_trace_pipeline_across_a_camera_move_not_a_material_edit() {
     let ctx = common::context();
