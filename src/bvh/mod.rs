@@ -934,16 +934,16 @@ mod tests {
     /// near it, seen from eyes near and far.
     #[test]
     fn the_eye_free_words_of_a_record_do_not_depend_on_the_eye() {
-        let mut rng = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::bvh::traverse::tests::Rng(53);
         for trial in 0..200 {
             let far = [1.0, 1e3, 1e5][trial % 3];
-            let mut v = || DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5);
+            let mut v = || {
+                DVec3::new(
+                    rng.range(-0.5, 0.5),
+                    rng.range(-0.5, 0.5),
+                    rng.range(-0.5, 0.5),
+                )
+            };
             let centre = v() * far;
             let unit_to_world = glam::DMat4::from_translation(centre)
                 * glam::DMat4::from_quat(glam::DQuat::from_scaled_axis(v() * 6.0))

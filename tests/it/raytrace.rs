@@ -145,11 +145,12 @@ fn moved_and_scaled_scenes_render_the_same_without_acne_or_nan() {
 /// Rays per level of a ray tree, depth 0 first: (closest-hit rays, shadow rays).
 type Levels = Vec<(u64, u64)>;
 
-/// The GPU's image of a shipped traced scene at `width` x `height`, `samples` per pixel, against
-/// the f64 reference tracer's, with the rays each cast: (per-pixel largest channel differences,
-/// sorted; GPU rays; reference rays; GPU rays per level; the reference ray tree's rays per level).
+/// A GPU image against the f64 reference tracer's, with the rays each cast: (per-pixel largest
+/// channel differences, sorted; GPU rays; reference rays; GPU rays per level; the reference ray
+/// tree's rays per level).
 type Compared = (Vec<f32>, [u64; 3], [u64; 3], Levels, Levels);
 
+/// A shipped scene at `width` x `height`, `samples` per pixel, in raytrace mode.
 fn shipped_scene(name: &str, width: u32, height: u32, samples: u32) -> Scene {
     let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
     let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
@@ -160,12 +161,12 @@ fn shipped_scene(name: &str, width: u32, height: u32, samples: u32) -> Scene {
     scene
 }
 
+/// The GPU's image of a shipped traced scene against the reference's.
 fn against_reference(name: &str, width: u32, height: u32, samples: u32) -> Compared {
     against_reference_of(shipped_scene(name, width, height, samples))
 }
 
-/// The sorted per-pixel differences from the reference, the ray counts of the GPU and of the
-/// reference (primary, secondary, shadow), and their closest and shadow rays per level.
+/// The GPU's image of `scene` against the reference's.
 fn against_reference_of(scene: Scene) -> Compared {
     let tracer = lampa::reference::trace::RayTracer::new(&scene, 0.0);
     let expected = tracer.image(&Default::default());
