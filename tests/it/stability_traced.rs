@@ -492,6 +492,72 @@ sphere = { center = [0.9, 0.4, 1.2], radius = 0.4, segments = 32 }
 material = "red"
 "#;
 
+/// Two-sided lighting with back materials, traced: a panel turned away from the camera shows its
+/// back material ("inside", green), one behind it facing the camera its front ("outside", red),
+/// and the floor and a mirror ball reflect both. The traced materials are specialisation constants here (the plan's
+/// material_specialisation), so a hit's back material is picked from them by the front's `back`
+/// word, as it was from the material buffer: both modes must match the reference.
+const BACK_MATERIALS: &str = r#"
+[output]
+width = 64
+height = 48
+background = [0.2, 0.3, 0.5]
+[camera]
+eye = [0.5, 1.5, 4]
+target = [0, 0.6, 0]
+[lighting]
+ambient = [0.1, 0.1, 0.1]
+two_side = true
+[render]
+shadows = true
+max_depth = 3
+[[light]]
+type = "point"
+position = [1, 3, 4]
+[[material]]
+name = "outside"
+diffuse = [0.8, 0.1, 0.1]
+back = "inside"
+[[material]]
+name = "inside"
+diffuse = [0.1, 0.7, 0.2]
+[[material]]
+name = "mirror"
+diffuse = [0.05, 0.05, 0.05]
+reflectance = [0.8, 0.8, 0.8]
+[[material]]
+name = "floor"
+diffuse = [0.6, 0.6, 0.6]
+reflectance = [0.3, 0.3, 0.3]
+[[object]]
+plane = { center = [0, 0, 0], normal = [0, 1, 0], size = [8, 8] }
+material = "floor"
+[[object]]
+plane = { center = [-0.6, 0.7, 0], normal = [0.3, 0, -1], size = [1, 1.2] }
+material = "outside"
+[[object]]
+sphere = { center = [0.8, 0.5, 0.3], radius = 0.5, segments = 32 }
+material = "mirror"
+[[object]]
+plane = { center = [0.3, 0.8, -1.2], normal = [0, 0, 1], size = [1.2, 1.2] }
+material = "outside"
+"#;
+
+#[test]
+fn back_materials_of_two_sided_lighting_trace_like_the_reference() {
+    let scene = scenes::scene_file(BACK_MATERIALS, &[]);
+    let world = lampa::scene::tessellate::build_world(&scene);
+    let caps = lampa::plan::DeviceCaps::unlimited();
+    let plan = lampa::plan::plan(&with_mode(&scene, Mode::Raytrace), &caps, &world).unwrap();
+    let constants = plan.passes[0]
+        .specialisation
+        .iter()
+        .find(|c| c.name == "MATERIAL_CONSTANTS")
+        .unwrap();
+    assert_eq!(constants.value, 4);
+    check_both_modes("back materials", &scene);
+}
+
 #[test]
 fn degenerate_triangles_and_zero_normals_trace_cleanly() {
     let scene = scenes::scene_file(DEGENERATE_SCENE, &[("degenerate.obj", DEGENERATE_OBJ)]);
