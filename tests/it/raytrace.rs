@@ -319,15 +319,8 @@ fn nine_materials_read_as_texels_match_the_reference_tracer() {
             transform: Default::default(),
         });
     }
-    let world = lampa::scene::tessellate::build_world(&scene);
-    let caps = lampa::plan::DeviceCaps::unlimited();
-    let plan = lampa::plan::plan(&scene, &caps, &world).unwrap();
-    let constants = plan.passes[0]
-        .specialisation
-        .iter()
-        .find(|c| c.name == "MATERIAL_CONSTANTS")
-        .unwrap();
-    assert_eq!((plan.materials.len(), constants.value), (9, 0));
+    assert_eq!(scene.materials.len(), 9);
+    assert_eq!(common::planned_constant(&scene, "MATERIAL_CONSTANTS"), 0);
     check_compared("whitted with nine materials", against_reference_of(scene));
 }
 

@@ -546,15 +546,8 @@ material = "outside"
 #[test]
 fn back_materials_of_two_sided_lighting_trace_like_the_reference() {
     let scene = scenes::scene_file(BACK_MATERIALS, &[]);
-    let world = lampa::scene::tessellate::build_world(&scene);
-    let caps = lampa::plan::DeviceCaps::unlimited();
-    let plan = lampa::plan::plan(&with_mode(&scene, Mode::Raytrace), &caps, &world).unwrap();
-    let constants = plan.passes[0]
-        .specialisation
-        .iter()
-        .find(|c| c.name == "MATERIAL_CONSTANTS")
-        .unwrap();
-    assert_eq!(constants.value, 4);
+    let traced = with_mode(&scene, Mode::Raytrace);
+    assert_eq!(common::planned_constant(&traced, "MATERIAL_CONSTANTS"), 4);
     check_both_modes("back materials", &scene);
 }
 

@@ -129,3 +129,17 @@ pub fn build_script() -> std::path::PathBuf {
         .max_by_key(|p| p.metadata().and_then(|m| m.modified()).ok())
         .expect("lampa's compiled build script")
 }
+
+/// The value of specialisation constant `name` in the first pass of `scene`'s plan for any
+/// device (the trace pass, in raytrace mode).
+pub fn planned_constant(scene: &lampa::Scene, name: &str) -> u32 {
+    let world = lampa::scene::tessellate::build_world(scene);
+    let caps = lampa::plan::DeviceCaps::unlimited();
+    let plan = lampa::plan::plan(scene, &caps, &world).unwrap();
+    plan.passes[0]
+        .specialisation
+        .iter()
+        .find(|c| c.name == name)
+        .unwrap_or_else(|| panic!("no {name} in {:?}", plan.passes[0].name))
+        .value
+}
