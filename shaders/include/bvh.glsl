@@ -243,6 +243,14 @@ bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary)
     return false;
 }
 
+// findMSB(x) for 0 < x < 2^24, from the exponent of x's float, which is exact: LLVM 15 has no
+// vector leading-zero count on AVX2 and builds llvmpipe's findMSB from byte shuffles. The walk's
+// two calls (a leaf's next primitive, a node's nearest child) this way: the bunny kernel's
+// instructions 2.8% fewer (callgrind, below).
+uint bvh_msb24(uint x) {
+    return (floatBitsToUint(float(int(x))) >> 23u) - 127u;
+}
+
 // A word's four bytes, lowest first.
 uvec4 bvh_bytes(uint word) {
     return (uvec4(word) >> uvec4(0u, 8u, 16u, 24u)) & 0xffu;
@@ -276,20 +284,45 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     // Four children at a time, one byte of each word a component: the same arithmetic per child
     // as one at a time, in a quarter of the instructions for lavapipe's NIR passes to run over
     // (its SoA code is the same). An empty slot's meta byte is 0, which adds no bit.
+    //
+    // The entry and exit distances are the largest and smallest of the slabs' by their bits as
+    // signed integers: llvmpipe's float min and max return the other operand for a NaN, three
+    // instructions each (min, an unordered compare, a blend), where an integer one is one. The
+    // integer order is the float order for floats of either sign against one that is at least
+    // +0.0, so the entry distance (which takes 0.0 in) is the float maximum, and the exit
+    // distance the float minimum or, where some slab's exit is negative, a negative value, a
+    // miss either way; a -0.0 among negative exits alone can make it -0.0 and a met child of a
+    // box behind the origin, so never a child missed (traverse.rs's bits_max has the test). No
+    // NaN arises: inv_dir is finite (BVH_MIN_DIRECTION) and a node's scale at most 2^40.
+    // src/bvh/traverse.rs takes them the same way. The child bits of four children at once from
+    // their packed meta bytes: an inner child's byte (0b001_11xxx) gets the ray's octant in its
+    // low bits, a leaf's its primitive offset.
+    //
+    // Measured with callgrind (`valgrind --tool=callgrind lampa bench assets/scenes/bunny.toml
+    // --frames 3 --no-encode`, GLIBC_TUNABLES=glibc.malloc.hugetlb=0 so lampa does not exec
+    // itself; instructions in the JIT code, which repeat to the instruction run to run, where
+    // this machine's timings wander 2x): the kernel's 3,211 M instructions became 2,903 M with
+    // the integer distances and 2,818 M with the packed meta bytes too (the texel-fetch
+    // functions' 947 M the same, so the same nodes and primitives).
     uint hits = 0u;
     [[unroll]] for (uint h = 0u; h < 2u; ++h) {
-        uvec4 meta = bvh_bytes(h == 0u ? n1.z : n1.w);
+        uint meta4 = h == 0u ? n1.z : n1.w;
         vec4 t_near_x = vec4(bvh_bytes(lo_x[h])) * adjusted_inv.x + adjusted_origin.x;
         vec4 t_near_y = vec4(bvh_bytes(lo_y[h])) * adjusted_inv.y + adjusted_origin.y;
         vec4 t_near_z = vec4(bvh_bytes(lo_z[h])) * adjusted_inv.z + adjusted_origin.z;
         vec4 t_far_x = vec4(bvh_bytes(hi_x[h])) * adjusted_inv.x + adjusted_origin.x;
         vec4 t_far_y = vec4(bvh_bytes(hi_y[h])) * adjusted_inv.y + adjusted_origin.y;
         vec4 t_far_z = vec4(bvh_bytes(hi_z[h])) * adjusted_inv.z + adjusted_origin.z;
-        vec4 t0 = max(max(t_near_x, t_near_y), max(t_near_z, vec4(0.0)));
-        vec4 t1 = min(min(t_far_x, t_far_y), min(t_far_z, vec4(t_max)));
-        bvec4 inner = notEqual((meta & (meta << 1u)) & 0x10u, uvec4(0u));
-        uvec4 bit = (meta ^ mix(uvec4(0u), uvec4(r.oct_inv), inner)) & 0x1fu;
-        uvec4 add = mix(uvec4(0u), ((meta >> 5u) & 7u) << bit, lessThanEqual(t0, t1));
+        ivec4 t0_bits = max(max(floatBitsToInt(t_near_x), floatBitsToInt(t_near_y)),
+                            max(floatBitsToInt(t_near_z), ivec4(0)));
+        ivec4 t1_bits = min(min(floatBitsToInt(t_far_x), floatBitsToInt(t_far_y)),
+                            min(floatBitsToInt(t_far_z), ivec4(floatBitsToInt(t_max))));
+        vec4 t0 = intBitsToFloat(t0_bits);
+        vec4 t1 = intBitsToFloat(t1_bits);
+        uint inner4 = ((meta4 & (meta4 << 1u)) >> 4u) & 0x01010101u;
+        uvec4 bit = bvh_bytes((meta4 ^ inner4 * r.oct_inv) & 0x1f1f1f1fu);
+        uvec4 count = bvh_bytes((meta4 >> 5u) & 0x07070707u);
+        uvec4 add = mix(uvec4(0u), count << bit, lessThanEqual(t0, t1));
         hits |= (add.x | add.y) | (add.z | add.w);
     }
     return hits;
@@ -419,7 +452,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         // after the last.
         do {
             if (prims.y != 0u) {
-                uint k = uint(findMSB(prims.y));
+                uint k = bvh_msb24(prims.y);
                 prims.y &= ~(1u << k);
                 float t;
                 vec3 bary;
@@ -435,7 +468,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         } while (prims.y != 0u);
         if ((current.y & 0xff000000u) != 0u) {
             uint hits_imask = current.y;
-            uint offset = uint(findMSB(hits_imask));
+            uint offset = 24u + bvh_msb24(hits_imask >> 24u);
             current.y &= ~(1u << offset);
             if ((current.y & 0xff000000u) != 0u) {
                 if (BVH_SMALL) {

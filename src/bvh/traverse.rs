@@ -58,6 +58,19 @@ fn safe_inverse(dir: Vec3) -> Vec3 {
     Vec3::new(1.0 / guard(dir.x), 1.0 / guard(dir.y), 1.0 / guard(dir.z))
 }
 
+/// The larger of two floats by their bits read as signed integers, as bvh.glsl's node test takes
+/// it: the larger float wherever one of them is at least +0.0, which is all the slab test needs
+/// (bvh_node_hits says why).
+fn bits_max(a: f32, b: f32) -> f32 {
+    f32::from_bits((a.to_bits() as i32).max(b.to_bits() as i32) as u32)
+}
+
+/// The smaller of two floats by their bits read as signed integers (see bits_max): the smaller
+/// float wherever both are at least +0.0, and a negative one wherever either is negative.
+fn bits_min(a: f32, b: f32) -> f32 {
+    f32::from_bits((a.to_bits() as i32).min(b.to_bits() as i32) as u32)
+}
+
 /// The hit mask of one node: bits 24..32 the inner children met (at 24 + (slot ^ octant), so the
 /// highest bit is the nearest child), bits 0..24 the leaf primitives met (offsets from the node's
 /// primitive base). As bvh.glsl's `bvh_node_hits`.
@@ -87,8 +100,8 @@ fn node_hits(node: &CwBvhNode, origin: Vec3, inv_dir: Vec3, oct_inv: u32, t_max:
         let (z0, z1) = pick(node.child_min_z[i], node.child_max_z[i], inv_dir.z < 0.0);
         let near = Vec3::new(x0, y0, z0) * adjusted_inv + adjusted_origin;
         let far = Vec3::new(x1, y1, z1) * adjusted_inv + adjusted_origin;
-        let t0 = near.max_element().max(0.0);
-        let t1 = far.min_element().min(t_max);
+        let t0 = bits_max(bits_max(near.x, near.y), bits_max(near.z, 0.0));
+        let t1 = bits_min(bits_min(far.x, far.y), bits_min(far.z, t_max));
         if t0 <= t1 {
             let inner = (meta & (meta << 1)) & 0x10 != 0;
             let bit = (meta ^ if inner { oct_inv } else { 0 }) & 0x1f;
@@ -255,6 +268,45 @@ pub(crate) mod tests {
                 }
             }
         }
+    }
+
+    /// The slab decision from bits_max and bits_min (bvh.glsl's) against the one from f32's max
+    /// and min: the same wherever no far-plane distance is -0.0, and never a child missed that
+    /// the float test meets. Distances of both signs, zeros of both signs, and the magnitudes a
+    /// node's planes give.
+    #[test]
+    fn the_slab_test_on_float_bits_meets_what_the_float_test_meets() {
+        let mut rng = Rng(7);
+        let mut pick = |rng: &mut Rng| -> f32 {
+            match (rng.next() * 8.0) as u32 {
+                0 => 0.0,
+                1 => -0.0,
+                2 => rng.range(-1.0, 1.0) as f32,
+                3 => rng.range(-1e-30, 1e-30) as f32,
+                _ => (rng.range(-1.0, 1.0) * 10f64.powf(rng.range(-20.0, 20.0))) as f32,
+            }
+        };
+        let (mut differ, mut met) = (0, 0);
+        for _ in 0..200_000 {
+            let near = [pick(&mut rng), pick(&mut rng), pick(&mut rng)];
+            let far = [pick(&mut rng), pick(&mut rng), pick(&mut rng)];
+            let t_max = pick(&mut rng).abs().max(f32::MIN_POSITIVE);
+            let floats = near[0].max(near[1]).max(near[2]).max(0.0)
+                <= far[0].min(far[1]).min(far[2]).min(t_max);
+            let bits = bits_max(bits_max(near[0], near[1]), bits_max(near[2], 0.0))
+                <= bits_min(bits_min(far[0], far[1]), bits_min(far[2], t_max));
+            assert!(
+                bits || !floats,
+                "missed: near {near:?} far {far:?} t_max {t_max}"
+            );
+            if !far.iter().any(|f| f.to_bits() == (-0.0f32).to_bits()) {
+                assert_eq!(bits, floats, "near {near:?} far {far:?} t_max {t_max}");
+            }
+            differ += usize::from(bits != floats);
+            met += usize::from(floats);
+        }
+        // Both outcomes and the -0.0 case were drawn.
+        assert!(met > 10_000 && differ > 0, "met {met}, differ {differ}");
     }
 
     fn mixed_scene() -> Vec<Primitive> {
