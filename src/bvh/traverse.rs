@@ -277,7 +277,7 @@ pub(crate) mod tests {
     #[test]
     fn the_slab_test_on_float_bits_meets_what_the_float_test_meets() {
         let mut rng = Rng(7);
-        let mut pick = |rng: &mut Rng| -> f32 {
+        let pick = |rng: &mut Rng| -> f32 {
             match (rng.next() * 8.0) as u32 {
                 0 => 0.0,
                 1 => -0.0,
