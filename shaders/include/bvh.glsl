@@ -292,18 +292,17 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     // +0.0, so the entry distance (which takes 0.0 in) is the float maximum, and the exit
     // distance the float minimum or, where some slab's exit is negative, a negative value, a
     // miss either way; a -0.0 among negative exits alone can make it -0.0 and a met child of a
-    // box behind the origin, so never a child missed (traverse.rs's bits_max has the test). No
-    // NaN arises: inv_dir is finite (BVH_MIN_DIRECTION) and a node's scale at most 2^40.
-    // src/bvh/traverse.rs takes them the same way. The child bits of four children at once from
-    // their packed meta bytes: an inner child's byte (0b001_11xxx) gets the ray's octant in its
-    // low bits, a leaf's its primitive offset.
+    // box behind the origin, so never a child missed (a unit test in src/bvh/traverse.rs, which
+    // takes them the same way, holds it to the float test). No NaN arises: inv_dir is finite
+    // (BVH_MIN_DIRECTION) and a node's scale at most 2^40. The child bits of four children at
+    // once from their packed meta bytes: an inner child's byte (0b001_11xxx) gets the ray's
+    // octant in its low bits, a leaf's its primitive offset.
     //
-    // Measured with callgrind (`valgrind --tool=callgrind lampa bench assets/scenes/bunny.toml
-    // --frames 3 --no-encode`, GLIBC_TUNABLES=glibc.malloc.hugetlb=0 so lampa does not exec
-    // itself; instructions in the JIT code, which repeat to the instruction run to run, where
-    // this machine's timings wander 2x): the kernel's 3,211 M instructions became 2,903 M with
-    // the integer distances and 2,818 M with the packed meta bytes too (the texel-fetch
-    // functions' 947 M the same, so the same nodes and primitives).
+    // `sh tests/benches/jit-instructions.sh assets/scenes/bunny.toml` (callgrind's count of the
+    // JIT code's instructions, which repeats to the instruction where this machine's timings
+    // wander 2x): the kernel's 3,211 M instructions became 2,903 M with the integer distances
+    // and 2,818 M with the packed meta bytes too (the texel-fetch functions' 947 M the same, so
+    // the same nodes and primitives).
     uint hits = 0u;
     [[unroll]] for (uint h = 0u; h < 2u; ++h) {
         uint meta4 = h == 0u ? n1.z : n1.w;
