@@ -494,9 +494,10 @@ material = "red"
 
 /// Two-sided lighting with back materials, traced: a panel turned away from the camera shows its
 /// back material ("inside", green), one behind it facing the camera its front ("outside", red),
-/// and the floor and a mirror ball reflect both. The traced materials are specialisation constants here (the plan's
-/// material_specialisation), so a hit's back material is picked from them by the front's `back`
-/// word, as it was from the material buffer: both modes must match the reference.
+/// and the floor and a mirror ball reflect both. The traced materials are specialisation
+/// constants here (the plan's material_specialisation), so a hit's back material is picked from
+/// them by the front's `back` word, as it was from the material buffer: both modes must match the
+/// reference.
 const BACK_MATERIALS: &str = r#"
 [output]
 width = 64
