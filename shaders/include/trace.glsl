@@ -9,7 +9,8 @@
 //
 // A kernel may define TRACE_COUNT_RAYS before including this file to count the rays it casts, per
 // level of the ray tree (bench's `rays` and their levels): it then has the TraceRays buffer at
-// binding 6 and calls trace_count_begin first and trace_count_end last (see trace_level_rays).
+// binding 6, defines TRACE_LANE_ITEMS (the items an invocation takes) as well, and calls
+// trace_count_begin first and trace_count_end last (see trace_level_rays).
 #ifndef LAMPA_TRACE_GLSL
 #define LAMPA_TRACE_GLSL
 
@@ -35,6 +36,8 @@ const bool HAS_EXACT_FRESNEL = false;
 #else
 layout(constant_id = 23) const bool HAS_EXACT_FRESNEL = true;
 #endif
+// The items each invocation of a trace kernel takes in turn (the plan's TRACE_ITEMS_PER_LANE).
+layout(constant_id = 24) const uint TRACE_ITEMS_PER_LANE = 1u;
 
 // The most entries a local array is read or written through an unrolled compare-and-select
 // ladder (trace_push) rather than at a per-lane index: llvmpipe runs every step of the ladder, so
@@ -59,20 +62,53 @@ const uint TRACE_STACK_LADDER = TRACE_STACK_SIZE > TRACE_LADDER_LIMIT ? 0u : TRA
 // the deepest max_depth the scene format allows.
 layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 
+// The work items each invocation takes (TRACE_ITEMS_PER_LANE pixels, times the samples in raytrace
+// mode): the kernel defines TRACE_LANE_ITEMS before including this file, and the counts' bounds
+// below follow from it.
+#ifndef TRACE_LANE_ITEMS
+#error "a kernel that counts rays defines TRACE_LANE_ITEMS"
+#endif
+
 // This invocation's rays per level d (0..MAX_DEPTH), as the reference's ray tree counts them:
-// x the closest-hit rays of depth d (the primary ray at 0, reflected and refracted ones deeper), y
+// the closest-hit rays of depth d (the primary ray at 0, reflected and refracted ones deeper) and
 // the shadow rays cast from hits of depth d. The kernel zeroes them first (trace_count_begin) and
 // adds them to level_rays at the end (trace_count_end): a counter per ray would be an atomic per
-// lane, which lavapipe runs lane by lane.
+// lane, which lavapipe runs lane by lane. Where a level's two counts fit 16 bits each
+// (trace_lane_packed), they are one word, x = closest | shadow << 16, and y stays 0.
 uvec2 trace_level_rays[MAX_DEPTH + 1u];
-// A compare and select per level up to TRACE_LADDER_LIMIT levels (trace_push says why), else an
-// add at a per-lane index.
-void trace_count(uint depth, uvec2 add) {
+
+// The shadow rays the current turn of the Trace loop has cast (trace_local counts them), added to
+// their level once per turn with its closest-hit ray (trace_count).
+uint trace_turn_shadows = 0u;
+
+// Shadow rays per hit, at most.
+const uint TRACE_SHADOWS_PER_HIT = SHADOWS && LIGHT_COUNT > 1u ? LIGHT_COUNT : 1u;
+
+// Whether level d's two counts share a word in each lane: a lane casts at most
+// TRACE_LANE_ITEMS * 2^d closest-hit rays of depth d (a ray makes at most two one level deeper)
+// and up to LIGHT_COUNT shadow rays from each of their hits. Only with the levels' ladder (the
+// per-lane index of a deeper tree picks no constant level).
+bool trace_lane_packed(uint d) {
+    return TRACE_LEVEL_LADDER != 0u && d < 16u
+        && TRACE_LANE_ITEMS <= (0xffffu >> d) / TRACE_SHADOWS_PER_HIT;
+}
+
+// Adds one turn's rays to level `depth`: its closest-hit ray (closest is 1, or 0 where the turn's
+// first hit was given) and the shadow rays its hit cast. Once per turn rather than once per ray:
+// llvmpipe runs the ladder (a compare and a masked add per level, trace_push says why) wherever
+// any lane might count, so counting the shadow rays inside the light loop had run a second ladder
+// in every turn and a third per further light. With the add in the loop (two ladders per turn,
+// unpacked words) the counts were 8% of Whitted's instructions (callgrind) and of its trace pass.
+void trace_count(uint depth, uint closest, uint shadows) {
     if (TRACE_LEVEL_LADDER == 0u) {
-        trace_level_rays[depth] += add;
+        trace_level_rays[depth] += uvec2(closest, shadows);
     }
     [[unroll]] for (uint d = 0u; d < TRACE_LEVEL_LADDER; ++d) {
-        trace_level_rays[d] += d == depth ? add : uvec2(0u);
+        if (trace_lane_packed(d)) {
+            trace_level_rays[d].x += d == depth ? closest | (shadows << 16u) : 0u;
+        } else {
+            trace_level_rays[d] += d == depth ? uvec2(closest, shadows) : uvec2(0u);
+        }
     }
 }
 
@@ -85,24 +121,26 @@ void trace_count_begin() {
 // The most lanes a subgroup has (Vulkan's limit on maxSubgroupSize), for trace_count_end's bound.
 const uint TRACE_SUBGROUP_LIMIT = 128u;
 
-// The counts added to level_rays, by an invocation that takes at most `items` items. Each level
-// is summed over the subgroup, then lane i adds level first + i of the sums, a round of as many
-// levels as the subgroup has lanes. llvmpipe (Mesa 22.3) runs an atomic as a loop over the eight
-// lanes with a branch per lane, whatever lanes are active, so one elected lane adding each
-// level's two counts, 14 such loops at max_depth 6 and 130 at 64, took as long as all lanes
-// adding theirs: Whitted's trace pass min 26.1 -> 24.7 ms, two facing mirrors (depth 64) 92.1 ->
-// 85.8 (alternating runs; with no atomics at all Whitted's is 23.9). A subgroup sum is such a loop
-// too, so a level's two counts are summed as one word where the sums fit its halves: a lane casts
-// at most items * 2^d closest-hit rays of depth d (a ray makes at most two one level deeper), and
-// up to LIGHT_COUNT shadow rays from each of their hits.
-void trace_count_end(uint items) {
-    uint per_hit = SHADOWS ? max(LIGHT_COUNT, 1u) : 1u;
+// The counts added to level_rays. Each level is summed over the subgroup, then lane i adds level
+// first + i of the sums, a round of as many levels as the subgroup has lanes. llvmpipe (Mesa
+// 22.3) runs an atomic as a loop over the eight lanes with a branch per lane, whatever lanes are
+// active, so one elected lane adding each level's two counts, 14 such loops at max_depth 6 and 130
+// at 64, took as long as all lanes adding theirs: Whitted's trace pass min 26.1 -> 24.7 ms, two
+// facing mirrors (depth 64) 92.1 -> 85.8 (alternating runs; with no atomics at all Whitted's is
+// 23.9). A subgroup sum is such a loop too, so a level's two counts are summed as one word where
+// the subgroup's sums fit its halves too (TRACE_LANE_ITEMS * 2^d per lane, as above, times the
+// subgroup's lanes).
+void trace_count_end() {
     [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
-        if (d < 16u && items <= ((0xffffu >> d) / TRACE_SUBGROUP_LIMIT) / per_hit) {
-            uint both = subgroupAdd(trace_level_rays[d].x | (trace_level_rays[d].y << 16u));
+        uvec2 lane = trace_lane_packed(d)
+            ? uvec2(trace_level_rays[d].x & 0xffffu, trace_level_rays[d].x >> 16u)
+            : trace_level_rays[d];
+        if (d < 16u
+            && TRACE_LANE_ITEMS <= ((0xffffu >> d) / TRACE_SUBGROUP_LIMIT) / TRACE_SHADOWS_PER_HIT) {
+            uint both = subgroupAdd(lane.x | (lane.y << 16u));
             trace_level_rays[d] = uvec2(both & 0xffffu, both >> 16u);
         } else {
-            trace_level_rays[d] = subgroupAdd(trace_level_rays[d]);
+            trace_level_rays[d] = subgroupAdd(lane);
         }
     }
     for (uint first = 0u; first <= MAX_DEPTH; first += gl_SubgroupSize) {
@@ -119,14 +157,7 @@ void trace_count_end(uint items) {
         }
     }
 }
-#define TRACE_COUNT_CLOSEST(depth) trace_count(depth, uvec2(1u, 0u))
-#define TRACE_COUNT_SHADOW(depth) trace_count(depth, uvec2(0u, 1u))
-#else
-#define TRACE_COUNT_CLOSEST(depth)
-#define TRACE_COUNT_SHADOW(depth)
 #endif
-// The depth of the hit being shaded: the level of the shadow rays it casts.
-uint trace_depth = 0u;
 
 // Spawned rays start this fraction of the hit point's largest coordinate off the surface: 2^-16,
 // 128 ulps of that coordinate in f32. The hit point's own rounding error is a few ulps of it (the
@@ -192,7 +223,9 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
                         vec3 a = abs(light.position.xyz);
                         t_max = len - max(max(a.x, a.y), a.z) * SPAWN_OFFSET;
                     }
-                    TRACE_COUNT_SHADOW(trace_depth);
+#ifdef TRACE_COUNT_RAYS
+                    trace_turn_shadows += 1u;
+#endif
                     if (t_max > 0.0 && scene_any(o, dir, t_max)) {
                         full = ambient_only;
                     }
@@ -355,8 +388,6 @@ struct TraceItem {
 bool trace_item_begin(uint k, out TraceItem item);
 void trace_item_end(uint k, vec3 colour);
 
-// The items each invocation of a trace kernel takes in turn (the plan's TRACE_ITEMS_PER_LANE).
-layout(constant_id = 24) const uint TRACE_ITEMS_PER_LANE = 1u;
 
 // The colours of an invocation's items, kept (trace_keep) until its loop is done, so that the
 // kernel writes its pixels after trace_items with all its lanes in step. An image store in
@@ -451,14 +482,17 @@ void trace_items() {
     for (;;) {
         SurfaceHit hit = item.hit;
         bool found = item.start != TRACE_FIRST_MISS;
-        if (!is_first || item.start == TRACE_FIRST_WALK) {
-            TRACE_COUNT_CLOSEST(p.depth);
+        bool walked = !is_first || item.start == TRACE_FIRST_WALK;
+        if (walked) {
             found = scene_closest(p.origin, p.dir, is_first ? item.t_max : TRACE_INFINITY, hit);
         }
+#ifdef TRACE_COUNT_RAYS
+        uint turn_depth = p.depth;
+        trace_turn_shadows = 0u;
+#endif
         bool have_next = false;
         TracePending next;
         if (found) {
-            trace_depth = p.depth;
             bool own_local = !(is_first && item.given_local);
             TraceHitResult r = trace_hit(hit, p.dir, own_local, is_first ? item.view : -p.dir);
             colour += p.weight * (own_local ? r.local : item.local);
@@ -488,6 +522,9 @@ void trace_items() {
         } else {
             colour += p.weight * trace_background();
         }
+#ifdef TRACE_COUNT_RAYS
+        trace_count(turn_depth, walked ? 1u : 0u, trace_turn_shadows);
+#endif
         is_first = false;
         if (have_next) {
             p = next;

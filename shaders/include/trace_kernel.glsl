@@ -9,6 +9,10 @@
 // of the ray tree (trace.glsl's trace_level_rays, bench's `rays`).
 
 #define TRACE_COUNT_RAYS
+// Samples per pixel (output.samples): this many of TraceCamera's offsets are averaged, each
+// sample an item (trace.glsl's counts).
+layout(constant_id = 41) const uint SAMPLES = 1u;
+#define TRACE_LANE_ITEMS (TRACE_ITEMS_PER_LANE * SAMPLES)
 
 // Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).
 #define LAMPA_LIGHTS_IN_EITHER_BUFFER
@@ -20,9 +24,6 @@
 #include "trace.glsl"
 
 layout(local_size_x = 8, local_size_y = 8) in;
-
-// Samples per pixel (output.samples): this many of TraceCamera's offsets are averaged.
-layout(constant_id = 41) const uint SAMPLES = 1u;
 
 // Primary rays as src/reference/render.rs's CameraBasis::ray: through pixel coordinates
 // (px, py), top-left (0, 0), dir = forward + right * sx + up * sy with
@@ -92,7 +93,7 @@ void main() {
         }
     }
 #ifdef TRACE_COUNT_RAYS
-    trace_count_end(TRACE_ITEMS_PER_LANE * SAMPLES);
+    trace_count_end();
 #endif
 }
 

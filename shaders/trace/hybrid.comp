@@ -12,6 +12,8 @@
 // lampa-variants: LAMPA_WITHOUT_TRIANGLES LAMPA_WITHOUT_SPHERES LAMPA_WITHOUT_EXACT_FRESNEL
 
 #define TRACE_COUNT_RAYS
+// Each item a pixel (trace.glsl's counts).
+#define TRACE_LANE_ITEMS TRACE_ITEMS_PER_LANE
 
 // Every invocation reads the same light: from a uniform buffer where they fit (bindings.glsl).
 #define LAMPA_LIGHTS_IN_EITHER_BUFFER
@@ -79,5 +81,5 @@ void main() {
             imageStore(colour_target, pixel, vec4(trace_kept[q], 1.0));
         }
     }
-    trace_count_end(TRACE_ITEMS_PER_LANE);
+    trace_count_end();
 }
