@@ -29,18 +29,23 @@ pub struct BenchOptions {
     /// Encode each frame to PNG in the scene's encoding, as `render` would (`--no-encode`: false,
     /// the render loop alone; `encode_ms` is then null).
     pub encode: bool,
-    /// What the planner may leave out (`--no-plan` keeps everything).
+    /// What the planner may leave out (`--no-plan` keeps everything). Its `count_rays` is not
+    /// used: the timed frames never count their rays.
     pub plan: crate::plan::PlanOptions,
+    /// Render the timed frames once more, counting their rays, where the scene is traced
+    /// (`--no-rays`: false; `rays` and `rays_per_second` are then `None`).
+    pub count_rays: bool,
 }
 
 impl Default for BenchOptions {
-    /// 50 frames after 2 warm-up frames, encoded: `lampa bench`'s defaults.
+    /// 50 frames after 2 warm-up frames, encoded, rays counted: `lampa bench`'s defaults.
     fn default() -> Self {
         BenchOptions {
             frames: 50,
             warm_up: 2,
             encode: true,
             plan: crate::plan::PlanOptions::default(),
+            count_rays: true,
         }
     }
 }
@@ -172,6 +177,31 @@ pub fn bench(
     bench_with(ctx, scene, label, options, || Ok(()))
 }
 
+/// The rays of each of the timed frames of `options`, rendered again by a renderer of `scene`
+/// that counts them (its own pipelines; nothing of it is timed), calling `on_frame` after each.
+fn count_rays(
+    ctx: &Arc<Context>,
+    scene: Scene,
+    options: &BenchOptions,
+    on_frame: &mut impl FnMut() -> Result<(), Error>,
+) -> Result<Vec<Option<crate::passes::trace::RayCounts>>, Error> {
+    let anim = scene.animation.clone();
+    let count = anim.frame_count();
+    let counting = crate::plan::PlanOptions {
+        count_rays: true,
+        ..options.plan
+    };
+    let mut renderer = Renderer::with_options(ctx.clone(), scene, counting)?;
+    let mut rays = Vec::new();
+    in_batches(0..options.frames, |batch| {
+        let times: Vec<f64> = batch.map(|k| anim.frame_time(k % count)).collect();
+        renderer.render_each(&times, |_, _| on_frame())?;
+        rays.extend(renderer.take_timings().into_iter().map(|t| t.rays));
+        Ok(())
+    })?;
+    Ok(rays)
+}
+
 /// Frames are rendered in batches of this many: the times of a long run are never listed at
 /// once (`--frames 4294967295` would ask for 34 GB), at the cost of one frame's overlap per batch.
 const BATCH: u32 = 256;
@@ -191,8 +221,15 @@ fn in_batches(
     Ok(())
 }
 
-/// [`bench()`], calling `on_frame` as each timed frame arrives (before it is encoded): an error
-/// from it (such as [`Error::Interrupted`]) stops the run and is returned.
+/// [`bench()`], calling `on_frame` as each timed frame arrives (before it is encoded), and again as
+/// each is rendered a second time to count its rays where the scene is traced: an error from it
+/// (such as [`Error::Interrupted`]) stops the run and is returned.
+///
+/// The timed frames do not count their rays ([`crate::plan::PlanOptions::count_rays`]): the
+/// counts cost the trace pass up to 8% on lavapipe, which the timings would otherwise carry. The
+/// same frames rendered again with counting on give every frame's rays; the two plans trace the
+/// same rays, as counting changes nothing that is traced (tests/it/raytrace.rs holds the images of
+/// both to the same bytes).
 pub fn bench_with(
     ctx: &Arc<Context>,
     scene: Scene,
@@ -206,8 +243,14 @@ pub fn bench_with(
     let anim = scene.animation.clone();
     let encoding = scene.output.encoding;
     let (width, height) = (scene.output.width, scene.output.height);
+    // The rays are counted in a second run over the same frames (count_rays below).
+    let counting_scene = scene.clone();
+    let timed_plan = crate::plan::PlanOptions {
+        count_rays: false,
+        ..options.plan
+    };
     let setup_start = std::time::Instant::now();
-    let mut renderer = Renderer::with_options(ctx.clone(), scene, options.plan)?;
+    let mut renderer = Renderer::with_options(ctx.clone(), scene, timed_plan)?;
     let setup_ms = setup_start.elapsed().as_secs_f64() * 1e3;
     let warm: Vec<f64> = (0..options.warm_up).map(|k| anim.frame_time(k)).collect();
     renderer.render_each(&warm, |_, _| Ok(()))?;
@@ -236,11 +279,19 @@ pub fn bench_with(
     let wall: Vec<f64> = std::iter::once(arrivals[0])
         .chain(arrivals.windows(2).map(|w| w[1] - w[0]))
         .collect();
-    let timings = renderer.take_timings();
+    let mut timings = renderer.take_timings();
+    let plan = renderer.plan().clone();
+    // One renderer's resources at a time.
+    drop(renderer);
+    if options.count_rays && plan.bvh.is_some() {
+        let counted = count_rays(ctx, counting_scene, options, &mut on_frame)?;
+        for (timing, rays) in timings.iter_mut().zip(counted) {
+            timing.rays = rays;
+        }
+    }
     let gpu: Vec<f64> = timings.iter().map(|t| t.gpu_ms).collect();
     let readback: Vec<f64> = timings.iter().map(|t| t.readback_ms).collect();
-    let passes = renderer
-        .plan()
+    let passes = plan
         .passes
         .iter()
         .enumerate()
@@ -316,7 +367,6 @@ pub fn bench_with(
             wall_ms: wall.get(k).copied().unwrap_or(f64::NAN),
         })
         .collect();
-    let plan = renderer.plan();
     Ok(BenchReport {
         device: ctx.info().name.clone(),
         scene: label.to_string(),

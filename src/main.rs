@@ -110,6 +110,8 @@ impl Overrides {
         lampa::plan::PlanOptions {
             keep_everything: self.no_plan,
             output,
+            // bench counts in a run of its own (lampa::bench), view turns it on for its title.
+            count_rays: false,
         }
     }
 }
@@ -215,6 +217,10 @@ struct BenchArgs {
     /// times are not inflated by encoding on the same cores (`encode_ms` is then null).
     #[arg(long)]
     no_encode: bool,
+    /// Time the frames only: skip the second run over them that counts the trace pass's rays
+    /// (`rays` and `rays_per_second` are then null).
+    #[arg(long)]
+    no_rays: bool,
     #[command(flatten)]
     overrides: Overrides,
 }
@@ -535,6 +541,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let options = lampa::bench::BenchOptions {
         frames: args.frames,
         encode: !args.no_encode,
+        count_rays: !args.no_rays,
         // Frames are timed as `render` captures them by default: to PNG.
         plan: args.overrides.plan_options(lampa::plan::FrameOutput::Png),
         ..Default::default()
@@ -549,10 +556,19 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     });
     let report = match outcome {
         Err(Error::Interrupted { signal, name }) => {
-            let line = format!(
-                "lampa: interrupted by {name} after {} of {} timed frames; no timings printed",
-                timed, args.frames
-            );
+            // on_frame runs once per timed frame, then once per frame of the counting run.
+            let line = if timed <= args.frames {
+                format!(
+                    "lampa: interrupted by {name} after {} of {} timed frames; no timings printed",
+                    timed, args.frames
+                )
+            } else {
+                format!(
+                    "lampa: interrupted by {name} while counting the rays of {} timed frames; no \
+                     timings printed",
+                    args.frames
+                )
+            };
             return Ok(interrupted_verdict(&ctx, signal, &line));
         }
         other => other?,
@@ -681,10 +697,14 @@ fn view(args: ViewArgs) -> anyhow::Result<ExitCode> {
     }
     // The frames `render` makes for the screenshot's format, so a screenshot is what `render`
     // writes for its scene file (an 8-bit target where the plan allows one, for PNG).
-    let plan = args.overrides.plan_options(match args.screenshot_format {
-        ShotFormatArg::Png => lampa::plan::FrameOutput::Png,
-        ShotFormatArg::Exr => lampa::plan::FrameOutput::Exr,
-    });
+    let plan = lampa::plan::PlanOptions {
+        // The title shows the trace pass's rays per second.
+        count_rays: true,
+        ..args.overrides.plan_options(match args.screenshot_format {
+            ShotFormatArg::Png => lampa::plan::FrameOutput::Png,
+            ShotFormatArg::Exr => lampa::plan::FrameOutput::Exr,
+        })
+    };
     let device = args.overrides.device.clone();
     let overrides = args.overrides;
     let options = ViewOptions {
@@ -726,6 +746,7 @@ fn check(path: &Path, json: bool, no_plan: bool, output: &Path) -> anyhow::Resul
     let options = lampa::plan::PlanOptions {
         keep_everything: no_plan,
         output: kind.into(),
+        count_rays: false,
     };
     let plan = lampa::plan::plan_with(
         &scene,

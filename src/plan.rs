@@ -392,6 +392,8 @@ pub struct Plan {
     pub bvh: Option<std::sync::Arc<crate::bvh::Bvh>>,
     /// Wall time of that build, from primitives to GPU layout.
     pub bvh_build_ms: Option<f64>,
+    /// Whether the trace pass counts its rays ([`PlanOptions::count_rays`], where there is one).
+    pub count_rays: bool,
 }
 
 /// Why a scene cannot be planned for a device.
@@ -597,6 +599,11 @@ pub struct PlanOptions {
     /// [`FrameOutput::Float`], keeps frames in full precision; an 8-bit output lets the plan
     /// choose an 8-bit target where nothing averages (see [`colour_target`]).
     pub output: FrameOutput,
+    /// Count the rays the trace pass casts, per kind and level of the ray tree
+    /// ([`crate::FrameTiming::rays`]; `bench` counts them in a run of its own, `lampa view` for
+    /// its title). Off by default: counting cost 8% of a Whitted frame on lavapipe (trace.glsl's
+    /// `COUNT_RAYS`), and nothing is traced differently either way.
+    pub count_rays: bool,
 }
 
 /// Plans `scene` for a device with `caps`, over the scene's world mesh, leaving out what changes
@@ -960,6 +967,7 @@ fn plan_over(
         bvh,
         lights_uniform,
         materials: material_specialisation(scene, &materials, keep),
+        count_rays: options.count_rays,
     });
     let passes = match &traced {
         Some(traced) if hybrid => {
@@ -1230,6 +1238,7 @@ fn plan_over(
         raster_triangles,
         vertices: if raytrace { 0 } else { vertices },
         bvh_build_ms: bvh.as_ref().map(|b| b.build_ms),
+        count_rays: options.count_rays && bvh.is_some(),
         bvh,
     })
 }
@@ -1375,6 +1384,7 @@ struct Traced<'a> {
     bvh: &'a crate::bvh::Bvh,
     lights_uniform: bool,
     materials: Vec<SpecConstant>,
+    count_rays: bool,
 }
 
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
@@ -1472,6 +1482,7 @@ fn trace_specialisation(
                 spec_id::TRACE_ITEMS_PER_LANE,
                 trace_items_per_lane(scene),
             ),
+            ("COUNT_RAYS", spec_id::COUNT_RAYS, traced.count_rays as u32),
         ]
         .into_iter()
         .map(|(name, id, value)| SpecConstant {

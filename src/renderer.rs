@@ -73,7 +73,8 @@ pub struct FrameTiming {
     pub readback_ms: f64,
     /// Per pass of the plan, in order.
     pub passes: Vec<PassTiming>,
-    /// The rays the frame's trace pass cast; `None` without one.
+    /// The rays the frame's trace pass cast; `None` without one, or where the plan does not
+    /// count them ([`plan::PlanOptions::count_rays`]).
     pub rays: Option<passes::trace::RayCounts>,
 }
 
@@ -951,7 +952,7 @@ impl Renderer {
 
     /// The rays slot `slot`'s trace pass counted, after its fence; `None` without a trace pass.
     fn ray_counts(&self, slot: usize) -> Result<Option<passes::trace::RayCounts>, Error> {
-        if self.plan.bvh.is_none() {
+        if !self.plan.count_rays {
             return Ok(None);
         }
         let bytes = self.resources.buffer(ResourceId::RayCounts, slot).read()?;

@@ -8,9 +8,10 @@
 // including it. Positions are camera-relative, directions unit length.
 //
 // A kernel may define TRACE_COUNT_RAYS before including this file to count the rays it casts, per
-// level of the ray tree (bench's `rays` and their levels): it then has the TraceRays buffer at
-// binding 6, defines TRACE_LANE_ITEMS (the items an invocation takes) as well, and calls
-// trace_count_begin first and trace_count_end last (see trace_level_rays).
+// level of the ray tree, where the plan asks (COUNT_RAYS; bench's `rays` and their levels): it
+// then has the TraceRays buffer at binding 6, defines TRACE_LANE_ITEMS (the items an invocation
+// takes) as well, and calls trace_count_begin first and trace_count_end last (see
+// trace_level_rays).
 #ifndef LAMPA_TRACE_GLSL
 #define LAMPA_TRACE_GLSL
 
@@ -69,6 +70,13 @@ layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 #error "a kernel that counts rays defines TRACE_LANE_ITEMS"
 #endif
 
+// Whether this pipeline counts at all (the plan's `count_rays`: bench and `lampa view` ask, a
+// render does not). Off, the compiler drops every count below: they were 8% of a Whitted frame's
+// instructions and trace pass (callgrind and alternating runs), mostly the subgroup sums at the end,
+// which llvmpipe runs as a loop over the lanes per level and which an invocation of few rays
+// does not amortise. The counts never change what is traced, so the images are the same.
+layout(constant_id = 26) const bool COUNT_RAYS = false;
+
 // This invocation's rays per level d (0..MAX_DEPTH), as the reference's ray tree counts them:
 // the closest-hit rays of depth d (the primary ray at 0, reflected and refracted ones deeper) and
 // the shadow rays cast from hits of depth d. The kernel zeroes them first (trace_count_begin) and
@@ -97,9 +105,12 @@ bool trace_lane_packed(uint d) {
 // first hit was given) and the shadow rays its hit cast. Once per turn rather than once per ray:
 // llvmpipe runs the ladder (a compare and a masked add per level, trace_push says why) wherever
 // any lane might count, so counting the shadow rays inside the light loop had run a second ladder
-// in every turn and a third per further light. With the add in the loop (two ladders per turn,
-// unpacked words) the counts were 8% of Whitted's instructions (callgrind) and of its trace pass.
+// in every turn and a third per further light: Whitted's kernel 1.7% and the bunny's 2.1% more
+// instructions (callgrind).
 void trace_count(uint depth, uint closest, uint shadows) {
+    if (!COUNT_RAYS) {
+        return;
+    }
     if (TRACE_LEVEL_LADDER == 0u) {
         trace_level_rays[depth] += uvec2(closest, shadows);
     }
@@ -131,6 +142,9 @@ const uint TRACE_SUBGROUP_LIMIT = 128u;
 // the subgroup's sums fit its halves too (TRACE_LANE_ITEMS * 2^d per lane, as above, times the
 // subgroup's lanes).
 void trace_count_end() {
+    if (!COUNT_RAYS) {
+        return;
+    }
     [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         uvec2 lane = trace_lane_packed(d)
             ? uvec2(trace_level_rays[d].x & 0xffffu, trace_level_rays[d].x >> 16u)

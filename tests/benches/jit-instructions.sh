@@ -14,9 +14,15 @@ scene=$1
 shift
 lampa=${LAMPA:-./target/release/lampa}
 out=${TMPDIR:-/tmp}/lampa-callgrind.$$
+# The timed frames only: bench's second run, which counts the rays, compiles a kernel of its own
+# (builds older than --no-rays count in the timed frames and have no second run).
+no_rays=
+if "$lampa" bench --help 2> /dev/null | grep -q -- --no-rays; then
+    no_rays=--no-rays
+fi
 # hugetlb=0: lampa otherwise starts itself again (src/cli/heap.rs), which valgrind refuses.
 GLIBC_TUNABLES=glibc.malloc.hugetlb=0 valgrind --tool=callgrind --callgrind-out-file="$out" \
-    "$lampa" bench "$scene" --frames 3 --no-encode --json "$@" > /dev/null 2>&1
+    "$lampa" bench "$scene" --frames 3 --no-encode $no_rays --json "$@" > /dev/null 2>&1
 # JIT code has no symbols: its functions are the ones in no file ("???:0x... [???]").
 callgrind_annotate "$out" 2> /dev/null | awk '/\[\?\?\?\]$/ {
         gsub(",", "", $1); total += $1; if (n < 4) { top = top " " $1; n++ } }

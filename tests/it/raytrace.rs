@@ -9,9 +9,17 @@ use crate::common::scenes::{self, Glass, Stage, FILL_LIGHT};
 use glam::DVec3;
 use lampa::scene::{Mode, Scene};
 
+/// The plan's options of a renderer that counts its rays.
+fn counting() -> lampa::plan::PlanOptions {
+    lampa::plan::PlanOptions {
+        count_rays: true,
+        ..Default::default()
+    }
+}
+
 fn render(scene: Scene) -> lampa::Frame {
     let ctx = common::context();
-    let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+    let mut renderer = lampa::Renderer::with_options(ctx.clone(), scene, counting()).unwrap();
     assert_eq!(renderer.plan().passes[0].name, "trace");
     let frame = renderer.render(0.0).unwrap();
     common::assert_no_validation_messages(&ctx);
@@ -182,7 +190,7 @@ fn against_reference_of(scene: Scene) -> Compared {
         }
     }
     let ctx = common::context();
-    let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+    let mut renderer = lampa::Renderer::with_options(ctx.clone(), scene, counting()).unwrap();
     let frame = renderer.render(0.0).unwrap();
     common::assert_no_validation_messages(&ctx);
     let rays = renderer.timings()[0].rays.clone().unwrap();
@@ -289,6 +297,45 @@ fn glass_metal_and_mirror_match_the_reference_tracer() {
 #[test]
 fn the_whitted_spheres_match_the_reference_tracer() {
     check_against_reference("whitted");
+}
+
+/// Counting the rays (PlanOptions::count_rays, which `bench` turns on for a run of its own after
+/// the timed one) changes nothing that is traced: a pipeline with the counts and one without give
+/// the same bytes, in raytrace mode and in hybrid mode (the room's mirror and glass, and glass.toml
+/// with its deeper levels, whose counts do not share a word), and only the counting one reports
+/// rays.
+#[test]
+fn counting_the_rays_changes_no_pixel() {
+    let ctx = common::context();
+    for (name, mode) in [
+        ("whitted", Mode::Raytrace),
+        ("glass", Mode::Raytrace),
+        ("room", Mode::Hybrid),
+    ] {
+        let mut scene = shipped_scene(name, 96, 64, 1);
+        scene.render.mode = mode;
+        let frames: Vec<(lampa::Frame, bool)> = [false, true]
+            .into_iter()
+            .map(|count_rays| {
+                let options = lampa::plan::PlanOptions {
+                    count_rays,
+                    ..Default::default()
+                };
+                let mut renderer =
+                    lampa::Renderer::with_options(ctx.clone(), scene.clone(), options).unwrap();
+                assert_eq!(renderer.plan().count_rays, count_rays);
+                let frame = renderer.render(0.0).unwrap();
+                (frame, renderer.timings()[0].rays.is_some())
+            })
+            .collect();
+        common::assert_no_validation_messages(&ctx);
+        assert!(!frames[0].1, "{name}: no counts where none are asked for");
+        assert!(frames[1].1, "{name}: the counting pipeline's counts");
+        assert!(
+            frames[0].0 == frames[1].0,
+            "{name} in {mode:?}: the images differ"
+        );
+    }
 }
 
 /// A scene of at most eight materials gets them as specialisation constants (the plan's

@@ -21,7 +21,12 @@ fn streamed_frames_are_collected_in_order_and_the_newest_is_the_render_of_its_ti
     let ctx = common::context();
     for mode in [Mode::Raster, Mode::Raytrace] {
         let scene = room(mode, 48, 36);
-        let mut streamed = Renderer::new(ctx.clone(), scene.clone()).unwrap();
+        // Counting its rays, as `lampa view` does for its title.
+        let counting = lampa::plan::PlanOptions {
+            count_rays: true,
+            ..Default::default()
+        };
+        let mut streamed = Renderer::with_options(ctx.clone(), scene.clone(), counting).unwrap();
         let times = [0.0, 0.04, 0.08, 0.12, 0.16];
         let mut collected = Vec::new();
         for (k, &t) in times.iter().enumerate() {
@@ -56,7 +61,7 @@ fn streamed_frames_are_collected_in_order_and_the_newest_is_the_render_of_its_ti
         );
         let newest = streamed.latest_frame().unwrap().expect("flushed").clone();
         // Same device, same plan and pipelines: the frame is bit for bit the offscreen one.
-        let mut fresh = Renderer::new(ctx.clone(), scene).unwrap();
+        let mut fresh = Renderer::with_options(ctx.clone(), scene, counting).unwrap();
         assert_eq!(newest, fresh.render(0.16).unwrap(), "{mode:?}");
         // The offscreen path after a stream still renders, its own time.
         assert_eq!(
