@@ -387,3 +387,41 @@ fn bench_text_prints_the_ray_tree_by_depth() {
     );
     assert_eq!(levels.iter().map(|l| l.1).sum::<u64>(), totals[2], "{text}");
 }
+
+/// `bench` counts the rays in a second, untimed run over the timed frames (the timed pipeline
+/// does not count them); `--no-rays` skips it, and the JSON's ray fields are then null.
+#[test]
+fn bench_no_rays_times_the_frames_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = repo().join("assets/scenes/whitted.toml");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "bench",
+            scene.to_str().unwrap(),
+            "--frames",
+            "2",
+            "--width",
+            "32",
+            "--height",
+            "24",
+            "--no-encode",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let out = lampa(&args, dir.path());
+        assert!(out.status.success(), "{}", stderr(&out));
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let counted = run(&[]);
+    assert_eq!(
+        counted["rays"]["primary"].as_f64(),
+        Some(32.0 * 24.0),
+        "{counted}"
+    );
+    assert!(counted["passes"][0]["rays_per_second"].as_f64().unwrap() > 0.0);
+    assert!(counted["per_frame"][1]["rays"].is_object(), "{counted}");
+    let timed = run(&["--no-rays"]);
+    assert!(timed["rays"].is_null(), "{timed}");
+    assert!(timed["passes"][0]["rays_per_second"].is_null(), "{timed}");
+    assert!(timed["passes"][0]["gpu_ms"]["median"].as_f64().unwrap() > 0.0);
+}
