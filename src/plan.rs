@@ -973,7 +973,7 @@ fn plan_over(
         Some(traced) if hybrid => {
             hybrid_passes(keep, scene, spec, raster_materials, traced, vertex_shading)
         }
-        Some(traced) => trace_passes(keep, scene, spec, traced),
+        Some(traced) => trace_passes(keep, scene, spec, traced, &target),
         None if vertex_shading => raster_passes(
             spec.into_iter().chain(raster_materials).collect(),
             vertex_shading,
@@ -1244,8 +1244,17 @@ fn plan_over(
 }
 
 /// The colour target for frames that go to `output` in `encoding`, rendered in `mode` with
-/// `sampling`: 8 bits where the output stores 8 bits and nothing is averaged on the host, float
-/// everywhere else.
+/// `sampling`: 8 bits where the output stores 8 bits and nothing is averaged on the host (nor,
+/// in hybrid mode, composited into the target), float everywhere else.
+///
+/// In raytrace mode the kernel stores each pixel once, its samples averaged in float, into an
+/// RGBA8 UNORM storage image (no storage image takes an `_SRGB` format), encoding sRGB itself
+/// in f32 first (trace_kernel.glsl's `trace_target_texel`). On lavapipe that matched the f64
+/// encoder on every channel of the dense ramp below and of Whitted's spheres at four samples; a
+/// linear UNORM store was one step off on 12% of Whitted's channels, the background's 0.3, whose
+/// f32 product with 255 rounds to 76.5 and then to even where the encoder's f64 one is above.
+/// Whitted's trace pass 4% faster (the float store is a loop over the lanes per channel, and four
+/// times the bytes), and the readback a quarter of the bytes.
 ///
 /// An 8-bit store is the encoder's rule only up to rounding: Vulkan converts a float to UNORM as
 /// `round(clamp(x) * 255)` in single precision, and an `_SRGB` store encodes through the
@@ -1284,6 +1293,27 @@ pub fn colour_target(
         FrameOutput::Png => "PNG",
         FrameOutput::Gif => "GIF",
     };
+    if mode == Mode::Raytrace && sampling.jitter_passes == 1 {
+        let store = match encoding {
+            crate::scene::Encoding::Linear => {
+                "the UNORM store clamps and rounds x * 255 as the encoder does"
+            }
+            crate::scene::Encoding::Srgb => {
+                "the kernel encodes sRGB in f32 first (no storage image takes an _SRGB format) and \
+                 the UNORM store rounds, within one step of the f64 encoder \
+                 (tests/it/colour_target.rs)"
+            }
+        };
+        return TargetPlan {
+            format: Format::Rgba8Unorm,
+            readback: "rgb8".into(),
+            output,
+            reason: format!(
+                "the output is an 8-bit {kind} and the trace kernel writes each pixel once, its \
+                 samples averaged in float: {store}; RGB8 is packed straight from the readback"
+            ),
+        };
+    }
     if mode != Mode::Raster {
         return float(format!(
             "mode is {}: the trace pass writes and composites the colour target as a float \
@@ -1331,6 +1361,17 @@ pub fn colour_target(
             "the output is an 8-bit {kind} and nothing is averaged on the host: {store}{resolve}; \
              RGB8 is packed straight from the readback"
         ),
+    }
+}
+
+/// The raytrace kernel's `TARGET_ENCODING` (trace_kernel.glsl) for a colour target of `format`:
+/// 0 for a float target (the colour as traced), 1 for an 8-bit linear one (the UNORM store's
+/// rounding alone), 2 for 8-bit sRGB (encoded by the kernel before the UNORM store).
+fn trace_target_encoding(format: Format, encoding: crate::scene::Encoding) -> u32 {
+    match (format.is_8bit(), encoding) {
+        (false, _) => 0,
+        (true, crate::scene::Encoding::Linear) => 1,
+        (true, crate::scene::Encoding::Srgb) => 2,
     }
 }
 
@@ -1611,6 +1652,7 @@ fn trace_passes(
     scene: &Scene,
     lighting: Vec<SpecConstant>,
     traced: &Traced,
+    target: &TargetPlan,
 ) -> Vec<PassPlan> {
     use Access::*;
     use ResourceId::*;
@@ -1620,6 +1662,11 @@ fn trace_passes(
         name: "SAMPLES".into(),
         id: spec_id::SAMPLES,
         value: scene.output.samples.clamp(1, 8),
+    });
+    specialisation.push(SpecConstant {
+        name: "TARGET_ENCODING".into(),
+        id: spec_id::TARGET_ENCODING,
+        value: trace_target_encoding(target.format, scene.output.encoding),
     });
     let u = |resource, access| Use { resource, access };
     vec![

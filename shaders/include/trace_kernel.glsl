@@ -40,7 +40,34 @@ layout(std140, set = 0, binding = 5) uniform TraceCamera {
     vec4 sample_offsets[8];  // xy: sub-pixel offsets from the pixel centre
 };
 
-layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
+// The plan's colour target (plan.rs's colour_target): RGBA32F for float frames, RGBA8 UNORM for
+// an 8-bit output (PNG, GIF), a quarter of the bytes to store and read back, and one store per
+// pixel rather than one per channel (llvmpipe, Mesa 22.3, stores an image texel as a loop over the
+// lanes per 32-bit word: 11% of a Whitted frame's samples, most of them write misses, with the
+// float target). Declared without a format (shaderStorageImageWriteWithoutFormat), so that one
+// kernel writes either; llvmpipe compiles the store for the bound view's format.
+layout(set = 0, binding = 7) writeonly uniform image2D colour_target;
+
+// What the target stores (plan.rs's trace_target_encoding): 0 floats, the colour as traced; 1
+// 8-bit linear, which the UNORM store clamps and rounds as capture.rs's encoder does; 2 8-bit sRGB,
+// encoded here first, as no storage image takes an _SRGB format.
+layout(constant_id = 27) const uint TARGET_ENCODING = 0u;
+
+// A pixel's colour as the target stores it. For 8 bits, clamped to [0, 1] with NaN as 0 (as
+// capture.rs's encoder does), and for sRGB passed through the piecewise sRGB curve (IEC
+// 61966-2-1, capture.rs's srgb_oetf) in f32; the UNORM store then rounds x * 255. Within one
+// step of the f64 encoder on every channel (tests/it/colour_target.rs).
+vec4 trace_target_texel(vec3 c) {
+    if (TARGET_ENCODING == 0u) {
+        return vec4(c, 1.0);
+    }
+    vec3 x = mix(vec3(0.0), min(c, vec3(1.0)), greaterThan(c, vec3(0.0)));
+    if (TARGET_ENCODING == 2u) {
+        vec3 curve = 1.055 * pow(x, vec3(1.0 / 2.4)) - 0.055;
+        x = mix(curve, 12.92 * x, lessThanEqual(x, vec3(0.0031308)));
+    }
+    return vec4(x, 1.0);
+}
 
 // The samples of the pixel being traced, summed (its items are its samples in turn).
 vec3 sample_sum = vec3(0.0);
@@ -89,7 +116,7 @@ void main() {
     [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
         uvec2 pixel = trace_item_pixel(q);
         if (pixel.x < uint(camera_size.x) && pixel.y < uint(camera_size.y)) {
-            imageStore(colour_target, ivec2(pixel), vec4(trace_kept[q], 1.0));
+            imageStore(colour_target, ivec2(pixel), trace_target_texel(trace_kept[q]));
         }
     }
 #ifdef TRACE_COUNT_RAYS

@@ -302,9 +302,11 @@ fn describe(
     let mut features2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut f13);
     // SAFETY: as above.
     unsafe { instance.get_physical_device_features2(physical, &mut features2) };
+    let write_without_format = features2.features.shader_storage_image_write_without_format;
     let has_features = f13.dynamic_rendering == vk::TRUE
         && f13.synchronization2 == vk::TRUE
-        && f13.maintenance4 == vk::TRUE;
+        && f13.maintenance4 == vk::TRUE
+        && write_without_format == vk::TRUE;
     // SAFETY: as above.
     let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
     let family = families.iter().position(|f| {
@@ -495,7 +497,12 @@ impl Context {
             .synchronization2(true)
             .maintenance4(true);
         let mut f12 = vk::PhysicalDeviceVulkan12Features::default().host_query_reset(true);
+        // shaderStorageImageWriteWithoutFormat: the raytrace kernel writes a float or an 8-bit
+        // colour target (shaders/include/trace_kernel.glsl).
+        let features =
+            vk::PhysicalDeviceFeatures::default().shader_storage_image_write_without_format(true);
         let mut features2 = vk::PhysicalDeviceFeatures2::default()
+            .features(features)
             .push_next(&mut f12)
             .push_next(&mut f13);
         // Only a window's context presents: offscreen contexts stay free of WSI extensions.

@@ -167,11 +167,30 @@ fn check_shows_the_colour_target_chosen_for_the_output() {
         .as_str()
         .unwrap()
         .contains("8-bit GIF"));
-    // A traced scene's compute pass writes the target: float, for a PNG too.
-    let out = lampa(&["check", "assets/scenes/whitted.toml", "--json"], &repo());
-    let traced: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(traced["target"]["format"], "rgba32_float");
-    assert!(traced["target"]["reason"]
+    // A raytraced scene's kernel stores each pixel once, encoded: 8 bits for a PNG; hybrid's
+    // trace pass composites in float, for a PNG too.
+    let traced = |scene: &str| -> serde_json::Value {
+        let out = lampa(&["check", scene, "--json"], &repo());
+        assert!(out.status.success(), "{}", stderr(&out));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let raytraced = traced("assets/scenes/whitted.toml");
+    assert_eq!(raytraced["target"]["format"], "rgba8_unorm");
+    assert!(raytraced["target"]["reason"]
+        .as_str()
+        .unwrap()
+        .contains("trace kernel writes each pixel once"));
+    let dir = tempfile::tempdir().unwrap();
+    let whitted = std::fs::read_to_string(repo().join("assets/scenes/whitted.toml")).unwrap();
+    let hybrid_scene = dir.path().join("hybrid.toml");
+    std::fs::write(
+        &hybrid_scene,
+        whitted.replace("mode = \"raytrace\"", "mode = \"hybrid\""),
+    )
+    .unwrap();
+    let hybrid = traced(hybrid_scene.to_str().unwrap());
+    assert_eq!(hybrid["target"]["format"], "rgba32_float");
+    assert!(hybrid["target"]["reason"]
         .as_str()
         .unwrap()
         .contains("mode is"));

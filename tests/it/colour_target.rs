@@ -196,6 +196,46 @@ fn the_8bit_path_writes_the_float_paths_png_within_one_step() {
     common::assert_no_validation_messages(&common::context());
 }
 
+/// The raytrace kernel's 8-bit target (plan::colour_target): it stores each pixel once, its
+/// samples averaged in float, so an 8-bit PNG gets an RGBA8 UNORM storage image, sRGB encoded by
+/// the kernel in f32 (trace_kernel.glsl's trace_target_texel). Held, as the raster pass's stores
+/// above, to one step of the f64 encoder over the same dense ramp, and over Whitted's mirrors and
+/// glass with four samples a pixel. The counts are printed for the plan's reason.
+#[test]
+fn the_trace_kernels_8bit_target_encodes_within_one_step_of_the_f64_encoder() {
+    let whitted = format!("{}/assets/scenes/whitted.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut whitted = lampa::scene::load_scene(whitted.as_ref()).unwrap();
+    whitted.output.width = 160;
+    whitted.output.height = 120;
+    whitted.output.samples = 4;
+    for (name, mut scene, encoding) in [
+        ("ramp", ramp(Encoding::Linear), Encoding::Linear),
+        ("ramp", ramp(Encoding::Srgb), Encoding::Srgb),
+        ("whitted", whitted.clone(), Encoding::Srgb),
+        ("whitted", whitted, Encoding::Linear),
+    ] {
+        scene.render.mode = lampa::scene::Mode::Raytrace;
+        scene.output.encoding = encoding;
+        let (float, eight) = both(&scene, Format::Rgba8Unorm);
+        let codes: std::collections::BTreeSet<u8> =
+            eight.rgb8().unwrap().1.iter().copied().collect();
+        let (one, max) = steps(&float, &eight, encoding);
+        let channels = float.pixels.len() * 3;
+        eprintln!(
+            "{name}, {encoding:?}: {channels} channels, {} codes hit; {one} one step off the f64 \
+             encoder ({:.3}%), at most {max}",
+            codes.len(),
+            100.0 * one as f64 / channels as f64
+        );
+        assert!(codes.len() > 150, "{name}: {} codes", codes.len());
+        assert!(
+            max <= 1,
+            "{name}, {encoding:?}: {max} steps off the f64 encoder"
+        );
+    }
+    common::assert_no_validation_messages(&common::context());
+}
+
 /// What averages on the host, traces, or keeps floats gets the float target, with its reason.
 #[test]
 fn averaged_traced_and_float_outputs_keep_the_float_target() {
@@ -216,9 +256,15 @@ fn averaged_traced_and_float_outputs_keep_the_float_target() {
     };
     let mut one = jittered;
     one.output.samples = 1;
-    let r = Renderer::with_options(ctx.clone(), one, exr).unwrap();
+    let r = Renderer::with_options(ctx.clone(), one.clone(), exr).unwrap();
     assert_eq!(r.plan().target.format, Format::Rgba32Float);
     assert!(r.plan().target.reason.contains("EXR"));
+    // Hybrid's trace pass reads the raster pass's colour back and composites in float.
+    let mut hybrid = one;
+    hybrid.render.mode = lampa::scene::Mode::Hybrid;
+    let r = Renderer::with_options(ctx.clone(), hybrid, png_options()).unwrap();
+    assert_eq!(r.plan().target.format, Format::Rgba32Float);
+    assert!(r.plan().target.reason.contains("hybrid"));
     common::assert_no_validation_messages(&ctx);
 }
 
