@@ -799,7 +799,7 @@ fn info(json: bool) -> anyhow::Result<ExitCode> {
             if d.suitable {
                 ""
             } else {
-                " (unsuitable: lacks Vulkan 1.3 features lampa needs)"
+                " (unsuitable: lacks Vulkan 1.3 or features lampa needs)"
             }
         )?;
     }

@@ -1253,8 +1253,11 @@ fn plan_over(
 /// encoder on every channel of the dense ramp below and of Whitted's spheres at four samples; a
 /// linear UNORM store was one step off on 12% of Whitted's channels, the background's 0.3, whose
 /// f32 product with 255 rounds to 76.5 and then to even where the encoder's f64 one is above.
-/// Whitted's trace pass 4% faster (the float store is a loop over the lanes per channel, and four
-/// times the bytes), and the readback a quarter of the bytes.
+/// The float target's store is a loop over the lanes per channel into four times the bytes; the
+/// 8-bit one without the sRGB curve made Whitted's trace pass 4% faster, with it (three `pow`s
+/// a pixel) as fast as before. The process gains a quarter of the bytes to read back and no
+/// encoding on the host: `lampa render assets/scenes/whitted.toml` 0.206 -> 0.173 s (median of
+/// six alternating runs).
 ///
 /// An 8-bit store is the encoder's rule only up to rounding: Vulkan converts a float to UNORM as
 /// `round(clamp(x) * 255)` in single precision, and an `_SRGB` store encodes through the
@@ -1296,7 +1299,8 @@ pub fn colour_target(
     if mode == Mode::Raytrace && sampling.jitter_passes == 1 {
         let store = match encoding {
             crate::scene::Encoding::Linear => {
-                "the UNORM store clamps and rounds x * 255 as the encoder does"
+                "the UNORM store clamps and rounds x * 255 in f32, within one step of the f64 \
+                 encoder (tests/it/colour_target.rs)"
             }
             crate::scene::Encoding::Srgb => {
                 "the kernel encodes sRGB in f32 first (no storage image takes an _SRGB format) and \

@@ -950,7 +950,8 @@ impl Renderer {
             .map_or(ResourceId::Colour, |u| u.resource)
     }
 
-    /// The rays slot `slot`'s trace pass counted, after its fence; `None` without a trace pass.
+    /// The rays slot `slot`'s trace pass counted, after its fence; `None` without a trace pass
+    /// or where the plan does not count them.
     fn ray_counts(&self, slot: usize) -> Result<Option<passes::trace::RayCounts>, Error> {
         if !self.plan.count_rays {
             return Ok(None);

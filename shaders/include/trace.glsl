@@ -402,7 +402,6 @@ struct TraceItem {
 bool trace_item_begin(uint k, out TraceItem item);
 void trace_item_end(uint k, vec3 colour);
 
-
 // The colours of an invocation's items, kept (trace_keep) until its loop is done, so that the
 // kernel writes its pixels after trace_items with all its lanes in step. An image store in
 // llvmpipe (Mesa 22.3) is a loop over the lanes with a branch per lane and component; inside the

@@ -477,8 +477,9 @@ impl Context {
         if !info.suitable {
             return Err(GpuError::MissingFeature {
                 device: info.name.clone(),
-                feature: "Vulkan 1.3 with dynamicRendering, synchronization2, maintenance4 and a \
-                          graphics+compute queue with timestamps"
+                feature: "Vulkan 1.3 with dynamicRendering, synchronization2, maintenance4, \
+                          shaderStorageImageWriteWithoutFormat and a graphics+compute queue with \
+                          timestamps"
                     .to_string(),
             });
         }
