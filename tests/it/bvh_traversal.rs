@@ -183,8 +183,7 @@ fn scene_primitives() -> (Vec<Primitive>, DVec3) {
     let mut all = Vec::new();
     let mut eye = DVec3::ZERO;
     for (i, name) in ["spheres", "room"].iter().enumerate() {
-        let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-        let scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+        let scene = common::scenes::shipped(name);
         if i == 0 {
             eye = scene.camera.eye;
         }

@@ -203,8 +203,7 @@ fn the_8bit_path_writes_the_float_paths_png_within_one_step() {
 /// glass with four samples a pixel. The counts are printed for the plan's reason.
 #[test]
 fn the_trace_kernels_8bit_target_encodes_within_one_step_of_the_f64_encoder() {
-    let whitted = format!("{}/assets/scenes/whitted.toml", env!("CARGO_MANIFEST_DIR"));
-    let mut whitted = lampa::scene::load_scene(whitted.as_ref()).unwrap();
+    let mut whitted = common::scenes::shipped("whitted");
     whitted.output.width = 160;
     whitted.output.height = 120;
     whitted.output.samples = 4;

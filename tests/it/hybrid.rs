@@ -11,8 +11,7 @@ use lampa::compare::{compare_frames, Metric};
 use lampa::scene::{Mode, Scene, Shading};
 
 fn shipped(name: &str, mode: Mode, shading: Shading) -> Scene {
-    let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-    let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+    let mut scene = scenes::shipped(name);
     scene.output.width = 96;
     scene.output.height = 72;
     scene.output.samples = 1;

@@ -41,8 +41,7 @@ fn render(scene: Scene) -> lampa::Frame {
 fn untraced_materials_match_the_exact_reference() {
     // The shipped spheres scene, small, with a local viewer: then the reference's V (towards the
     // eye) is the traced V (back along the ray), and nothing else differs between the two.
-    let path = format!("{}/assets/scenes/spheres.toml", env!("CARGO_MANIFEST_DIR"));
-    let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+    let mut scene = scenes::shipped("spheres");
     scene.output.width = 120;
     scene.output.height = 75;
     scene.output.samples = 1;
@@ -160,8 +159,7 @@ type Compared = (Vec<f32>, [u64; 3], [u64; 3], Levels, Levels);
 
 /// A shipped scene at `width` x `height`, `samples` per pixel, in raytrace mode.
 fn shipped_scene(name: &str, width: u32, height: u32, samples: u32) -> Scene {
-    let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-    let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+    let mut scene = scenes::shipped(name);
     scene.output.width = width;
     scene.output.height = height;
     scene.output.samples = samples;

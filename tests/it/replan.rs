@@ -90,8 +90,7 @@ fn a_camera_move_keeps_every_pass_and_resource_and_renders_the_moved_view() {
 #[test]
 fn a_list_scene_keeps_its_trace_pipeline_across_a_camera_move_not_a_material_edit() {
     let ctx = common::context();
-    let path = format!("{}/assets/scenes/whitted.toml", env!("CARGO_MANIFEST_DIR"));
-    let mut scene = lampa::scene::load_scene(path.as_ref()).unwrap();
+    let mut scene = common::scenes::shipped("whitted");
     scene.output.width = 40;
     scene.output.height = 30;
     let mut renderer = Renderer::new(ctx.clone(), scene.clone()).unwrap();

@@ -231,6 +231,12 @@ impl Stage {
 pub const FILL_LIGHT: &str =
     "[[light]]\ntype = \"directional\"\ndirection = [-0.4, -1, -0.2]\ndiffuse = [0.3, 0.3, 0.3]\n";
 
+/// The shipped scene `assets/scenes/NAME.toml`, as its file has it.
+pub fn shipped(name: &str) -> lampa::Scene {
+    let path = format!("{}/assets/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    lampa::scene::load_scene(path.as_ref()).unwrap()
+}
+
 /// Loads `text` as a scene file, with `files` (name, contents) written beside it.
 pub fn scene_file(text: &str, files: &[(&str, &str)]) -> lampa::Scene {
     let dir = tempfile::tempdir().unwrap();
