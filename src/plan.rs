@@ -967,6 +967,7 @@ fn plan_over(
         bvh,
         lights_uniform,
         materials: material_specialisation(scene, &materials, keep),
+        light: light_specialisation(scene, &lights, keep),
         count_rays: options.count_rays,
     });
     let passes = match &traced {
@@ -1429,6 +1430,7 @@ struct Traced<'a> {
     bvh: &'a crate::bvh::Bvh,
     lights_uniform: bool,
     materials: Vec<SpecConstant>,
+    light: Vec<SpecConstant>,
     count_rays: bool,
 }
 
@@ -1538,6 +1540,7 @@ fn trace_specialisation(
     );
     specialisation.extend(list_specialisation(bvh));
     specialisation.extend(traced.materials.iter().cloned());
+    specialisation.extend(traced.light.iter().cloned());
     specialisation
 }
 
@@ -1580,6 +1583,78 @@ pub fn material_specialisation(
                 value,
             });
         }
+    }
+    out
+}
+
+/// The trace kernels' `LIGHT_CONSTANTS` and, where it is set, a scene's only kept light's terms
+/// that do not move (bindings.glsl's `lights_load`): its colours, attenuation, spot cutoff and
+/// exponent, the words [`crate::renderer::gpu_light`] uploads for them, so the kernel reads the
+/// same bits. Its position and direction stay in the light buffer, as a motion or `aim_at` moves
+/// them every frame. None with more lights or with `keep`. The products of a light's and a
+/// material's colours then fold into constants, and the light's colours take no register across
+/// the Trace loop: Whitted's kernel 2.7% fewer instructions (callgrind). A colour edited in a
+/// [`crate::Renderer::replan`] builds the trace pipeline again, as a material's does.
+pub fn light_specialisation(scene: &Scene, lights: &[usize], keep: bool) -> Vec<SpecConstant> {
+    let only = match lights {
+        [only] if !keep => Some(&scene.lights[*only]),
+        _ => None,
+    };
+    let mut out = vec![SpecConstant {
+        name: "LIGHT_CONSTANTS".into(),
+        id: spec_id::LIGHT_CONSTANTS,
+        value: only.is_some() as u32,
+    }];
+    let Some(light) = only else {
+        return out;
+    };
+    // The colours do not move with time or eye: any pose gives the same words.
+    let gpu = crate::renderer::gpu_light(
+        &crate::scene::animation::pose(light, 0.0),
+        glam::DVec3::ZERO,
+    );
+    let word = |v: f32| v.to_bits();
+    for (name, id, value) in [
+        ("LIGHT_AMBIENT_R", spec_id::LIGHT_AMBIENT_R, gpu.ambient.x),
+        ("LIGHT_AMBIENT_G", spec_id::LIGHT_AMBIENT_G, gpu.ambient.y),
+        ("LIGHT_AMBIENT_B", spec_id::LIGHT_AMBIENT_B, gpu.ambient.z),
+        (
+            "LIGHT_SPOT_EXPONENT",
+            spec_id::LIGHT_SPOT_EXPONENT,
+            gpu.ambient.w,
+        ),
+        ("LIGHT_DIFFUSE_R", spec_id::LIGHT_DIFFUSE_R, gpu.diffuse.x),
+        ("LIGHT_DIFFUSE_G", spec_id::LIGHT_DIFFUSE_G, gpu.diffuse.y),
+        ("LIGHT_DIFFUSE_B", spec_id::LIGHT_DIFFUSE_B, gpu.diffuse.z),
+        (
+            "LIGHT_SPECULAR_R",
+            spec_id::LIGHT_SPECULAR_R,
+            gpu.specular.x,
+        ),
+        (
+            "LIGHT_SPECULAR_G",
+            spec_id::LIGHT_SPECULAR_G,
+            gpu.specular.y,
+        ),
+        (
+            "LIGHT_SPECULAR_B",
+            spec_id::LIGHT_SPECULAR_B,
+            gpu.specular.z,
+        ),
+        ("LIGHT_K0", spec_id::LIGHT_K0, gpu.attenuation.x),
+        ("LIGHT_K1", spec_id::LIGHT_K1, gpu.attenuation.y),
+        ("LIGHT_K2", spec_id::LIGHT_K2, gpu.attenuation.z),
+        (
+            "LIGHT_COS_CUTOFF",
+            spec_id::LIGHT_COS_CUTOFF,
+            gpu.direction.w,
+        ),
+    ] {
+        out.push(SpecConstant {
+            name: name.into(),
+            id,
+            value: word(value),
+        });
     }
     out
 }

@@ -30,9 +30,37 @@ layout(std430, set = 0, binding = 10) readonly buffer LightsStorage { Light ligh
 // where the light loop reads them: the first light loaded first and the others there made
 // glass.toml's two 10% slower (the README's tracer notes).
 Light light_only;
+// That light's terms that do not move (its colours, attenuation, spot cutoff and exponent) as
+// specialisation constants where the plan sets LIGHT_CONSTANTS (plan.rs's light_specialisation,
+// the bits the buffer holds): a light's and a material's colours then multiply into constants,
+// and the light's take no register across the Trace loop (Whitted's kernel 2.7% fewer
+// instructions). Its position and direction stay in the buffer: a motion or aim_at moves them.
+layout(constant_id = 640) const bool LIGHT_CONSTANTS = false;
+layout(constant_id = 641) const float LIGHT_AMBIENT_R = 0.0;
+layout(constant_id = 642) const float LIGHT_AMBIENT_G = 0.0;
+layout(constant_id = 643) const float LIGHT_AMBIENT_B = 0.0;
+layout(constant_id = 644) const float LIGHT_SPOT_EXPONENT = 0.0;
+layout(constant_id = 645) const float LIGHT_DIFFUSE_R = 0.0;
+layout(constant_id = 646) const float LIGHT_DIFFUSE_G = 0.0;
+layout(constant_id = 647) const float LIGHT_DIFFUSE_B = 0.0;
+layout(constant_id = 648) const float LIGHT_SPECULAR_R = 0.0;
+layout(constant_id = 649) const float LIGHT_SPECULAR_G = 0.0;
+layout(constant_id = 650) const float LIGHT_SPECULAR_B = 0.0;
+layout(constant_id = 651) const float LIGHT_K0 = 0.0;
+layout(constant_id = 652) const float LIGHT_K1 = 0.0;
+layout(constant_id = 653) const float LIGHT_K2 = 0.0;
+layout(constant_id = 654) const float LIGHT_COS_CUTOFF = 0.0;
 void lights_load() {
     if (LIGHT_COUNT == 1u) {
         light_only = LIGHTS_UNIFORM ? lights_uniform[0] : lights_storage[0];
+        if (LIGHT_CONSTANTS) {
+            light_only.ambient =
+                vec4(LIGHT_AMBIENT_R, LIGHT_AMBIENT_G, LIGHT_AMBIENT_B, LIGHT_SPOT_EXPONENT);
+            light_only.diffuse.xyz = vec3(LIGHT_DIFFUSE_R, LIGHT_DIFFUSE_G, LIGHT_DIFFUSE_B);
+            light_only.specular.xyz = vec3(LIGHT_SPECULAR_R, LIGHT_SPECULAR_G, LIGHT_SPECULAR_B);
+            light_only.attenuation.xyz = vec3(LIGHT_K0, LIGHT_K1, LIGHT_K2);
+            light_only.direction.w = LIGHT_COS_CUTOFF;
+        }
     }
 }
 Light light_at(uint i) {

@@ -86,7 +86,8 @@ fn a_camera_move_keeps_every_pass_and_resource_and_renders_the_moved_view() {
 /// from a buffer, so a camera move (`lampa view` orbiting) keeps the trace pipeline, where
 /// building it again would cost lavapipe a third of a second. Its materials are specialisation
 /// constants too (the plan's material_specialisation), so a material edit builds the trace pass
-/// again.
+/// again, and so are its only light's colours and attenuation (light_specialisation), not its
+/// position.
 #[test]
 fn a_list_scene_keeps_its_trace_pipeline_across_a_camera_move_not_a_material_edit() {
     let ctx = common::context();
@@ -106,6 +107,23 @@ fn a_list_scene_keeps_its_trace_pipeline_across_a_camera_move_not_a_material_edi
     let mut edited = moved.clone();
     edited.materials[0].diffuse.x += 0.25;
     let report = replan_matches_fresh(&mut renderer, &edited);
+    assert_eq!(report.built_passes, ["trace"], "{report:?}");
+    // Its only light's colours are constants as well (the plan's light_specialisation), its
+    // position is not: a moved light keeps the pipeline, a recoloured one builds it again.
+    assert!(renderer
+        .plan()
+        .passes
+        .iter()
+        .flat_map(|p| &p.specialisation)
+        .any(|c| c.name == "LIGHT_CONSTANTS" && c.value == 1));
+    let mut lamp_moved = edited.clone();
+    lamp_moved.lights[0].position += lampa::glam::DVec3::new(-0.5, 0.25, 0.5);
+    let report = replan_matches_fresh(&mut renderer, &lamp_moved);
+    assert!(report.built_passes.is_empty(), "{report:?}");
+    let mut recoloured = lamp_moved.clone();
+    recoloured.lights[0].specular.y *= 0.5;
+    recoloured.lights[0].attenuation.y += 0.1;
+    let report = replan_matches_fresh(&mut renderer, &recoloured);
     assert_eq!(report.built_passes, ["trace"], "{report:?}");
     common::assert_no_validation_messages(&ctx);
 }
