@@ -1256,7 +1256,8 @@ fn plan_over(
 /// f32 product with 255 rounds to 76.5 and then to even where the encoder's f64 one is above.
 /// The float target's store is a loop over the lanes per channel into four times the bytes; the
 /// 8-bit one without the sRGB curve made Whitted's trace pass 4% faster, with it (three `pow`s
-/// a pixel) as fast as before. The process gains a quarter of the bytes to read back and no
+/// a pixel) 1.7% (min 18.93 -> 18.60 ms, six alternating runs on a quiet hour). The process
+/// gains more: a quarter of the bytes to read back and no
 /// encoding on the host: `lampa render assets/scenes/whitted.toml` 0.206 -> 0.173 s (median of
 /// six alternating runs).
 ///
