@@ -587,6 +587,18 @@ fn bytes_of<T>(count: u64) -> u64 {
     count * std::mem::size_of::<T>() as u64
 }
 
+/// The specialisation constant `NAME` with `value` as its word. Each constant is named once: the
+/// GLSL declaration gives build.rs its id (`spec_id`), this its value.
+macro_rules! spec {
+    ($name:ident = $value:expr) => {
+        SpecConstant {
+            name: stringify!($name).to_string(),
+            id: spec_id::$name,
+            value: $value as u32,
+        }
+    };
+}
+
 /// How much the planner may leave out.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PlanOptions {
@@ -842,16 +854,6 @@ fn plan_over(
         }
     };
     let has = |kind: LightKind| keep || lights.iter().any(|&i| scene.lights[i].kind == kind);
-    // Each constant named once: the GLSL declaration gives build.rs its id, this its value.
-    macro_rules! spec {
-        ($name:ident = $value:expr) => {
-            SpecConstant {
-                name: stringify!($name).to_string(),
-                id: spec_id::$name,
-                value: $value as u32,
-            }
-        };
-    }
     let spec = vec![
         spec!(LIGHT_COUNT = lights.len()),
         spec!(HAS_DIRECTIONAL = has(LightKind::Directional)),
@@ -1601,11 +1603,7 @@ pub fn light_specialisation(scene: &Scene, lights: &[usize], keep: bool) -> Vec<
         [only] if !keep => Some(&scene.lights[*only]),
         _ => None,
     };
-    let mut out = vec![SpecConstant {
-        name: "LIGHT_CONSTANTS".into(),
-        id: spec_id::LIGHT_CONSTANTS,
-        value: only.is_some() as u32,
-    }];
+    let mut out = vec![spec!(LIGHT_CONSTANTS = only.is_some())];
     let Some(light) = only else {
         return out;
     };
@@ -1614,49 +1612,22 @@ pub fn light_specialisation(scene: &Scene, lights: &[usize], keep: bool) -> Vec<
         &crate::scene::animation::pose(light, 0.0),
         glam::DVec3::ZERO,
     );
-    let word = |v: f32| v.to_bits();
-    for (name, id, value) in [
-        ("LIGHT_AMBIENT_R", spec_id::LIGHT_AMBIENT_R, gpu.ambient.x),
-        ("LIGHT_AMBIENT_G", spec_id::LIGHT_AMBIENT_G, gpu.ambient.y),
-        ("LIGHT_AMBIENT_B", spec_id::LIGHT_AMBIENT_B, gpu.ambient.z),
-        (
-            "LIGHT_SPOT_EXPONENT",
-            spec_id::LIGHT_SPOT_EXPONENT,
-            gpu.ambient.w,
-        ),
-        ("LIGHT_DIFFUSE_R", spec_id::LIGHT_DIFFUSE_R, gpu.diffuse.x),
-        ("LIGHT_DIFFUSE_G", spec_id::LIGHT_DIFFUSE_G, gpu.diffuse.y),
-        ("LIGHT_DIFFUSE_B", spec_id::LIGHT_DIFFUSE_B, gpu.diffuse.z),
-        (
-            "LIGHT_SPECULAR_R",
-            spec_id::LIGHT_SPECULAR_R,
-            gpu.specular.x,
-        ),
-        (
-            "LIGHT_SPECULAR_G",
-            spec_id::LIGHT_SPECULAR_G,
-            gpu.specular.y,
-        ),
-        (
-            "LIGHT_SPECULAR_B",
-            spec_id::LIGHT_SPECULAR_B,
-            gpu.specular.z,
-        ),
-        ("LIGHT_K0", spec_id::LIGHT_K0, gpu.attenuation.x),
-        ("LIGHT_K1", spec_id::LIGHT_K1, gpu.attenuation.y),
-        ("LIGHT_K2", spec_id::LIGHT_K2, gpu.attenuation.z),
-        (
-            "LIGHT_COS_CUTOFF",
-            spec_id::LIGHT_COS_CUTOFF,
-            gpu.direction.w,
-        ),
-    ] {
-        out.push(SpecConstant {
-            name: name.into(),
-            id,
-            value: word(value),
-        });
-    }
+    out.extend([
+        spec!(LIGHT_AMBIENT_R = gpu.ambient.x.to_bits()),
+        spec!(LIGHT_AMBIENT_G = gpu.ambient.y.to_bits()),
+        spec!(LIGHT_AMBIENT_B = gpu.ambient.z.to_bits()),
+        spec!(LIGHT_SPOT_EXPONENT = gpu.ambient.w.to_bits()),
+        spec!(LIGHT_DIFFUSE_R = gpu.diffuse.x.to_bits()),
+        spec!(LIGHT_DIFFUSE_G = gpu.diffuse.y.to_bits()),
+        spec!(LIGHT_DIFFUSE_B = gpu.diffuse.z.to_bits()),
+        spec!(LIGHT_SPECULAR_R = gpu.specular.x.to_bits()),
+        spec!(LIGHT_SPECULAR_G = gpu.specular.y.to_bits()),
+        spec!(LIGHT_SPECULAR_B = gpu.specular.z.to_bits()),
+        spec!(LIGHT_K0 = gpu.attenuation.x.to_bits()),
+        spec!(LIGHT_K1 = gpu.attenuation.y.to_bits()),
+        spec!(LIGHT_K2 = gpu.attenuation.z.to_bits()),
+        spec!(LIGHT_COS_CUTOFF = gpu.direction.w.to_bits()),
+    ]);
     out
 }
 
