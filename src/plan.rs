@@ -107,8 +107,8 @@ pub enum Access {
     GraphicsStorageRead,
     /// Read as a uniform buffer by the vertex and fragment shaders.
     GraphicsUniformRead,
-    /// Read by the vertex and fragment shaders as a uniform texel buffer (`texelFetch` on a
-    /// `usamplerBuffer`).
+    /// Read by the vertex and fragment shaders as a storage texel buffer (`imageLoad` on a
+    /// `readonly uimageBuffer`).
     GraphicsTexelRead,
     /// Written as a colour attachment (cleared, rendered, resolved).
     ColourAttachmentWrite,
@@ -122,7 +122,8 @@ pub enum Access {
     ComputeStorageReadWrite,
     /// Sampled by a compute shader (`texelFetch` through a sampler).
     ComputeSampledRead,
-    /// Read by a compute shader as a uniform texel buffer (`texelFetch` on a `usamplerBuffer`).
+    /// Read by a compute shader as a storage texel buffer (`imageLoad` on a `readonly
+    /// uimageBuffer`).
     ComputeTexelRead,
     /// Read as a uniform buffer by a compute shader.
     ComputeUniformRead,
@@ -1554,8 +1555,8 @@ pub const MATERIAL_CONSTANT_LIMIT: usize = 8;
 /// The uploaded `materials` (GPU order) as the trace kernels' `MATERIAL_*` constants and their
 /// number as `MATERIAL_CONSTANTS`, where there are at most [`MATERIAL_CONSTANT_LIMIT`]; else
 /// (and with `keep`) `MATERIAL_CONSTANTS = 0`, and the kernels read them as texels. A hit's
-/// material is then a select among constants rather than ten texel fetches, each of which is a
-/// function call in llvmpipe with every live vector register saved around it.
+/// material is then a select among constants rather than ten texel loads per lane, and a field
+/// every material shares folds away.
 pub fn material_specialisation(
     scene: &Scene,
     materials: &[usize],

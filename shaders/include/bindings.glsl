@@ -73,12 +73,13 @@ Light light_at(uint i) {
 // The pixel-shading pass reads its lights as RGBA32UI texels, GpuLight's 7 vec4s in order:
 // Mesa 22.3's llvmpipe reads a uniform block in a fragment shader as a gather per component and
 // lane, whatever the offset (about 20 instructions each, 40% of the eight-light fragment
-// shader's samples), where a texel fetch is one 16-byte load per lane. The same buffer, so the
+// shader's samples), where a texel load is one 16-byte load per lane (bvh.glsl's bvh_nodes says
+// why a storage texel buffer). The same buffer, so the
 // lights' number is bound by maxTexelBufferElements, not by the uniform range.
-layout(set = 0, binding = 3) uniform usamplerBuffer light_texels;
+layout(set = 0, binding = 3, rgba32ui) uniform readonly uimageBuffer light_texels;
 const uint TEXELS_PER_LIGHT = 7u;
 vec4 light_row(uint i, uint row) {
-    return uintBitsToFloat(texelFetch(light_texels, int(TEXELS_PER_LIGHT * i + row)));
+    return uintBitsToFloat(imageLoad(light_texels, int(TEXELS_PER_LIGHT * i + row)));
 }
 Light light_at(uint i) {
     Light light;
@@ -88,7 +89,7 @@ Light light_at(uint i) {
     light.diffuse = light_row(i, 3u);
     light.specular = light_row(i, 4u);
     light.attenuation = light_row(i, 5u);
-    light.kind = texelFetch(light_texels, int(TEXELS_PER_LIGHT * i + 6u));
+    light.kind = imageLoad(light_texels, int(TEXELS_PER_LIGHT * i + 6u));
     return light;
 }
 #else
@@ -100,20 +101,20 @@ Light light_at(uint i) { return lights[i]; }
 // shading's fragment stage reads its draw's. Mesa 22.3's llvmpipe reads a storage buffer inside
 // any branch or loop as a loop over the lanes with a bounds-checked branch per lane and
 // component, and a uniform block there or in a fragment shader as a gather per lane and
-// component, where a texel fetch is one 16-byte load per lane: so they read the material buffer
-// as RGBA32UI texels, GpuMaterial's 10 vec4s in order.
-layout(set = 0, binding = 1) uniform usamplerBuffer material_texels;
+// component, where a texel load is one 16-byte load per lane: so they read the material buffer
+// as RGBA32UI texels, GpuMaterial's 10 vec4s in order (a storage texel buffer, as bvh.glsl's
+// bvh_nodes).
+layout(set = 0, binding = 1, rgba32ui) uniform readonly uimageBuffer material_texels;
 const uint MATERIAL_TEXELS = 10u;
 vec4 material_row(uint i, uint row) {
-    return uintBitsToFloat(texelFetch(material_texels, int(MATERIAL_TEXELS * i + row)));
+    return uintBitsToFloat(imageLoad(material_texels, int(MATERIAL_TEXELS * i + row)));
 }
 #ifdef LAMPA_MATERIAL_CONSTANTS
 // The trace kernels' materials where a scene has at most 8 (the plan's material_specialisation):
-// specialisation constants, and a hit's material a select among them (material_at below). The
-// ten texel fetches are each a function call in llvmpipe (Mesa 22.3's lp_bld_sample_soa.c calls
-// one for every fetch of a non-RGBA8 format), around which every live vector register is saved and
-// restored; a select of constants is a few instructions, and a field every material shares folds
-// away. MATERIAL_CONSTANTS = 0: read them as texels.
+// specialisation constants, and a hit's material a select among them (material_at below), where
+// texels are ten loads per lane: a select of constants is a few instructions, and a field every
+// material shares folds away. (Measured when each texel fetch was a function call; bvh.glsl's
+// bvh_nodes.) MATERIAL_CONSTANTS = 0: read them as texels.
 layout(constant_id = 25) const uint MATERIAL_CONSTANTS = 0u;
 #include "material_constants.glsl"
 #else
@@ -129,12 +130,12 @@ Material material_at(uint i) {
     m.diffuse = material_row(i, 1u);
     m.specular = material_row(i, 2u);
     m.emission = material_row(i, 3u);
-    m.back = texelFetch(material_texels, int(MATERIAL_TEXELS * i + 4u));
+    m.back = imageLoad(material_texels, int(MATERIAL_TEXELS * i + 4u));
     m.reflectance = material_row(i, 5u);
     m.ior = material_row(i, 6u);
     m.kappa = material_row(i, 7u);
     m.transmittance = material_row(i, 8u);
-    m.trace = texelFetch(material_texels, int(MATERIAL_TEXELS * i + 9u));
+    m.trace = imageLoad(material_texels, int(MATERIAL_TEXELS * i + 9u));
     return m;
 }
 #elif defined(LAMPA_RASTER_DRAW)

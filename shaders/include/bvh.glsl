@@ -64,24 +64,28 @@ layout(constant_id = 46) const uint LIST_SPHERES = 0u;
 layout(constant_id = 47) const uint LIST_RECTANGLES = 0u;
 const bool LIST = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES > 0u;
 
-// Both read as uniform texel buffers of RGBA32UI texels, not SSBOs: lavapipe (Mesa 22.3) turns an
+// Both read as storage texel buffers of RGBA32UI texels, not SSBOs: lavapipe (Mesa 22.3) turns an
 // SSBO read at a per-lane index into a loop over the lanes with a bounds-checked branch per lane
-// and component (20 for a node), where a texel fetch is one 16-byte load per lane, unbranched.
+// and component (20 for a node), where a texel load is one 16-byte load per lane, unbranched.
+// Storage (imageLoad), not uniform (texelFetch) texel buffers: lp_bld_sample_soa.c builds a
+// texelFetch of any format but RGBA8 UNORM as a function call, around which every live vector
+// register is saved and restored, and an imageLoad inline. The same loads, so the same images:
+// the bunny's kernel 7.8% fewer instructions, Whitted's 2.3% (jit-instructions.sh).
 // 5 texels per node: obvhs's CwBvhNode, 80 bytes, little-endian bytes.
-layout(set = 0, binding = 2) uniform usamplerBuffer bvh_nodes;
+layout(set = 0, binding = 2, rgba32ui) uniform readonly uimageBuffer bvh_nodes;
 // 4 texels per primitive (float bits): see GpuPrimitive in src/bvh/mod.rs; the last word is
 // kind << 30 | material.
-layout(set = 0, binding = 3) uniform usamplerBuffer bvh_primitives;
+layout(set = 0, binding = 3, rgba32ui) uniform readonly uimageBuffer bvh_primitives;
 // The list's records again (for a tree, the first primitives, never read) as a uniform block:
 // bvh_load_list reads each at a constant offset before any branch, which llvmpipe loads once for
-// all lanes, where a texel fetch is a gather per lane. Bound to at most LIST_LIMIT records
+// all lanes, where a texel load is a gather per lane. Bound to at most LIST_LIMIT records
 // (src/passes/trace.rs).
 const uint LIST_COUNT = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES;
 const uint LIST_ROWS = 4u * (LIST_COUNT > 0u ? LIST_COUNT : 1u);
 layout(std140, set = 0, binding = 9) uniform BvhList { uvec4 bvh_list_rows[LIST_ROWS]; };
 // 3 texels per primitive (float bits): a triangle's corner shading normals. Read at a closest
 // triangle hit, inside the walk's branches, so a texel buffer for the same reason.
-layout(set = 0, binding = 4) uniform usamplerBuffer bvh_normals;
+layout(set = 0, binding = 4, rgba32ui) uniform readonly uimageBuffer bvh_normals;
 
 struct SurfaceHit {
     float t;               // distance along the unit ray direction
@@ -141,15 +145,15 @@ BvhRay bvh_ray(vec3 origin, vec3 dir) {
 }
 
 vec4 bvh_prim_row(uint prim, uint row) {
-    return uintBitsToFloat(texelFetch(bvh_primitives, int(4u * prim + row)));
+    return uintBitsToFloat(imageLoad(bvh_primitives, int(4u * prim + row)));
 }
 
 vec3 bvh_normal(uint prim, uint corner) {
-    return uintBitsToFloat(texelFetch(bvh_normals, int(3u * prim + corner)).xyz);
+    return uintBitsToFloat(imageLoad(bvh_normals, int(3u * prim + corner)).xyz);
 }
 
 uint bvh_prim_header(uint prim) {
-    return texelFetch(bvh_primitives, int(4u * prim + 3u)).w;
+    return imageLoad(bvh_primitives, int(4u * prim + 3u)).w;
 }
 
 // Watertight ray/triangle through corners p0, p1, p2 (rows 0..2): t in (0, t_max), barycentrics
@@ -263,11 +267,11 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
 #ifdef BVH_COUNT_WORK
     bvh_work_nodes += 1u;
 #endif
-    uvec4 n0 = texelFetch(bvh_nodes, int(5u * node));
-    uvec4 n1 = texelFetch(bvh_nodes, int(5u * node + 1u));
-    uvec4 n2 = texelFetch(bvh_nodes, int(5u * node + 2u));
-    uvec4 n3 = texelFetch(bvh_nodes, int(5u * node + 3u));
-    uvec4 n4 = texelFetch(bvh_nodes, int(5u * node + 4u));
+    uvec4 n0 = imageLoad(bvh_nodes, int(5u * node));
+    uvec4 n1 = imageLoad(bvh_nodes, int(5u * node + 1u));
+    uvec4 n2 = imageLoad(bvh_nodes, int(5u * node + 2u));
+    uvec4 n3 = imageLoad(bvh_nodes, int(5u * node + 3u));
+    uvec4 n4 = imageLoad(bvh_nodes, int(5u * node + 4u));
     bases = n1.xy;
     imask = n0.w >> 24;
     vec3 p = uintBitsToFloat(n0.xyz);
@@ -515,8 +519,8 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     if (!bvh_walk(r, t_max, false, t, prim, bary)) {
         return false;
     }
-    // A list's hit header from the constants, a select per record: in llvmpipe a texel fetch is a
-    // function call with the live vector registers saved around it.
+    // A list's hit header from the constants, a select per record, rather than a texel load per
+    // lane.
     uint header = 0u;
 #ifndef LAMPA_BVH_TREE_ONLY
     [[unroll]] for (uint i = 0u; i < LIST_COUNT; ++i) {

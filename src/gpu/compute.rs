@@ -19,9 +19,9 @@ pub enum Binding {
     /// Read with `texture` / `texelFetch` through the pipeline's nearest, clamped sampler, in
     /// SHADER_READ_ONLY_OPTIMAL layout.
     SampledImage,
-    /// Read with `texelFetch` on a `usamplerBuffer` (a uniform texel buffer of RGBA32UI texels,
-    /// whole buffer viewed): lavapipe fetches a texel per lane in one vector load, where an SSBO
-    /// read of a non-constant index is a branchy scalar load per lane and component.
+    /// Read with `imageLoad` on a `readonly uimageBuffer` (a storage texel buffer of RGBA32UI
+    /// texels, whole buffer viewed): lavapipe fetches a texel per lane in one vector load, where an
+    /// SSBO read of a non-constant index is a branchy scalar load per lane and component.
     TexelBuffer,
     /// Read through a `uniform` block: llvmpipe loads a uniform-buffer value at an offset it
     /// knows to be uniform (a constant) once for all lanes.
@@ -34,7 +34,7 @@ impl Binding {
             Binding::StorageBuffer => vk::DescriptorType::STORAGE_BUFFER,
             Binding::StorageImage => vk::DescriptorType::STORAGE_IMAGE,
             Binding::SampledImage => vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-            Binding::TexelBuffer => vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
+            Binding::TexelBuffer => vk::DescriptorType::STORAGE_TEXEL_BUFFER,
             Binding::UniformBuffer => vk::DescriptorType::UNIFORM_BUFFER,
         }
     }
@@ -266,7 +266,7 @@ impl ComputePipeline {
     }
 
     /// Points texel-buffer `binding` of set `set` at the whole of `buffer`, viewed as RGBA32UI
-    /// texels (the buffer's size a multiple of 16 bytes, created with UNIFORM_TEXEL_BUFFER).
+    /// texels (the buffer's size a multiple of 16 bytes, created with STORAGE_TEXEL_BUFFER).
     /// Fails when the buffer holds more texels than the device's `maxTexelBufferElements`.
     pub fn bind_texel_buffer(&mut self, set: usize, binding: u32, buffer: &Buffer) -> Result<()> {
         self.expect(binding, Binding::TexelBuffer);

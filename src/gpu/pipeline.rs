@@ -269,8 +269,9 @@ pub fn write_buffers(
     unsafe { ctx.device().update_descriptor_sets(&writes, &[]) };
 }
 
-/// A view of the whole of `buffer` as RGBA32UI texels, for a `usamplerBuffer` (the buffer created
-/// with UNIFORM_TEXEL_BUFFER, its size a multiple of 16 bytes). Fails, naming `what` the scene's
+/// A view of the whole of `buffer` as RGBA32UI texels, for a `readonly uimageBuffer` (the buffer
+/// created with STORAGE_TEXEL_BUFFER, its size a multiple of 16 bytes; the format's storage texel
+/// buffer support is one Vulkan requires of every device). Fails, naming `what` the scene's
 /// buffer holds, when it has more texels than the device's `maxTexelBufferElements`.
 pub fn texel_view(ctx: &Context, buffer: &super::Buffer, what: &str) -> Result<vk::BufferView> {
     let texels = buffer.size / 16;
@@ -289,6 +290,6 @@ pub fn texel_view(ctx: &Context, buffer: &super::Buffer, what: &str) -> Result<v
         .format(vk::Format::R32G32B32A32_UINT)
         .offset(0)
         .range(texels * 16);
-    // SAFETY: a valid device, and a live buffer created with UNIFORM_TEXEL_BUFFER usage.
+    // SAFETY: a valid device, and a live buffer created with STORAGE_TEXEL_BUFFER usage.
     unsafe { ctx.device().create_buffer_view(&info, None) }.map_err(vk_err("vkCreateBufferView"))
 }

@@ -63,10 +63,10 @@ pub fn info(access: Access) -> AccessInfo {
         ),
         Access::GraphicsTexelRead => (
             S::VERTEX_SHADER | S::FRAGMENT_SHADER,
-            A::SHADER_SAMPLED_READ,
+            A::SHADER_STORAGE_READ,
             L::UNDEFINED,
             I::empty(),
-            B::UNIFORM_TEXEL_BUFFER,
+            B::STORAGE_TEXEL_BUFFER,
             false,
         ),
         // Load op CLEAR and the MSAA resolve are attachment writes in this stage too.
@@ -120,10 +120,10 @@ pub fn info(access: Access) -> AccessInfo {
         ),
         Access::ComputeTexelRead => (
             S::COMPUTE_SHADER,
-            A::SHADER_SAMPLED_READ,
+            A::SHADER_STORAGE_READ,
             L::UNDEFINED,
             I::empty(),
-            B::UNIFORM_TEXEL_BUFFER,
+            B::STORAGE_TEXEL_BUFFER,
             false,
         ),
         Access::ComputeUniformRead => (

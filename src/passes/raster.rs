@@ -37,15 +37,15 @@ fn descriptor_types(texels: bool) -> [vk::DescriptorType; 4] {
     use crate::shaders::binding;
     use vk::DescriptorType as D;
     const _: () = assert!(binding::MATERIAL_TEXELS == binding::MATERIALS);
-    let mut types = [D::UNIFORM_TEXEL_BUFFER; 4];
+    let mut types = [D::STORAGE_TEXEL_BUFFER; 4];
     types[binding::LIGHTS as usize] = D::UNIFORM_BUFFER;
     types[binding::MATERIALS as usize] = if texels {
-        D::UNIFORM_TEXEL_BUFFER
+        D::STORAGE_TEXEL_BUFFER
     } else {
         D::UNIFORM_BUFFER
     };
     types[binding::MATERIALS_STORAGE as usize] = D::STORAGE_BUFFER;
-    types[binding::LIGHT_TEXELS as usize] = D::UNIFORM_TEXEL_BUFFER;
+    types[binding::LIGHT_TEXELS as usize] = D::STORAGE_TEXEL_BUFFER;
     types
 }
 
@@ -274,7 +274,7 @@ impl RasterPass {
             let write = vk::WriteDescriptorSet::default()
                 .dst_set(self.sets[slot])
                 .dst_binding(b)
-                .descriptor_type(vk::DescriptorType::UNIFORM_TEXEL_BUFFER)
+                .descriptor_type(vk::DescriptorType::STORAGE_TEXEL_BUFFER)
                 .texel_buffer_view(&views);
             // SAFETY: the set and the view are alive and the set is not in use by the GPU.
             unsafe { self.ctx.device().update_descriptor_sets(&[write], &[]) };

@@ -59,7 +59,7 @@ fn trace_on_gpu(
         })
         .collect();
     let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
-    let texels = vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER | vk::BufferUsageFlags::UNIFORM_BUFFER;
+    let texels = vk::BufferUsageFlags::STORAGE_TEXEL_BUFFER | vk::BufferUsageFlags::UNIFORM_BUFFER;
     let buffers = [
         Buffer::with_data(ctx, "rays", bytemuck::cast_slice(&gpu_rays), storage).unwrap(),
         Buffer::new(
