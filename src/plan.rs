@@ -1556,7 +1556,7 @@ pub const MATERIAL_CONSTANT_LIMIT: usize = 8;
 /// number as `MATERIAL_CONSTANTS`, where there are at most [`MATERIAL_CONSTANT_LIMIT`]; else
 /// (and with `keep`) `MATERIAL_CONSTANTS = 0`, and the kernels read them as texels. A hit's
 /// material is then a select among constants rather than ten texel loads per lane, and a field
-/// every material shares folds away.
+/// every material shares folds away. With them `GREY_WEIGHTS` ([`grey_weights`]).
 pub fn material_specialisation(
     scene: &Scene,
     materials: &[usize],
@@ -1567,16 +1567,15 @@ pub fn material_specialisation(
     } else {
         materials.len()
     };
-    let mut out = vec![SpecConstant {
-        name: "MATERIAL_CONSTANTS".into(),
-        id: spec_id::MATERIAL_CONSTANTS,
-        value: count as u32,
-    }];
+    let gpu_index = gpu_material_index(scene.materials.len(), materials);
+    let gpu = crate::renderer::gpu_materials(scene, materials, &gpu_index);
+    let mut out = vec![
+        spec!(MATERIAL_CONSTANTS = count),
+        spec!(GREY_WEIGHTS = !keep && grey_weights(&gpu)),
+    ];
     if count == 0 {
         return out;
     }
-    let gpu_index = gpu_material_index(scene.materials.len(), materials);
-    let gpu = crate::renderer::gpu_materials(scene, materials, &gpu_index);
     for (m, material) in gpu.iter().enumerate() {
         let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(material));
         for (k, &value) in words.iter().enumerate() {
@@ -1589,6 +1588,17 @@ pub fn material_specialisation(
         }
     }
     out
+}
+
+/// Whether every uploaded material's traced factors are grey: its reflectance, ior, kappa and
+/// transmittance the same bits in all three channels, as the kernels read them. Then every kr and
+/// kt is grey (the kernels work each channel out alike), and so is every ray's weight, which the
+/// Trace loop then carries and stacks as one channel (trace.glsl's `GREY_WEIGHTS`).
+pub fn grey_weights(materials: &[GpuMaterial]) -> bool {
+    let grey = |v: glam::Vec4| v.x.to_bits() == v.y.to_bits() && v.y.to_bits() == v.z.to_bits();
+    materials
+        .iter()
+        .all(|m| grey(m.reflectance) && grey(m.ior) && grey(m.kappa) && grey(m.transmittance))
 }
 
 /// The trace kernels' `LIGHT_CONSTANTS` and, where it is set, a scene's only kept light's terms
@@ -2514,6 +2524,52 @@ mod tests {
         assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, limit as u32);
         let (_, _, spec, _) = traced(3, 3, true);
         assert_eq!(value(&spec, "MATERIAL_CONSTANTS").unwrap().1, 0);
+    }
+
+    #[test]
+    fn grey_weights_only_where_every_traced_factor_is_grey() {
+        let grey = |material: &str, keep: bool| {
+            let s = scene(&format!(
+                "[camera]\neye = [0, 0, 30]\ntarget = [0, 0, 0]\n[render]\nmode = \"raytrace\"\n\
+                 [[light]]\ntype = \"point\"\nposition = [1, 1, 1]\n\
+                 [[material]]\nname = \"grey\"\nreflectance = [0.8, 0.8, 0.8]\n\
+                 [[material]]\nname = \"other\"\n{material}\n\
+                 [[object]]\nsphere = {{ center = [0, 0, 0], radius = 1 }}\nmaterial = \"grey\"\n\
+                 [[object]]\nsphere = {{ center = [3, 0, 0], radius = 1 }}\nmaterial = \"other\"\n"
+            ));
+            let world = crate::scene::tessellate::build_world(&s);
+            let options = PlanOptions {
+                keep_everything: keep,
+                ..Default::default()
+            };
+            let p = plan_with(&s, &DeviceCaps::unlimited(), &world, options).unwrap();
+            let c = p.passes[0]
+                .specialisation
+                .iter()
+                .find(|c| c.name == "GREY_WEIGHTS");
+            c.unwrap().value == 1
+        };
+        assert!(
+            grey("diffuse = [0.9, 0.1, 0.1]", false),
+            "untraced colours do not count"
+        );
+        assert!(grey("ior = 1.5\ntransparent = true", false));
+        assert!(grey(
+            "ior = [1.5, 1.5, 1.5]\nkappa = [2, 2, 2]\nfresnel = \"exact\"",
+            false
+        ));
+        assert!(
+            !grey("ior = 1.5\ntransparent = true", true),
+            "--no-plan keeps three"
+        );
+        for material in [
+            "reflectance = [0.8, 0.8, 0.7]",
+            "ior = [0.17, 0.35, 1.5]",
+            "ior = 1.5\nkappa = [3.1, 2.7, 1.9]",
+            "ior = 1.5\ntransparent = true\ntransmittance = [1, 1, 0.9]",
+        ] {
+            assert!(!grey(material, false), "{material}");
+        }
     }
 
     #[test]

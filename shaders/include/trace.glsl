@@ -346,6 +346,16 @@ struct TracePending {
     uint depth;
 };
 
+// Where every material's traced factors are grey (reflectance, transmittance, ior and kappa the
+// same in all three channels; the plan's grey_weights), kr and kt are too, as each channel is
+// worked out alike, and so is every ray's weight: the Trace loop builds each from one channel,
+// so that the compiler can carry and stack one value where it kept three.
+layout(constant_id = 28) const bool GREY_WEIGHTS = false;
+
+vec3 trace_weight(vec3 w) {
+    return GREY_WEIGHTS ? vec3(w.x) : w;
+}
+
 // TRACE_STACK_SIZE (the Trace stack's entries) is defined with the ladders' lengths, above.
 
 // The stack is written and read through a loop over its entries unrolled at pipeline build time,
@@ -368,15 +378,16 @@ void trace_push(uint top, TracePending p) {
 }
 
 TracePending trace_pop(uint top) {
-    if (TRACE_STACK_LADDER == 0u) {
-        return trace_stack[top];
-    }
     TracePending p = trace_stack[0];
+    if (TRACE_STACK_LADDER == 0u) {
+        p = trace_stack[top];
+    }
     [[unroll]] for (uint k = 1u; k < TRACE_STACK_LADDER; ++k) {
         if (k == top) {
             p = trace_stack[k];
         }
     }
+    p.weight = trace_weight(p.weight);
     return p;
 }
 
@@ -514,7 +525,7 @@ void trace_items() {
             // channel is zero or below MIN_WEIGHT, returns the background past MAX_DEPTH (the
             // primary ray is depth 0), and is traced otherwise.
             for (int child = 0; child < 2; ++child) {
-                vec3 w = p.weight * (child == 0 ? r.kt : r.kr);
+                vec3 w = trace_weight(p.weight * (child == 0 ? r.kt : r.kr));
                 float largest = max(max(w.x, w.y), w.z);
                 if (!(largest > 0.0) || largest < MIN_WEIGHT) {
                     continue;
