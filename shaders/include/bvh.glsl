@@ -12,6 +12,7 @@
 
 #extension GL_EXT_control_flow_attributes : require
 
+#include "bits.glsl"
 #include "normalize.glsl"
 
 // The BVH's three buffers are bindings 2..4 of set 0, right after bindings.glsl's lights (0) and
@@ -247,14 +248,6 @@ bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary)
     return false;
 }
 
-// findMSB(x) for 0 < x < 2^24, from the exponent of x's float, which is exact: LLVM 15 has no
-// vector leading-zero count on AVX2 and builds llvmpipe's findMSB from byte shuffles. The walk's
-// two calls (a leaf's next primitive, a node's nearest child) this way: the bunny kernel's
-// instructions 2.8% fewer (callgrind, below).
-uint bvh_msb24(uint x) {
-    return (floatBitsToUint(float(int(x))) >> 23u) - 127u;
-}
-
 // A word's four bytes, lowest first.
 uvec4 bvh_bytes(uint word) {
     return (uvec4(word) >> uvec4(0u, 8u, 16u, 24u)) & 0xffu;
@@ -455,7 +448,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         // after the last.
         do {
             if (prims.y != 0u) {
-                uint k = bvh_msb24(prims.y);
+                uint k = msb24(prims.y);
                 prims.y &= ~(1u << k);
                 float t;
                 vec3 bary;
@@ -471,7 +464,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         } while (prims.y != 0u);
         if ((current.y & 0xff000000u) != 0u) {
             uint hits_imask = current.y;
-            uint offset = 24u + bvh_msb24(hits_imask >> 24u);
+            uint offset = 24u + msb24(hits_imask >> 24u);
             current.y &= ~(1u << offset);
             if ((current.y & 0xff000000u) != 0u) {
                 if (BVH_SMALL) {

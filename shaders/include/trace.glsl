@@ -19,6 +19,7 @@
 
 #include "lighting.glsl"
 #include "fresnel.glsl"
+#include "bits.glsl"
 
 // Ids 16 and up: lighting.glsl owns 0..15.
 layout(constant_id = 16) const uint MAX_DEPTH = 5u;      // render.max_depth
@@ -48,11 +49,11 @@ const uint TRACE_LADDER_LIMIT = 8u;
 // The ladders' lengths, 0 where the array is longer: a loop over the levels or the ray stack
 // unrolled for max_depth 64 would be for nothing.
 const uint TRACE_LEVEL_LADDER = MAX_DEPTH + 1u > TRACE_LADDER_LIMIT ? 0u : MAX_DEPTH + 1u;
-// The Trace stack's entries (trace_items): depth-first, each hit makes at most two rays one level
+// The Trace stack's slots (trace_items): depth-first, each hit makes at most two rays one level
 // deeper and the loop continues with the reflected one, so a waiting ray (a refracted one) is
-// deeper than every ray below it on the stack, and no deeper than MAX_DEPTH: at most one per level
-// 1..MAX_DEPTH waits. (At least one entry: a GLSL array is never empty.) Each entry costs every
-// push and pop a step of its ladder.
+// deeper than every ray waiting before it, and no deeper than MAX_DEPTH: at most one per level
+// 1..MAX_DEPTH waits, and slot d - 1 holds the one of depth d. (At least one slot: a GLSL array is
+// never empty.) Each slot costs every push and pop a step of its ladder.
 const uint TRACE_STACK_SIZE = MAX_DEPTH > 0u ? MAX_DEPTH : 1u;
 const uint TRACE_STACK_LADDER = TRACE_STACK_SIZE > TRACE_LADDER_LIMIT ? 0u : TRACE_STACK_SIZE;
 
@@ -356,39 +357,68 @@ vec3 trace_weight(vec3 w) {
     return GREY_WEIGHTS ? vec3(w.x) : w;
 }
 
-// TRACE_STACK_SIZE (the Trace stack's entries) is defined with the ladders' lengths, above.
+// TRACE_STACK_SIZE (the Trace stack's slots) is defined with the ladders' lengths, above.
 
-// The stack is written and read through a loop over its entries unrolled at pipeline build time,
-// an entry moved where its index is the lane's top: llvmpipe (Mesa 22.3) turns a local array read
-// or written at a per-lane index into a loop over the lanes per component, 10 per entry here (the
+// A ray waiting on the Trace stack: its depth is its slot's (slot + 1), so no word holds it.
+// (With the depth in each entry and a count of entries as the top, Whitted's kernel ran 1.0% more
+// instructions, glass.toml's 2.4%: every word of the stack is carried across the Trace loop.)
+struct TraceWaiting {
+    vec3 origin;
+    vec3 dir;
+    vec3 weight;
+};
+
+// The stack is written and read through a loop over its slots unrolled at pipeline build time, a
+// slot moved where its index is the lane's: llvmpipe (Mesa 22.3) turns a local array read or
+// written at a per-lane index into a loop over the lanes per component, 9 per slot here (the
 // README's tracer notes have the measurements).
 // Module scope, not a parameter: GLSL copies an array parameter in and out, which the compiler
 // removes only where every index is a constant.
-TracePending trace_stack[TRACE_STACK_SIZE];
+TraceWaiting trace_stack[TRACE_STACK_SIZE];
 
-void trace_push(uint top, TracePending p) {
+// The ray p waits in its level's slot (p.depth - 1).
+void trace_push(TracePending p) {
+    uint slot = p.depth - 1u;
+    TraceWaiting w = TraceWaiting(p.origin, p.dir, p.weight);
     if (TRACE_STACK_LADDER == 0u) {
-        trace_stack[top] = p;
+        trace_stack[slot] = w;
     }
     [[unroll]] for (uint k = 0u; k < TRACE_STACK_LADDER; ++k) {
-        if (k == top) {
-            trace_stack[k] = p;
+        if (k == slot) {
+            trace_stack[k] = w;
         }
     }
 }
 
-TracePending trace_pop(uint top) {
-    TracePending p = trace_stack[0];
+TracePending trace_pop(uint slot) {
+    TraceWaiting w = trace_stack[0];
     if (TRACE_STACK_LADDER == 0u) {
-        p = trace_stack[top];
+        w = trace_stack[slot];
     }
     [[unroll]] for (uint k = 1u; k < TRACE_STACK_LADDER; ++k) {
-        if (k == top) {
-            p = trace_stack[k];
+        if (k == slot) {
+            w = trace_stack[k];
         }
     }
-    p.weight = trace_weight(p.weight);
-    return p;
+    return TracePending(w.origin, w.dir, trace_weight(w.weight), slot + 1u);
+}
+
+// The slots holding a ray, bit s of word s / 32 for slot s; the second word only past depth 32.
+const bool TRACE_WAITING_WIDE = MAX_DEPTH > 32u;
+
+uvec2 trace_flip_waiting(uvec2 waiting, uint slot) {
+    uint bit = 1u << (slot & 31u);
+    return waiting ^ (TRACE_WAITING_WIDE && slot >= 32u ? uvec2(0u, bit) : uvec2(bit, 0u));
+}
+
+// The deepest slot holding a ray (waiting is not zero): the ray put there last, as no deeper one
+// waits below it.
+uint trace_deepest_waiting(uvec2 waiting) {
+    if (MAX_DEPTH <= 24u) {
+        return msb24(waiting.x);
+    }
+    return TRACE_WAITING_WIDE && waiting.y != 0u ? 32u + uint(findMSB(waiting.y))
+                                                : uint(findMSB(waiting.x));
 }
 
 // How a work item's first ray starts: walked from its origin, or already met (hybrid's G-buffer
@@ -499,7 +529,7 @@ void trace_items() {
     if (!trace_item_begin(k, item)) {
         return;
     }
-    uint top = 0u;
+    uvec2 waiting = uvec2(0u);
     vec3 colour = vec3(0.0);
     TracePending p = item.first;
     bool is_first = true;
@@ -530,13 +560,13 @@ void trace_items() {
                 if (!(largest > 0.0) || largest < MIN_WEIGHT) {
                     continue;
                 }
-                if (p.depth + 1u > MAX_DEPTH || top >= TRACE_STACK_SIZE) {
+                if (p.depth + 1u > MAX_DEPTH) {
                     colour += w * trace_background();
                     continue;
                 }
                 if (have_next) {
-                    trace_push(top, next);
-                    top += 1u;
+                    trace_push(next);
+                    waiting = trace_flip_waiting(waiting, p.depth);
                 }
                 next = child == 0
                     ? TracePending(r.refracted_origin, r.refracted, w, p.depth + 1u)
@@ -552,9 +582,12 @@ void trace_items() {
         is_first = false;
         if (have_next) {
             p = next;
-        } else if (top > 0u) {
-            top -= 1u;
-            p = trace_pop(top);
+        } else if (HAS_REFRACTION && waiting != uvec2(0u)) {
+            // (Only a refracting hit makes two rays, and the compiler keeps the per-lane path's
+            // stack, max_depth above 8, unless told: mirrors.toml's kernel 9% more instructions.)
+            uint slot = trace_deepest_waiting(waiting);
+            waiting = trace_flip_waiting(waiting, slot);
+            p = trace_pop(slot);
         } else {
             trace_item_end(k, colour);
             k += 1u;

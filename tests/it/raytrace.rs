@@ -297,6 +297,48 @@ fn the_whitted_spheres_match_the_reference_tracer() {
     check_against_reference("whitted");
 }
 
+/// The Trace stack keeps a waiting ray in its level's slot, the slots of levels past 32 in a second
+/// word of its mask (trace.glsl's trace_flip_waiting). A glass slab between two facing perfect
+/// mirrors, looked at along their axis, at max_depth 64: a ray bounces back and forth through the
+/// slab, and at each of its faces leaves its refracted ray waiting while the reflected one (weight
+/// 0.04, which min_weight 0.01 leaves one ray at each face after) is traced, so rays wait at every
+/// level down the chain; the reference's ray tree shows them past level 32 (refracted rays of depth
+/// over 33 starting inside the slab).
+#[test]
+fn a_glass_slab_between_facing_mirrors_matches_the_reference_tracer_past_depth_32() {
+    let scene = scenes::scene_file(
+        "[output]\nwidth = 32\nheight = 24\n\
+         [camera]\neye = [0, 0, 1.9]\ntarget = [0, 0, 0]\nfov_y = 20\n\
+         [render]\nmode = \"raytrace\"\nmax_depth = 64\nmin_weight = 0.01\nshadows = true\n\
+         [[light]]\ntype = \"point\"\nposition = [0.9, 0.9, 1]\n\
+         [[material]]\nname = \"mirror\"\ndiffuse = [0.02, 0.02, 0.02]\nreflectance = [1, 1, 1]\n\
+         [[material]]\nname = \"glass\"\ndiffuse = [0.1, 0.2, 0.1]\nspecular = [0.5, 0.5, 0.5]\n\
+         shininess = 50\nior = 1.5\ntransparent = true\n\
+         [[object]]\nplane = { center = [0, 0, -2], normal = [0, 0, 1], size = [4, 4] }\n\
+         material = \"mirror\"\n\
+         [[object]]\nplane = { center = [0, 0, 2], normal = [0, 0, -1], size = [4, 4] }\n\
+         material = \"mirror\"\n\
+         [[object]]\nplane = { center = [0, 0, 0.2], normal = [0, 0, 1], size = [4, 4] }\n\
+         material = \"glass\"\n\
+         [[object]]\nplane = { center = [0, 0, -0.2], normal = [0, 0, -1], size = [4, 4] }\n\
+         material = \"glass\"\n",
+        &[],
+    );
+    let eye_z = scene.camera.eye.z;
+    let tracer = lampa::reference::trace::RayTracer::new(&scene, 0.0);
+    let tree = tracer.ray_tree(&Default::default());
+    let deep_inside = tree
+        .iter()
+        .filter(|r| r.depth > 33 && r.kind == lampa::reference::RayKind::Secondary)
+        .filter(|r| (r.origin.z + eye_z).abs() < 0.2)
+        .count();
+    assert!(deep_inside > 0, "no ray waits past level 32");
+    check_compared(
+        "a glass slab between facing mirrors",
+        against_reference_of(scene),
+    );
+}
+
 /// Counting the rays (PlanOptions::count_rays, which `bench` turns on for a run of its own after
 /// the timed one) changes nothing that is traced: a pipeline with the counts and one without give
 /// the same bytes, in raytrace mode and in hybrid mode (the room's mirror and glass, and glass.toml
