@@ -74,8 +74,8 @@ Light light_at(uint i) {
 // Mesa 22.3's llvmpipe reads a uniform block in a fragment shader as a gather per component and
 // lane, whatever the offset (about 20 instructions each, 40% of the eight-light fragment
 // shader's samples), where a texel load is one 16-byte load per lane (bvh.glsl's bvh_nodes says
-// why a storage texel buffer). The same buffer, so the
-// lights' number is bound by maxTexelBufferElements, not by the uniform range.
+// why a storage texel buffer). The same buffer, so the lights' number is bound by
+// maxTexelBufferElements, not by the uniform range.
 layout(set = 0, binding = 3, rgba32ui) uniform readonly uimageBuffer light_texels;
 const uint TEXELS_PER_LIGHT = 7u;
 vec4 light_row(uint i, uint row) {
