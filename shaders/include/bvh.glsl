@@ -440,12 +440,58 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     uvec2 current = uvec2(0u, 0x80000000u);
     uvec2 prims = uvec2(0u);
     while (true) {
+        // Inner nodes until this lane has leaf primitives to test, or none left to visit. llvmpipe
+        // runs a subgroup's lanes in lockstep and every loop body at least once, so with one node
+        // visit per turn of the outer loop, the primitive loop after it ran at least once per node
+        // visited, masked, wherever no lane had reached a leaf: on the bunny, 558 k turns of eight
+        // lanes a frame for 244 k turns' worth of tests. Here lanes that have reached a leaf wait
+        // for the others, then all test their primitives together: 285 k turns, and no idle one
+        // at the walk's start. Each lane visits the same nodes and tests the same primitives in
+        // the same order as before, so the same hits (the README's traversal notes).
+        bool done = false;
+        do {
+            if ((current.y & 0xff000000u) != 0u) {
+                uint hits_imask = current.y;
+                uint offset = 24u + msb24(hits_imask >> 24u);
+                current.y &= ~(1u << offset);
+                if ((current.y & 0xff000000u) != 0u) {
+                    if (BVH_SMALL) {
+                        stack[sp] = (current.x << 8u) | current.y;
+                    } else {
+                        stack[sp] = current.x;
+                        stack_masks[sp] = current.y;
+                    }
+                    sp += 1u;
+                }
+                uint slot = (offset - 24u) ^ r.oct_inv;
+                uint relative = bitCount(hits_imask & ~(0xffffffffu << slot));
+                uvec2 bases;
+                uint imask;
+                uint hits = bvh_node_hits(r, current.x + relative, best_t, bases, imask);
+                current = uvec2(bases.x, (hits & 0xff000000u) | imask);
+                prims = uvec2(bases.y, hits & 0x00ffffffu);
+            } else {
+                current = uvec2(0u);
+            }
+            if (prims.y == 0u && (current.y & 0xff000000u) == 0u) {
+                if (sp == 0u) {
+                    done = true;
+                } else {
+                    sp -= 1u;
+                    current = BVH_SMALL
+                        ? uvec2((stack[sp] >> 8u) & 0xffffu, stack[sp] & 0xff0000ffu)
+                        : uvec2(stack[sp], stack_masks[sp]);
+                }
+            }
+        } while (!done && prims.y == 0u);
+        if (done) {
+            break;
+        }
         // The leaf primitives in a do-while, its test at the end: lavapipe (Mesa 22.3) runs a
         // loop's body until no lane is left in it, and a while loop's lanes leave only at the test
         // at its top, so its body (a primitive's fetches and test) ran once more, masked, after the
-        // last lane's last primitive, and once with no lane in it wherever no lane had any: one
-        // idle primitive test per node visited. Here it runs once where no lane has any and never
-        // after the last.
+        // last lane's last primitive. Every lane here has primitives to test (the node loop above
+        // ended for it with some, or it has left the walk).
         do {
             if (prims.y != 0u) {
                 uint k = msb24(prims.y);
@@ -462,37 +508,6 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                 }
             }
         } while (prims.y != 0u);
-        if ((current.y & 0xff000000u) != 0u) {
-            uint hits_imask = current.y;
-            uint offset = 24u + msb24(hits_imask >> 24u);
-            current.y &= ~(1u << offset);
-            if ((current.y & 0xff000000u) != 0u) {
-                if (BVH_SMALL) {
-                    stack[sp] = (current.x << 8u) | current.y;
-                } else {
-                    stack[sp] = current.x;
-                    stack_masks[sp] = current.y;
-                }
-                sp += 1u;
-            }
-            uint slot = (offset - 24u) ^ r.oct_inv;
-            uint relative = bitCount(hits_imask & ~(0xffffffffu << slot));
-            uvec2 bases;
-            uint imask;
-            uint hits = bvh_node_hits(r, current.x + relative, best_t, bases, imask);
-            current = uvec2(bases.x, (hits & 0xff000000u) | imask);
-            prims = uvec2(bases.y, hits & 0x00ffffffu);
-        } else {
-            current = uvec2(0u);
-        }
-        if (prims.y == 0u && (current.y & 0xff000000u) == 0u) {
-            if (sp == 0u) {
-                break;
-            }
-            sp -= 1u;
-            current = BVH_SMALL ? uvec2((stack[sp] >> 8u) & 0xffffu, stack[sp] & 0xff0000ffu)
-                                : uvec2(stack[sp], stack_masks[sp]);
-        }
     }
     return best_prim != 0xffffffffu;
 #endif
