@@ -6,8 +6,10 @@
 # (divisions, cache misses) needs the timings too. Usage, from the repository root:
 #   sh tests/benches/jit-instructions.sh SCENE [lampa bench arguments]
 # (LAMPA=path/to/lampa counts another build.) Prints the total and the four largest functions:
-# the kernel first, then (for a tree) the node and primitive texel-fetch functions, which llvmpipe
-# calls for every fetch of a non-RGBA8 format and whose counts are the traversal's work.
+# the kernel first (hybrid mode: the raster pass's shaders next), then smaller JIT code. Builds
+# before the storage texel buffers (README's tracer notes) list the node and primitive
+# texel-fetch functions next, which llvmpipe called for every fetch, and whose counts were the
+# traversal's work.
 # Needs Debian's valgrind. About 40 s for the bunny.
 set -eu
 scene=$1
