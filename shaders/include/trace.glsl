@@ -12,6 +12,10 @@
 // then has the TraceRays buffer at binding 6, defines TRACE_LANE_ITEMS (the items an invocation
 // takes) as well, and calls trace_count_begin first and trace_count_end last (see
 // trace_level_rays).
+//
+// A kernel whose items all start with a ray to walk (TRACE_FIRST_WALK: raytrace mode's camera
+// rays, the test kernel's) defines TRACE_ITEMS_WALKED before including this file, and trace_items
+// then shades only the rays that met something (see there).
 #ifndef LAMPA_TRACE_GLSL
 #define LAMPA_TRACE_GLSL
 
@@ -520,6 +524,64 @@ uvec2 trace_item_pixel(uint k) {
 // walk ran one masked walk more after every pixel's last hit, and one query site is one walk for
 // lavapipe to inline and compile, not two. A lane whose first ray's hit is given still runs that
 // turn's walk, masked, beside the others.
+// Where the invocation goes after a ray that made no next ray: to the deepest waiting ray, or
+// else, with the colour of the item just done taken, to its next item's first ray. False when it
+// has no item left.
+bool trace_advance(inout uvec2 waiting, inout vec3 colour, inout TracePending p, inout uint k,
+                   inout TraceItem item, inout bool is_first) {
+    if (HAS_REFRACTION && waiting != uvec2(0u)) {
+        // (Only a refracting hit makes two rays, and the compiler keeps the per-lane path's
+        // stack, max_depth above 8, unless told: mirrors.toml's kernel 9% more instructions.)
+        uint slot = trace_deepest_waiting(waiting);
+        waiting = trace_flip_waiting(waiting, slot);
+        p = trace_pop(slot);
+        return true;
+    }
+    trace_item_end(k, colour);
+    k += 1u;
+    if (!trace_item_begin(k, item)) {
+        return false;
+    }
+    colour = vec3(0.0);
+    p = item.first;
+    is_first = true;
+    return true;
+}
+
+// Shades the hit of ray p (the first ray of `item` where is_first): adds its local colour to
+// `colour` and returns whether it makes a next ray, `next`; of two, the refracted one waits on the
+// stack and the reflected one is next. A ray of weight w is dropped (it adds nothing) when its
+// largest channel is zero or below MIN_WEIGHT, returns the background past MAX_DEPTH (the primary
+// ray is depth 0), and is traced otherwise.
+bool trace_shade(SurfaceHit hit, TracePending p, bool is_first, TraceItem item, inout vec3 colour,
+                 inout uvec2 waiting, out TracePending next) {
+    bool have_next = false;
+    next = p;
+    bool own_local = !(is_first && item.given_local);
+    TraceHitResult r = trace_hit(hit, p.dir, own_local, is_first ? item.view : -p.dir);
+    colour += p.weight * (own_local ? r.local : item.local);
+    for (int child = 0; child < 2; ++child) {
+        vec3 w = trace_weight(p.weight * (child == 0 ? r.kt : r.kr));
+        float largest = max(max(w.x, w.y), w.z);
+        if (!(largest > 0.0) || largest < MIN_WEIGHT) {
+            continue;
+        }
+        if (p.depth + 1u > MAX_DEPTH) {
+            colour += w * trace_background();
+            continue;
+        }
+        if (have_next) {
+            trace_push(next);
+            waiting = trace_flip_waiting(waiting, p.depth);
+        }
+        next = child == 0
+            ? TracePending(r.refracted_origin, r.refracted, w, p.depth + 1u)
+            : TracePending(r.reflected_origin, r.reflected, w, p.depth + 1u);
+        have_next = true;
+    }
+    return have_next;
+}
+
 void trace_items() {
     [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
         trace_kept[q] = vec3(0.0);
@@ -533,6 +595,54 @@ void trace_items() {
     vec3 colour = vec3(0.0);
     TracePending p = item.first;
     bool is_first = true;
+#ifdef TRACE_ITEMS_WALKED
+    // Where every item's first ray is walked (raytrace mode), a ray that meets nothing is not
+    // shaded: the lane takes its next ray and walks again in the same turn, until it has a hit to
+    // shade or no item left, and lanes with a hit wait. llvmpipe runs the shading, masked,
+    // whatever lanes need it, so it ran for every ray; now once per hit. The rays and their order
+    // are the same, so the images. glass.toml's trace pass 138.5 -> 118.4 ms (the README's tracer
+    // notes). The advance to the next ray at the walk's loop top, one site, so that lavapipe
+    // inlines the next item's start once.
+    bool advance = false;
+    for (;;) {
+        SurfaceHit hit;
+        bool found;
+        do {
+            if (advance && !trace_advance(waiting, colour, p, k, item, is_first)) {
+                return;
+            }
+            advance = false;
+            found = scene_closest(p.origin, p.dir, is_first ? item.t_max : TRACE_INFINITY, hit);
+            if (!found) {
+                colour += p.weight * trace_background();
+#ifdef TRACE_COUNT_RAYS
+                trace_count(p.depth, 1u, 0u);
+#endif
+                is_first = false;
+                advance = true;
+            }
+        } while (!found);
+#ifdef TRACE_COUNT_RAYS
+        uint turn_depth = p.depth;
+        trace_turn_shadows = 0u;
+#endif
+        TracePending next;
+        bool have_next = trace_shade(hit, p, is_first, item, colour, waiting, next);
+#ifdef TRACE_COUNT_RAYS
+        trace_count(turn_depth, 1u, trace_turn_shadows);
+#endif
+        is_first = false;
+        if (have_next) {
+            p = next;
+        } else {
+            advance = true;
+        }
+    }
+#else
+    // Items whose first hit may be given (hybrid mode's): one walk and one shading per turn. The
+    // order above cost hybrid mode's room 8% more instructions, even with its walk loop left at
+    // one turn (not found why), and a lane whose next item starts at a given hit would walk
+    // nothing in its extra turn.
     for (;;) {
         SurfaceHit hit = item.hit;
         bool found = item.start != TRACE_FIRST_MISS;
@@ -547,32 +657,7 @@ void trace_items() {
         bool have_next = false;
         TracePending next;
         if (found) {
-            bool own_local = !(is_first && item.given_local);
-            TraceHitResult r = trace_hit(hit, p.dir, own_local, is_first ? item.view : -p.dir);
-            colour += p.weight * (own_local ? r.local : item.local);
-            // The refracted ray, then the reflected one (traced next: the refracted one waits
-            // on the stack). A ray of weight w is dropped (it adds nothing) when its largest
-            // channel is zero or below MIN_WEIGHT, returns the background past MAX_DEPTH (the
-            // primary ray is depth 0), and is traced otherwise.
-            for (int child = 0; child < 2; ++child) {
-                vec3 w = trace_weight(p.weight * (child == 0 ? r.kt : r.kr));
-                float largest = max(max(w.x, w.y), w.z);
-                if (!(largest > 0.0) || largest < MIN_WEIGHT) {
-                    continue;
-                }
-                if (p.depth + 1u > MAX_DEPTH) {
-                    colour += w * trace_background();
-                    continue;
-                }
-                if (have_next) {
-                    trace_push(next);
-                    waiting = trace_flip_waiting(waiting, p.depth);
-                }
-                next = child == 0
-                    ? TracePending(r.refracted_origin, r.refracted, w, p.depth + 1u)
-                    : TracePending(r.reflected_origin, r.reflected, w, p.depth + 1u);
-                have_next = true;
-            }
+            have_next = trace_shade(hit, p, is_first, item, colour, waiting, next);
         } else {
             colour += p.weight * trace_background();
         }
@@ -582,23 +667,11 @@ void trace_items() {
         is_first = false;
         if (have_next) {
             p = next;
-        } else if (HAS_REFRACTION && waiting != uvec2(0u)) {
-            // (Only a refracting hit makes two rays, and the compiler keeps the per-lane path's
-            // stack, max_depth above 8, unless told: mirrors.toml's kernel 9% more instructions.)
-            uint slot = trace_deepest_waiting(waiting);
-            waiting = trace_flip_waiting(waiting, slot);
-            p = trace_pop(slot);
-        } else {
-            trace_item_end(k, colour);
-            k += 1u;
-            if (!trace_item_begin(k, item)) {
-                return;
-            }
-            colour = vec3(0.0);
-            p = item.first;
-            is_first = true;
+        } else if (!trace_advance(waiting, colour, p, k, item, is_first)) {
+            return;
         }
     }
+#endif
 }
 
 // A SurfaceHit for items whose first ray is walked (its fields are never read).

@@ -9,6 +9,8 @@
 // of the ray tree (trace.glsl's trace_level_rays, bench's `rays`).
 
 #define TRACE_COUNT_RAYS
+// Every item's first ray is walked from the camera (trace.glsl's trace_items says what it changes).
+#define TRACE_ITEMS_WALKED
 // Samples per pixel (output.samples): this many of TraceCamera's offsets are averaged, each
 // sample an item (trace.glsl's counts).
 layout(constant_id = 41) const uint SAMPLES = 1u;

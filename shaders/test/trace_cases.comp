@@ -162,6 +162,8 @@ bool scene_any(vec3 origin, vec3 dir, float t_max) {
     return false;
 }
 
+// Its items are walked rays, so it runs the raytrace kernel's Trace loop.
+#define TRACE_ITEMS_WALKED
 #include "trace.glsl"
 
 // Mode 0's one work item per invocation: its ray, unclipped.
