@@ -506,24 +506,6 @@ uvec2 trace_item_pixel(uint k) {
                  trace_group_row * 8u + in_block.y);
 }
 
-// The seed's Trace for every work item of this invocation, as one loop over the rays of their ray
-// trees, depth first: each turn walks the scene for one ray (one closest-hit query site, inlined
-// once) and shades what it meets, and a lane whose ray tree is done starts its next item in the
-// same turn.
-//
-// Why items: llvmpipe (Mesa 22.3) runs a shader's lanes in lockstep, so a loop runs until its
-// last lane leaves it, and every turn costs a whole walk and shading, masked, whatever the lanes
-// left in it. With one ray tree per lane, a lane whose pixel saw the background waited for the
-// deepest glass pixel beside it; with several items per lane each lane's turns are the sum of its
-// items' rays, which varies far less between lanes than one tree's (Aila and Laine 2009's
-// persistent threads that fetch new work, without the atomics, which lavapipe runs lane by lane).
-// The README's tracer notes have the measurements.
-//
-// One walk per turn, at its top: llvmpipe runs a loop's body at least once even when no lane
-// enters it, and both sides of every branch, masked. So a loop nested inside for the next ray's
-// walk ran one masked walk more after every pixel's last hit, and one query site is one walk for
-// lavapipe to inline and compile, not two. A lane whose first ray's hit is given still runs that
-// turn's walk, masked, beside the others.
 // Where the invocation goes after a ray that made no next ray: to the deepest waiting ray, or
 // else, with the colour of the item just done taken, to its next item's first ray. False when it
 // has no item left.
@@ -582,6 +564,24 @@ bool trace_shade(SurfaceHit hit, TracePending p, bool is_first, TraceItem item, 
     return have_next;
 }
 
+// The seed's Trace for every work item of this invocation, as one loop over the rays of their ray
+// trees, depth first: each turn walks the scene for one ray (one closest-hit query site, inlined
+// once) and shades what it meets, and a lane whose ray tree is done starts its next item in the
+// same turn.
+//
+// Why items: llvmpipe (Mesa 22.3) runs a shader's lanes in lockstep, so a loop runs until its
+// last lane leaves it, and every turn costs a whole walk and shading, masked, whatever the lanes
+// left in it. With one ray tree per lane, a lane whose pixel saw the background waited for the
+// deepest glass pixel beside it; with several items per lane each lane's turns are the sum of its
+// items' rays, which varies far less between lanes than one tree's (Aila and Laine 2009's
+// persistent threads that fetch new work, without the atomics, which lavapipe runs lane by lane).
+// The README's tracer notes have the measurements.
+//
+// One walk per turn, at its top: llvmpipe runs a loop's body at least once even when no lane
+// enters it, and both sides of every branch, masked. So a loop nested inside for the next ray's
+// walk ran one masked walk more after every pixel's last hit, and one query site is one walk for
+// lavapipe to inline and compile, not two. A lane whose first ray's hit is given still runs that
+// turn's walk, masked, beside the others.
 void trace_items() {
     [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
         trace_kept[q] = vec3(0.0);
@@ -600,7 +600,7 @@ void trace_items() {
     // shaded: the lane takes its next ray and walks again in the same turn, until it has a hit to
     // shade or no item left, and lanes with a hit wait. llvmpipe runs the shading, masked,
     // whatever lanes need it, so it ran for every ray; now once per hit. The rays and their order
-    // are the same, so the images. glass.toml's trace pass 138.5 -> 118.4 ms (the README's tracer
+    // are the same, so the images. glass.toml's trace pass 128.1 -> 110.7 ms (the README's tracer
     // notes). The advance to the next ray at the walk's loop top, one site, so that lavapipe
     // inlines the next item's start once.
     bool advance = false;
