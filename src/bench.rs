@@ -162,6 +162,10 @@ pub struct BenchReport {
     pub rays: Option<RayStats>,
     /// Milliseconds to build the BVH; `None` for plans that trace nothing.
     pub bvh_build_ms: Option<f64>,
+    /// The pixels each invocation of the trace kernel took in the timed frames: the plan's
+    /// choice, or fewer where a frame ran past lavapipe's loop limit and was traced again
+    /// ([`Error::LoopLimit`]); `None` for plans that trace nothing.
+    pub trace_items_per_lane: Option<u32>,
     /// Every timed frame, in order.
     pub per_frame: Vec<BenchFrame>,
 }
@@ -281,6 +285,7 @@ pub fn bench_with(
         .collect();
     let mut timings = renderer.take_timings();
     let plan = renderer.plan().clone();
+    let trace_items_per_lane = renderer.trace_items_per_lane();
     // One renderer's resources at a time.
     drop(renderer);
     if options.count_rays && plan.bvh.is_some() {
@@ -384,6 +389,7 @@ pub fn bench_with(
         wall_over_gpu_plus_encode: Stats::of(&wall).median / budget,
         rays,
         bvh_build_ms: plan.bvh_build_ms,
+        trace_items_per_lane,
         per_frame,
     })
 }

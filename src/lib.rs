@@ -98,6 +98,22 @@ pub enum Error {
     /// `lampa view`: no window could be opened (no display, or the window system refused).
     #[error("{0}")]
     Window(String),
+    /// lavapipe's loop limiter cut the trace pass of the frame at `time` short, so the frame
+    /// would have had rays missing (trace.glsl's `trace_loop_check`; the README's Limits): exit
+    /// status 1, and the frame is not delivered.
+    #[error(
+        "the frame at t = {time} s needs more loop turns than lavapipe allows an invocation batch \
+         (llvmpipe's LP_MAX_TGSI_LOOP_ITERATIONS, 65,535), so its trace pass would have lost rays \
+         ({items_per_lane} pixels per invocation); lower render.max_depth, raise \
+         render.min_weight, use fewer lights with shadows = true, or render on another Vulkan \
+         driver"
+    )]
+    LoopLimit {
+        /// The frame's time, seconds.
+        time: f64,
+        /// The pixels each invocation of the trace kernel took.
+        items_per_lane: u32,
+    },
 }
 
 impl Error {
@@ -115,7 +131,8 @@ impl Error {
             | Error::HostMemory(_)
             | Error::Compare(_)
             | Error::Golden(_)
-            | Error::Window(_) => 1,
+            | Error::Window(_)
+            | Error::LoopLimit { .. } => 1,
         }
     }
 }

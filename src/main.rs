@@ -112,6 +112,7 @@ impl Overrides {
             output,
             // bench counts in a run of its own (lampa::bench), view turns it on for its title.
             count_rays: false,
+            trace_items_per_lane: None,
         }
     }
 }
@@ -610,11 +611,13 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             )?;
             if let (Some(r), Some(rays)) = (pass.rays_per_second, &report.rays) {
                 outln!(
-                    "         {:.2} Mrays/s, rays per frame: {} primary, {} secondary, {} shadow",
+                    "         {:.2} Mrays/s, rays per frame: {} primary, {} secondary, {} shadow; \
+                     {} pixels per invocation",
                     r / 1e6,
                     rays.primary,
                     rays.secondary,
-                    rays.shadow
+                    rays.shadow,
+                    report.trace_items_per_lane.unwrap_or(1)
                 )?;
                 // The ray tree level by level, so a traversal or pruning change shows as a count.
                 let levels: Vec<String> = rays
@@ -747,6 +750,7 @@ fn check(path: &Path, json: bool, no_plan: bool, output: &Path) -> anyhow::Resul
         keep_everything: no_plan,
         output: kind.into(),
         count_rays: false,
+        trace_items_per_lane: None,
     };
     let plan = lampa::plan::plan_with(
         &scene,

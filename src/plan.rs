@@ -617,6 +617,11 @@ pub struct PlanOptions {
     /// its title). Off by default: counting cost 8% of a Whitted frame on lavapipe (trace.glsl's
     /// `COUNT_RAYS`), and nothing is traced differently either way.
     pub count_rays: bool,
+    /// The pixels each invocation of a trace kernel takes, 1 to [`MAX_TRACE_ITEMS_PER_LANE`],
+    /// instead of the plan's choice ([`trace_items_per_lane`]): for measuring that choice, and
+    /// for testing the loop limiter's check. The image is the same; only the cost differs, and
+    /// on lavapipe whether a batch's ray trees fit its loop limit (the README's Limits).
+    pub trace_items_per_lane: Option<u32>,
 }
 
 /// Plans `scene` for a device with `caps`, over the scene's world mesh, leaving out what changes
@@ -966,12 +971,23 @@ fn plan_over(
         ),
         spec!(MATERIALS_UNIFORM = materials_uniform),
     ];
+    let items_per_lane = match options.trace_items_per_lane {
+        Some(n @ 1..=MAX_TRACE_ITEMS_PER_LANE) => n,
+        Some(n) => {
+            return Err(PlanError::Unsupported(format!(
+                "trace_items_per_lane = {n}: a trace kernel takes 1 to \
+                 {MAX_TRACE_ITEMS_PER_LANE} pixels per invocation"
+            )))
+        }
+        None => trace_items_per_lane(scene),
+    };
     let traced = bvh.as_deref().map(|bvh| Traced {
         bvh,
         lights_uniform,
         materials: material_specialisation(scene, &materials, keep),
         light: light_specialisation(scene, &lights, keep),
         count_rays: options.count_rays,
+        items_per_lane,
     });
     let passes = match &traced {
         Some(traced) if hybrid => {
@@ -1055,7 +1071,7 @@ fn plan_over(
         list.push(per_slot(
             ResourceId::RayCounts,
             "ray counts",
-            bytes_of::<[u32; 2]>(crate::passes::trace::LEVELS as u64),
+            bytes_of::<[u32; 2]>(crate::passes::trace::COUNT_ENTRIES as u64),
             Memory::DeviceToHost,
         ));
     }
@@ -1416,11 +1432,38 @@ pub const TRACE_ITEMS_PER_LANE: u32 = 4;
 /// room in hybrid mode runs at most 5,738 turns with its two lights, the README's Limits).
 pub const MANY_SHADOWED_LIGHTS: usize = 64;
 
-/// The pixels each invocation of `scene`'s trace kernel takes: [`TRACE_ITEMS_PER_LANE`], or one
-/// with shadows and more than [`MANY_SHADOWED_LIGHTS`] lights (the scene's, dark ones too: an
-/// upper bound of those the plan keeps).
+/// The most pixels [`PlanOptions::trace_items_per_lane`] may ask each invocation to take: the
+/// kernels keep each pixel's colour in registers until the end and unroll their stores.
+pub const MAX_TRACE_ITEMS_PER_LANE: u32 = 16;
+
+/// The pixels each invocation of a raytrace kernel takes where its ray trees are small (see
+/// [`trace_items_per_lane`]). Trace pass min of alternating runs against four (four runs each,
+/// three for glass and mirrors, quiet hour; `lampa bench SCENE --frames 15 --no-encode
+/// --no-rays`): Whitted 17.23 -> 16.27 ms, the bunny 40.85 -> 40.05, two facing mirrors 36.97 ->
+/// 36.20, glass.toml 110.9 -> 111.9; instructions (`tests/benches/jit-instructions.sh`) -4.8%,
+/// -2.7%, -0.7% and +1.1%. glass.toml's trees, glass to depth 8, are large enough to balance a
+/// lane's load with four, which is why the depth bound below is 6, Whitted's. In hybrid mode the
+/// room's instructions went up 1.8%, so hybrid keeps four.
+pub const RAYTRACE_ITEMS_PER_LANE: u32 = 8;
+
+/// The pixels each invocation of `scene`'s trace kernel takes: in raytrace mode
+/// [`RAYTRACE_ITEMS_PER_LANE`] where at most half of [`MANY_SHADOWED_LIGHTS`] lights are
+/// shadowed and the trees are small (no transparent material, where a ray can make two, or
+/// `max_depth` at most 6); else [`TRACE_ITEMS_PER_LANE`], or one with shadows and more than
+/// [`MANY_SHADOWED_LIGHTS`] lights (the scene's, dark ones too: an upper bound of those the plan
+/// keeps). Both bounds keep a batch's loop turns as far under llvmpipe's limit as four pixels
+/// with 64 lights do; past the limit the renderer traces the frame again at half as many
+/// (trace.glsl's `trace_loop_check`), so a wrong guess costs time, never rays.
 pub fn trace_items_per_lane(scene: &Scene) -> u32 {
-    if scene.render.shadows && scene.lights.len() > MANY_SHADOWED_LIGHTS {
+    let shadowed = if scene.render.shadows {
+        scene.lights.len()
+    } else {
+        0
+    };
+    let shallow = scene.render.max_depth <= 6 || !scene.materials.iter().any(|m| m.transparent);
+    if scene.render.mode == Mode::Raytrace && shallow && shadowed <= MANY_SHADOWED_LIGHTS / 2 {
+        RAYTRACE_ITEMS_PER_LANE
+    } else if shadowed > MANY_SHADOWED_LIGHTS {
         1
     } else {
         TRACE_ITEMS_PER_LANE
@@ -1436,6 +1479,8 @@ struct Traced<'a> {
     materials: Vec<SpecConstant>,
     light: Vec<SpecConstant>,
     count_rays: bool,
+    /// `TRACE_ITEMS_PER_LANE`.
+    items_per_lane: u32,
 }
 
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
@@ -1531,7 +1576,7 @@ fn trace_specialisation(
             (
                 "TRACE_ITEMS_PER_LANE",
                 spec_id::TRACE_ITEMS_PER_LANE,
-                trace_items_per_lane(scene),
+                traced.items_per_lane,
             ),
             ("COUNT_RAYS", spec_id::COUNT_RAYS, traced.count_rays as u32),
         ]
@@ -2208,22 +2253,54 @@ mod tests {
 
     /// Many shadowed lights take one pixel per invocation (lavapipe's loop limit); without
     /// shadows, or with few lights, the usual number.
+    /// Eight pixels a lane for raytrace mode's small trees, four for hybrid mode and deep glass,
+    /// one for many shadowed lights (lavapipe's loop limit).
     #[test]
-    fn many_shadowed_lights_take_one_item_per_lane() {
-        let with = |lights: usize, shadows: bool| {
+    fn items_per_lane_follow_the_mode_the_trees_and_the_shadowed_lights() {
+        let with = |mode: &str, lights: usize, shadows: bool, glass: bool, depth: u32| {
             let mut text = format!(
-                "[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[render]\nmode = \"raytrace\"\n\
-                 shadows = {shadows}\n"
+                "[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[render]\nmode = \"{mode}\"\n\
+                 shadows = {shadows}\nmax_depth = {depth}\n[[material]]\nname = \"m\"\n\
+                 transparent = {glass}\nior = 1.5\n"
             );
             for i in 0..lights {
                 text += &format!("[[light]]\ntype = \"point\"\nposition = [{i}, 1, 1]\n");
             }
-            text += "[[object]]\nsphere = { center = [0, 0, 0], radius = 1 }\n";
+            text += "[[object]]\nsphere = { center = [0, 0, 0], radius = 1 }\nmaterial = \"m\"\n";
             trace_items_per_lane(&scene(&text))
         };
-        assert_eq!(with(MANY_SHADOWED_LIGHTS, true), TRACE_ITEMS_PER_LANE);
-        assert_eq!(with(MANY_SHADOWED_LIGHTS + 1, true), 1);
-        assert_eq!(with(MANY_SHADOWED_LIGHTS + 1, false), TRACE_ITEMS_PER_LANE);
+        let half = MANY_SHADOWED_LIGHTS / 2;
+        assert_eq!(
+            with("raytrace", half, true, true, 6),
+            RAYTRACE_ITEMS_PER_LANE
+        );
+        assert_eq!(
+            with("raytrace", 1, true, false, 64),
+            RAYTRACE_ITEMS_PER_LANE
+        );
+        assert_eq!(with("raytrace", 1, true, true, 7), TRACE_ITEMS_PER_LANE);
+        assert_eq!(
+            with("raytrace", half + 1, true, false, 4),
+            TRACE_ITEMS_PER_LANE
+        );
+        assert_eq!(
+            with("raytrace", half + 1, false, false, 4),
+            RAYTRACE_ITEMS_PER_LANE
+        );
+        assert_eq!(with("hybrid", 1, true, false, 4), TRACE_ITEMS_PER_LANE);
+        assert_eq!(
+            with("hybrid", MANY_SHADOWED_LIGHTS, true, false, 4),
+            TRACE_ITEMS_PER_LANE
+        );
+        assert_eq!(
+            with("raytrace", MANY_SHADOWED_LIGHTS + 1, true, false, 4),
+            1
+        );
+        assert_eq!(with("hybrid", MANY_SHADOWED_LIGHTS + 1, true, false, 4), 1);
+        assert_eq!(
+            with("hybrid", MANY_SHADOWED_LIGHTS + 1, false, false, 4),
+            TRACE_ITEMS_PER_LANE
+        );
     }
 
     #[test]
@@ -2980,7 +3057,7 @@ mod tests {
         assert_eq!(spec["SHADOWS"], 1);
         assert_eq!(spec["SAMPLES"], 4);
         // The pass sizes its dispatch by it (src/passes/trace.rs): the kernel must get it.
-        assert_eq!(spec["TRACE_ITEMS_PER_LANE"], TRACE_ITEMS_PER_LANE);
+        assert_eq!(spec["TRACE_ITEMS_PER_LANE"], trace_items_per_lane(&s));
         assert_eq!(
             f32::from_bits(spec["MIN_WEIGHT"]),
             s.render.min_weight as f32

@@ -111,6 +111,8 @@ pub struct Renderer {
     build: BuildReport,
     /// Per frame slot, the job (frame and jittered pass) in flight in it, if any.
     pending: Vec<Option<usize>>,
+    /// Per frame slot, the time of the frame last submitted into it.
+    slot_times: Vec<f64>,
     jitter: Vec<(f64, f64)>,
     /// One entry per frame rendered, in order.
     timings: Vec<FrameTiming>,
@@ -248,6 +250,7 @@ impl Renderer {
             resources,
             tracker: Tracker::default(),
             pending: vec![None; slot_count],
+            slot_times: vec![0.0; slot_count],
             jitter,
             timings: Vec::new(),
             partial: None,
@@ -724,11 +727,43 @@ impl Renderer {
         let flushed = self.flush()?;
         self.timings.extend(flushed);
         self.latest = None;
-        let result = self.render_sequence_inner(times, sink, present);
-        if result.is_err() {
-            self.abandon();
+        let mut present = present;
+        let mut first = 0;
+        loop {
+            let mut delivered = 0;
+            let mut counted = |i: usize, frame: &Frame| {
+                delivered = i + 1;
+                sink(first + i, frame)
+            };
+            let present = present.as_mut().map(|p| &mut **p as &mut dyn Present);
+            let result = self.render_sequence_inner(&times[first..], &mut counted, present);
+            if result.is_err() {
+                self.abandon();
+            }
+            match result {
+                // The frames before it were whole and are delivered; from it on, half as many
+                // pixels per invocation (the README's Limits).
+                Err(Error::LoopLimit { items_per_lane, .. }) if items_per_lane > 1 => {
+                    self.options.trace_items_per_lane = Some(items_per_lane / 2);
+                    self.replan(self.scene.clone())?;
+                    first += delivered;
+                }
+                result => return result,
+            }
         }
-        result
+    }
+
+    /// The pixels each invocation of the plan's trace kernel takes ([`plan::trace_items_per_lane`],
+    /// or fewer once a frame ran past lavapipe's loop limit: [`Error::LoopLimit`]); `None`
+    /// without a trace pass.
+    pub fn trace_items_per_lane(&self) -> Option<u32> {
+        self.plan
+            .passes
+            .iter()
+            .filter(|p| matches!(p.kind, plan::PassKind::Trace | plan::PassKind::HybridTrace))
+            .flat_map(|p| &p.specialisation)
+            .find(|c| c.id == crate::shaders::spec_id::TRACE_ITEMS_PER_LANE)
+            .map(|c| c.value)
     }
 
     /// Leaves no submission pending on resources the caller may drop, after an error.
@@ -836,6 +871,7 @@ impl Renderer {
     ) -> Result<(), Error> {
         // Waiting for the slot's fence first: its light buffer may still be read by the GPU.
         let mut rec = self.commands.begin(slot)?;
+        self.slot_times[slot] = t;
         let lights = match &self.posed {
             Some(posed) => gpu_posed_lights(&self.scene, &self.plan.lights, posed),
             None => gpu_lights(&self.scene, &self.plan.lights, t),
@@ -892,7 +928,7 @@ impl Renderer {
         let t = self
             .timestamps
             .read_ms(self.resources.buffer(ResourceId::Timestamps, slot))?;
-        let rays = self.ray_counts(slot)?;
+        let rays = self.trace_counts(slot)?;
         let timing = self.partial.get_or_insert_with(|| FrameTiming {
             passes: self
                 .plan
@@ -951,18 +987,33 @@ impl Renderer {
     }
 
     /// The rays slot `slot`'s trace pass counted, after its fence; `None` without a trace pass
-    /// or where the plan does not count them.
-    fn ray_counts(&self, slot: usize) -> Result<Option<passes::trace::RayCounts>, Error> {
-        if !self.plan.count_rays {
+    /// or where the plan does not count them. [`Error::LoopLimit`] where the pass flagged a batch
+    /// that lavapipe's loop limiter cut short.
+    fn trace_counts(&self, slot: usize) -> Result<Option<passes::trace::RayCounts>, Error> {
+        if !self
+            .plan
+            .passes
+            .iter()
+            .any(|p| matches!(p.kind, plan::PassKind::Trace | plan::PassKind::HybridTrace))
+        {
             return Ok(None);
         }
         let bytes = self.resources.buffer(ResourceId::RayCounts, slot).read()?;
         let words: Vec<u32> = bytes
             .chunks_exact(4)
-            .take(2 * passes::trace::LEVELS)
+            .take(2 * passes::trace::COUNT_ENTRIES)
             .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]))
             .collect();
-        Ok(Some(passes::trace::RayCounts::from_levels(&words)))
+        if passes::trace::loop_limit_reached(&words) {
+            return Err(Error::LoopLimit {
+                time: self.slot_times[slot],
+                items_per_lane: self.trace_items_per_lane().unwrap_or(1),
+            });
+        }
+        Ok(self
+            .plan
+            .count_rays
+            .then(|| passes::trace::RayCounts::from_levels(&words[..2 * passes::trace::LEVELS])))
     }
 }
 

@@ -163,8 +163,9 @@ Material material_at(uint i) { return materials[i]; }
 layout(push_constant) uniform PushFrame { Frame frame; uint draw_material; uint draw_back_material; };
 #elif defined(LAMPA_TRACE_PUSH)
 // The trace kernels get the stride of their rows' order after the frame (trace.glsl's
-// trace_group_begin; src/passes/trace.rs's row_stride computes it once per dispatch).
-layout(push_constant) uniform PushFrame { Frame frame; uint trace_row_stride; };
+// trace_group_begin; src/passes/trace.rs's row_stride computes it once per dispatch), then the
+// turns of trace_loop_check's loop (always 2, a value the compiler cannot fold).
+layout(push_constant) uniform PushFrame { Frame frame; uint trace_row_stride; uint trace_check_turns; };
 #else
 layout(push_constant) uniform PushFrame { Frame frame; };
 #endif

@@ -176,6 +176,7 @@ void trace_count_end() {
         }
     }
 }
+
 #endif
 
 // Spawned rays start this fraction of the hit point's largest coordinate off the surface: 2^-16,
@@ -700,5 +701,33 @@ TraceItem trace_primary_item(vec3 origin, vec3 dir, float t_min, float t_max) {
     item.local = vec3(0.0);
     return item;
 }
+
+#ifdef TRACE_COUNT_RAYS
+// The entry of level_rays after its levels (src/passes/trace.rs's LEVELS) where a kernel says that
+// llvmpipe cut its loops short (trace_loop_check).
+const uint TRACE_LOOP_CHECK_ENTRY = 65u;
+
+// Whether this invocation's loops ran to their end. llvmpipe (Mesa 22.3, lp_bld_ir_common.c's
+// lp_exec_endloop) counts every turn of every loop of an invocation batch against one limiter,
+// LP_MAX_TGSI_LOOP_ITERATIONS (65,535), and past it ends each loop at its next turn, silently:
+// a batch whose ray trees need more loses rays (the README's Limits). So once its work is done the
+// kernel runs a loop of trace_check_turns turns (a push constant, so the compiler keeps the loop):
+// past the limit it ends after one or two (NIR peels the first turn out of the loop), and the
+// kernel flags the frame in TRACE_LOOP_CHECK_ENTRY, which the host turns into an error rather
+// than deliver it with rays missing. Other drivers have no limiter, and the loop runs out.
+// (A batch within trace_check_turns of the limit is flagged too; it gives up nothing but those
+// few turns.)
+void trace_loop_check() {
+    uint turns = 0u;
+    do {
+        ++turns;
+    } while (turns < trace_check_turns);
+    // Not `turns < trace_check_turns`: NIR knows the loop's exit condition to be false after it,
+    // and folded that check away.
+    if (turns != trace_check_turns) {
+        level_rays[TRACE_LOOP_CHECK_ENTRY].x = 1u;
+    }
+}
+#endif
 
 #endif

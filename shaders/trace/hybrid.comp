@@ -19,7 +19,7 @@
 #define LAMPA_LIGHTS_IN_EITHER_BUFFER
 #define LAMPA_MATERIALS_AS_TEXELS
 #define LAMPA_MATERIAL_CONSTANTS
-// The frame and trace_row_stride as push constants (bindings.glsl).
+// The frame, trace_row_stride and trace_check_turns as push constants (bindings.glsl).
 #define LAMPA_TRACE_PUSH
 #include "bvh.glsl"
 #include "trace.glsl"
@@ -82,4 +82,5 @@ void main() {
         }
     }
     trace_count_end();
+    trace_loop_check();
 }

@@ -226,15 +226,26 @@ impl Pass for TracePass {
         let mut push = [0u8; PUSH_BYTES];
         let frame = bytemuck::bytes_of(input.frame);
         push[..frame.len()].copy_from_slice(frame);
-        push[frame.len()..].copy_from_slice(&row_stride(groups[1]).to_ne_bytes());
+        let f = frame.len();
+        push[f..f + 4].copy_from_slice(&row_stride(groups[1]).to_ne_bytes());
+        push[f + 4..].copy_from_slice(&LOOP_CHECK_TURNS.to_ne_bytes());
         let slot = rec.slot();
         self.compute.dispatch(rec, slot, &push, groups);
     }
 }
 
-/// The trace kernels' push constants: the frame, then `trace_row_stride` (bindings.glsl's
-/// LAMPA_TRACE_PUSH block).
-const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 4;
+/// The trace kernels' push constants: the frame, then `trace_row_stride` and
+/// `trace_check_turns` (bindings.glsl's LAMPA_TRACE_PUSH block).
+const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 8;
+
+/// The turns of the loop with which a trace kernel checks that llvmpipe's loop limiter left its
+/// loops alone (trace.glsl's `trace_loop_check`): a push constant rather than a literal, so that
+/// the compiler cannot unroll the loop away. Cut short, the loop ends after one turn or two (two:
+/// NIR peels the first out of the loop, measured with a check of 70,000 turns that ended after
+/// two), so it must run three. No more: a loop's turn costs llvmpipe about 200 instructions per
+/// batch, and 16 turns cost Whitted's frame 2.9% (three: 0.15%; `jit-instructions.sh`).
+/// tests/it/stability_traced.rs fails should a driver peel more.
+const LOOP_CHECK_TURNS: u32 = 3;
 
 /// The stride of the order the trace kernels take `rows` rows of workgroups in (trace.glsl's
 /// trace_group_begin): dispatch row y traces the image's row y * s mod rows. lavapipe gives each
@@ -285,6 +296,17 @@ pub fn camera(scene: &crate::Scene, offsets: &[(f64, f64)]) -> GpuTraceCamera {
 /// Levels of the ray tree the ray-count buffer holds: depths 0 to 64, the deepest `max_depth` the
 /// scene format allows.
 pub const LEVELS: usize = 65;
+
+/// Entries (two words each) of the ray-count buffer: the levels, then the one in which a kernel
+/// flags a batch that llvmpipe's loop limiter cut short (trace.glsl's `TRACE_LOOP_CHECK_ENTRY`,
+/// which is `LEVELS`).
+pub const COUNT_ENTRIES: usize = LEVELS + 1;
+
+/// Whether the ray-count buffer's words (`COUNT_ENTRIES` entries of two) flag a batch whose loops
+/// llvmpipe cut short, so that the frame lost rays.
+pub fn loop_limit_reached(words: &[u32]) -> bool {
+    words.get(2 * LEVELS).is_some_and(|&w| w != 0)
+}
 
 /// The rays of one level of a frame's ray tree.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]

@@ -385,6 +385,95 @@ fn a_thousand_lights_with_shadows_match_the_reference() {
 }
 
 #[test]
+fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
+    // The thousand shadowed lights above at four pixels a lane, which the plan would not choose
+    // (plan::MANY_SHADOWED_LIGHTS): on lavapipe their batches run past llvmpipe's 65,535 loop
+    // turns, which ended the loops silently and left speckles before trace.glsl's
+    // trace_loop_check. Now the frame is rendered again at fewer pixels a lane.
+    let ctx = common::context();
+    let llvmpipe = ctx.info().driver.contains("llvmpipe");
+    let scene = with_mode(&many_lights(1024), Mode::Hybrid);
+    let four = lampa::plan::PlanOptions {
+        trace_items_per_lane: Some(4),
+        ..Default::default()
+    };
+    let items = |r: &lampa::Renderer| r.trace_items_per_lane();
+    let mut renderer = lampa::Renderer::with_options(ctx.clone(), scene.clone(), four).unwrap();
+    assert_eq!(items(&renderer), Some(4));
+    let mut got = Vec::new();
+    renderer
+        .render_sequence(&[0.0, 0.25], |i, frame| {
+            got.push((i, frame));
+            Ok(())
+        })
+        .unwrap();
+    common::assert_no_validation_messages(&ctx);
+    // Each frame once, in order, whole.
+    assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), [0, 1]);
+    let want = reference(&scene);
+    for (i, frame) in &got {
+        let a = agreement(frame, &want);
+        eprintln!("frame {i}: {a:?}");
+        // a_thousand_lights_with_shadows_match_the_reference's bounds for hybrid; the speckles
+        // were what the cut loops left.
+        assert!(
+            a.speckles.is_empty(),
+            "frame {i}: speckles at {:?}",
+            a.speckles
+        );
+        assert!(a.off * 200 <= a.n, "frame {i}: {a:?}");
+        assert!(a.mean < 1e-4, "frame {i}: {a:?}");
+    }
+    let timings = renderer.timings();
+    assert_eq!(timings.iter().map(|t| t.frame).collect::<Vec<_>>(), [0, 1]);
+    if llvmpipe {
+        let fewer = items(&renderer).unwrap();
+        assert!(
+            fewer < 4,
+            "the renderer fell back to fewer pixels a lane: {fewer}"
+        );
+    }
+
+    // Streamed frames are not rendered again: the error, exit status 1, and no frame.
+    let mut streamed = lampa::Renderer::with_options(ctx.clone(), scene, four).unwrap();
+    let result = streamed
+        .submit_frame(0.25, None)
+        .and_then(|_| streamed.flush());
+    common::assert_no_validation_messages(&ctx);
+    if llvmpipe {
+        let err = result.expect_err("the loop limit is reported");
+        assert!(
+            matches!(
+                err,
+                lampa::Error::LoopLimit {
+                    time: 0.25,
+                    items_per_lane: 4
+                }
+            ),
+            "{err:?}"
+        );
+        assert_eq!(err.exit_code(), 1);
+        assert!(err.to_string().contains("t = 0.25 s"), "{err}");
+        assert!(streamed.latest_frame().unwrap().is_none());
+    } else {
+        result.unwrap();
+    }
+
+    // Out of range, a plan error.
+    let options = lampa::plan::PlanOptions {
+        trace_items_per_lane: Some(lampa::plan::MAX_TRACE_ITEMS_PER_LANE + 1),
+        ..Default::default()
+    };
+    let err = lampa::Renderer::with_options(ctx, many_lights(2), options)
+        .err()
+        .unwrap();
+    assert!(
+        err.to_string().contains("trace_items_per_lane = 17"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_thousand_lights_in_raster_pixel_shading_match_the_reference() {
     // The fragment stage reads its lights as texels (bindings.glsl's LAMPA_LIGHTS_AS_TEXELS), so
     // more than a uniform buffer holds (585 on lavapipe) render.
