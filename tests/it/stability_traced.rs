@@ -459,6 +459,35 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         result.unwrap();
     }
 
+    // Past the limit at one pixel a lane too (2560 lights, which the plan gives one): nothing
+    // left to fall back on, so the error, exit status 1, and no frame.
+    let scene = with_mode(&many_lights(2560), Mode::Hybrid);
+    let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+    assert_eq!(items(&renderer), Some(1));
+    let mut delivered = 0;
+    let result = renderer.render_each(&[0.5], |_, _| {
+        delivered += 1;
+        Ok(())
+    });
+    common::assert_no_validation_messages(&ctx);
+    if llvmpipe {
+        let err = result.expect_err("the loop limit is reported");
+        assert!(
+            matches!(
+                err,
+                lampa::Error::LoopLimit {
+                    time: 0.5,
+                    items_per_lane: 1
+                }
+            ),
+            "{err:?}"
+        );
+        assert!(err.to_string().contains("lower render.max_depth"), "{err}");
+        assert_eq!(delivered, 0);
+    } else {
+        result.unwrap();
+    }
+
     // Out of range, a plan error.
     let options = lampa::plan::PlanOptions {
         trace_items_per_lane: Some(lampa::plan::MAX_TRACE_ITEMS_PER_LANE + 1),
