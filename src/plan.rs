@@ -1421,7 +1421,8 @@ fn bvh_stack_size(depth: u32) -> u32 {
 pub const TRACE_ITEMS_PER_LANE: u32 = 4;
 
 /// The most lights a scene with shadows may have and still get [`TRACE_ITEMS_PER_LANE`] pixels
-/// per invocation; past it each invocation takes one. llvmpipe (Mesa 22.3) cuts every loop of an
+/// per invocation; past it each invocation takes one. A first guess, which spares such a scene a
+/// frame traced twice: the kernels check the limit (trace.glsl's `trace_loop_check`). llvmpipe (Mesa 22.3) cuts every loop of an
 /// invocation batch short once its loops together have run 65,535 turns
 /// (`LP_MAX_TGSI_LOOP_ITERATIONS`, the README's Limits), and every hit runs the light loop once per
 /// light with a shadow walk inside: 1024 shadowed lights over a tessellated ball in hybrid mode,
@@ -2251,8 +2252,6 @@ mod tests {
         .unwrap()
     }
 
-    /// Many shadowed lights take one pixel per invocation (lavapipe's loop limit); without
-    /// shadows, or with few lights, the usual number.
     /// Eight pixels a lane for raytrace mode's small trees, four for hybrid mode and deep glass,
     /// one for many shadowed lights (lavapipe's loop limit).
     #[test]

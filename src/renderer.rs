@@ -557,6 +557,11 @@ impl Renderer {
     ///
     /// Each frame is the caller's to keep; [`Renderer::render_each`] lends them instead and
     /// allocates no frame per frame.
+    ///
+    /// On lavapipe, a frame whose trace pass ran past llvmpipe's loop limit is not handed on:
+    /// it is traced again with half as many pixels per invocation, and the renderer keeps that
+    /// (re-planned as [`Renderer::replan`] does; [`Renderer::trace_items_per_lane`] says how
+    /// many). At one pixel per invocation the frame is an [`Error::LoopLimit`] instead.
     pub fn render_sequence(
         &mut self,
         times: &[f64],
@@ -626,7 +631,9 @@ impl Renderer {
     /// When the slot still holds a frame in flight, it is waited for first and its timing
     /// returned (as [`Renderer::reclaim`] would have). Frames are collected in submission order;
     /// [`Renderer::flush`] collects those still in flight. A plan with jittered passes is
-    /// averaged on the host and cannot be streamed: [`Error::Usage`].
+    /// averaged on the host and cannot be streamed: [`Error::Usage`]. A streamed frame whose
+    /// trace pass ran past lavapipe's loop limit is not traced again, as
+    /// [`Renderer::render_sequence`] does: its collection is an [`Error::LoopLimit`].
     ///
     /// ```no_run
     /// # fn main() -> Result<(), lampa::Error> {

@@ -164,7 +164,8 @@ layout(push_constant) uniform PushFrame { Frame frame; uint draw_material; uint 
 #elif defined(LAMPA_TRACE_PUSH)
 // The trace kernels get the stride of their rows' order after the frame (trace.glsl's
 // trace_group_begin; src/passes/trace.rs's row_stride computes it once per dispatch), then the
-// turns of trace_loop_check's loop (always 2, a value the compiler cannot fold).
+// turns of trace_loop_check's loop (3, src/passes/trace.rs's LOOP_CHECK_TURNS: a value the
+// compiler cannot fold).
 layout(push_constant) uniform PushFrame { Frame frame; uint trace_row_stride; uint trace_check_turns; };
 #else
 layout(push_constant) uniform PushFrame { Frame frame; };

@@ -176,7 +176,6 @@ void trace_count_end() {
         }
     }
 }
-
 #endif
 
 // Spawned rays start this fraction of the hit point's largest coordinate off the surface: 2^-16,

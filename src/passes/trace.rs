@@ -242,7 +242,7 @@ const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 8;
 /// loops alone (trace.glsl's `trace_loop_check`): a push constant rather than a literal, so that
 /// the compiler cannot unroll the loop away. Cut short, the loop ends after one turn or two (two:
 /// NIR peels the first out of the loop, measured with a check of 70,000 turns that ended after
-/// two), so it must run three. No more: a loop's turn costs llvmpipe about 200 instructions per
+/// two), so it must run three. No more: a turn of it costs llvmpipe about 225 instructions per
 /// batch, and 16 turns cost Whitted's frame 2.9% (three: 0.15%; `jit-instructions.sh`).
 /// tests/it/stability_traced.rs fails should a driver peel more.
 const LOOP_CHECK_TURNS: u32 = 3;
