@@ -764,13 +764,19 @@ impl Renderer {
     /// or fewer once a frame ran past lavapipe's loop limit: [`Error::LoopLimit`]); `None`
     /// without a trace pass.
     pub fn trace_items_per_lane(&self) -> Option<u32> {
+        self.trace_pass()?
+            .specialisation
+            .iter()
+            .find(|c| c.id == crate::shaders::spec_id::TRACE_ITEMS_PER_LANE)
+            .map(|c| c.value)
+    }
+
+    /// The plan's trace pass (raytrace or hybrid), if it has one.
+    fn trace_pass(&self) -> Option<&plan::PassPlan> {
         self.plan
             .passes
             .iter()
-            .filter(|p| matches!(p.kind, plan::PassKind::Trace | plan::PassKind::HybridTrace))
-            .flat_map(|p| &p.specialisation)
-            .find(|c| c.id == crate::shaders::spec_id::TRACE_ITEMS_PER_LANE)
-            .map(|c| c.value)
+            .find(|p| matches!(p.kind, plan::PassKind::Trace | plan::PassKind::HybridTrace))
     }
 
     /// Leaves no submission pending on resources the caller may drop, after an error.
@@ -997,12 +1003,7 @@ impl Renderer {
     /// or where the plan does not count them. [`Error::LoopLimit`] where the pass flagged a batch
     /// that lavapipe's loop limiter cut short.
     fn trace_counts(&self, slot: usize) -> Result<Option<passes::trace::RayCounts>, Error> {
-        if !self
-            .plan
-            .passes
-            .iter()
-            .any(|p| matches!(p.kind, plan::PassKind::Trace | plan::PassKind::HybridTrace))
-        {
+        if self.trace_pass().is_none() {
             return Ok(None);
         }
         let bytes = self.resources.buffer(ResourceId::RayCounts, slot).read()?;

@@ -152,6 +152,18 @@ fn check_both_modes(label: &str, scene: &Scene) {
     }
 }
 
+/// check_both_modes's bounds, for an image already compared: no speckle, at most one pixel in
+/// 200 off by 0.01, and a mean error under 1e-4.
+fn assert_within_bounds(label: &str, a: &Agreement) {
+    assert!(
+        a.speckles.is_empty(),
+        "{label}: speckles at {:?}",
+        a.speckles
+    );
+    assert!(a.off * 200 <= a.n, "{label}: {a:?}");
+    assert!(a.mean < 1e-4, "{label}: {a:?}");
+}
+
 /// A camera 0.02 above a Fresnel floor (a dielectric of index 1.5, which reflects almost all of a
 /// ray that grazes it) looking 20 units ahead through a 2-degree view: every floor pixel meets
 /// it at 89 degrees or more, the centre row at 89.94 and the rows by the horizon beyond 89.99. A
@@ -364,10 +376,8 @@ fn a_thousand_lights_with_shadows_match_the_reference() {
     let (got, want) = (gpu(&scene), reference(&scene));
     let a = agreement(&got, &want);
     eprintln!("1024 lights Hybrid: {a:?}");
-    assert!(a.speckles.is_empty(), "speckles at {:?}", a.speckles);
     // check_both_modes's bounds (measured: mean 1.4e-6, no pixel off by 0.01).
-    assert!(a.off * 200 <= a.n, "{a:?}");
-    assert!(a.mean < 1e-4, "{a:?}");
+    assert_within_bounds("1024 lights Hybrid", &a);
 
     // With vertex shading the G-buffer pass lights the vertices from a uniform buffer, as the
     // raster pass does (README's Limits: maxUniformBufferRange / 112, 585 on lavapipe): where
@@ -416,13 +426,7 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         eprintln!("frame {i}: {a:?}");
         // a_thousand_lights_with_shadows_match_the_reference's bounds for hybrid; the speckles
         // were what the cut loops left.
-        assert!(
-            a.speckles.is_empty(),
-            "frame {i}: speckles at {:?}",
-            a.speckles
-        );
-        assert!(a.off * 200 <= a.n, "frame {i}: {a:?}");
-        assert!(a.mean < 1e-4, "frame {i}: {a:?}");
+        assert_within_bounds(&format!("frame {i}"), &a);
     }
     let timings = renderer.timings();
     assert_eq!(timings.iter().map(|t| t.frame).collect::<Vec<_>>(), [0, 1]);
@@ -745,13 +749,7 @@ fn a_light_of_a_million_keeps_its_value_in_exr_and_clamps_in_png() {
         // Relative to the pixel's own brightness (see `error`): f32 keeps 1e6 to 7 digits and
         // the EXR stores the f32 as computed (measured: mean 1e-7 raytrace, 8e-6 hybrid, no
         // pixel off by 1%); check_both_modes's bounds.
-        assert!(
-            a.speckles.is_empty(),
-            "{mode}: speckles at {:?}",
-            a.speckles
-        );
-        assert!(a.off * 200 <= a.n, "{mode}: {a:?}");
-        assert!(a.mean < 1e-4, "{mode}: {a:?}");
+        assert_within_bounds(mode, &a);
         let got_peak = got
             .pixels
             .iter()
