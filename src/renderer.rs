@@ -633,7 +633,8 @@ impl Renderer {
     /// [`Renderer::flush`] collects those still in flight. A plan with jittered passes is
     /// averaged on the host and cannot be streamed: [`Error::Usage`]. A streamed frame whose
     /// trace pass ran past lavapipe's loop limit is not traced again, as
-    /// [`Renderer::render_sequence`] does: its collection is an [`Error::LoopLimit`].
+    /// [`Renderer::render_sequence`] does: its collection is an [`Error::LoopLimit`], after
+    /// which [`Renderer::halve_trace_items_per_lane`] lets the stream go on.
     ///
     /// ```no_run
     /// # fn main() -> Result<(), lampa::Error> {
@@ -750,9 +751,19 @@ impl Renderer {
             match result {
                 // The frames before it were whole and are delivered; from it on, half as many
                 // pixels per invocation (the README's Limits).
-                Err(Error::LoopLimit { items_per_lane, .. }) if items_per_lane > 1 => {
-                    self.options.trace_items_per_lane = Some(items_per_lane / 2);
-                    self.replan(self.scene.clone())?;
+                Err(
+                    e @ Error::LoopLimit {
+                        time,
+                        items_per_lane,
+                    },
+                ) => {
+                    let Some(items) = self.halve_trace_items_per_lane()? else {
+                        return Err(e);
+                    };
+                    log::info!(
+                        "the frame at t = {time} s ran past lavapipe's loop limit at \
+                         {items_per_lane} pixels per invocation: traced again at {items}"
+                    );
                     first += delivered;
                 }
                 result => return result,
@@ -769,6 +780,22 @@ impl Renderer {
             .iter()
             .find(|c| c.id == crate::shaders::spec_id::TRACE_ITEMS_PER_LANE)
             .map(|c| c.value)
+    }
+
+    /// After an [`Error::LoopLimit`], re-plans with half as many pixels per invocation of the
+    /// trace kernel, so that the frames after it fit llvmpipe's loop limit, and returns the new
+    /// number; `None`, with nothing changed, where the plan has no trace pass or its kernel takes
+    /// one pixel per invocation already. [`Renderer::render_each`] and
+    /// [`Renderer::render_sequence`] do this themselves and trace the frame again; a stream
+    /// ([`Renderer::submit_frame`], [`Renderer::reclaim`]) has lost the frame, and its other
+    /// frames in flight were abandoned with the error, so it goes on with its next submission.
+    pub fn halve_trace_items_per_lane(&mut self) -> Result<Option<u32>, Error> {
+        let Some(items) = self.trace_items_per_lane().filter(|&n| n > 1) else {
+            return Ok(None);
+        };
+        self.options.trace_items_per_lane = Some(items / 2);
+        self.replan(self.scene.clone())?;
+        Ok(Some(items / 2))
     }
 
     /// The plan's trace pass (raytrace or hybrid), if it has one.

@@ -340,12 +340,38 @@ struct App {
     error: Option<Error>,
 }
 
+/// A streamed frame that ran past lavapipe's loop limit (the README's Limits) costs that frame,
+/// not the session: the renderer re-plans with fewer pixels per invocation, as `lampa render`
+/// does, and the frames after it are whole. Any other error, or the limit at one pixel per
+/// invocation, ends the session.
+fn recover_from_loop_limit(renderer: &mut Renderer, e: Error) -> Result<(), Error> {
+    let Error::LoopLimit {
+        time,
+        items_per_lane,
+    } = e
+    else {
+        return Err(e);
+    };
+    match renderer.halve_trace_items_per_lane()? {
+        Some(items) => {
+            log::warn!(
+                "the frame at t = {time} s ran past lavapipe's loop limit at {items_per_lane} \
+                 pixels per invocation, so it (and a frame in flight after it) was shown with \
+                 rays missing; the frames from now on take {items}"
+            );
+            Ok(())
+        }
+        None => Err(e),
+    }
+}
+
 impl App {
     /// Collects the renderer's frames in flight, their timings into the title's numbers.
     fn flush_renderer(&mut self) -> Result<(), Error> {
         if let Some(renderer) = &mut self.renderer {
-            for timing in renderer.flush()? {
-                self.collected(timing);
+            match renderer.flush() {
+                Ok(timings) => timings.into_iter().for_each(|t| self.collected(t)),
+                Err(e) => recover_from_loop_limit(renderer, e)?,
             }
         }
         Ok(())
@@ -582,8 +608,15 @@ impl App {
         // again: that frame's submission was the one waiting on it.
         let renderer = self.renderer.as_mut().expect("just built");
         let slot = renderer.next_slot();
-        if let Some(timing) = renderer.reclaim()? {
-            self.collected(timing);
+        match renderer.reclaim() {
+            Ok(Some(timing)) => self.collected(timing),
+            Ok(None) => {}
+            Err(e) => {
+                // That frame is lost (it was presented with rays missing, as may the frame in
+                // flight after it, which the error abandoned); the next redraw, which the event
+                // loop asks for, submits anew.
+                return recover_from_loop_limit(renderer, e);
+            }
         }
         let Some(acquired) = self.swapchain.as_mut().expect("made").acquire(slot)? else {
             self.swapchain_dirty = true;

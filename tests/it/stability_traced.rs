@@ -438,7 +438,8 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         );
     }
 
-    // Streamed frames are not rendered again: the error, exit status 1, and no frame.
+    // Streamed frames are not rendered again: the error, exit status 1, and no frame. Then the
+    // stream goes on at half as many pixels a lane (what `lampa view` does), whole again.
     let mut streamed = lampa::Renderer::with_options(ctx.clone(), scene, four).unwrap();
     let result = streamed
         .submit_frame(0.25, None)
@@ -459,6 +460,20 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         assert_eq!(err.exit_code(), 1);
         assert!(err.to_string().contains("t = 0.25 s"), "{err}");
         assert!(streamed.latest_frame().unwrap().is_none());
+        assert_eq!(streamed.halve_trace_items_per_lane().unwrap(), Some(2));
+        assert_eq!(items(&streamed), Some(2));
+        // Two frames in flight at once, as a window streams them.
+        streamed.submit_frame(0.0, None).unwrap();
+        streamed.submit_frame(0.25, None).unwrap();
+        let done = streamed.flush().unwrap();
+        assert_eq!(done.iter().map(|t| t.time).collect::<Vec<_>>(), [0.0, 0.25]);
+        let frame = streamed
+            .latest_frame()
+            .unwrap()
+            .expect("the stream went on")
+            .clone();
+        common::assert_no_validation_messages(&ctx);
+        assert_within_bounds("the stream after halving", &agreement(&frame, &want));
     } else {
         result.unwrap();
     }
@@ -467,6 +482,8 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
     // left to fall back on, so the error, exit status 1, and no frame.
     let scene = with_mode(&many_lights(2560), Mode::Hybrid);
     let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+    assert_eq!(items(&renderer), Some(1));
+    assert_eq!(renderer.halve_trace_items_per_lane().unwrap(), None);
     assert_eq!(items(&renderer), Some(1));
     let mut delivered = 0;
     let result = renderer.render_each(&[0.5], |_, _| {

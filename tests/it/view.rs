@@ -487,3 +487,71 @@ fn without_a_display_or_with_a_bad_script_view_says_why_and_opens_nothing() {
         "{err}"
     );
 }
+
+/// Twenty glass balls under a ring of `lights` shadowed point lights, in hybrid mode to
+/// `max_depth` 8: a legal scene whose batches run past lavapipe's loop limit at the plan's four
+/// pixels a lane (hybrid mode's; the glass's ray trees and a shadow walk per light per hit), and
+/// fit it at two.
+fn glass_among_lights(lights: usize) -> String {
+    let mut text = String::from(
+        "[output]\nwidth = 128\nheight = 96\n\
+         [camera]\neye = [0, 3, 9]\ntarget = [0, 1, 0]\nfov_y = 45\n\
+         [render]\nmode = \"hybrid\"\nmax_depth = 8\nshadows = true\n\
+         [[material]]\nname = \"glass\"\ndiffuse = [0.1, 0.1, 0.1]\nspecular = [0.5, 0.5, 0.5]\n\
+         shininess = 50\nior = 1.5\ntransparent = true\n\
+         [[material]]\nname = \"floor\"\ndiffuse = [0.6, 0.6, 0.6]\n\
+         [[object]]\nplane = { center = [0, 0, 0], normal = [0, 1, 0], size = [20, 20] }\n\
+         material = \"floor\"\n",
+    );
+    for i in 0..lights {
+        let a = std::f64::consts::TAU * i as f64 / lights as f64;
+        text += &format!(
+            "[[light]]\ntype = \"point\"\nposition = [{}, {}, {}]\n\
+             diffuse = [0.02, 0.02, 0.02]\nspecular = [0.02, 0.02, 0.02]\n",
+            6.0 * a.cos(),
+            4 + i % 4,
+            6.0 * a.sin()
+        );
+    }
+    for i in 0..5 {
+        for j in 0..4 {
+            text += &format!(
+                "[[object]]\nsphere = {{ center = [{}, 0.5, {}], radius = 0.45 }}\n\
+                 material = \"glass\"\n",
+                i as f64 - 2.0,
+                j as f64 - 1.5
+            );
+        }
+    }
+    text
+}
+
+#[test]
+fn a_frame_past_lavapipes_loop_limit_costs_the_view_that_frame_not_the_session() {
+    let Some(display) = display() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("glass.toml");
+    std::fs::write(&scene, glass_among_lights(16)).unwrap();
+    std::fs::write(
+        dir.path().join("session.txt"),
+        "8 screenshot shot.png\n9 quit\n",
+    )
+    .unwrap();
+    // Before, the first frame's error ended the session (exit status 1).
+    let (_, err) = run_script(&display, dir.path(), &scene, (128, 96));
+    let ctx = crate::common::context();
+    if ctx.info().driver.contains("llvmpipe") {
+        assert!(
+            err.iter()
+                .any(|l| l.contains("loop limit at 4 pixels per invocation")
+                    && l.contains("from now on take 2")),
+            "the view said it lowered the pixels per invocation: {err:?}"
+        );
+    }
+    // The frames after it are whole: the screenshot is `lampa render` of its scene file, which
+    // traces the failing frame again itself (and at two pixels a lane, byte for byte the same).
+    let toml_path = dir.path().join("shot.toml");
+    let toml = std::fs::read_to_string(&toml_path).unwrap();
+    let shot = lampa::scene::load_scene(&toml_path).unwrap();
+    assert_shot_is_offscreen(&dir.path().join("shot.png"), &shot, shot_time(&toml));
+}
