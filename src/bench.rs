@@ -166,6 +166,10 @@ pub struct BenchReport {
     /// choice, or fewer where a frame ran past lavapipe's loop limit and was traced again
     /// ([`Error::LoopLimit`]); `None` for plans that trace nothing.
     pub trace_items_per_lane: Option<u32>,
+    /// The dispatches the trace pass shared each timed frame's lights out among: 1, or more
+    /// where a frame at one pixel per invocation still ran past lavapipe's loop limit
+    /// ([`crate::plan::PlanOptions::light_groups`]); `None` for plans that trace nothing.
+    pub trace_light_groups: Option<u32>,
     /// Every timed frame, in order.
     pub per_frame: Vec<BenchFrame>,
 }
@@ -286,6 +290,7 @@ pub fn bench_with(
     let mut timings = renderer.take_timings();
     let plan = renderer.plan().clone();
     let trace_items_per_lane = renderer.trace_items_per_lane();
+    let trace_light_groups = renderer.trace_light_groups();
     // One renderer's resources at a time.
     drop(renderer);
     if options.count_rays && plan.bvh.is_some() {
@@ -390,6 +395,7 @@ pub fn bench_with(
         rays,
         bvh_build_ms: plan.bvh_build_ms,
         trace_items_per_lane,
+        trace_light_groups,
         per_frame,
     })
 }

@@ -104,15 +104,17 @@ pub enum Error {
     #[error(
         "the frame at t = {time} s needs more loop turns than lavapipe allows an invocation batch \
          (llvmpipe's LP_MAX_TGSI_LOOP_ITERATIONS, 65,535), so its trace pass would have lost rays \
-         ({items_per_lane} pixels per invocation); lower render.max_depth, raise \
-         render.min_weight, use fewer lights with shadows = true, or render on another Vulkan \
-         driver"
+         ({items_per_lane} pixel(s) per invocation, the lights in {light_groups} group(s)); \
+         lower render.max_depth, raise render.min_weight, or render on another Vulkan driver"
     )]
     LoopLimit {
         /// The frame's time, seconds.
         time: f64,
         /// The pixels each invocation of the trace kernel took.
         items_per_lane: u32,
+        /// The dispatches its lights were shared out among
+        /// ([`plan::PlanOptions::light_groups`]).
+        light_groups: u32,
     },
 }
 

@@ -113,6 +113,7 @@ impl Overrides {
             // bench counts in a run of its own (lampa::bench), view turns it on for its title.
             count_rays: false,
             trace_items_per_lane: None,
+            light_groups: None,
         }
     }
 }
@@ -612,12 +613,16 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             if let (Some(r), Some(rays)) = (pass.rays_per_second, &report.rays) {
                 outln!(
                     "         {:.2} Mrays/s, rays per frame: {} primary, {} secondary, {} shadow; \
-                     {} pixels per invocation",
+                     {} pixels per invocation{}",
                     r / 1e6,
                     rays.primary,
                     rays.secondary,
                     rays.shadow,
-                    report.trace_items_per_lane.unwrap_or(1)
+                    report.trace_items_per_lane.unwrap_or(1),
+                    match report.trace_light_groups.unwrap_or(1) {
+                        1 => String::new(),
+                        n => format!(", the lights in {n} groups"),
+                    }
                 )?;
                 // The ray tree level by level, so a traversal or pruning change shows as a count.
                 let levels: Vec<String> = rays
@@ -751,6 +756,7 @@ fn check(path: &Path, json: bool, no_plan: bool, output: &Path) -> anyhow::Resul
         output: kind.into(),
         count_rays: false,
         trace_items_per_lane: None,
+        light_groups: None,
     };
     let plan = lampa::plan::plan_with(
         &scene,

@@ -622,6 +622,14 @@ pub struct PlanOptions {
     /// for testing the loop limiter's check. The image is the same; only the cost differs, and
     /// on lavapipe whether a batch's ray trees fit its loop limit (the README's Limits).
     pub trace_items_per_lane: Option<u32>,
+    /// The dispatches the trace pass shares a frame's lights out among, 1 (the default) to the
+    /// plan's light count (more are taken as one light a dispatch): each traces every pixel's whole ray tree, shaded with its share of
+    /// the lights, and adds its colour to a float target (trace.glsl's `LIGHT_GROUPS`). For
+    /// lavapipe's loop limit, which a batch's shadow walks reach first (the README's Limits):
+    /// the renderer falls back on it past one pixel per invocation. The image is the same to
+    /// rounding (the sum's order); the closest-hit rays are walked once per group. No effect
+    /// on a plan without a trace pass.
+    pub light_groups: Option<u32>,
 }
 
 /// Plans `scene` for a device with `caps`, over the scene's world mesh, leaving out what changes
@@ -934,7 +942,14 @@ fn plan_over(
         });
     }
 
-    let target = colour_target(options.output, scene.output.encoding, mode, sampling);
+    let grouped = options.light_groups.is_some_and(|n| n > 1);
+    let target = colour_target(
+        options.output,
+        scene.output.encoding,
+        mode,
+        sampling,
+        grouped,
+    );
     let vertices = world.positions.len() as u64;
     let bvh = match bvh {
         Some(prepared) => prepared,
@@ -981,6 +996,19 @@ fn plan_over(
         }
         None => trace_items_per_lane(scene),
     };
+    // More groups than lights are one light a group: a renderer that fell back on groups keeps
+    // them through a re-plan (a reloaded scene in `lampa view`) that may bring fewer lights.
+    let light_groups = match options.light_groups {
+        None => 1,
+        Some(0) => {
+            return Err(PlanError::Unsupported(
+                "light_groups = 0: the trace pass shares the lights out among at least one \
+                 dispatch"
+                    .into(),
+            ))
+        }
+        Some(n) => n.min(lights.len().max(1) as u32),
+    };
     let traced = bvh.as_deref().map(|bvh| Traced {
         bvh,
         lights_uniform,
@@ -988,6 +1016,7 @@ fn plan_over(
         light: light_specialisation(scene, &lights, keep),
         count_rays: options.count_rays,
         items_per_lane,
+        light_groups,
     });
     let passes = match &traced {
         Some(traced) if hybrid => {
@@ -1267,6 +1296,9 @@ fn plan_over(
 /// `sampling`: 8 bits where the output stores 8 bits and nothing is averaged on the host (nor,
 /// in hybrid mode, composited into the target), float everywhere else.
 ///
+/// With `light_groups` (more than one, [`PlanOptions::light_groups`]) raytrace mode's target is
+/// float: each dispatch adds its colour to it.
+///
 /// In raytrace mode the kernel stores each pixel once, its samples averaged in float, into an
 /// RGBA8 UNORM storage image (no storage image takes an `_SRGB` format), encoding sRGB itself
 /// in f32 first (trace_kernel.glsl's `trace_target_texel`). On lavapipe that matched the f64
@@ -1296,6 +1328,7 @@ pub fn colour_target(
     encoding: crate::scene::Encoding,
     mode: Mode,
     sampling: Sampling,
+    light_groups: bool,
 ) -> TargetPlan {
     let float = |reason: String| TargetPlan {
         format: Format::Rgba32Float,
@@ -1317,6 +1350,13 @@ pub fn colour_target(
         FrameOutput::Png => "PNG",
         FrameOutput::Gif => "GIF",
     };
+    if mode == Mode::Raytrace && light_groups {
+        return float(
+            "the trace pass shares the lights out among dispatches (PlanOptions::light_groups), \
+             each adding its colour to the target's in float"
+                .into(),
+        );
+    }
     if mode == Mode::Raytrace && sampling.jitter_passes == 1 {
         let store = match encoding {
             crate::scene::Encoding::Linear => {
@@ -1482,6 +1522,8 @@ struct Traced<'a> {
     count_rays: bool,
     /// `TRACE_ITEMS_PER_LANE`.
     items_per_lane: u32,
+    /// `LIGHT_GROUPS` ([`PlanOptions::light_groups`]).
+    light_groups: u32,
 }
 
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
@@ -1588,6 +1630,14 @@ fn trace_specialisation(
             value,
         }),
     );
+    if traced.light_groups > 1 {
+        // Only where asked: every other plan's constants stay as they were.
+        specialisation.push(SpecConstant {
+            name: "LIGHT_GROUPS".into(),
+            id: spec_id::LIGHT_GROUPS,
+            value: traced.light_groups,
+        });
+    }
     specialisation.extend(list_specialisation(bvh));
     specialisation.extend(traced.materials.iter().cloned());
     specialisation.extend(traced.light.iter().cloned());
@@ -1752,6 +1802,9 @@ pub fn traced_code_left_out(scene: &Scene) -> Vec<LeftOut> {
     out
 }
 
+/// Raytrace mode's kernel where the lights are shared out among dispatches: it has no variants.
+pub const TRACE_GROUPED_KERNEL: &str = "trace/trace_grouped.comp";
+
 /// Raytrace mode's pass list: the trace kernel writes the colour target as a storage image, then
 /// the copy to the host. The lighting constants are the raster pass's; the trace constants are
 /// trace.glsl's and the kernel's.
@@ -1781,14 +1834,21 @@ fn trace_passes(
         PassPlan {
             name: "trace".into(),
             kind: PassKind::Trace,
-            // A list's kernel has no tree walk to compile (trace_list.comp says what it saves).
-            pipeline: if bvh.list.is_some() {
+            // A list's kernel has no tree walk to compile (trace_list.comp says what it saves);
+            // one that adds light groups reads its target (trace_grouped.comp).
+            pipeline: if traced.light_groups > 1 {
+                TRACE_GROUPED_KERNEL
+            } else if bvh.list.is_some() {
                 "trace/trace_list.comp"
             } else {
                 "trace/trace.comp"
             }
             .into(),
-            defines: trace_variant(&specialisation),
+            defines: if traced.light_groups > 1 {
+                Vec::new()
+            } else {
+                trace_variant(&specialisation)
+            },
             specialisation,
             uses: vec![
                 // As a uniform and as a storage buffer (the kernel reads one, see LIGHTS_UNIFORM).
@@ -1805,7 +1865,15 @@ fn trace_passes(
                 // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
                 u(RayCounts, TransferWrite),
                 u(RayCounts, ComputeStorageReadWrite),
-                u(Colour, ComputeStorageWrite),
+                // Light groups add to what the dispatch before wrote.
+                u(
+                    Colour,
+                    if traced.light_groups > 1 {
+                        ComputeStorageReadWrite
+                    } else {
+                        ComputeStorageWrite
+                    },
+                ),
             ],
         },
         PassPlan {
@@ -1892,7 +1960,15 @@ fn hybrid_passes(
                 u(GBufferNormals, ComputeStorageRead),
                 u(RayCounts, TransferWrite),
                 u(RayCounts, ComputeStorageReadWrite),
-                u(Colour, colour),
+                // Light groups add to what the dispatch before wrote.
+                u(
+                    Colour,
+                    if traced.light_groups > 1 {
+                        ComputeStorageReadWrite
+                    } else {
+                        colour
+                    },
+                ),
             ],
         },
         PassPlan {
@@ -2254,6 +2330,69 @@ mod tests {
 
     /// Eight pixels a lane for raytrace mode's small trees, four for hybrid mode and deep glass,
     /// one for many shadowed lights (lavapipe's loop limit).
+    #[test]
+    fn light_groups_take_a_float_target_that_each_dispatch_adds_to() {
+        let mut text = String::from(
+            "[output]\nwidth = 64\nheight = 48\n[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n\
+             [render]\nmode = \"raytrace\"\nshadows = true\n[[material]]\nname = \"m\"\n",
+        );
+        for i in 0..5 {
+            text += &format!("[[light]]\ntype = \"point\"\nposition = [{i}, 1, 1]\n");
+        }
+        text += "[[object]]\nsphere = { center = [0, 0, 0], radius = 1 }\nmaterial = \"m\"\n";
+        let s = scene(&text);
+        let world = crate::scene::tessellate::build_world(&s);
+        let caps = DeviceCaps::unlimited();
+        let with = |mode: Mode, groups: Option<u32>| {
+            let mut s = s.clone();
+            s.render.mode = mode;
+            let options = PlanOptions {
+                output: FrameOutput::Png,
+                light_groups: groups,
+                ..Default::default()
+            };
+            plan_with(&s, &caps, &world, options)
+        };
+        let trace = |p: &Plan| p.passes.iter().find(|p| p.name == "trace").unwrap().clone();
+        let groups = |p: &PassPlan| {
+            p.specialisation
+                .iter()
+                .find(|c| c.id == spec_id::LIGHT_GROUPS)
+                .map(|c| c.value)
+        };
+        let colour = |p: &PassPlan| {
+            p.uses
+                .iter()
+                .find(|u| u.resource == ResourceId::Colour)
+                .unwrap()
+                .access
+        };
+        // Without groups: the list kernel, an 8-bit target for a PNG, no LIGHT_GROUPS constant.
+        let one = with(Mode::Raytrace, None).unwrap();
+        assert_eq!(trace(&one).pipeline, "trace/trace_list.comp");
+        assert_eq!(one.target.format, Format::Rgba8Unorm);
+        assert_eq!(groups(&trace(&one)), None);
+        assert_eq!(with(Mode::Raytrace, Some(1)).unwrap().passes, one.passes);
+        // With: the kernel that reads its target, which is float, read and written.
+        let three = with(Mode::Raytrace, Some(3)).unwrap();
+        assert_eq!(trace(&three).pipeline, TRACE_GROUPED_KERNEL);
+        assert!(trace(&three).defines.is_empty(), "it has no variants");
+        assert_eq!(three.target.format, Format::Rgba32Float);
+        assert!(three.target.reason.contains("light_groups"));
+        assert_eq!(groups(&trace(&three)), Some(3));
+        assert_eq!(colour(&trace(&three)), Access::ComputeStorageReadWrite);
+        // Hybrid keeps its kernel and float target; the trace pass reads what it adds to.
+        let hybrid = with(Mode::Hybrid, Some(5)).unwrap();
+        assert_eq!(trace(&hybrid).pipeline, "trace/hybrid.comp");
+        assert_eq!(groups(&trace(&hybrid)), Some(5));
+        assert_eq!(colour(&trace(&hybrid)), Access::ComputeStorageReadWrite);
+        // At most one light a group; none is an error.
+        let six = with(Mode::Raytrace, Some(6)).unwrap();
+        assert_eq!(groups(&trace(&six)), Some(5));
+        let err = with(Mode::Raytrace, Some(0)).unwrap_err().to_string();
+        assert!(err.contains("light_groups = 0"), "{err}");
+    }
+
     #[test]
     fn items_per_lane_follow_the_mode_the_trees_and_the_shadowed_lights() {
         let with = |mode: &str, lights: usize, shadows: bool, glass: bool, depth: u32| {

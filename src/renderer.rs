@@ -634,7 +634,7 @@ impl Renderer {
     /// averaged on the host and cannot be streamed: [`Error::Usage`]. A streamed frame whose
     /// trace pass ran past lavapipe's loop limit is not traced again, as
     /// [`Renderer::render_sequence`] does: its collection is an [`Error::LoopLimit`], after
-    /// which [`Renderer::halve_trace_items_per_lane`] lets the stream go on.
+    /// which [`Renderer::split_trace_work`] lets the stream go on.
     ///
     /// ```no_run
     /// # fn main() -> Result<(), lampa::Error> {
@@ -749,20 +749,17 @@ impl Renderer {
                 self.abandon();
             }
             match result {
-                // The frames before it were whole and are delivered; from it on, half as many
-                // pixels per invocation (the README's Limits).
-                Err(
-                    e @ Error::LoopLimit {
-                        time,
-                        items_per_lane,
-                    },
-                ) => {
-                    let Some(items) = self.halve_trace_items_per_lane()? else {
+                // The frames before it were whole and are delivered; from it on, the work split
+                // further (the README's Limits).
+                Err(e @ Error::LoopLimit { time, .. }) => {
+                    let was = self.trace_work();
+                    if !self.split_trace_work()? {
                         return Err(e);
-                    };
+                    }
                     log::info!(
-                        "the frame at t = {time} s ran past lavapipe's loop limit at \
-                         {items_per_lane} pixels per invocation: traced again at {items}"
+                        "the frame at t = {time} s ran past lavapipe's loop limit at {was}: \
+                         traced again at {}",
+                        self.trace_work()
                     );
                     first += delivered;
                 }
@@ -782,20 +779,63 @@ impl Renderer {
             .map(|c| c.value)
     }
 
-    /// After an [`Error::LoopLimit`], re-plans with half as many pixels per invocation of the
-    /// trace kernel, so that the frames after it fit llvmpipe's loop limit, and returns the new
-    /// number; `None`, with nothing changed, where the plan has no trace pass or its kernel takes
-    /// one pixel per invocation already. [`Renderer::render_each`] and
-    /// [`Renderer::render_sequence`] do this themselves and trace the frame again; a stream
-    /// ([`Renderer::submit_frame`], [`Renderer::reclaim`]) has lost the frame, and its other
-    /// frames in flight were abandoned with the error, so it goes on with its next submission.
-    pub fn halve_trace_items_per_lane(&mut self) -> Result<Option<u32>, Error> {
-        let Some(items) = self.trace_items_per_lane().filter(|&n| n > 1) else {
-            return Ok(None);
+    /// The dispatches the trace pass shares a frame's lights out among
+    /// ([`plan::PlanOptions::light_groups`]: 1 but after a fallback past lavapipe's loop limit);
+    /// `None` without a trace pass.
+    pub fn trace_light_groups(&self) -> Option<u32> {
+        let pass = self.trace_pass()?;
+        Some(
+            pass.specialisation
+                .iter()
+                .find(|c| c.id == crate::shaders::spec_id::LIGHT_GROUPS)
+                .map_or(1, |c| c.value),
+        )
+    }
+
+    /// After an [`Error::LoopLimit`], re-plans so that each invocation batch of the trace kernel
+    /// runs fewer loop turns: half as many pixels per invocation while it takes more than one,
+    /// then twice as many light groups (each dispatch shades a share of the lights,
+    /// [`plan::PlanOptions::light_groups`]) up to one light a group. Returns whether it could;
+    /// `false`, with nothing changed, without a trace pass or with nothing left to split.
+    /// [`Renderer::render_each`] and [`Renderer::render_sequence`] do this themselves and trace
+    /// the frame again; a stream ([`Renderer::submit_frame`], [`Renderer::reclaim`]) has lost the
+    /// frame, and its other frames in flight were abandoned with the error, so it goes on with
+    /// its next submission.
+    pub fn split_trace_work(&mut self) -> Result<bool, Error> {
+        let (Some(items), Some(groups)) = (self.trace_items_per_lane(), self.trace_light_groups())
+        else {
+            return Ok(false);
         };
-        self.options.trace_items_per_lane = Some(items / 2);
+        let lights = self.plan_light_count();
+        if items > 1 {
+            self.options.trace_items_per_lane = Some(items / 2);
+        } else if groups < lights {
+            self.options.light_groups = Some((groups * 2).min(lights));
+        } else {
+            return Ok(false);
+        }
         self.replan(self.scene.clone())?;
-        Ok(Some(items / 2))
+        Ok(true)
+    }
+
+    /// How the trace kernel splits its work, in words, for the fallback's log line.
+    fn trace_work(&self) -> String {
+        let items = self.trace_items_per_lane().unwrap_or(1);
+        match self.trace_light_groups().unwrap_or(1) {
+            1 => format!("{items} pixel(s) per invocation"),
+            groups => format!("{items} pixel(s) per invocation and {groups} light groups"),
+        }
+    }
+
+    /// The lights the plan uploads (`LIGHT_COUNT`: the scene's, less any it leaves out).
+    fn plan_light_count(&self) -> u32 {
+        self.trace_pass()
+            .and_then(|p| {
+                p.specialisation
+                    .iter()
+                    .find(|c| c.id == crate::shaders::spec_id::LIGHT_COUNT)
+            })
+            .map_or(0, |c| c.value)
     }
 
     /// The plan's trace pass (raytrace or hybrid), if it has one.
@@ -1043,6 +1083,7 @@ impl Renderer {
             return Err(Error::LoopLimit {
                 time: self.slot_times[slot],
                 items_per_lane: self.trace_items_per_lane().unwrap_or(1),
+                light_groups: self.trace_light_groups().unwrap_or(1),
             });
         }
         Ok(self

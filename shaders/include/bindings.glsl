@@ -165,8 +165,15 @@ layout(push_constant) uniform PushFrame { Frame frame; uint draw_material; uint 
 // The trace kernels get the stride of their rows' order after the frame (trace.glsl's
 // trace_group_begin; src/passes/trace.rs's row_stride computes it once per dispatch), then the
 // turns of trace_loop_check's loop (3, src/passes/trace.rs's LOOP_CHECK_TURNS: a value the
-// compiler cannot fold).
-layout(push_constant) uniform PushFrame { Frame frame; uint trace_row_stride; uint trace_check_turns; };
+// compiler cannot fold), then the dispatch's lights where a frame's are shared out among several
+// (trace.glsl's LIGHT_GROUPS).
+layout(push_constant) uniform PushFrame {
+    Frame frame;
+    uint trace_row_stride;
+    uint trace_check_turns;
+    uint trace_light_first;
+    uint trace_light_end;
+};
 #else
 layout(push_constant) uniform PushFrame { Frame frame; };
 #endif

@@ -44,6 +44,32 @@ layout(constant_id = 23) const bool HAS_EXACT_FRESNEL = true;
 #endif
 // The items each invocation of a trace kernel takes in turn (the plan's TRACE_ITEMS_PER_LANE).
 layout(constant_id = 24) const uint TRACE_ITEMS_PER_LANE = 1u;
+// The dispatches a frame's lights are shared out among (the plan's light_groups): 1 but where
+// lavapipe's loop limit calls for more (the README's Limits). Each dispatch traces every pixel's
+// whole ray tree and shades it with lights trace_light_first .. trace_light_end - 1 only (push
+// constants), and the kernel adds its colour to the target's: the Trace is linear in the lights,
+// so the sum is the frame, to rounding. What no light gives (emission, the global ambient term,
+// the background, hybrid's Gouraud colour) and the closest-hit rays' counts belong to the first.
+layout(constant_id = 29) const uint LIGHT_GROUPS = 1u;
+const bool TRACE_GROUPED = LIGHT_GROUPS > 1u;
+
+// The dispatch's lights: every light but in a kernel with the trace push constants
+// (LAMPA_TRACE_PUSH, bindings.glsl) of a grouped plan. Products with the constant rather than
+// `TRACE_GROUPED ? trace_light_first : 0u`: glslang makes that a branch, and the kernels of
+// plans without groups then ran 0.7% more instructions (Whitted's, `jit-instructions.sh`); the
+// products fold to the constants and the kernels are the same to the instruction.
+#ifdef LAMPA_TRACE_PUSH
+#define TRACE_LIGHT_FIRST (trace_light_first * uint(TRACE_GROUPED))
+#define TRACE_LIGHT_END (LIGHT_COUNT + (trace_light_end - LIGHT_COUNT) * uint(TRACE_GROUPED))
+#else
+#define TRACE_LIGHT_FIRST 0u
+#define TRACE_LIGHT_END LIGHT_COUNT
+#endif
+
+// Whether this dispatch is a frame's first (or only) one.
+bool trace_first_group() {
+    return TRACE_LIGHT_FIRST == 0u;
+}
 
 // The most entries a local array is read or written through an unrolled compare-and-select
 // ladder (trace_push) rather than at a per-lane index: llvmpipe runs every step of the ladder, so
@@ -116,6 +142,8 @@ void trace_count(uint depth, uint closest, uint shadows) {
     if (!COUNT_RAYS) {
         return;
     }
+    // Every group walks the same closest-hit rays; the first counts them.
+    closest = trace_first_group() ? closest : 0u;
     if (TRACE_LEVEL_LADDER == 0u) {
         trace_level_rays[depth] += uvec2(closest, shadows);
     }
@@ -191,7 +219,7 @@ const float SPAWN_OFFSET = 1.0 / 65536.0;
 const float TRACE_INFINITY = uintBitsToFloat(0x7f800000u);
 
 vec3 trace_background() {
-    return vec3(BACKGROUND_R, BACKGROUND_G, BACKGROUND_B);
+    return trace_first_group() ? vec3(BACKGROUND_R, BACKGROUND_G, BACKGROUND_B) : vec3(0.0);
 }
 
 // The spawn point for a ray leaving the surface at p (geometric normal g) along dir: p pushed
@@ -206,7 +234,9 @@ vec3 offset_ray_origin(vec3 p, vec3 g, vec3 dir) {
 // with SHADOWS, a light whose diffuse and specular terms can be non-zero is tested with a shadow
 // ray, and where anything lies between x and the light, the light keeps only its ambient term.
 vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
-    vec3 colour = m.emission.xyz + m.ambient.xyz * frame.global_ambient.xyz;
+    vec3 colour = trace_first_group()
+        ? m.emission.xyz + m.ambient.xyz * frame.global_ambient.xyz
+        : vec3(0.0);
     // A do-while, its test at the end (bvh_walk's leaf loop says why): as a for loop, which
     // lavapipe kept a loop with two lights or more, its whole body, the shadow walk included, ran
     // once more with every lane masked (glass.toml's trace pass 197-219 -> 169-182 ms). Not
@@ -215,8 +245,9 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
     // than none, and mirrors.toml's trace pass about 1.5% longer. A second call site for a single
     // light took lavapipe 10 ms longer to build the bunny's kernel (setup_ms 57-70 -> 67-88),
     // which costs its process more than that.
-    uint i = 0u;
-    if (LIGHT_COUNT > 0u) {
+    uint i = TRACE_LIGHT_FIRST;
+    uint end = TRACE_LIGHT_END;
+    if (LIGHT_COUNT > 0u && i < end) {
         [[dont_unroll]] do {
             Light light = light_at(i);
             vec3 ambient_only;
@@ -251,7 +282,7 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
                 }
             }
             colour += full;
-        } while (++i < LIGHT_COUNT);
+        } while (++i < end);
     }
     return colour;
 }

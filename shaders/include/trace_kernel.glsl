@@ -48,7 +48,14 @@ layout(std140, set = 0, binding = 5) uniform TraceCamera {
 // lanes per 32-bit word: 11% of a Whitted frame's samples, most of them write misses, with the
 // float target). Declared without a format (shaderStorageImageWriteWithoutFormat), so that one
 // kernel writes either; llvmpipe compiles the store for the bound view's format.
+#ifdef LAMPA_TRACE_FLOAT_TARGET
+// A kernel whose lights are shared out among dispatches (trace_grouped.comp) adds to the float
+// target, so it reads it too, which needs the format (lavapipe has no
+// shaderStorageImageReadWithoutFormat).
+layout(set = 0, binding = 7, rgba32f) uniform image2D colour_target;
+#else
 layout(set = 0, binding = 7) writeonly uniform image2D colour_target;
+#endif
 
 // What the target stores (plan.rs's trace_target_encoding): 0 floats, the colour as traced; 1
 // 8-bit linear, which the UNORM store clamps and rounds as capture.rs's encoder does; 2 8-bit sRGB,
@@ -118,7 +125,12 @@ void main() {
     [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
         uvec2 pixel = trace_item_pixel(q);
         if (pixel.x < uint(camera_size.x) && pixel.y < uint(camera_size.y)) {
+#ifdef LAMPA_TRACE_FLOAT_TARGET
+            vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_target, ivec2(pixel));
+            imageStore(colour_target, ivec2(pixel), vec4(before.xyz + trace_kept[q], 1.0));
+#else
             imageStore(colour_target, ivec2(pixel), trace_target_texel(trace_kept[q]));
+#endif
         }
     }
 #ifdef TRACE_COUNT_RAYS

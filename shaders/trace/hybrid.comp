@@ -60,7 +60,9 @@ bool trace_item_begin(uint k, out TraceItem item) {
     // which has no per-light terms left to shadow.
     item.view = LOCAL_VIEWER ? -dir : frame.view_back.xyz;
     item.given_local = VERTEX_SHADING;
-    item.local = VERTEX_SHADING ? imageLoad(colour_target, at).xyz : vec3(0.0);
+    // (Only the first of a frame's light groups: the target holds the groups' sum after it.)
+    item.local = VERTEX_SHADING && trace_first_group() ? imageLoad(colour_target, at).xyz
+                                                       : vec3(0.0);
     return k < TRACE_ITEMS_PER_LANE && all(lessThan(pixel, size));
 }
 
@@ -78,7 +80,8 @@ void main() {
     [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
         ivec2 pixel = ivec2(trace_item_pixel(q));
         if (all(lessThan(pixel, size))) {
-            imageStore(colour_target, pixel, vec4(trace_kept[q], 1.0));
+            vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_target, pixel);
+            imageStore(colour_target, pixel, vec4(before.xyz + trace_kept[q], 1.0));
         }
     }
     trace_count_end();

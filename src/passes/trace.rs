@@ -33,6 +33,9 @@ pub struct TracePass {
     extent: (u32, u32),
     /// The pixels each invocation takes (the pass's `TRACE_ITEMS_PER_LANE`).
     items_per_lane: u32,
+    /// Each dispatch's lights, first and end: one dispatch of every light but where the plan
+    /// shares them out (its `LIGHT_GROUPS`, trace.glsl's notes).
+    light_groups: Vec<(u32, u32)>,
     /// What its descriptor sets point at.
     bindings: Bindings,
 }
@@ -144,13 +147,17 @@ impl TracePass {
         let defines: Vec<&str> = pass.defines.iter().map(String::as_str).collect();
         // build.rs makes every subset of a kernel's variants (a test holds it to that); the
         // kernel with everything in renders the same image, only its pipeline builds slower.
-        let code = crate::shaders::variant(&pass.pipeline, &defines)
-            .or_else(|| crate::shaders::variant(&pass.pipeline, &[]))
-            .unwrap_or(if hybrid {
-                crate::shaders::TRACE_HYBRID_COMP
-            } else {
-                crate::shaders::TRACE_TRACE_COMP
-            });
+        let code = if pass.pipeline == crate::plan::TRACE_GROUPED_KERNEL {
+            crate::shaders::TRACE_TRACE_GROUPED_COMP
+        } else {
+            crate::shaders::variant(&pass.pipeline, &defines)
+                .or_else(|| crate::shaders::variant(&pass.pipeline, &[]))
+                .unwrap_or(if hybrid {
+                    crate::shaders::TRACE_HYBRID_COMP
+                } else {
+                    crate::shaders::TRACE_TRACE_COMP
+                })
+        };
         let mut compute = ComputePipeline::new(
             ctx,
             &ComputeDesc {
@@ -169,16 +176,24 @@ impl TracePass {
             uniforms,
         };
         bindings.bind(&mut compute, resources)?;
-        let items_per_lane = pass
-            .specialisation
-            .iter()
-            .find(|c| c.id == crate::shaders::spec_id::TRACE_ITEMS_PER_LANE)
-            .map_or(1, |c| c.value.max(1));
+        let constant = |id| {
+            pass.specialisation
+                .iter()
+                .find(|c| c.id == id)
+                .map(|c| c.value)
+        };
+        let items_per_lane =
+            constant(crate::shaders::spec_id::TRACE_ITEMS_PER_LANE).map_or(1, |n| n.max(1));
+        let lights = constant(crate::shaders::spec_id::LIGHT_COUNT).unwrap_or(0);
+        let groups = constant(crate::shaders::spec_id::LIGHT_GROUPS)
+            .map_or(1, |n| n.clamp(1, lights.max(1)));
+        let light_groups = light_group_ranges(lights, groups);
         Ok(TracePass {
             ctx: ctx.clone(),
             compute,
             extent: (plan.width, plan.height),
             items_per_lane,
+            light_groups,
             bindings,
         })
     }
@@ -228,15 +243,42 @@ impl Pass for TracePass {
         push[..frame.len()].copy_from_slice(frame);
         let f = frame.len();
         push[f..f + 4].copy_from_slice(&row_stride(groups[1]).to_ne_bytes());
-        push[f + 4..].copy_from_slice(&LOOP_CHECK_TURNS.to_ne_bytes());
+        push[f + 4..f + 8].copy_from_slice(&LOOP_CHECK_TURNS.to_ne_bytes());
         let slot = rec.slot();
-        self.compute.dispatch(rec, slot, &push, groups);
+        for (i, &(first, end)) in self.light_groups.iter().enumerate() {
+            if i > 0 {
+                // Each group adds to the colours the one before stored, and counts into the same
+                // counters.
+                let added = [vk::MemoryBarrier2::default()
+                    .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
+                    .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_WRITE)
+                    .dst_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
+                    .dst_access_mask(
+                        vk::AccessFlags2::SHADER_STORAGE_READ
+                            | vk::AccessFlags2::SHADER_STORAGE_WRITE,
+                    )];
+                rec.barrier(&vk::DependencyInfo::default().memory_barriers(&added));
+            }
+            push[f + 8..f + 12].copy_from_slice(&first.to_ne_bytes());
+            push[f + 12..].copy_from_slice(&end.to_ne_bytes());
+            self.compute.dispatch(rec, slot, &push, groups);
+        }
     }
 }
 
-/// The trace kernels' push constants: the frame, then `trace_row_stride` and
-/// `trace_check_turns` (bindings.glsl's LAMPA_TRACE_PUSH block).
-const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 8;
+/// The lights each of `groups` dispatches shades, first and end, as even as integers allow and
+/// in order; one dispatch of all `lights` (none, or one group) where they are not shared out.
+fn light_group_ranges(lights: u32, groups: u32) -> Vec<(u32, u32)> {
+    if groups <= 1 {
+        return vec![(0, lights)];
+    }
+    let at = |g: u32| (u64::from(g) * u64::from(lights) / u64::from(groups)) as u32;
+    (0..groups).map(|g| (at(g), at(g + 1))).collect()
+}
+
+/// The trace kernels' push constants: the frame, then `trace_row_stride`, `trace_check_turns`,
+/// `trace_light_first` and `trace_light_end` (bindings.glsl's LAMPA_TRACE_PUSH block).
+const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 16;
 
 /// The turns of the loop with which a trace kernel checks that llvmpipe's loop limiter left its
 /// loops alone (trace.glsl's `trace_loop_check`): a push constant rather than a literal, so that
@@ -378,6 +420,30 @@ impl RayCounts {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The groups cover every light once, in order, as evenly as integers allow.
+    #[test]
+    fn light_groups_share_the_lights_out_evenly_and_in_order() {
+        assert_eq!(light_group_ranges(0, 1), [(0, 0)]);
+        assert_eq!(light_group_ranges(7, 1), [(0, 7)]);
+        assert_eq!(light_group_ranges(5, 2), [(0, 2), (2, 5)]);
+        for lights in 1..200u32 {
+            for groups in 2..=lights.min(40) {
+                let r = light_group_ranges(lights, groups);
+                assert_eq!(r.len(), groups as usize);
+                assert_eq!((r[0].0, r[r.len() - 1].1), (0, lights));
+                for w in r.windows(2) {
+                    assert_eq!(w[0].1, w[1].0);
+                }
+                let sizes: Vec<u32> = r.iter().map(|(a, b)| b - a).collect();
+                let (lo, hi) = (sizes.iter().min().unwrap(), sizes.iter().max().unwrap());
+                assert!(
+                    *lo >= 1 && hi - lo <= 1,
+                    "{lights} lights in {groups}: {sizes:?}"
+                );
+            }
+        }
+    }
 
     /// Every row is traced exactly once in the order of every row count the scene format allows
     /// (output.height up to 65,536 at 8 pixel rows per workgroup), and the shader's remainder

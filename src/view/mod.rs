@@ -348,21 +348,23 @@ fn recover_from_loop_limit(renderer: &mut Renderer, e: Error) -> Result<(), Erro
     let Error::LoopLimit {
         time,
         items_per_lane,
+        light_groups,
     } = e
     else {
         return Err(e);
     };
-    match renderer.halve_trace_items_per_lane()? {
-        Some(items) => {
-            log::warn!(
-                "the frame at t = {time} s ran past lavapipe's loop limit at {items_per_lane} \
-                 pixels per invocation, so it (and a frame in flight after it) was shown with \
-                 rays missing; the frames from now on take {items}"
-            );
-            Ok(())
-        }
-        None => Err(e),
+    if !renderer.split_trace_work()? {
+        return Err(e);
     }
+    log::warn!(
+        "the frame at t = {time} s ran past lavapipe's loop limit at {items_per_lane} pixel(s) \
+         per invocation, the lights in {light_groups} group(s), so it (and a frame in flight \
+         after it) was shown with rays missing; the frames from now on take {} pixel(s) per \
+         invocation, the lights in {} group(s)",
+        renderer.trace_items_per_lane().unwrap_or(1),
+        renderer.trace_light_groups().unwrap_or(1)
+    );
+    Ok(())
 }
 
 impl App {

@@ -8,7 +8,7 @@
 use crate::common;
 use crate::common::scenes::{self, Ball, Stage};
 
-use lampa::scene::{Mode, Scene};
+use lampa::scene::{Mode, Scene, Shading};
 use lampa::Frame;
 
 fn with_mode(scene: &Scene, mode: Mode) -> Scene {
@@ -394,6 +394,44 @@ fn a_thousand_lights_with_shadows_match_the_reference() {
     }
 }
 
+/// One light between two facing mirrors with a glass plane between them: deep enough that no
+/// split of the work fits lavapipe's loop limit.
+const DEEP_GLASS_BETWEEN_MIRRORS: &str = r#"
+[output]
+width = 16
+height = 16
+[camera]
+eye = [0, 0, 0.9]
+target = [0, 0, -1]
+fov_y = 20
+[render]
+mode = "hybrid"
+max_depth = 64
+min_weight = 1e-9
+shadows = true
+[[light]]
+type = "point"
+position = [0, 0.5, 0]
+[[material]]
+name = "mirror"
+diffuse = [0.02, 0.02, 0.02]
+reflectance = [1, 1, 1]
+[[material]]
+name = "glass"
+diffuse = [0.02, 0.02, 0.02]
+ior = 1.5
+transparent = true
+[[object]]
+plane = { center = [0, 0, -1], normal = [0, 0, 1], size = [8, 8] }
+material = "mirror"
+[[object]]
+plane = { center = [0, 0, 1], normal = [0, 0, -1], size = [8, 8] }
+material = "mirror"
+[[object]]
+plane = { center = [0, 0, 0], normal = [0, 0, 1], size = [8, 8] }
+material = "glass"
+"#;
+
 #[test]
 fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
     // The thousand shadowed lights above at four pixels a lane, which the plan would not choose
@@ -452,7 +490,8 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
                 err,
                 lampa::Error::LoopLimit {
                     time: 0.25,
-                    items_per_lane: 4
+                    items_per_lane: 4,
+                    light_groups: 1,
                 }
             ),
             "{err:?}"
@@ -460,7 +499,7 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         assert_eq!(err.exit_code(), 1);
         assert!(err.to_string().contains("t = 0.25 s"), "{err}");
         assert!(streamed.latest_frame().unwrap().is_none());
-        assert_eq!(streamed.halve_trace_items_per_lane().unwrap(), Some(2));
+        assert!(streamed.split_trace_work().unwrap());
         assert_eq!(items(&streamed), Some(2));
         // Two frames in flight at once, as a window streams them.
         streamed.submit_frame(0.0, None).unwrap();
@@ -478,13 +517,28 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         result.unwrap();
     }
 
-    // Past the limit at one pixel a lane too (2560 lights, which the plan gives one): nothing
-    // left to fall back on, so the error, exit status 1, and no frame.
+    // Past the limit at one pixel a lane too (2560 lights, which the plan gives one): the lights
+    // are shared out among dispatches until a batch fits, and the frame is whole.
     let scene = with_mode(&many_lights(2560), Mode::Hybrid);
-    let mut renderer = lampa::Renderer::new(ctx.clone(), scene).unwrap();
+    let mut renderer = lampa::Renderer::new(ctx.clone(), scene.clone()).unwrap();
     assert_eq!(items(&renderer), Some(1));
-    assert_eq!(renderer.halve_trace_items_per_lane().unwrap(), None);
-    assert_eq!(items(&renderer), Some(1));
+    assert_eq!(renderer.trace_light_groups(), Some(1));
+    let frame = renderer.render(0.5).unwrap();
+    common::assert_no_validation_messages(&ctx);
+    if llvmpipe {
+        let groups = renderer.trace_light_groups().unwrap();
+        assert!(groups > 1, "the lights were shared out: {groups}");
+    }
+    assert_within_bounds(
+        "2560 lights in groups",
+        &agreement(&frame, &reference(&scene)),
+    );
+
+    // Nothing left to split: one light, and a ray tree no batch of one pixel a lane fits (glass
+    // between two facing mirrors to max_depth 64 and a min_weight of 1e-9: the glass splits
+    // every ray that crosses it). The error, exit status 1, and no frame.
+    let deep = Scene::from_toml_str(DEEP_GLASS_BETWEEN_MIRRORS).unwrap();
+    let mut renderer = lampa::Renderer::new(ctx.clone(), deep).unwrap();
     let mut delivered = 0;
     let result = renderer.render_each(&[0.5], |_, _| {
         delivered += 1;
@@ -498,13 +552,15 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
                 err,
                 lampa::Error::LoopLimit {
                     time: 0.5,
-                    items_per_lane: 1
+                    items_per_lane: 1,
+                    light_groups: 1,
                 }
             ),
             "{err:?}"
         );
         assert!(err.to_string().contains("lower render.max_depth"), "{err}");
         assert_eq!(delivered, 0);
+        assert!(!renderer.split_trace_work().unwrap());
     } else {
         result.unwrap();
     }
@@ -985,4 +1041,74 @@ fn a_lamp_on_a_surface_is_not_shadowed_by_it() {
             assert_eq!(a.off, 0, "{mode:?} {label} against no shadows: {a:?}");
         }
     }
+}
+
+#[test]
+fn lights_shared_out_among_dispatches_sum_to_the_frame_with_the_same_rays() {
+    // The fallback past one pixel a lane (PlanOptions::light_groups): each dispatch traces every
+    // ray tree, shaded with its share of the lights, and adds to the target. The Trace is linear
+    // in the lights, so the groups' sum is the frame to f32 rounding, and each ray is counted
+    // once: closest-hit rays by the first group, shadow rays by the group whose light they seek.
+    let ctx = common::context();
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/scenes/glass.toml");
+    let mut glass = lampa::scene::load_scene(std::path::Path::new(path)).unwrap();
+    glass.output.width = 48;
+    glass.output.height = 32;
+    assert_eq!(
+        glass.lights.len(),
+        2,
+        "glass.toml's two lights, one a group"
+    );
+    // Hybrid with vertex shading too: its primary hits' Gouraud colour is the first group's.
+    for (mode, shading) in [
+        (Mode::Raytrace, Shading::Pixel),
+        (Mode::Hybrid, Shading::Pixel),
+        (Mode::Hybrid, Shading::Vertex),
+    ] {
+        let mut scene = with_mode(&glass, mode);
+        scene.render.shading = shading;
+        let mode = (mode, shading);
+        let render = |groups| {
+            let options = lampa::plan::PlanOptions {
+                count_rays: true,
+                light_groups: groups,
+                ..Default::default()
+            };
+            let mut renderer =
+                lampa::Renderer::with_options(ctx.clone(), scene.clone(), options).unwrap();
+            let frame = renderer.render(0.0).unwrap();
+            common::assert_no_validation_messages(&ctx);
+            let rays = renderer.timings()[0].rays.clone().expect("counted");
+            (frame, rays, renderer.trace_light_groups())
+        };
+        let (whole, whole_rays, one) = render(None);
+        let (summed, summed_rays, two) = render(Some(2));
+        assert_eq!((one, two), (Some(1), Some(2)));
+        assert_eq!(
+            summed_rays, whole_rays,
+            "{mode:?}: the same rays, level by level"
+        );
+        // A sum of two f32 colours instead of one running sum: a few ulps of the pixel.
+        let worst = whole
+            .pixels
+            .iter()
+            .zip(&summed.pixels)
+            .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs() / a[c].abs().max(1e-3)))
+            .fold(0.0f32, f32::max);
+        assert!(
+            worst < 1e-5,
+            "{mode:?}: the groups' sum is off by {worst} relative"
+        );
+    }
+    // No group at all, a plan error naming the option; more than the lights, one light a group.
+    let options = |n| lampa::plan::PlanOptions {
+        light_groups: Some(n),
+        ..Default::default()
+    };
+    let err = lampa::Renderer::with_options(ctx.clone(), glass.clone(), options(0))
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("light_groups = 0"), "{err}");
+    let three = lampa::Renderer::with_options(ctx, glass, options(3)).unwrap();
+    assert_eq!(three.trace_light_groups(), Some(2));
 }

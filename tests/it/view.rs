@@ -543,8 +543,8 @@ fn a_frame_past_lavapipes_loop_limit_costs_the_view_that_frame_not_the_session()
     if ctx.info().driver.contains("llvmpipe") {
         assert!(
             err.iter()
-                .any(|l| l.contains("loop limit at 4 pixels per invocation")
-                    && l.contains("from now on take 2")),
+                .any(|l| l.contains("loop limit at 4 pixel(s) per invocation")
+                    && l.contains("from now on take 2 pixel(s)")),
             "the view said it lowered the pixels per invocation: {err:?}"
         );
     }
