@@ -1059,19 +1059,22 @@ fn lights_shared_out_among_dispatches_sum_to_the_frame_with_the_same_rays() {
         2,
         "glass.toml's two lights, one a group"
     );
-    // Hybrid with vertex shading too: its primary hits' Gouraud colour is the first group's.
-    for (mode, shading) in [
-        (Mode::Raytrace, Shading::Pixel),
-        (Mode::Hybrid, Shading::Pixel),
-        (Mode::Hybrid, Shading::Vertex),
+    // glass.toml is a list in raytrace mode; `--no-plan` (keep_everything) walks a tree. Hybrid
+    // with vertex shading too: its primary hits' Gouraud colour is the first group's.
+    for (mode, shading, keep_everything) in [
+        (Mode::Raytrace, Shading::Pixel, false),
+        (Mode::Raytrace, Shading::Pixel, true),
+        (Mode::Hybrid, Shading::Pixel, false),
+        (Mode::Hybrid, Shading::Vertex, false),
     ] {
         let mut scene = with_mode(&glass, mode);
         scene.render.shading = shading;
-        let mode = (mode, shading);
+        let mode = (mode, shading, keep_everything);
         let render = |groups| {
             let options = lampa::plan::PlanOptions {
                 count_rays: true,
                 light_groups: groups,
+                keep_everything,
                 ..Default::default()
             };
             let mut renderer =
