@@ -623,12 +623,12 @@ pub struct PlanOptions {
     /// on lavapipe whether a batch's ray trees fit its loop limit (the README's Limits).
     pub trace_items_per_lane: Option<u32>,
     /// The dispatches the trace pass shares a frame's lights out among, 1 (the default) to the
-    /// plan's light count (more are taken as one light a dispatch): each traces every pixel's whole ray tree, shaded with its share of
-    /// the lights, and adds its colour to a float target (trace.glsl's `LIGHT_GROUPS`). For
-    /// lavapipe's loop limit, which a batch's shadow walks reach first (the README's Limits):
-    /// the renderer falls back on it past one pixel per invocation. The image is the same to
-    /// rounding (the sum's order); the closest-hit rays are walked once per group. No effect
-    /// on a plan without a trace pass.
+    /// plan's light count (more are taken as one light a dispatch; 0 is a plan error): each
+    /// traces every pixel's whole ray tree, shaded with its share of the lights, and adds its
+    /// colour to a float target (trace.glsl's `LIGHT_GROUPS`). For lavapipe's loop limit, which
+    /// a batch's shadow walks reach first (the README's Limits): the renderer falls back on it
+    /// past one pixel per invocation. The image is the same to rounding (the sum's order); the
+    /// closest-hit rays are walked once per group. No effect on a plan without a trace pass.
     pub light_groups: Option<u32>,
 }
 
@@ -942,13 +942,25 @@ fn plan_over(
         });
     }
 
-    let grouped = options.light_groups.is_some_and(|n| n > 1);
+    // More groups than lights are one light a group: a renderer that fell back on groups keeps
+    // them through a re-plan (a reloaded scene in `lampa view`) that may bring fewer lights.
+    let light_groups = match options.light_groups {
+        None => 1,
+        Some(0) => {
+            return Err(PlanError::Unsupported(
+                "light_groups = 0: the trace pass shares the lights out among at least one \
+                 dispatch"
+                    .into(),
+            ))
+        }
+        Some(n) => n.min(lights.len().max(1) as u32),
+    };
     let target = colour_target(
         options.output,
         scene.output.encoding,
         mode,
         sampling,
-        grouped,
+        light_groups > 1,
     );
     let vertices = world.positions.len() as u64;
     let bvh = match bvh {
@@ -995,19 +1007,6 @@ fn plan_over(
             )))
         }
         None => trace_items_per_lane(scene),
-    };
-    // More groups than lights are one light a group: a renderer that fell back on groups keeps
-    // them through a re-plan (a reloaded scene in `lampa view`) that may bring fewer lights.
-    let light_groups = match options.light_groups {
-        None => 1,
-        Some(0) => {
-            return Err(PlanError::Unsupported(
-                "light_groups = 0: the trace pass shares the lights out among at least one \
-                 dispatch"
-                    .into(),
-            ))
-        }
-        Some(n) => n.min(lights.len().max(1) as u32),
     };
     let traced = bvh.as_deref().map(|bvh| Traced {
         bvh,
@@ -2328,8 +2327,7 @@ mod tests {
         .unwrap()
     }
 
-    /// Eight pixels a lane for raytrace mode's small trees, four for hybrid mode and deep glass,
-    /// one for many shadowed lights (lavapipe's loop limit).
+    /// Light groups: the kernel that adds to its target, a float one, and the constant.
     #[test]
     fn light_groups_take_a_float_target_that_each_dispatch_adds_to() {
         let mut text = String::from(
@@ -2393,6 +2391,8 @@ mod tests {
         assert!(err.contains("light_groups = 0"), "{err}");
     }
 
+    /// Eight pixels a lane for raytrace mode's small trees, four for hybrid mode and deep glass,
+    /// one for many shadowed lights (lavapipe's loop limit).
     #[test]
     fn items_per_lane_follow_the_mode_the_trees_and_the_shadowed_lights() {
         let with = |mode: &str, lights: usize, shadows: bool, glass: bool, depth: u32| {

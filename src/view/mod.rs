@@ -341,9 +341,9 @@ struct App {
 }
 
 /// A streamed frame that ran past lavapipe's loop limit (the README's Limits) costs that frame,
-/// not the session: the renderer re-plans with fewer pixels per invocation, as `lampa render`
-/// does, and the frames after it are whole. Any other error, or the limit at one pixel per
-/// invocation, ends the session.
+/// not the session: the renderer splits its trace work further (fewer pixels per invocation,
+/// then light groups), as `lampa render` does, and the frames after it are whole. Any other
+/// error, or the limit with nothing left to split, ends the session.
 fn recover_from_loop_limit(renderer: &mut Renderer, e: Error) -> Result<(), Error> {
     let Error::LoopLimit {
         time,
