@@ -178,7 +178,7 @@ pub fn traces(scene: &Scene) -> bool {
 
 /// The truth every setting is measured against: for a traced scene [`traced_truth`], else the
 /// rasteriser's semantics with exact spheres, per pixel, supersampled.
-pub fn truth(scene: &Scene, options: &ReportOptions) -> Frame {
+pub fn truth(scene: &Scene, options: &ReportOptions) -> Result<Frame, Error> {
     if traces(scene) {
         return traced_truth(scene, options);
     }
@@ -187,14 +187,14 @@ pub fn truth(scene: &Scene, options: &ReportOptions) -> Frame {
         .iter()
         .map(|l| animation::pose(l, options.time))
         .collect();
-    reference::render_exact(
+    Ok(reference::render_exact(
         scene,
         &lights,
         &ExactOptions {
             samples_per_axis: options.truth_samples_per_axis,
         },
     )
-    .to_frame()
+    .to_frame())
 }
 
 /// The reference tracer at the ladder's highest quality (see the module notes). The tracer's
@@ -202,7 +202,12 @@ pub fn truth(scene: &Scene, options: &ReportOptions) -> Frame {
 /// times larger image, one ray per pixel centre, and averaging each k x k block: a block's
 /// centres are exactly the stratified grid of the small pixel (the projection depends only on the
 /// aspect ratio, which is kept).
-pub fn traced_truth(scene: &Scene, options: &ReportOptions) -> Frame {
+///
+/// Without pruning, a ray tree through transparent materials doubles with each level, so past a
+/// depth of about 19 it would not finish: where a pixel's tree passes
+/// [`trace::RAYS_PER_PIXEL_BUDGET`] rays the truth is refused, an [`Error::Usage`] (exit status
+/// 2) that asks for a smaller `max_depth`.
+pub fn traced_truth(scene: &Scene, options: &ReportOptions) -> Result<Frame, Error> {
     let k = options.truth_samples_per_axis.max(1);
     let mut best = scene.clone();
     best.render.mode = Mode::Raytrace;
@@ -216,11 +221,20 @@ pub fn traced_truth(scene: &Scene, options: &ReportOptions) -> Frame {
     best.output.width = w * k;
     best.output.height = h * k;
     best.output.samples = 1;
-    let big = trace::trace_image(
-        &best,
-        options.time,
-        &trace::TraceOptions { samples: Some(1) },
-    );
+    let big = trace::RayTracer::new(&best, options.time)
+        .image_within_budget(&trace::TraceOptions { samples: Some(1) })
+        .ok_or_else(|| {
+            let file = scene.source.as_deref().unwrap_or("scene".as_ref());
+            Error::Usage(format!(
+                "{}: the report's truth traces every reflected and refracted ray to max_depth \
+                 {} without min_weight's pruning, and one pixel's ray tree passes {} rays; lower \
+                 render.max_depth (--max-depth) for the report",
+                file.display(),
+                best.render.max_depth,
+                trace::RAYS_PER_PIXEL_BUDGET
+            ))
+        })?
+        .to_frame();
     let mut pixels = Vec::with_capacity((w * h) as usize);
     for y in 0..h {
         for x in 0..w {
@@ -234,7 +248,7 @@ pub fn traced_truth(scene: &Scene, options: &ReportOptions) -> Frame {
             pixels.push((sum / f64::from(k * k)).as_vec3());
         }
     }
-    Frame::from_pixels(w, h, pixels)
+    Ok(Frame::from_pixels(w, h, pixels))
 }
 
 /// Errors of `frame` against `truth`, both linear radiance of the same size.
@@ -274,7 +288,7 @@ pub fn run(
     options: &ReportOptions,
     mut progress: impl FnMut(usize, usize) -> Result<(), Error>,
 ) -> Result<Report, Error> {
-    let truth_frame = truth(scene, options);
+    let truth_frame = truth(scene, options)?;
     let rungs = ladder(scene);
     let mut rows = Vec::with_capacity(rungs.len());
     progress(0, rungs.len())?;
@@ -652,6 +666,43 @@ mod tests {
             .all(|r| !matches!(r.knob, "max_depth" | "fresnel" | "mode")));
     }
 
+    /// Glass between two facing mirrors to max_depth 64: unpruned, each pixel's tree would be
+    /// 2^65 rays. The truth is refused at once (it had run until killed), naming the file and
+    /// the key; at max_depth 8 the same scene's truth is traced.
+    #[test]
+    fn a_truth_whose_ray_trees_would_never_end_is_refused_not_traced() {
+        let text = "[output]\nwidth = 8\nheight = 8\n[camera]\neye = [0, 0, 0.9]\n\
+                    target = [0, 0, -1]\nfov_y = 20\n[render]\nmode = \"raytrace\"\n\
+                    max_depth = 64\n[[light]]\ntype = \"point\"\nposition = [0, 0.5, 0]\n\
+                    [[material]]\nname = \"mirror\"\nreflectance = [1, 1, 1]\n\
+                    [[material]]\nname = \"glass\"\nior = 1.5\ntransparent = true\n\
+                    [[object]]\nplane = { center = [0, 0, -1], normal = [0, 0, 1], size = [8, 8] }\n\
+                    material = \"mirror\"\n\
+                    [[object]]\nplane = { center = [0, 0, 1], normal = [0, 0, -1], size = [8, 8] }\n\
+                    material = \"mirror\"\n\
+                    [[object]]\nplane = { center = [0, 0, 0], normal = [0, 0, 1], size = [8, 8] }\n\
+                    material = \"glass\"\n";
+        let mut scene = Scene::from_toml_str(text).unwrap();
+        scene.source = Some("deep.toml".into());
+        let options = ReportOptions {
+            truth_samples_per_axis: 1,
+            ..ReportOptions::default()
+        };
+        let started = std::time::Instant::now();
+        let err = truth(&scene, &options).unwrap_err();
+        assert_eq!(err.exit_code(), 2);
+        let text = err.to_string();
+        assert!(
+            text.starts_with("deep.toml: ") && text.contains("render.max_depth"),
+            "{text}"
+        );
+        // One pixel's budget, then nothing more: seconds, not forever.
+        assert!(started.elapsed().as_secs() < 60, "{:?}", started.elapsed());
+        scene.render.max_depth = 8;
+        let frame = truth(&scene, &options).unwrap();
+        assert!(frame.pixels.iter().all(|p| p.is_finite()));
+    }
+
     #[test]
     fn a_deep_rung_is_closer_to_the_traced_truth_than_depth_zero_on_a_mirror() {
         // In raytrace mode the rung differs from the truth only by depth, Fresnel and sampling;
@@ -662,7 +713,7 @@ mod tests {
             truth_samples_per_axis: 2,
             ..ReportOptions::default()
         };
-        let truth_frame = truth(&scene, &options);
+        let truth_frame = truth(&scene, &options).unwrap();
         let rungs = ladder(&scene);
         let rmse_at = |depth: &str| {
             let rung = rungs

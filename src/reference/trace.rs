@@ -152,6 +152,48 @@ pub struct CastRay {
 pub trait RaySink {
     /// Called once for every ray cast, in the order the tracer casts them.
     fn cast(&mut self, ray: CastRay);
+    /// Called before each pixel's rays.
+    fn begin_pixel(&mut self) {}
+    /// Whether the tracer should cast no more reflected or refracted rays for this pixel
+    /// ([`RayBudget`]).
+    fn exhausted(&self) -> bool {
+        false
+    }
+}
+
+/// The most rays [`RayTracer::image_within_budget`] casts for one pixel. A ray tree through
+/// transparent materials doubles with each level where nothing prunes it (`min_weight` 0, as
+/// `lampa report`'s truth traces): 2^(max_depth + 1) rays, which at `max_depth` 64 never ends.
+/// 2^20 is a tree of depth 19, seconds of f64 tracing per pixel.
+pub const RAYS_PER_PIXEL_BUDGET: u64 = 1 << 20;
+
+/// A [`RaySink`] that counts rays by kind and stops a pixel's ray tree once it has cast
+/// [`RAYS_PER_PIXEL_BUDGET`] rays, noting that it did.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RayBudget {
+    /// The rays cast, by kind.
+    pub counts: RayCounts,
+    pixel: u64,
+    /// Whether some pixel's tree was stopped.
+    pub exceeded: bool,
+}
+
+impl RaySink for RayBudget {
+    fn cast(&mut self, ray: CastRay) {
+        self.counts.cast(ray);
+        self.pixel += 1;
+        if self.pixel >= RAYS_PER_PIXEL_BUDGET {
+            self.exceeded = true;
+        }
+    }
+
+    fn begin_pixel(&mut self) {
+        self.pixel = 0;
+    }
+
+    fn exhausted(&self) -> bool {
+        self.pixel >= RAYS_PER_PIXEL_BUDGET
+    }
 }
 
 impl RaySink for RayCounts {
@@ -453,6 +495,50 @@ impl RayTracer {
         }
     }
 
+    /// [`Self::image`], or `None` where some pixel's ray tree would cast more than
+    /// [`RAYS_PER_PIXEL_BUDGET`] rays: a tree that large takes too long to trace to the end
+    /// (its tracing stops there, so this returns soon after).
+    pub fn image_within_budget(&self, options: &TraceOptions) -> Option<TracedImage> {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let offsets = sample_offsets(options.samples.unwrap_or(self.samples));
+        // Once one pixel is past the budget, the others are not traced at all.
+        let stop = AtomicBool::new(false);
+        let rows: Vec<(Vec<DVec3>, RayBudget)> = (0..self.height)
+            .into_par_iter()
+            .map(|py| {
+                let mut budget = RayBudget::default();
+                let row = (0..self.width)
+                    .map(|px| {
+                        if stop.load(Ordering::Relaxed) {
+                            return DVec3::ZERO;
+                        }
+                        let c = self.pixel(px, py, &offsets, &mut budget);
+                        if budget.exceeded {
+                            stop.store(true, Ordering::Relaxed);
+                        }
+                        c
+                    })
+                    .collect();
+                (row, budget)
+            })
+            .collect();
+        if stop.into_inner() {
+            return None;
+        }
+        let mut rays = RayCounts::default();
+        let mut radiance = Vec::with_capacity(self.width as usize * self.height as usize);
+        for (row, budget) in rows {
+            radiance.extend(row);
+            rays = rays.add(budget.counts);
+        }
+        Some(TracedImage {
+            width: self.width,
+            height: self.height,
+            radiance,
+            rays,
+        })
+    }
+
     /// Every ray [`Self::image`] casts, pixel by pixel in row-major order, each pixel's in the
     /// order the tracer casts them (depth first).
     pub fn ray_tree(&self, options: &TraceOptions) -> Vec<CastRay> {
@@ -477,23 +563,27 @@ impl RayTracer {
             .map(|py| {
                 let mut counts = S::default();
                 let row = (0..self.width)
-                    .map(|px| {
-                        let mut sum = DVec3::ZERO;
-                        for &(ox, oy) in &offsets {
-                            let (_, dir) = self.basis.ray(
-                                self.width,
-                                self.height,
-                                f64::from(px) + 0.5 + ox,
-                                f64::from(py) + 0.5 + oy,
-                            );
-                            sum += self.trace_camera_ray(dir, &mut counts);
-                        }
-                        sum / offsets.len() as f64
-                    })
+                    .map(|px| self.pixel(px, py, &offsets, &mut counts))
                     .collect();
                 (row, counts)
             })
             .collect()
+    }
+
+    /// Pixel (px, py): the mean of its samples at `offsets`.
+    fn pixel(&self, px: u32, py: u32, offsets: &[(f64, f64)], counts: &mut impl RaySink) -> DVec3 {
+        counts.begin_pixel();
+        let mut sum = DVec3::ZERO;
+        for &(ox, oy) in offsets {
+            let (_, dir) = self.basis.ray(
+                self.width,
+                self.height,
+                f64::from(px) + 0.5 + ox,
+                f64::from(py) + 0.5 + oy,
+            );
+            sum += self.trace_camera_ray(dir, counts);
+        }
+        sum / offsets.len() as f64
     }
 
     /// The colour the seed's `Trace` gives a primary ray from `origin` (world coordinates) along
@@ -675,6 +765,9 @@ impl RayTracer {
             (s.kr, s.reflected),
         ];
         for (k, child_dir) in children {
+            if counts.exhausted() {
+                break;
+            }
             let w = weight * k;
             let largest = w.max_element();
             // Also a NaN weight, which no finite input gives.
