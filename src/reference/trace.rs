@@ -480,7 +480,11 @@ impl RayTracer {
     /// The traced image (rows in parallel; every pixel is computed by the same operations whatever
     /// the thread count, so the result is deterministic).
     pub fn image(&self, options: &TraceOptions) -> TracedImage {
-        let rows = self.rows::<RayCounts>(options);
+        self.assemble(self.rows::<RayCounts>(options))
+    }
+
+    /// The image of `rows`, each with the rays it cast.
+    fn assemble(&self, rows: Vec<(Vec<DVec3>, RayCounts)>) -> TracedImage {
         let mut rays = RayCounts::default();
         let mut radiance = Vec::with_capacity(self.width as usize * self.height as usize);
         for (row, counts) in rows {
@@ -495,9 +499,9 @@ impl RayTracer {
         }
     }
 
-    /// [`Self::image`], or `None` where some pixel's ray tree would cast more than
-    /// [`RAYS_PER_PIXEL_BUDGET`] rays: a tree that large takes too long to trace to the end
-    /// (its tracing stops there, so this returns soon after).
+    /// [`Self::image`], or `None` where some pixel's ray tree reaches [`RAYS_PER_PIXEL_BUDGET`]
+    /// rays: a tree that large may take too long to trace to the end (its tracing stops there,
+    /// and no pixel after it is traced, so this returns soon after).
     pub fn image_within_budget(&self, options: &TraceOptions) -> Option<TracedImage> {
         use std::sync::atomic::{AtomicBool, Ordering};
         let offsets = sample_offsets(options.samples.unwrap_or(self.samples));
@@ -525,18 +529,7 @@ impl RayTracer {
         if stop.into_inner() {
             return None;
         }
-        let mut rays = RayCounts::default();
-        let mut radiance = Vec::with_capacity(self.width as usize * self.height as usize);
-        for (row, budget) in rows {
-            radiance.extend(row);
-            rays = rays.add(budget.counts);
-        }
-        Some(TracedImage {
-            width: self.width,
-            height: self.height,
-            radiance,
-            rays,
-        })
+        Some(self.assemble(rows.into_iter().map(|(row, b)| (row, b.counts)).collect()))
     }
 
     /// Every ray [`Self::image`] casts, pixel by pixel in row-major order, each pixel's in the
