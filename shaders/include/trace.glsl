@@ -541,7 +541,7 @@ uvec2 trace_item_pixel(uint k) {
 // else, with the colour of the item just done taken, to its next item's first ray. False when it
 // has no item left.
 bool trace_advance(inout uvec2 waiting, inout vec3 colour, inout TracePending p, inout uint k,
-                   inout TraceItem item, inout bool is_first) {
+                   inout TraceItem item) {
     if (HAS_REFRACTION && waiting != uvec2(0u)) {
         // (Only a refracting hit makes two rays, and the compiler keeps the per-lane path's
         // stack, max_depth above 8, unless told: mirrors.toml's kernel 9% more instructions.)
@@ -557,7 +557,6 @@ bool trace_advance(inout uvec2 waiting, inout vec3 colour, inout TracePending p,
     }
     colour = vec3(0.0);
     p = item.first;
-    is_first = true;
     return true;
 }
 
@@ -566,12 +565,21 @@ bool trace_advance(inout uvec2 waiting, inout vec3 colour, inout TracePending p,
 // stack and the reflected one is next. A ray of weight w is dropped (it adds nothing) when its
 // largest channel is zero or below MIN_WEIGHT, returns the background past MAX_DEPTH (the primary
 // ray is depth 0), and is traced otherwise.
-bool trace_shade(SurfaceHit hit, TracePending p, bool is_first, TraceItem item, inout vec3 colour,
+bool trace_shade(SurfaceHit hit, TracePending p, TraceItem item, inout vec3 colour,
                  inout uvec2 waiting, out TracePending next) {
     bool have_next = false;
     next = p;
+    // Only an item's first ray has depth 0.
+    bool is_first = p.depth == 0u;
     bool own_local = !(is_first && item.given_local);
-    TraceHitResult r = trace_hit(hit, p.dir, own_local, is_first ? item.view : -p.dir);
+#ifdef TRACE_ITEMS_WALKED
+    // Every item's first ray is walked from where its viewer looks (trace_primary_item): its view
+    // is -p.dir, so item.view need not be carried through the loop.
+    vec3 view = -p.dir;
+#else
+    vec3 view = is_first ? item.view : -p.dir;
+#endif
+    TraceHitResult r = trace_hit(hit, p.dir, own_local, view);
     colour += p.weight * (own_local ? r.local : item.local);
     for (int child = 0; child < 2; ++child) {
         vec3 w = trace_weight(p.weight * (child == 0 ? r.kt : r.kr));
@@ -625,7 +633,6 @@ void trace_items() {
     uvec2 waiting = uvec2(0u);
     vec3 colour = vec3(0.0);
     TracePending p = item.first;
-    bool is_first = true;
 #ifdef TRACE_ITEMS_WALKED
     // Where every item's first ray is walked (raytrace mode), a ray that meets nothing is not
     // shaded: the lane takes its next ray and walks again in the same turn, until it has a hit to
@@ -639,17 +646,17 @@ void trace_items() {
         SurfaceHit hit;
         bool found;
         do {
-            if (advance && !trace_advance(waiting, colour, p, k, item, is_first)) {
+            if (advance && !trace_advance(waiting, colour, p, k, item)) {
                 return;
             }
             advance = false;
-            found = scene_closest(p.origin, p.dir, is_first ? item.t_max : TRACE_INFINITY, hit);
+            float t_max = p.depth == 0u ? item.t_max : TRACE_INFINITY;
+            found = scene_closest(p.origin, p.dir, t_max, hit);
             if (!found) {
                 colour += p.weight * trace_background();
 #ifdef TRACE_COUNT_RAYS
                 trace_count(p.depth, 1u, 0u);
 #endif
-                is_first = false;
                 advance = true;
             }
         } while (!found);
@@ -658,11 +665,10 @@ void trace_items() {
         trace_turn_shadows = 0u;
 #endif
         TracePending next;
-        bool have_next = trace_shade(hit, p, is_first, item, colour, waiting, next);
+        bool have_next = trace_shade(hit, p, item, colour, waiting, next);
 #ifdef TRACE_COUNT_RAYS
         trace_count(turn_depth, 1u, trace_turn_shadows);
 #endif
-        is_first = false;
         if (have_next) {
             p = next;
         } else {
@@ -677,9 +683,10 @@ void trace_items() {
     for (;;) {
         SurfaceHit hit = item.hit;
         bool found = item.start != TRACE_FIRST_MISS;
-        bool walked = !is_first || item.start == TRACE_FIRST_WALK;
+        bool walked = p.depth != 0u || item.start == TRACE_FIRST_WALK;
         if (walked) {
-            found = scene_closest(p.origin, p.dir, is_first ? item.t_max : TRACE_INFINITY, hit);
+            float t_max = p.depth == 0u ? item.t_max : TRACE_INFINITY;
+            found = scene_closest(p.origin, p.dir, t_max, hit);
         }
 #ifdef TRACE_COUNT_RAYS
         uint turn_depth = p.depth;
@@ -688,17 +695,16 @@ void trace_items() {
         bool have_next = false;
         TracePending next;
         if (found) {
-            have_next = trace_shade(hit, p, is_first, item, colour, waiting, next);
+            have_next = trace_shade(hit, p, item, colour, waiting, next);
         } else {
             colour += p.weight * trace_background();
         }
 #ifdef TRACE_COUNT_RAYS
         trace_count(turn_depth, walked ? 1u : 0u, trace_turn_shadows);
 #endif
-        is_first = false;
         if (have_next) {
             p = next;
-        } else if (!trace_advance(waiting, colour, p, k, item, is_first)) {
+        } else if (!trace_advance(waiting, colour, p, k, item)) {
             return;
         }
     }
