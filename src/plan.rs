@@ -180,6 +180,17 @@ pub struct PassPlan {
     pub uses: Vec<Use>,
 }
 
+impl PassPlan {
+    /// The value of the specialisation constant `id` (`crate::shaders::spec_id`), if the pass
+    /// sets it.
+    pub fn constant(&self, id: u32) -> Option<u32> {
+        self.specialisation
+            .iter()
+            .find(|c| c.id == id)
+            .map(|c| c.value)
+    }
+}
+
 /// Where a buffer lives.
 #[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
@@ -2352,12 +2363,7 @@ mod tests {
             plan_with(&s, &caps, &world, options)
         };
         let trace = |p: &Plan| p.passes.iter().find(|p| p.name == "trace").unwrap().clone();
-        let groups = |p: &PassPlan| {
-            p.specialisation
-                .iter()
-                .find(|c| c.id == spec_id::LIGHT_GROUPS)
-                .map(|c| c.value)
-        };
+        let groups = |p: &PassPlan| p.constant(spec_id::LIGHT_GROUPS);
         let colour = |p: &PassPlan| {
             p.uses
                 .iter()

@@ -773,10 +773,7 @@ impl Renderer {
     /// without a trace pass.
     pub fn trace_items_per_lane(&self) -> Option<u32> {
         self.trace_pass()?
-            .specialisation
-            .iter()
-            .find(|c| c.id == crate::shaders::spec_id::TRACE_ITEMS_PER_LANE)
-            .map(|c| c.value)
+            .constant(crate::shaders::spec_id::TRACE_ITEMS_PER_LANE)
     }
 
     /// The dispatches the trace pass shares a frame's lights out among
@@ -785,10 +782,8 @@ impl Renderer {
     pub fn trace_light_groups(&self) -> Option<u32> {
         let pass = self.trace_pass()?;
         Some(
-            pass.specialisation
-                .iter()
-                .find(|c| c.id == crate::shaders::spec_id::LIGHT_GROUPS)
-                .map_or(1, |c| c.value),
+            pass.constant(crate::shaders::spec_id::LIGHT_GROUPS)
+                .unwrap_or(1),
         )
     }
 
@@ -830,12 +825,8 @@ impl Renderer {
     /// The lights the plan uploads (`LIGHT_COUNT`: the scene's, less any it leaves out).
     fn plan_light_count(&self) -> u32 {
         self.trace_pass()
-            .and_then(|p| {
-                p.specialisation
-                    .iter()
-                    .find(|c| c.id == crate::shaders::spec_id::LIGHT_COUNT)
-            })
-            .map_or(0, |c| c.value)
+            .and_then(|p| p.constant(crate::shaders::spec_id::LIGHT_COUNT))
+            .unwrap_or(0)
     }
 
     /// The plan's trace pass (raytrace or hybrid), if it has one.

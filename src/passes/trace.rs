@@ -176,12 +176,7 @@ impl TracePass {
             uniforms,
         };
         bindings.bind(&mut compute, resources)?;
-        let constant = |id| {
-            pass.specialisation
-                .iter()
-                .find(|c| c.id == id)
-                .map(|c| c.value)
-        };
+        let constant = |id| pass.constant(id);
         let items_per_lane =
             constant(crate::shaders::spec_id::TRACE_ITEMS_PER_LANE).map_or(1, |n| n.max(1));
         let lights = constant(crate::shaders::spec_id::LIGHT_COUNT).unwrap_or(0);
