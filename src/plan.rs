@@ -698,8 +698,18 @@ fn traced_bvh(
     let prims = crate::bvh::primitives_with(scene, world, !hybrid);
     let bvh = if (1..=crate::bvh::LIST_LIMIT).contains(&prims.len()) && !keep {
         crate::bvh::build_list(&prims, scene.camera.eye, &gpu_index)
-    } else {
+    } else if hybrid || keep {
         crate::bvh::build(
+            &prims,
+            scene.camera.eye,
+            &gpu_index,
+            crate::bvh::preset_for(prims.len()),
+        )
+    } else {
+        // In raytrace mode most rays meet a floor or a wall: tested first, from registers, they
+        // spare those rays a leaf's fetches (the README's tracer notes). Hybrid mode's traced rays
+        // are mostly shadow rays leaving a surface, for which the list costs more than it saves.
+        crate::bvh::build_with_list_beside(
             &prims,
             scene.camera.eye,
             &gpu_index,
@@ -1077,8 +1087,12 @@ fn plan_over(
     }
     if let Some(bvh) = &bvh {
         let bytes = |b: usize| b as u64;
+        let beside = match bvh.beside {
+            Some([t, s, r]) => format!(", {} record(s) in a list beside it", t + s + r),
+            None => String::new(),
+        };
         let build = match bvh.preset {
-            Some(preset) => format!("BVH nodes (CWBVH8, {} build)", preset.name()),
+            Some(preset) => format!("BVH nodes (CWBVH8, {} build{beside})", preset.name()),
             None => "BVH nodes (CWBVH8)".to_string(),
         };
         list.push(once(
@@ -1555,7 +1569,7 @@ fn trace_specialisation(
         || scene.materials.iter().any(|m| {
             m.fresnel == crate::scene::Fresnel::Exact && (m.ior.is_some() || m.kappa.is_some())
         });
-    let list = bvh.list.unwrap_or_default();
+    let list = bvh.listed();
     let mut specialisation: Vec<SpecConstant> = lighting;
     if !lights_uniform {
         // The uniform block then sizes one light, within the range bound of it.
@@ -1611,21 +1625,26 @@ fn trace_specialisation(
             (
                 "HAS_TRIANGLES",
                 spec_id::HAS_TRIANGLES,
-                (keep || bvh.has_kind(crate::bvh::PRIM_TRIANGLE)) as u32,
+                (keep || bvh.tree_has_kind(crate::bvh::PRIM_TRIANGLE)) as u32,
             ),
             (
                 "HAS_SPHERES",
                 spec_id::HAS_SPHERES,
-                (keep || bvh.has_kind(crate::bvh::PRIM_SPHERE)) as u32,
+                (keep || bvh.tree_has_kind(crate::bvh::PRIM_SPHERE)) as u32,
             ),
             (
                 "HAS_RECTANGLES",
                 spec_id::HAS_RECTANGLES,
-                (keep || bvh.has_kind(crate::bvh::PRIM_RECTANGLE)) as u32,
+                (keep || bvh.tree_has_kind(crate::bvh::PRIM_RECTANGLE)) as u32,
             ),
             ("LIST_TRIANGLES", spec_id::LIST_TRIANGLES, list[0]),
             ("LIST_SPHERES", spec_id::LIST_SPHERES, list[1]),
             ("LIST_RECTANGLES", spec_id::LIST_RECTANGLES, list[2]),
+            (
+                "LIST_BESIDE_TREE",
+                spec_id::LIST_BESIDE_TREE,
+                bvh.beside.is_some() as u32,
+            ),
             (
                 "TRACE_ITEMS_PER_LANE",
                 spec_id::TRACE_ITEMS_PER_LANE,
@@ -1750,14 +1769,13 @@ pub fn light_specialisation(scene: &Scene, lights: &[usize], keep: bool) -> Vec<
 
 /// A list's records as the trace kernels' constants (shaders/include/bvh_list_rows.glsl): the
 /// words of each record that do not move with the camera as `LIST_FIXED_*`
-/// ([`crate::bvh::list_eye_free_words`]) and its header as `LIST_HEADER_*`; none for a tree.
+/// ([`crate::bvh::list_eye_free_words`]) and its header as `LIST_HEADER_*`, of a list scene or
+/// of the list beside a tree; none for a tree alone.
 /// The camera-relative words stay in the buffer, so that a camera move keeps the pipeline.
 pub fn list_specialisation(bvh: &crate::bvh::Bvh) -> Vec<SpecConstant> {
-    if bvh.list.is_none() {
-        return Vec::new();
-    }
+    let listed: u32 = bvh.listed().iter().sum();
     let mut out = Vec::new();
-    for (i, p) in bvh.primitives.iter().enumerate() {
+    for (i, p) in bvh.primitives.iter().enumerate().take(listed as usize) {
         for (k, w) in crate::bvh::list_eye_free_words(p).into_iter().enumerate() {
             out.push(SpecConstant {
                 name: format!("LIST_FIXED_{i}_{k}"),
@@ -2675,7 +2693,7 @@ mod tests {
         assert!(!spec.iter().any(|c| c.name.starts_with("LIST_")
             && !matches!(
                 c.name.as_str(),
-                "LIST_TRIANGLES" | "LIST_SPHERES" | "LIST_RECTANGLES"
+                "LIST_TRIANGLES" | "LIST_SPHERES" | "LIST_RECTANGLES" | "LIST_BESIDE_TREE"
             )));
     }
 
@@ -2951,6 +2969,54 @@ mod tests {
         let vertex = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
         assert_eq!(pixel.passes[0].pipeline, RASTER_PIXEL_SHADING);
         assert_eq!(vertex.passes[0].pipeline, RASTER_VERTEX_SHADING);
+    }
+
+    /// In raytrace mode a mesh's floor goes in a list beside the tree of its triangles: the
+    /// tree's kinds are the triangles alone, and the kernel tests the floor from its constants.
+    /// Hybrid mode and `--no-plan` keep it in the tree as a triangle pair.
+    #[test]
+    fn a_floor_beside_a_mesh_is_a_list_beside_the_tree_in_raytrace_mode() {
+        let planned = |mode: Mode, keep: bool| {
+            let mut s = scene(
+                "[camera]\neye = [0, 2, 6]\ntarget = [0, 0, 0]\n[[material]]\nname = \"m\"\n\
+                 reflectance = [0.5, 0.5, 0.5]\n\
+                 [[object]]\nplane = { normal = [0, 1, 0], size = [9, 9] }\nmaterial = \"m\"\n",
+            );
+            s.render.mode = mode;
+            s.objects.push(crate::scene::Object::mesh(
+                crate::scene::tessellate::sphere(glam::DVec3::Y, 1.0, 12),
+            ));
+            let world = crate::scene::tessellate::build_world(&s);
+            let options = PlanOptions {
+                keep_everything: keep,
+                ..Default::default()
+            };
+            plan_with(&s, &DeviceCaps::unlimited(), &world, options).unwrap()
+        };
+        let p = planned(Mode::Raytrace, false);
+        let bvh = p.bvh.as_ref().unwrap();
+        assert_eq!((bvh.list, bvh.beside), (None, Some([0, 0, 1])));
+        let value = |name: &str| {
+            p.passes[0]
+                .specialisation
+                .iter()
+                .find(|c| c.name == name)
+                .map(|c| c.value)
+        };
+        for (name, want) in [
+            ("HAS_TRIANGLES", 1),
+            ("HAS_RECTANGLES", 0),
+            ("LIST_RECTANGLES", 1),
+            ("LIST_BESIDE_TREE", 1),
+        ] {
+            assert_eq!(value(name), Some(want), "{name}");
+        }
+        assert_eq!(value("LIST_HEADER_0"), Some(bvh.primitives[0].header()));
+        assert!(p.describe().contains("1 record(s) in a list beside it"));
+        for (mode, keep) in [(Mode::Hybrid, false), (Mode::Raytrace, true)] {
+            let p = planned(mode, keep);
+            assert_eq!(p.bvh.as_ref().unwrap().beside, None, "{mode:?} {keep}");
+        }
     }
 
     #[test]

@@ -63,7 +63,20 @@ const bool ONE_KIND = uint(HAS_TRIANGLES) + uint(HAS_SPHERES) + uint(HAS_RECTANG
 layout(constant_id = 45) const uint LIST_TRIANGLES = 0u;
 layout(constant_id = 46) const uint LIST_SPHERES = 0u;
 layout(constant_id = 47) const uint LIST_RECTANGLES = 0u;
-const bool LIST = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES > 0u;
+// Whether those records are a list beside a tree rather than the whole scene (bvh::BESIDE_LIMIT):
+// the records first, tested by every ray before it walks the tree, which holds the rest. HAS_*
+// above then say what the tree holds.
+layout(constant_id = 49) const bool LIST_BESIDE_TREE = false;
+// A list and no tree. (Sums and products rather than || and &&: glslang wrote the logical
+// operators on specialisation constants here as SPIR-V that used an undefined id: the glslang
+// crate 0.9, caught by the validation layer.)
+const uint LIST_BESIDE = uint(LIST_BESIDE_TREE);
+const bool LIST = (1u - LIST_BESIDE) * (LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES) > 0u;
+// The kinds a closest hit may be of: the tree's and the list's beside it.
+const bool HIT_TRIANGLES = uint(HAS_TRIANGLES) + LIST_BESIDE * LIST_TRIANGLES > 0u;
+const bool HIT_SPHERES = uint(HAS_SPHERES) + LIST_BESIDE * LIST_SPHERES > 0u;
+const bool HIT_RECTANGLES = uint(HAS_RECTANGLES) + LIST_BESIDE * LIST_RECTANGLES > 0u;
+const bool HIT_ONE_KIND = uint(HIT_TRIANGLES) + uint(HIT_SPHERES) + uint(HIT_RECTANGLES) == 1u;
 
 // Both read as storage texel buffers of RGBA32UI texels, not SSBOs: lavapipe (Mesa 22.3) turns an
 // SSBO read at a per-lane index into a loop over the lanes with a bounds-checked branch per lane
@@ -212,6 +225,9 @@ bool bvh_sphere(BvhRay r, vec4 r0, vec4 r1, vec4 r2, float t_max, out float t) {
     return far_t > 0.0 && far_t < t_max;
 }
 
+// src/bvh's RECTANGLE_MARGIN: walls meeting at an edge are watertight at the seam.
+const float BVH_RECTANGLE_MARGIN = 1.0 / 262144.0;
+
 // Rows: centre, normal, and the two edge duals.
 bool bvh_rectangle(BvhRay r, vec4 c, vec4 n, vec4 du, vec4 dv, float t_max, out float t) {
     float denom = dot(r.dir, n.xyz);
@@ -220,7 +236,8 @@ bool bvh_rectangle(BvhRay r, vec4 c, vec4 n, vec4 du, vec4 dv, float t_max, out 
     }
     t = dot(c.xyz - r.origin, n.xyz) / denom;
     vec3 q = r.origin + t * r.dir - c.xyz;
-    return t > 0.0 && t < t_max && abs(dot(q, du.xyz)) <= 1.0 && abs(dot(q, dv.xyz)) <= 1.0;
+    float edge = 1.0 + BVH_RECTANGLE_MARGIN;
+    return t > 0.0 && t < t_max && abs(dot(q, du.xyz)) <= edge && abs(dot(q, dv.xyz)) <= edge;
 }
 
 bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary) {
@@ -432,6 +449,10 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         return bvh_list_walk(r, best_t, best_prim, best_bary);
     }
 #endif
+    // A shadow ray a record of the list beside the tree stops needs no walk.
+    if (LIST_BESIDE_TREE && bvh_list_walk(r, best_t, best_prim, best_bary) && any) {
+        return true;
+    }
     // Entries: the word of BVH_SMALL, else the child base here and the hit and inner mask bits
     // in stack_masks.
     uint stack[BVH_STACK_SIZE];
@@ -530,12 +551,10 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     // A list's hit header from the constants, a select per record, rather than a texel load per
     // lane.
     uint header = 0u;
-#ifndef LAMPA_BVH_TREE_ONLY
     [[unroll]] for (uint i = 0u; i < LIST_COUNT; ++i) {
         header = prim == i ? bvh_list_headers[i] : header;
     }
-#endif
-    if (!LIST) {
+    if (!LIST && !(LIST_BESIDE_TREE && prim < LIST_COUNT)) {
         header = bvh_prim_header(prim);
     }
     uint kind = header >> 30;
@@ -543,7 +562,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     hit.material = header & PRIM_MATERIAL_MASK;
     hit.primitive = prim;
 #ifndef LAMPA_WITHOUT_TRIANGLES
-    if (HAS_TRIANGLES && (ONE_KIND || kind == PRIM_TRIANGLE)) {
+    if (HIT_TRIANGLES && (HIT_ONE_KIND || kind == PRIM_TRIANGLE)) {
         vec3 p0 = bvh_prim_row(prim, 0u).xyz;
         vec3 p1 = bvh_prim_row(prim, 1u).xyz;
         vec3 p2 = bvh_prim_row(prim, 2u).xyz;
@@ -561,7 +580,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     } else
 #endif
 #ifndef LAMPA_WITHOUT_SPHERES
-    if (HAS_SPHERES && (ONE_KIND || kind == PRIM_SPHERE)) {
+    if (HIT_SPHERES && (HIT_ONE_KIND || kind == PRIM_SPHERE)) {
         vec4 r0 = bvh_prim_row(prim, 0u);
         vec4 r1 = bvh_prim_row(prim, 1u);
         vec4 r2 = bvh_prim_row(prim, 2u);
@@ -575,7 +594,7 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
         hit.shading_normal = hit.geometric_normal;
     } else
 #endif
-    if (HAS_RECTANGLES) {
+    if (HIT_RECTANGLES) {
         hit.position = origin + t * dir;
         hit.geometric_normal = bvh_prim_row(prim, 1u).xyz;
         hit.shading_normal = hit.geometric_normal;

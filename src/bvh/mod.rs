@@ -246,6 +246,10 @@ pub struct Bvh {
     /// is one empty root), the primitives in kind order, and how many of each kind, indexed by
     /// `PRIM_*`; every ray tests them all in turn.
     pub list: Option<[u32; 3]>,
+    /// `Some` for a tree with a list beside it ([`BESIDE_LIMIT`]): the first records, how many of
+    /// each kind, indexed by `PRIM_*`, are tested by every ray before it walks the tree, which
+    /// holds the rest.
+    pub beside: Option<[u32; 3]>,
     /// Surface-area cost of the tree, see [`sah_cost`].
     pub sah_cost: f64,
     /// The preset that built the tree; None for a list ([`build_list`]).
@@ -266,6 +270,20 @@ impl Bvh {
     /// Whether some primitive is of `kind` (one of the `PRIM_*` constants).
     pub fn has_kind(&self, kind: u32) -> bool {
         !self.is_empty() && self.primitives.iter().any(|p| p.kind() == kind)
+    }
+    /// The records tested in turn by every ray, how many of each kind: the whole list of a list
+    /// scene, the list beside a tree, or none.
+    pub fn listed(&self) -> [u32; 3] {
+        self.list.or(self.beside).unwrap_or_default()
+    }
+    /// Whether some primitive is of `kind`, leaving out the list beside a tree: what the tree
+    /// holds, or a list scene's whole list.
+    pub fn tree_has_kind(&self, kind: u32) -> bool {
+        let beside: u32 = self.beside.unwrap_or_default().iter().sum();
+        !self.is_empty()
+            && self.primitives[beside as usize..]
+                .iter()
+                .any(|p| p.kind() == kind)
     }
     /// Bytes of the three GPU arrays together.
     pub fn gpu_bytes(&self) -> u64 {
@@ -402,8 +420,29 @@ pub fn build(
     gpu_material: &[u32],
     preset: Preset,
 ) -> Result<Bvh, BvhError> {
+    build_tree(primitives, eye, gpu_material, preset, false)
+}
+
+/// As [`build`], with the rectangles in a list beside the tree of triangles where there are at
+/// most [`BESIDE_LIMIT`] of them ([`Bvh::beside`]), rather than in it as triangle pairs.
+pub fn build_with_list_beside(
+    primitives: &[Primitive],
+    eye: DVec3,
+    gpu_material: &[u32],
+    preset: Preset,
+) -> Result<Bvh, BvhError> {
+    build_tree(primitives, eye, gpu_material, preset, true)
+}
+
+fn build_tree(
+    primitives: &[Primitive],
+    eye: DVec3,
+    gpu_material: &[u32],
+    preset: Preset,
+    list_beside: bool,
+) -> Result<Bvh, BvhError> {
     let start = Instant::now();
-    let traced = Traced::new(primitives);
+    let traced = Traced::new(primitives, list_beside);
     if u32::try_from(traced.len()).is_err() {
         return Err(BvhError::TooMany(traced.len()));
     }
@@ -415,6 +454,7 @@ pub fn build(
             source: Vec::new(),
             depth: 1,
             list: None,
+            beside: None,
             sah_cost: 0.0,
             preset: Some(preset),
             build_ms: start.elapsed().as_secs_f64() * 1e3,
@@ -445,41 +485,58 @@ pub fn build(
         }
     };
     let source = tree.primitive_indices;
-    let mut records: Vec<GpuPrimitive> = pages::with_capacity(source.len());
-    let mut normals: Vec<GpuNormals> = pages::with_capacity(source.len());
-    // The tree's depth and cost (one thread) beside the records (the others).
+    let beside = traced.beside.len();
+    let mut records: Vec<GpuPrimitive> = pages::with_capacity(beside + source.len());
+    let mut normals: Vec<GpuNormals> = pages::with_capacity(beside + source.len());
+    // The tree's depth and cost (one thread) beside the records (the others), the list's first.
     let ((depth, sah_cost), ()) = rayon::join(
         || (depth(&tree.nodes, 0), sah_cost(&tree.nodes)),
         || {
-            source
+            traced
+                .beside
                 .par_iter()
-                .enumerate()
-                .map(|(k, &i)| {
+                .map(|&i| record(&primitives[i as usize], eye, gpu_material))
+                .chain(source.par_iter().enumerate().map(|(k, &i)| {
                     // Leaf order jumps around the scene's list: the primitive a few records ahead is
                     // asked for now, so its cache misses overlap this one's work.
                     if let Some(&ahead) = source.get(k + PREFETCH_AHEAD) {
                         prefetch(&primitives[traced.origin(ahead as usize) as usize]);
                     }
                     record(&traced.get(i as usize), eye, gpu_material)
-                })
+                }))
                 .unzip_into_vecs(&mut records, &mut normals)
         },
     );
     if depth > STACK_SIZE {
         return Err(BvhError::TooDeep { depth });
     }
-    let source = if traced.seconds.is_empty() {
-        source
+    let mut nodes = tree.nodes;
+    let source = if traced.beside.is_empty() {
+        if traced.seconds.is_empty() {
+            source
+        } else {
+            source.iter().map(|&j| traced.origin(j as usize)).collect()
+        }
     } else {
-        source.iter().map(|&j| traced.origin(j as usize)).collect()
+        // The tree's leaves come after the list's records.
+        for node in &mut nodes {
+            node.primitive_base_idx += beside as u32;
+        }
+        traced
+            .beside
+            .iter()
+            .copied()
+            .chain(source.iter().map(|&j| traced.origin(j as usize)))
+            .collect()
     };
     Ok(Bvh {
-        nodes: tree.nodes,
+        nodes,
         primitives: records,
         normals,
         source,
         depth,
         list: None,
+        beside: (beside > 0).then_some([0, 0, beside as u32]),
         sah_cost,
         preset: Some(preset),
         build_ms: start.elapsed().as_secs_f64() * 1e3,
@@ -494,19 +551,26 @@ pub fn build(
 /// rectangle's first triangle takes its place and its second comes after the scene's
 /// primitives, so a mesh is neither copied nor moved. A list ([`build_list`]) keeps its
 /// rectangles: each of its records is a step of its own, of a kind known when the pipeline is
-/// built.
+/// built. So does a list beside the tree ([`build_with_list_beside`]): the tree then holds the
+/// rest, in the scene's order.
 struct Traced<'a> {
     scene: &'a [Primitive],
     /// The scene's indices of the rectangles, in order, when they are split; else empty.
     seconds: Vec<u32>,
+    /// The scene's indices of the rectangles, in order, when they go in a list beside the tree
+    /// ([`BESIDE_LIMIT`]); else empty.
+    beside: Vec<u32>,
+    /// The scene's indices of the rest, in order, when `beside` is not empty: the tree's
+    /// primitives.
+    kept: Vec<u32>,
 }
 
 impl<'a> Traced<'a> {
-    fn new(scene: &'a [Primitive]) -> Self {
+    fn new(scene: &'a [Primitive], list_beside: bool) -> Self {
         let triangles = scene
             .iter()
             .any(|p| matches!(p, Primitive::Triangle { .. }));
-        let seconds = if triangles {
+        let rectangles: Vec<u32> = if triangles {
             scene
                 .iter()
                 .enumerate()
@@ -516,15 +580,38 @@ impl<'a> Traced<'a> {
         } else {
             Vec::new()
         };
-        Traced { scene, seconds }
+        if !list_beside || rectangles.is_empty() || rectangles.len() > BESIDE_LIMIT {
+            return Traced {
+                scene,
+                seconds: rectangles,
+                beside: Vec::new(),
+                kept: Vec::new(),
+            };
+        }
+        let kept = (0..scene.len() as u32)
+            .filter(|&i| !matches!(scene[i as usize], Primitive::Rectangle { .. }))
+            .collect();
+        Traced {
+            scene,
+            seconds: Vec::new(),
+            beside: rectangles,
+            kept,
+        }
     }
 
     fn len(&self) -> usize {
-        self.scene.len() + self.seconds.len()
+        if self.beside.is_empty() {
+            self.scene.len() + self.seconds.len()
+        } else {
+            self.kept.len()
+        }
     }
 
     /// The scene's index of primitive `j`.
     fn origin(&self, j: usize) -> u32 {
+        if !self.beside.is_empty() {
+            return self.kept[j];
+        }
         match j.checked_sub(self.scene.len()) {
             Some(k) => self.seconds[k],
             None => j as u32,
@@ -532,6 +619,9 @@ impl<'a> Traced<'a> {
     }
 
     fn get(&self, j: usize) -> std::borrow::Cow<'a, Primitive> {
+        if !self.beside.is_empty() {
+            return std::borrow::Cow::Borrowed(&self.scene[self.kept[j] as usize]);
+        }
         if self.seconds.is_empty() {
             return std::borrow::Cow::Borrowed(&self.scene[j]);
         }
@@ -607,6 +697,12 @@ fn check_extent(boxes: &[Aabb]) -> Result<(), BvhError> {
 /// (no node fetches, no stack, and lanes that never diverge over which node comes next).
 pub const LIST_LIMIT: usize = 16;
 
+/// The most rectangles that go in a list beside a tree of triangles rather than into the tree as
+/// triangle pairs: each ray tests them in turn, from registers and constants (bvh.glsl's list
+/// walk), before it walks the tree. A floor or a wall is met by most rays, and in the tree it cost
+/// them a leaf's node visit and two triangles' fetches and tests.
+pub const BESIDE_LIMIT: usize = 8;
+
 /// The primitives as a flat list in kind order (triangles, spheres, rectangles), for a scene of
 /// a few ([`LIST_LIMIT`]): the trace shader, specialised to the counts, tests each record in a step
 /// of its own (its kind and index constants, its rows read from a uniform block), with no tree.
@@ -644,6 +740,7 @@ pub fn build_list(
         source,
         depth: 1,
         list: Some(counts),
+        beside: None,
         // Every ray tests every primitive.
         sah_cost: primitives.len() as f64,
         preset: None,
@@ -696,6 +793,13 @@ pub fn sah_cost(nodes: &[CwBvhNode]) -> f64 {
     cost
 }
 
+/// How far past its edges a rectangle's record is hit, as a fraction of its half sides (bvh.glsl's
+/// `BVH_RECTANGLE_MARGIN`): walls that meet at an edge are two records, not triangles sharing
+/// corners, and in `f32` a ray at the seam could miss both by a rounding and show the background
+/// through it. 2^-18 is about 32 ulps of the edge coordinate: more than the few ulps the test's
+/// products and sums are off by up to hits about 10 half sides away, and far below a pixel.
+pub const RECTANGLE_MARGIN: f64 = 1.0 / 262144.0;
+
 /// Nearest intersection of the ray `origin + t dir` (t in (0, t_max)) with one GPU primitive, in
 /// double precision on the record's `f32` values: the oracle that the GPU traversal and
 /// [`traverse`] are held to. Returns `t` and, for triangles, the barycentrics of corners 1 and 2.
@@ -744,7 +848,8 @@ pub fn intersect_f64(
             }
             let t = (c - origin).dot(n) / denom;
             let q = origin + t * dir - c;
-            (t > 0.0 && t < t_max && q.dot(du).abs() <= 1.0 && q.dot(dv).abs() <= 1.0)
+            let edge = 1.0 + RECTANGLE_MARGIN;
+            (t > 0.0 && t < t_max && q.dot(du).abs() <= edge && q.dot(dv).abs() <= edge)
                 .then_some((t, 0.0, 0.0))
         }
         _ => None,
@@ -912,7 +1017,8 @@ mod tests {
                 }
             }
         }
-        assert_eq!(leaf_prims, prims.len());
+        let listed: u32 = bvh.listed().iter().sum();
+        assert_eq!(leaf_prims + listed as usize, prims.len());
         assert!((1..=STACK_SIZE).contains(&bvh.depth), "{}", bvh.depth);
         assert!(bvh.sah_cost > 1.0);
     }
@@ -1134,6 +1240,77 @@ mod tests {
             );
         }
         assert!(hits > 500, "{hits} of 2000 rays hit");
+    }
+
+    /// With a list beside the tree, a few rectangles among triangles come first, in the scene's
+    /// order, each once and whole, and the tree holds the triangles after them: the CPU twin's
+    /// walk (the list, then the tree) finds what brute force finds, for the closest and the
+    /// any-hit query. More rectangles than the list takes go in the tree as triangle pairs.
+    #[test]
+    fn a_few_rectangles_go_in_a_list_beside_the_tree_of_triangles() {
+        use crate::bvh::traverse::{any, brute_force, closest, tests::Rng, Work};
+        let eye = DVec3::new(0.3, 4.0, 12.0);
+        let rectangle = |k: usize| Primitive::Rectangle {
+            center: DVec3::new(k as f64 - 3.0, -5.5 + 0.1 * k as f64, 0.0),
+            half_u: DVec3::new(6.0, 0.0, 0.0),
+            half_v: DVec3::new(0.0, 0.0, -6.0),
+            normal: DVec3::Y,
+            material: 1,
+        };
+        let mut prims = soup(300, 5);
+        for (k, at) in [7, 120, 260].into_iter().enumerate() {
+            prims.insert(at, rectangle(k));
+        }
+        let bvh = build_with_list_beside(&prims, eye, &[0, 1], Preset::Fast).unwrap();
+        assert_eq!((bvh.list, bvh.beside), (None, Some([0, 0, 3])));
+        assert_eq!(&bvh.source[..3], &[7, 120, 260]);
+        assert_eq!(bvh.source.len(), prims.len());
+        assert!(bvh.primitives[..3]
+            .iter()
+            .all(|p| (p.kind(), p.material()) == (PRIM_RECTANGLE, 1)));
+        assert!(bvh.has_kind(PRIM_RECTANGLE) && !bvh.tree_has_kind(PRIM_RECTANGLE));
+        check_leaves(&prims, &bvh);
+        let mut rng = Rng(3);
+        let mut work = Work::default();
+        let (mut listed, mut in_tree) = (0, 0);
+        for i in 0..3000 {
+            let origin = (rng.unit() * 6.0 - eye).as_vec3();
+            let dir = rng.unit().as_vec3();
+            let want = brute_force(&bvh, origin, dir, f64::INFINITY);
+            assert_eq!(
+                closest(&bvh, origin, dir, f64::INFINITY, &mut work),
+                want,
+                "ray {i}"
+            );
+            assert_eq!(
+                any(&bvh, origin, dir, f64::INFINITY, &mut work),
+                want.is_some(),
+                "ray {i}"
+            );
+            match want {
+                Some(h) if h.primitive < 3 => listed += 1,
+                Some(_) => in_tree += 1,
+                None => {}
+            }
+        }
+        assert!(listed > 300 && in_tree > 50, "{listed} {in_tree}");
+        // Without the list, or past its limit, the rectangles are triangle pairs in the tree.
+        assert_eq!(
+            build(&prims, eye, &[0, 1], Preset::Fast).unwrap().beside,
+            None
+        );
+        let many: Vec<Primitive> = (0..=BESIDE_LIMIT)
+            .map(rectangle)
+            .chain(soup(50, 6))
+            .collect();
+        let paired = build_with_list_beside(&many, eye, &[0, 1], Preset::Fast).unwrap();
+        assert_eq!(paired.beside, None);
+        assert!(!paired.has_kind(PRIM_RECTANGLE));
+        // Rectangles without triangles stay a tree of rectangles.
+        let alone: Vec<Primitive> = (0..20).map(rectangle).collect();
+        let tree = build_with_list_beside(&alone, eye, &[0, 1], Preset::Fast).unwrap();
+        assert_eq!(tree.beside, None);
+        assert!(tree.tree_has_kind(PRIM_RECTANGLE));
     }
 
     /// Beside triangles a rectangle is traced as its two triangles (one kind fewer for the

@@ -125,12 +125,14 @@ fn walk(
     if bvh.is_empty() {
         return None;
     }
-    if bvh.list.is_some() {
-        // No tree: every primitive in turn, in record order, the nearest kept, as bvh.glsl's list
-        // walk (which does not stop at an any-hit query's first hit either).
-        let (o64, d64) = (origin.as_dvec3(), dir.as_dvec3());
-        let mut best: Option<Hit> = None;
-        for (index, p) in bvh.primitives.iter().enumerate() {
+    let (o64, d64) = (origin.as_dvec3(), dir.as_dvec3());
+    let mut best: Option<Hit> = None;
+    if bvh.list.is_some() || bvh.beside.is_some() {
+        // Every listed primitive in turn, in record order, the nearest kept, as bvh.glsl's list
+        // walk (which does not stop at an any-hit query's first hit either): the whole scene, or
+        // the list beside the tree before the tree.
+        let listed: u32 = bvh.listed().iter().sum();
+        for (index, p) in bvh.primitives.iter().enumerate().take(listed as usize) {
             work.primitives += 1;
             if let Some((t, u, v)) = intersect_f64(p, o64, d64, t_max) {
                 t_max = t;
@@ -142,16 +144,16 @@ fn walk(
                 });
             }
         }
-        return best;
+        if bvh.list.is_some() || (any && best.is_some()) {
+            return best;
+        }
     }
     let inv_dir = safe_inverse(dir);
     let oct_inv = octant_inv(dir);
-    let (o64, d64) = (origin.as_dvec3(), dir.as_dvec3());
     let mut stack = [(0u32, 0u32); STACK_SIZE as usize];
     let mut sp = 0usize;
     let mut current = (0u32, 0x8000_0000u32);
     let mut prims = (0u32, 0u32);
-    let mut best: Option<Hit> = None;
     loop {
         while prims.1 != 0 {
             let k = 31 - prims.1.leading_zeros();

@@ -91,11 +91,17 @@ fn trace_on_gpu(
     let mut spec = SpecConstants::default()
         .u32(spec_id::BVH_STACK_SIZE, "BVH_STACK_SIZE", bvh.depth)
         .u32(spec_id::BVH_SMALL, "BVH_SMALL", small as u32);
-    if let Some([triangles, spheres, rectangles]) = bvh.list {
+    if bvh.list.is_some() || bvh.beside.is_some() {
+        let [triangles, spheres, rectangles] = bvh.listed();
         spec = spec
             .u32(spec_id::LIST_TRIANGLES, "LIST_TRIANGLES", triangles)
             .u32(spec_id::LIST_SPHERES, "LIST_SPHERES", spheres)
-            .u32(spec_id::LIST_RECTANGLES, "LIST_RECTANGLES", rectangles);
+            .u32(spec_id::LIST_RECTANGLES, "LIST_RECTANGLES", rectangles)
+            .u32(
+                spec_id::LIST_BESIDE_TREE,
+                "LIST_BESIDE_TREE",
+                bvh.beside.is_some() as u32,
+            );
         for c in lampa::plan::list_specialisation(bvh) {
             spec = spec.u32(c.id, &c.name, c.value);
         }
@@ -220,6 +226,10 @@ fn gpu_traversal_gives_the_cpu_hits() {
         let bvh = lampa::bvh::build(&no_triangles, eye, &materials, preset).unwrap();
         assert!(bvh.has_kind(lampa::bvh::PRIM_RECTANGLE));
         assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &no_triangles, eye, 3000, bvh.small());
+        // The planes of both scenes in a list beside the tree of the rest (raytrace mode's plan).
+        let bvh = lampa::bvh::build_with_list_beside(&prims, eye, &materials, preset).unwrap();
+        assert_eq!(bvh.beside, Some([0, 0, 7]));
+        assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000, true);
     }
 }
 
@@ -467,5 +477,94 @@ fn a_closed_mesh_does_not_leak_through_shared_edges_or_vertices() {
             .unwrap_or_else(|| panic!("ray {i} ({:?}) leaked", rays[i].1));
         // The inscribed polyhedron is between cos(pi/12) and 1 of the radius from the centre.
         assert!((0.96..=1.0001).contains(&t), "ray {i}: t {t}");
+    }
+}
+
+/// A closed box of six rectangles, each wall its own record, leaks nowhere along its seams: rays
+/// from points inside towards its edges and corners all hit a wall (the margin that
+/// lampa::bvh::RECTANGLE_MARGIN names), in a list scene and in a list beside a tree.
+#[test]
+fn walls_that_meet_at_an_edge_do_not_leak_at_the_seam() {
+    let ctx = common::context();
+    let (lo, hi) = (DVec3::new(-4.0, 0.0, -4.0), DVec3::new(4.0, 5.0, 4.0));
+    let centre = 0.5 * (lo + hi);
+    let half = 0.5 * (hi - lo);
+    let mut walls = Vec::new();
+    for axis in 0..3 {
+        for sign in [-1.0, 1.0] {
+            let mut normal = DVec3::ZERO;
+            normal[axis] = -sign;
+            let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+            let mut c = centre;
+            c[axis] += sign * half[axis];
+            let (mut half_u, mut half_v) = (DVec3::ZERO, DVec3::ZERO);
+            half_u[u] = half[u];
+            half_v[v] = half[v];
+            walls.push(Primitive::Rectangle {
+                center: c,
+                half_u,
+                half_v,
+                normal,
+                material: 0,
+            });
+        }
+    }
+    let teapot_stand_in = Primitive::Triangle {
+        positions: [
+            DVec3::new(-0.5, 1.0, 0.0),
+            DVec3::new(0.5, 1.0, 0.0),
+            DVec3::new(0.0, 2.0, 0.0),
+        ],
+        normals: [DVec3::Z; 3],
+        material: 0,
+    };
+    let eye = DVec3::new(0.7, 2.6, 3.9);
+    let mut rng = Rng(11);
+    // Points on every edge of the box: its twelve edges, each at its ends, its middle and at
+    // random along it.
+    let mut targets = Vec::new();
+    for _ in 0..400 {
+        let mut p = DVec3::ZERO;
+        let free = (rng.next() * 3.0) as usize;
+        for k in 0..3 {
+            p[k] = if k == free {
+                rng.range(lo[k], hi[k])
+            } else if rng.next() < 0.5 {
+                lo[k]
+            } else {
+                hi[k]
+            };
+        }
+        targets.push(p);
+    }
+    let origins = [
+        eye,
+        centre,
+        DVec3::new(-3.9, 0.1, 3.9),
+        DVec3::new(3.0, 4.5, -2.0),
+    ];
+    let mut rays = Vec::new();
+    for o in origins {
+        for &p in &targets {
+            let d = (p - o).normalize();
+            rays.push(((o - eye).as_vec3(), d.as_vec3(), f32::MAX));
+        }
+    }
+    let mut beside_prims = walls.clone();
+    beside_prims.push(teapot_stand_in);
+    let list = lampa::bvh::build_list(&walls, eye, &[0]).unwrap();
+    let beside =
+        lampa::bvh::build_with_list_beside(&beside_prims, eye, &[0], Preset::Fast).unwrap();
+    assert_eq!(beside.beside, Some([0, 0, 6]));
+    for bvh in [&list, &beside] {
+        let answers = trace_on_gpu(&ctx, bvh, &rays, bvh.small());
+        common::assert_no_validation_messages(&ctx);
+        let leaks = answers.iter().filter(|a| a.hit.is_none()).count();
+        assert_eq!(
+            leaks,
+            0,
+            "{leaks} of {} rays at the seams leaked",
+            rays.len()
+        );
     }
 }
