@@ -467,7 +467,13 @@ fn build_tree(
         .into_par_iter()
         .map(|j| gpu_box(&traced.get(j), eye))
         .collect_into_vec(&mut boxes);
-    check_extent(&boxes)?;
+    // The list beside the tree is refused as a tree's records are.
+    let listed: Vec<Aabb> = traced
+        .beside
+        .iter()
+        .map(|&i| gpu_box(&primitives[i as usize], eye))
+        .collect();
+    check_extent_with(&boxes, &listed)?;
     let tree = match preset.params() {
         // obvhs's build_cwbvh, with the conversion to the eight-wide layout on every core
         // (split.rs).
@@ -673,8 +679,14 @@ fn prefetch(p: &Primitive) {
 
 /// Refuses geometry whose box is past what the f32 build can measure ([`MAX_HALF_AREA`]).
 fn check_extent(boxes: &[Aabb]) -> Result<(), BvhError> {
+    check_extent_with(boxes, &[])
+}
+
+/// [`check_extent`] of `boxes` and `more` together.
+fn check_extent_with(boxes: &[Aabb], more: &[Aabb]) -> Result<(), BvhError> {
     let (lo, hi) = boxes
         .par_iter()
+        .chain(more)
         .map(|b| (b.min.as_dvec3(), b.max.as_dvec3()))
         .reduce(
             || (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
@@ -1177,6 +1189,13 @@ mod tests {
         let prims = vec![sphere(s, 0.7 * s), sphere(-s, 0.7 * s), rect(s)];
         assert!(matches!(
             build_list(&prims, DVec3::ZERO, &[0]),
+            Err(BvhError::TooLarge { .. })
+        ));
+        // So does a list beside a tree, where the rectangle alone is too large.
+        let mut prims = soup(20, 3);
+        prims.push(rect(1e19));
+        assert!(matches!(
+            build_with_list_beside(&prims, DVec3::ZERO, &[0], Preset::Fast),
             Err(BvhError::TooLarge { .. })
         ));
     }
