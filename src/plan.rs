@@ -698,7 +698,7 @@ fn traced_bvh(
     let prims = crate::bvh::primitives_with(scene, world, !hybrid);
     let bvh = if (1..=crate::bvh::LIST_LIMIT).contains(&prims.len()) && !keep {
         crate::bvh::build_list(&prims, scene.camera.eye, &gpu_index)
-    } else if hybrid || keep {
+    } else if keep {
         crate::bvh::build(
             &prims,
             scene.camera.eye,
@@ -706,19 +706,52 @@ fn traced_bvh(
             crate::bvh::preset_for(prims.len()),
         )
     } else {
-        // In raytrace mode most rays meet a floor or a wall: tested first, from registers, they
-        // spare those rays a leaf's fetches (the README's tracer notes). Hybrid mode's traced rays
-        // are mostly shadow rays leaving a surface, for which the list costs more than it saves.
+        // Most rays meet a floor or a wall: tested first, from registers, they spare those rays
+        // a leaf's fetches (the README's tracer notes).
         crate::bvh::build_with_list_beside(
             &prims,
             scene.camera.eye,
             &gpu_index,
             crate::bvh::preset_for(prims.len()),
+            if hybrid {
+                HYBRID_BESIDE_LIMIT
+            } else {
+                crate::bvh::BESIDE_LIMIT
+            },
         )
     }
     .map_err(|e| PlanError::Unsupported(e.to_string()))?;
     Ok(Some(std::sync::Arc::new(bvh)))
 }
+
+/// The most rectangles hybrid mode tests in a list beside a tree of triangles
+/// ([`crate::bvh::build_with_list_beside`]; raytrace mode takes up to
+/// [`crate::bvh::BESIDE_LIMIT`]). Hybrid mode's traced rays are mostly shadow rays leaving a
+/// surface, and every listed rectangle costs each of them a test, where in the tree a rectangle's
+/// pair costs only the rays that pass by it. Measured, not derived: the kernel's instructions for
+/// a three-frame bench (`jit-instructions.sh SCENE --mode hybrid`, M), triangle pairs against the
+/// list, on the bunny over its floor (`bunny.toml`) with planes added around it, and on the room:
+///
+/// | scene | rectangles | pairs | list |
+/// |---|---:|---:|---:|
+/// | the bunny over its floor | 1 | 2,519.3 | 2,412.2 (-4.3%) |
+/// | the same, a second light | 1 | 3,634.8 | 3,460.8 (-4.8%) |
+/// | and a back wall | 2 | 2,890.5 | 2,608.4 (-9.8%) |
+/// | and a side wall | 3 | 2,935.6 | 2,686.5 (-8.5%) |
+/// | and the other side wall | 4 | 2,891.3 | 2,720.7 (-5.9%) |
+/// | and a ceiling | 5 | 2,926.1 | 2,731.0 (-6.7%) |
+/// | the same, a second light | 5 | 4,645.2 | 4,236.0 (-8.8%) |
+/// | `room.toml` without its mirror | 5 | 13,138.7 | 13,489.8 (+2.7%) |
+/// | `room.toml` | 6 | 13,769.7 | 13,984.3 (+1.6%) |
+/// | `whitted.toml` (spheres as triangles) | 1 | 5,148.9 | 4,982.0 (-3.2%) |
+/// | `glass.toml` | 2 | 26,670.6 | 24,115.0 (-9.6%) |
+/// | `mirrors.toml` | 3 | 8,589.3 | 7,362.6 (-14.3%) |
+///
+/// Every scene of up to four gained; at five the open scene gained and the room lost (why is not
+/// found: the room's eye is inside its box, and it has a spot light, a mirror and glass), so the
+/// limit is four, where nothing measured got slower. The PNGs of the bunny's scenes of one, two
+/// and four rectangles, and of the three shipped ones, are byte-identical either way.
+const HYBRID_BESIDE_LIMIT: usize = 4;
 
 /// A scene made ready for planning without a device: validated, flattened into its world mesh,
 /// and its BVH built where it traces rays. The command line prepares the scene while the device
@@ -2973,15 +3006,18 @@ mod tests {
 
     /// In raytrace mode a mesh's floor goes in a list beside the tree of its triangles: the
     /// tree's kinds are the triangles alone, and the kernel tests the floor from its constants.
-    /// Hybrid mode and `--no-plan` keep it in the tree as a triangle pair.
+    /// Hybrid mode does too up to its own limit (HYBRID_BESIDE_LIMIT), and `--no-plan` keeps the
+    /// rectangles in the tree as triangle pairs.
     #[test]
-    fn a_floor_beside_a_mesh_is_a_list_beside_the_tree_in_raytrace_mode() {
-        let planned = |mode: Mode, keep: bool| {
-            let mut s = scene(
+    fn a_floor_beside_a_mesh_is_a_list_beside_the_tree() {
+        let planned_with = |mode: Mode, keep: bool, planes: usize| {
+            let plane = "[[object]]\nplane = { normal = [0, 1, 0], size = [9, 9] }\n\
+                         material = \"m\"\n";
+            let mut s = scene(&format!(
                 "[camera]\neye = [0, 2, 6]\ntarget = [0, 0, 0]\n[[material]]\nname = \"m\"\n\
-                 reflectance = [0.5, 0.5, 0.5]\n\
-                 [[object]]\nplane = { normal = [0, 1, 0], size = [9, 9] }\nmaterial = \"m\"\n",
-            );
+                 reflectance = [0.5, 0.5, 0.5]\n{}",
+                plane.repeat(planes)
+            ));
             s.render.mode = mode;
             s.objects.push(crate::scene::Object::mesh(
                 crate::scene::tessellate::sphere(glam::DVec3::Y, 1.0, 12),
@@ -2993,6 +3029,7 @@ mod tests {
             };
             plan_with(&s, &DeviceCaps::unlimited(), &world, options).unwrap()
         };
+        let planned = |mode: Mode, keep: bool| planned_with(mode, keep, 1);
         let p = planned(Mode::Raytrace, false);
         let bvh = p.bvh.as_ref().unwrap();
         assert_eq!((bvh.list, bvh.beside), (None, Some([0, 0, 1])));
@@ -3013,10 +3050,28 @@ mod tests {
         }
         assert_eq!(value("LIST_HEADER_0"), Some(bvh.primitives[0].header()));
         assert!(p.describe().contains("1 record(s) in a list beside it"));
-        for (mode, keep) in [(Mode::Hybrid, false), (Mode::Raytrace, true)] {
-            let p = planned(mode, keep);
-            assert_eq!(p.bvh.as_ref().unwrap().beside, None, "{mode:?} {keep}");
-        }
+        let beside = |mode: Mode, keep: bool, planes: usize| {
+            planned_with(mode, keep, planes)
+                .bvh
+                .as_ref()
+                .unwrap()
+                .beside
+        };
+        let over = HYBRID_BESIDE_LIMIT + 1;
+        let count = |n: usize| Some([0, 0, n as u32]);
+        assert_eq!(beside(Mode::Hybrid, false, 1), count(1));
+        assert_eq!(
+            beside(Mode::Hybrid, false, HYBRID_BESIDE_LIMIT),
+            count(HYBRID_BESIDE_LIMIT)
+        );
+        assert_eq!(beside(Mode::Hybrid, false, over), None);
+        assert_eq!(beside(Mode::Raytrace, false, over), count(over));
+        assert_eq!(
+            beside(Mode::Raytrace, false, crate::bvh::BESIDE_LIMIT + 1),
+            None
+        );
+        assert_eq!(beside(Mode::Raytrace, true, 1), None);
+        assert_eq!(beside(Mode::Hybrid, true, 1), None);
     }
 
     #[test]

@@ -420,18 +420,26 @@ pub fn build(
     gpu_material: &[u32],
     preset: Preset,
 ) -> Result<Bvh, BvhError> {
-    build_tree(primitives, eye, gpu_material, preset, false)
+    build_tree(primitives, eye, gpu_material, preset, 0)
 }
 
 /// As [`build`], with the rectangles in a list beside the tree of triangles where there are at
-/// most [`BESIDE_LIMIT`] of them ([`Bvh::beside`]), rather than in it as triangle pairs.
+/// most `limit` of them ([`Bvh::beside`]; a `limit` past [`BESIDE_LIMIT`] counts as that),
+/// rather than in it as triangle pairs.
 pub fn build_with_list_beside(
     primitives: &[Primitive],
     eye: DVec3,
     gpu_material: &[u32],
     preset: Preset,
+    limit: usize,
 ) -> Result<Bvh, BvhError> {
-    build_tree(primitives, eye, gpu_material, preset, true)
+    build_tree(
+        primitives,
+        eye,
+        gpu_material,
+        preset,
+        limit.min(BESIDE_LIMIT),
+    )
 }
 
 fn build_tree(
@@ -439,10 +447,10 @@ fn build_tree(
     eye: DVec3,
     gpu_material: &[u32],
     preset: Preset,
-    list_beside: bool,
+    beside_limit: usize,
 ) -> Result<Bvh, BvhError> {
     let start = Instant::now();
-    let traced = Traced::new(primitives, list_beside);
+    let traced = Traced::new(primitives, beside_limit);
     if u32::try_from(traced.len()).is_err() {
         return Err(BvhError::TooMany(traced.len()));
     }
@@ -564,7 +572,7 @@ struct Traced<'a> {
     /// The scene's indices of the rectangles, in order, when they are split; else empty.
     seconds: Vec<u32>,
     /// The scene's indices of the rectangles, in order, when they go in a list beside the tree
-    /// ([`BESIDE_LIMIT`]); else empty.
+    /// (at most the build's limit, [`build_with_list_beside`]); else empty.
     beside: Vec<u32>,
     /// The scene's indices of the rest, in order, when `beside` is not empty: the tree's
     /// primitives.
@@ -572,7 +580,8 @@ struct Traced<'a> {
 }
 
 impl<'a> Traced<'a> {
-    fn new(scene: &'a [Primitive], list_beside: bool) -> Self {
+    /// The rectangles go beside the tree where there are at most `beside_limit` (0: never).
+    fn new(scene: &'a [Primitive], beside_limit: usize) -> Self {
         let triangles = scene
             .iter()
             .any(|p| matches!(p, Primitive::Triangle { .. }));
@@ -586,7 +595,7 @@ impl<'a> Traced<'a> {
         } else {
             Vec::new()
         };
-        if !list_beside || rectangles.is_empty() || rectangles.len() > BESIDE_LIMIT {
+        if rectangles.is_empty() || rectangles.len() > beside_limit {
             return Traced {
                 scene,
                 seconds: rectangles,
@@ -710,9 +719,10 @@ fn check_extent_with(boxes: &[Aabb], more: &[Aabb]) -> Result<(), BvhError> {
 pub const LIST_LIMIT: usize = 16;
 
 /// The most rectangles that go in a list beside a tree of triangles rather than into the tree as
-/// triangle pairs: each ray tests them in turn, from registers and constants (bvh.glsl's list
-/// walk), before it walks the tree. A floor or a wall is met by most rays, and in the tree it cost
-/// them a leaf's node visit and two triangles' fetches and tests.
+/// triangle pairs ([`build_with_list_beside`]; raytrace mode's limit, hybrid mode's plan takes
+/// fewer): each ray tests them in turn, from registers and constants (bvh.glsl's list walk),
+/// before it walks the tree. A floor or a wall is met by most rays, and in the tree it cost them a
+/// leaf's node visit and two triangles' fetches and tests.
 pub const BESIDE_LIMIT: usize = 8;
 
 /// The primitives as a flat list in kind order (triangles, spheres, rectangles), for a scene of
@@ -1195,7 +1205,7 @@ mod tests {
         let mut prims = soup(20, 3);
         prims.push(rect(1e19));
         assert!(matches!(
-            build_with_list_beside(&prims, DVec3::ZERO, &[0], Preset::Fast),
+            build_with_list_beside(&prims, DVec3::ZERO, &[0], Preset::Fast, BESIDE_LIMIT),
             Err(BvhError::TooLarge { .. })
         ));
     }
@@ -1280,7 +1290,7 @@ mod tests {
         for (k, at) in [7, 120, 260].into_iter().enumerate() {
             prims.insert(at, rectangle(k));
         }
-        let bvh = build_with_list_beside(&prims, eye, &[0, 1], Preset::Fast).unwrap();
+        let bvh = build_with_list_beside(&prims, eye, &[0, 1], Preset::Fast, BESIDE_LIMIT).unwrap();
         assert_eq!((bvh.list, bvh.beside), (None, Some([0, 0, 3])));
         assert_eq!(&bvh.source[..3], &[7, 120, 260]);
         assert_eq!(bvh.source.len(), prims.len());
@@ -1313,21 +1323,29 @@ mod tests {
             }
         }
         assert!(listed > 300 && in_tree > 50, "{listed} {in_tree}");
-        // Without the list, or past its limit, the rectangles are triangle pairs in the tree.
+        // Without the list, or past its limit, the rectangles are triangle pairs in the tree: a
+        // limit of the build's own (hybrid mode's plan) as well as BESIDE_LIMIT.
         assert_eq!(
             build(&prims, eye, &[0, 1], Preset::Fast).unwrap().beside,
             None
         );
+        for limit in [0, 2] {
+            let below = build_with_list_beside(&prims, eye, &[0, 1], Preset::Fast, limit).unwrap();
+            assert_eq!(below.beside, None, "limit {limit}");
+            assert!(!below.has_kind(PRIM_RECTANGLE));
+        }
         let many: Vec<Primitive> = (0..=BESIDE_LIMIT)
             .map(rectangle)
             .chain(soup(50, 6))
             .collect();
-        let paired = build_with_list_beside(&many, eye, &[0, 1], Preset::Fast).unwrap();
+        let paired =
+            build_with_list_beside(&many, eye, &[0, 1], Preset::Fast, BESIDE_LIMIT).unwrap();
         assert_eq!(paired.beside, None);
         assert!(!paired.has_kind(PRIM_RECTANGLE));
         // Rectangles without triangles stay a tree of rectangles.
         let alone: Vec<Primitive> = (0..20).map(rectangle).collect();
-        let tree = build_with_list_beside(&alone, eye, &[0, 1], Preset::Fast).unwrap();
+        let tree =
+            build_with_list_beside(&alone, eye, &[0, 1], Preset::Fast, BESIDE_LIMIT).unwrap();
         assert_eq!(tree.beside, None);
         assert!(tree.tree_has_kind(PRIM_RECTANGLE));
     }

@@ -227,7 +227,14 @@ fn gpu_traversal_gives_the_cpu_hits() {
         assert!(bvh.has_kind(lampa::bvh::PRIM_RECTANGLE));
         assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &no_triangles, eye, 3000, bvh.small());
         // The planes of both scenes in a list beside the tree of the rest (raytrace mode's plan).
-        let bvh = lampa::bvh::build_with_list_beside(&prims, eye, &materials, preset).unwrap();
+        let bvh = lampa::bvh::build_with_list_beside(
+            &prims,
+            eye,
+            &materials,
+            preset,
+            lampa::bvh::BESIDE_LIMIT,
+        )
+        .unwrap();
         assert_eq!(bvh.beside, Some([0, 0, 7]));
         assert_gpu_gives_the_cpu_hits(&ctx, &bvh, &prims, eye, 3000, true);
     }
@@ -553,8 +560,14 @@ fn walls_that_meet_at_an_edge_do_not_leak_at_the_seam() {
     let mut beside_prims = walls.clone();
     beside_prims.push(teapot_stand_in);
     let list = lampa::bvh::build_list(&walls, eye, &[0]).unwrap();
-    let beside =
-        lampa::bvh::build_with_list_beside(&beside_prims, eye, &[0], Preset::Fast).unwrap();
+    let beside = lampa::bvh::build_with_list_beside(
+        &beside_prims,
+        eye,
+        &[0],
+        Preset::Fast,
+        lampa::bvh::BESIDE_LIMIT,
+    )
+    .unwrap();
     assert_eq!(beside.beside, Some([0, 0, 6]));
     for bvh in [&list, &beside] {
         let answers = trace_on_gpu(&ctx, bvh, &rays, bvh.small());
