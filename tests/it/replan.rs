@@ -54,9 +54,25 @@ fn replan_matches_fresh(renderer: &mut Renderer, next: &Scene) -> lampa::BuildRe
 #[test]
 fn a_camera_move_keeps_every_pass_and_resource_and_renders_the_moved_view() {
     let ctx = common::context();
-    for mode in [Mode::Raster, Mode::Raytrace] {
-        let scene = room(mode);
+    for mode in [Mode::Raster, Mode::Raytrace, Mode::Hybrid] {
+        let mut scene = room(mode);
+        if mode == Mode::Hybrid {
+            // Four of its planes, which hybrid mode lists beside the tree (plan.rs's
+            // HYBRID_BESIDE_LIMIT) as raytrace mode lists all six: their camera-relative words
+            // are read from a buffer there too.
+            let mut planes = 0;
+            scene.objects.retain(|o| {
+                let plane = matches!(o.geometry, lampa::scene::Geometry::Plane { .. });
+                planes += usize::from(plane);
+                !plane || planes <= 4
+            });
+        }
         let mut renderer = Renderer::new(ctx.clone(), scene.clone()).unwrap();
+        if mode != Mode::Raster {
+            let beside = renderer.plan().bvh.as_ref().unwrap().beside;
+            let planes = if mode == Mode::Hybrid { 4 } else { 6 };
+            assert_eq!(beside, Some([0, 0, planes]), "{mode:?}");
+        }
         let mut moved = scene.clone();
         moved.camera.eye += lampa::glam::DVec3::new(0.4, 0.1, -0.3);
         let report = replan_matches_fresh(&mut renderer, &moved);
