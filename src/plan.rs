@@ -747,9 +747,12 @@ fn traced_bvh(
 /// | `glass.toml` | 2 | 26,670.6 | 24,115.0 (-9.6%) |
 /// | `mirrors.toml` | 3 | 8,589.3 | 7,362.6 (-14.3%) |
 ///
-/// Every scene of up to four gained; at five the open scene gained and the room lost (why is not
-/// found: the room's eye is inside its box, and it has a spot light, a mirror and glass), so the
-/// limit is four, where nothing measured got slower. The PNGs of the bunny's scenes of one, two
+/// Every scene of up to four gained; at five the open scene gained and the room lost, so the
+/// limit is four, where nothing measured got slower. (A profile of the room without its mirror
+/// in both builds: with the list, the walk's start, where the list is tested, grew from 2.0% to
+/// 4.9% of the samples, and the two walks' node loops shrank only from 37.8% to 36.4%: its walls
+/// cost its tree little. A rule from the SAH costs of the two trees might tell such scenes
+/// apart; it is not built.) The PNGs of the bunny's scenes of one, two
 /// and four rectangles, and of the three shipped ones, are byte-identical either way.
 const HYBRID_BESIDE_LIMIT: usize = 4;
 
