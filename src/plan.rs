@@ -752,8 +752,8 @@ fn traced_bvh(
 /// in both builds: with the list, the walk's start, where the list is tested, grew from 2.0% to
 /// 4.9% of the samples, and the two walks' node loops shrank only from 37.8% to 36.4%: its walls
 /// cost its tree little. A rule from the SAH costs of the two trees might tell such scenes
-/// apart; it is not built.) The PNGs of the bunny's scenes of one, two
-/// and four rectangles, and of the three shipped ones, are byte-identical either way.
+/// apart; it is not built.) The PNGs of the bunny's scenes of one, two and four rectangles, and
+/// of the three shipped ones, are byte-identical either way.
 const HYBRID_BESIDE_LIMIT: usize = 4;
 
 /// A scene made ready for planning without a device: validated, flattened into its world mesh,

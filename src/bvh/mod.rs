@@ -246,9 +246,9 @@ pub struct Bvh {
     /// is one empty root), the primitives in kind order, and how many of each kind, indexed by
     /// `PRIM_*`; every ray tests them all in turn.
     pub list: Option<[u32; 3]>,
-    /// `Some` for a tree with a list beside it ([`BESIDE_LIMIT`]): the first records, how many of
-    /// each kind, indexed by `PRIM_*`, are tested by every ray before it walks the tree, which
-    /// holds the rest.
+    /// `Some` for a tree with a list beside it ([`build_with_list_beside`]): the first records,
+    /// how many of each kind, indexed by `PRIM_*`, are tested by every ray before it walks the
+    /// tree, which holds the rest.
     pub beside: Option<[u32; 3]>,
     /// Surface-area cost of the tree, see [`sah_cost`].
     pub sah_cost: f64,
