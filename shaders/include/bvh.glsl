@@ -205,8 +205,9 @@ bool bvh_sphere(BvhRay r, vec4 r0, vec4 r1, vec4 r2, float t_max, out float t) {
            + vec3(r0.w, r1.w, r2.w);
     vec3 d = vec3(dot(r0.xyz, r.dir), dot(r1.xyz, r.dir), dot(r2.xyz, r.dir));
     float qa = dot(d, d);
+    float qa_inverse = 1.0 / qa;
     float qb = -dot(o, d);
-    vec3 closest = o + (qb / qa) * d;
+    vec3 closest = o + (qb * qa_inverse) * d;
     float disc = qa * (1.0 - dot(closest, closest));
     if (!(disc >= 0.0) || qa == 0.0) {
         return false;
@@ -214,7 +215,7 @@ bool bvh_sphere(BvhRay r, vec4 r0, vec4 r1, vec4 r2, float t_max, out float t) {
     float qc = dot(o, o) - 1.0;
     float q = qb + (qb >= 0.0 ? 1.0 : -1.0) * sqrt(disc);
     float t0 = q == 0.0 ? 0.0 : qc / q;
-    float t1 = q == 0.0 ? 0.0 : q / qa;
+    float t1 = q == 0.0 ? 0.0 : q * qa_inverse;
     float near_t = min(t0, t1);
     float far_t = max(t0, t1);
     if (near_t > 0.0 && near_t < t_max) {
@@ -534,6 +535,20 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
 #endif
 }
 
+// Row `row` of the hit primitive `prim`, of a kind whose records in a list are `first` ..
+// `end - 1`. A list's from its rows (constants and registers), a select per record: a texel load
+// after the walk is a gather per lane, three of them at a Whitted sphere hit.
+vec4 bvh_hit_row(uint prim, uint row, uint first, uint end) {
+    if (!LIST) {
+        return bvh_prim_row(prim, row);
+    }
+    vec4 v = bvh_list_row(first, row);
+    [[unroll]] for (uint i = first + 1u; i < end; ++i) {
+        v = prim == i ? bvh_list_row(i, row) : v;
+    }
+    return v;
+}
+
 bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     BvhRay r = bvh_ray(origin, dir);
     float t;
@@ -563,9 +578,9 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     hit.primitive = prim;
 #ifndef LAMPA_WITHOUT_TRIANGLES
     if (HIT_TRIANGLES && (HIT_ONE_KIND || kind == PRIM_TRIANGLE)) {
-        vec3 p0 = bvh_prim_row(prim, 0u).xyz;
-        vec3 p1 = bvh_prim_row(prim, 1u).xyz;
-        vec3 p2 = bvh_prim_row(prim, 2u).xyz;
+        vec3 p0 = bvh_hit_row(prim, 0u, 0u, LIST_TRIANGLES).xyz;
+        vec3 p1 = bvh_hit_row(prim, 1u, 0u, LIST_TRIANGLES).xyz;
+        vec3 p2 = bvh_hit_row(prim, 2u, 0u, LIST_TRIANGLES).xyz;
         // On the triangle's own plane, not the ray's rounding of it.
         hit.position = bary.x * p0 + bary.y * p1 + bary.z * p2;
         // safe_normalize: |g|^2 is an edge length to the fourth power, out of f32's range for
@@ -581,9 +596,11 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
 #endif
 #ifndef LAMPA_WITHOUT_SPHERES
     if (HIT_SPHERES && (HIT_ONE_KIND || kind == PRIM_SPHERE)) {
-        vec4 r0 = bvh_prim_row(prim, 0u);
-        vec4 r1 = bvh_prim_row(prim, 1u);
-        vec4 r2 = bvh_prim_row(prim, 2u);
+        const uint first = LIST_TRIANGLES;
+        const uint end = LIST_TRIANGLES + LIST_SPHERES;
+        vec4 r0 = bvh_hit_row(prim, 0u, first, end);
+        vec4 r1 = bvh_hit_row(prim, 1u, first, end);
+        vec4 r2 = bvh_hit_row(prim, 2u, first, end);
         hit.position = origin + t * dir;
         vec3 q = vec3(dot(r0.xyz, hit.position), dot(r1.xyz, hit.position),
                       dot(r2.xyz, hit.position)) + vec3(r0.w, r1.w, r2.w);
@@ -596,7 +613,8 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
 #endif
     if (HIT_RECTANGLES) {
         hit.position = origin + t * dir;
-        hit.geometric_normal = bvh_prim_row(prim, 1u).xyz;
+        hit.geometric_normal =
+            bvh_hit_row(prim, 1u, LIST_TRIANGLES + LIST_SPHERES, LIST_COUNT).xyz;
         hit.shading_normal = hit.geometric_normal;
     }
     return true;

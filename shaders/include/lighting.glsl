@@ -57,7 +57,7 @@ vec3 light_terms(Light light, Material m, vec3 l, vec3 n, vec3 v) {
     if (n_dot_l > 0.0) {
         vec3 h = l + v;
         float h_len = length(h);
-        float n_dot_h = h_len > 0.0 ? max(dot(n, h / h_len), 0.0) : 0.0;
+        float n_dot_h = h_len > 0.0 ? max(dot(n, h) / h_len, 0.0) : 0.0;
         colour += saturate_colour(m.specular.xyz * light.specular.xyz)
                 * spec_power(n_dot_h, m.specular.w);
     }
@@ -78,9 +78,9 @@ float positional_factor(Light light, vec3 x, vec3 n, bool spot_light, out vec3 l
     // Scaled by its largest component first: length() squares the components, which overflows
     // beyond 1.8e19 and left a far light lighting nothing (issue 15).
     float largest = max(abs(to_light.x), max(abs(to_light.y), abs(to_light.z)));
-    vec3 scaled = largest > 0.0 ? to_light / largest : vec3(0.0);
+    vec3 scaled = largest > 0.0 ? to_light * (1.0 / largest) : vec3(0.0);
     float scaled_len = length(scaled);
-    l = largest > 0.0 ? scaled / scaled_len : n;
+    l = largest > 0.0 ? scaled * (1.0 / scaled_len) : n;
     // Finite, so that a zero coefficient times it stays 0 rather than NaN.
     float d = min(largest * scaled_len, FLT_MAX);
     vec3 k = light.attenuation.xyz;

@@ -13,9 +13,17 @@ vec3 safe_normalize(vec3 v) {
     if (!(largest > 0.0)) {
         return vec3(0.0);
     }
-    // An overflowed component keeps its sign as the direction; the finite ones are nothing beside it.
-    vec3 scaled = isinf(largest) ? mix(vec3(0.0), sign(v), isinf(v)) : v / largest;
-    return scaled / length(scaled);
+    // Scaled by 2^-e for largest's exponent e (clamped so that the factor, 2^-126 at its
+    // smallest, is never a denormal): exact, so the one rounding is the final product's, and the
+    // largest component lands in [1, 2) (in [2, 4) above 2^127, below 2 for a denormal). Three
+    // multiplies where v / largest was three divisions; v * (1.0 / largest), one division but a
+    // rounded factor, made --no-plan's glass image differ from the planned one by more than the
+    // few ulps hybrid.rs's test allows. An overflowed component keeps its sign as the direction;
+    // the finite ones are nothing beside it.
+    uint e = min(floatBitsToUint(largest) >> 23, 253u);
+    vec3 scaled = isinf(largest) ? mix(vec3(0.0), sign(v), isinf(v))
+                                 : v * uintBitsToFloat((254u - e) << 23);
+    return scaled * (1.0 / length(scaled));
 }
 
 #endif

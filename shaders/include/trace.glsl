@@ -266,7 +266,7 @@ vec3 trace_local(Material m, vec3 x, vec3 n, vec3 v, vec3 g) {
                     } else {
                         vec3 to_light = light.position.xyz - o;
                         float len = length(to_light);
-                        dir = to_light / len;
+                        dir = to_light * (1.0 / len);
                         // The far end is pulled in as the near end is pushed out: a light placed
                         // on a surface (a lamp on a ceiling) lies on it to the hit's rounding,
                         // which shadowed a random half of the points it lights.
@@ -330,15 +330,20 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir, bool with_local, vec3 v) {
         n = g_facing;
     }
     float cos_i = clamp(-dot(n, dir), 0.0, 1.0);
-    r.reflected = safe_normalize(dir + (2.0 * cos_i) * n);
+    // dir and n are unit vectors, so the mirror direction is one to rounding, and its length
+    // neither overflows nor vanishes: normalised without safe_normalize's scaling.
+    vec3 reflected = dir + (2.0 * cos_i) * n;
+    r.reflected = reflected * (1.0 / length(reflected));
 
     bool transparent = HAS_REFRACTION && (flags & MATERIAL_TRANSPARENT) != 0u;
     bool leaving = transparent && !front;
     // Relative index n2 / n1: 1 / n for a ray leaving a transparent object.
-    float eta = leaving ? 1.0 / m.ior.x : m.ior.x;
+    float ior_inverse = 1.0 / m.ior.x;
+    float eta = leaving ? ior_inverse : m.ior.x;
+    float eta_inverse = leaving ? m.ior.x : ior_inverse;
     // cos_t^2 = 1 - sin_t^2 = 1 - (1 - cos_i^2) / eta^2, written so that it does not cancel near
     // eta = 1 at grazing incidence (where 1 - cos_i^2 rounds to 1 and ior = 1 would reflect).
-    float cos2_t = ((eta - 1.0) * (eta + 1.0) + cos_i * cos_i) / (eta * eta);
+    float cos2_t = ((eta - 1.0) * (eta + 1.0) + cos_i * cos_i) * (eta_inverse * eta_inverse);
     bool tir = transparent && cos2_t < 0.0;
     float cos_t = sqrt(max(cos2_t, 0.0));
 
@@ -367,7 +372,7 @@ TraceHitResult trace_hit(SurfaceHit hit, vec3 dir, bool with_local, vec3 v) {
             r.kr += r.kt;
             r.kt = vec3(0.0);
         } else {
-            r.refracted = safe_normalize(dir / eta + n * (cos_i / eta - cos_t));
+            r.refracted = safe_normalize(dir * eta_inverse + n * (cos_i * eta_inverse - cos_t));
             r.refracted_origin = offset_ray_origin(hit.position, g, r.refracted);
         }
     }
@@ -400,7 +405,8 @@ vec3 trace_weight(vec3 w) {
 struct TraceWaiting {
     vec3 origin;
     vec3 dir;
-    vec3 weight;
+    float weight_r;
+    vec2 weight_gb; // with GREY_WEIGHTS, never written or read
 };
 
 // The stack is written and read through a loop over its slots unrolled at pipeline build time, a
@@ -414,13 +420,22 @@ TraceWaiting trace_stack[TRACE_STACK_SIZE];
 // The ray p waits in its level's slot (p.depth - 1).
 void trace_push(TracePending p) {
     uint slot = p.depth - 1u;
-    TraceWaiting w = TraceWaiting(p.origin, p.dir, p.weight);
     if (TRACE_STACK_LADDER == 0u) {
-        trace_stack[slot] = w;
+        trace_stack[slot].origin = p.origin;
+        trace_stack[slot].dir = p.dir;
+        trace_stack[slot].weight_r = p.weight.x;
+        if (!GREY_WEIGHTS) {
+            trace_stack[slot].weight_gb = p.weight.yz;
+        }
     }
     [[unroll]] for (uint k = 0u; k < TRACE_STACK_LADDER; ++k) {
         if (k == slot) {
-            trace_stack[k] = w;
+            trace_stack[k].origin = p.origin;
+            trace_stack[k].dir = p.dir;
+            trace_stack[k].weight_r = p.weight.x;
+            if (!GREY_WEIGHTS) {
+                trace_stack[k].weight_gb = p.weight.yz;
+            }
         }
     }
 }
@@ -435,7 +450,8 @@ TracePending trace_pop(uint slot) {
             w = trace_stack[k];
         }
     }
-    return TracePending(w.origin, w.dir, trace_weight(w.weight), slot + 1u);
+    vec3 weight = GREY_WEIGHTS ? vec3(w.weight_r) : vec3(w.weight_r, w.weight_gb);
+    return TracePending(w.origin, w.dir, weight, slot + 1u);
 }
 
 // The slots holding a ray, bit s of word s / 32 for slot s; the second word only past depth 32.

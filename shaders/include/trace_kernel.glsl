@@ -99,9 +99,9 @@ bool trace_item_begin(uint k, out TraceItem item) {
     dir = len > 0.0 ? dir / len : camera_forward.xyz;
     // Clipped to near <= depth <= far along the forward axis, as the raster pass's clip
     // volume: t from near / cos to far / cos (the reference's primary rays too).
-    float cos_forward = dot(dir, camera_forward.xyz);
-    item = trace_primary_item(vec3(0.0), dir, camera_size.z / cos_forward,
-                              camera_size.w / cos_forward);
+    float cos_inverse = 1.0 / dot(dir, camera_forward.xyz);
+    item = trace_primary_item(vec3(0.0), dir, camera_size.z * cos_inverse,
+                              camera_size.w * cos_inverse);
     return k < TRACE_ITEMS_PER_LANE * SAMPLES && pixel.x < uint(size.x)
         && pixel.y < uint(size.y);
 }
