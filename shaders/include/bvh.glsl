@@ -537,9 +537,11 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
 
 // Row `row` of the hit primitive `prim`, of a kind whose records in a list are `first` ..
 // `end - 1`. A list's from its rows (constants and registers), a select per record: a texel load
-// after the walk is a gather per lane, three of them at a Whitted sphere hit.
+// after the walk is a gather per lane, three of them at a Whitted sphere hit. A kind the list
+// has no record of is never hit, but its branch may still be compiled (the default HAS_*
+// constants): it fetches rather than index the rows past their end.
 vec4 bvh_hit_row(uint prim, uint row, uint first, uint end) {
-    if (!LIST) {
+    if (!LIST || first >= end) {
         return bvh_prim_row(prim, row);
     }
     vec4 v = bvh_list_row(first, row);
