@@ -1988,10 +1988,10 @@ fn hybrid_passes(
     } else {
         Vec::new()
     };
-    let (pipeline, colour) = if vertex_shading {
-        (RASTER_GBUFFER_VERTEX_SHADING, ComputeStorageReadWrite)
+    let pipeline = if vertex_shading {
+        RASTER_GBUFFER_VERTEX_SHADING
     } else {
-        (RASTER_GBUFFER_PIXEL_SHADING, ComputeStorageWrite)
+        RASTER_GBUFFER_PIXEL_SHADING
     };
     let trace_spec = trace_specialisation(keep, scene, lighting, traced, Some(vertex_shading));
     vec![
@@ -2024,15 +2024,11 @@ fn hybrid_passes(
                 u(GBufferNormals, ComputeStorageRead),
                 u(RayCounts, TransferWrite),
                 u(RayCounts, ComputeStorageReadWrite),
-                // Light groups add to what the dispatch before wrote.
-                u(
-                    Colour,
-                    if traced.light_groups > 1 {
-                        ComputeStorageReadWrite
-                    } else {
-                        colour
-                    },
-                ),
+                // Read and written whatever the shading and groups: the kernel reads the raster
+                // pass's Gouraud colours with vertex shading and a light group's sum after the
+                // first, and its SPIR-V holds both reads either way (a specialisation constant
+                // drops them); synchronisation validation takes the SPIR-V's accesses.
+                u(Colour, ComputeStorageReadWrite),
             ],
         },
         PassPlan {

@@ -51,8 +51,10 @@ layout(std140, set = 0, binding = 5) uniform TraceCamera {
 #ifdef LAMPA_TRACE_FLOAT_TARGET
 // A kernel whose lights are shared out among dispatches (trace_grouped.comp) adds to the float
 // target, so it reads it too, which needs the format (lavapipe has no
-// shaderStorageImageReadWithoutFormat).
-layout(set = 0, binding = 7, rgba32f) uniform image2D colour_target;
+// shaderStorageImageReadWithoutFormat). It reads through a second, read-only binding of the same
+// image, colour_before (see there).
+layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
+#include "colour_before.glsl"
 #else
 layout(set = 0, binding = 7) writeonly uniform image2D colour_target;
 #endif
@@ -126,7 +128,7 @@ void main() {
         uvec2 pixel = trace_item_pixel(q);
         if (pixel.x < uint(camera_size.x) && pixel.y < uint(camera_size.y)) {
 #ifdef LAMPA_TRACE_FLOAT_TARGET
-            vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_target, ivec2(pixel));
+            vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, ivec2(pixel));
             imageStore(colour_target, ivec2(pixel), vec4(before.xyz + trace_kept[q], 1.0));
 #else
             imageStore(colour_target, ivec2(pixel), trace_target_texel(trace_kept[q]));

@@ -30,7 +30,8 @@ layout(local_size_x = 8, local_size_y = 8) in;
 layout(constant_id = 6) const bool VERTEX_SHADING = false;
 
 layout(set = 0, binding = 5, rgba32ui) readonly uniform uimage2D gbuffer_hit;
-layout(set = 0, binding = 7, rgba32f) uniform image2D colour_target;
+layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
+#include "colour_before.glsl"
 layout(set = 0, binding = 8, rg32ui) readonly uniform uimage2D gbuffer_normals;
 
 // Item k is the pixel trace_item_pixel(k): its G-buffer hit is the first ray's.
@@ -61,7 +62,7 @@ bool trace_item_begin(uint k, out TraceItem item) {
     item.view = LOCAL_VIEWER ? -dir : frame.view_back.xyz;
     item.given_local = VERTEX_SHADING;
     // (Only the first of a frame's light groups: the target holds the groups' sum after it.)
-    item.local = VERTEX_SHADING && trace_first_group() ? imageLoad(colour_target, at).xyz
+    item.local = VERTEX_SHADING && trace_first_group() ? imageLoad(colour_before, at).xyz
                                                        : vec3(0.0);
     return k < TRACE_ITEMS_PER_LANE && all(lessThan(pixel, size));
 }
@@ -80,7 +81,7 @@ void main() {
     [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
         ivec2 pixel = ivec2(trace_item_pixel(q));
         if (all(lessThan(pixel, size))) {
-            vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_target, pixel);
+            vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, pixel);
             imageStore(colour_target, pixel, vec4(before.xyz + trace_kept[q], 1.0));
         }
     }

@@ -90,7 +90,12 @@ impl TracePass {
             (binding::LIGHTS_STORAGE, ResourceId::Lights),
             (binding::TRACE_RAYS, ResourceId::RayCounts),
         ];
-        let mut images = vec![(binding::COLOUR_TARGET, ResourceId::Colour)];
+        // The target twice: written at one binding, read at the other (colour_before.glsl says
+        // why); a kernel that only writes leaves the second unused.
+        let mut images = vec![
+            (binding::COLOUR_TARGET, ResourceId::Colour),
+            (binding::COLOUR_BEFORE, ResourceId::Colour),
+        ];
         if hybrid {
             images.push((binding::GBUFFER_HIT, ResourceId::GBufferHit));
             images.push((binding::GBUFFER_NORMALS, ResourceId::GBufferNormals));
