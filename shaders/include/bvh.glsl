@@ -170,9 +170,11 @@ uint bvh_prim_header(uint prim) {
     return imageLoad(bvh_primitives, int(4u * prim + 3u)).w;
 }
 
-// Watertight ray/triangle through corners p0, p1, p2 (rows 0..2): t in (0, t_max), barycentrics
-// of the three corners in `bary`.
-bool bvh_triangle(BvhRay r, vec4 p0, vec4 p1, vec4 p2, float t_max, out float t, out vec3 bary) {
+// Watertight ray/triangle through corners p0, p1, p2 (rows 0..2): t in (0, t_max), and the
+// barycentrics of the three corners as `uvwd.xyz / uvwd.w` (bvh_bary). Undivided, so that the
+// walk divides once, for the nearest hit, not at every triangle it meets: three of the four
+// divisions of the test (the same quotients, so the same hits and images).
+bool bvh_triangle(BvhRay r, vec4 p0, vec4 p1, vec4 p2, float t_max, out float t, out vec4 uvwd) {
     vec3 a = p0.xyz - r.origin;
     vec3 b = p1.xyz - r.origin;
     vec3 c = p2.xyz - r.origin;
@@ -193,7 +195,7 @@ bool bvh_triangle(BvhRay r, vec4 p0, vec4 p1, vec4 p2, float t_max, out float t,
     vec3 sz = r.shear.z * z;
     float tz = uvw.x * sz.x + uvw.y * sz.y + uvw.z * sz.z;
     t = tz / det;
-    bary = uvw / det;
+    uvwd = vec4(uvw, det);
     return t > 0.0 && t < t_max;
 }
 
@@ -241,18 +243,24 @@ bool bvh_rectangle(BvhRay r, vec4 c, vec4 n, vec4 du, vec4 dv, float t_max, out 
     return t > 0.0 && t < t_max && abs(dot(q, du.xyz)) <= edge && abs(dot(q, dv.xyz)) <= edge;
 }
 
-bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec3 bary) {
+// The barycentrics of bvh_triangle's `uvwd`.
+vec3 bvh_bary(vec4 uvwd) {
+    return uvwd.xyz / uvwd.w;
+}
+
+// The hit of one primitive; `uvwd` as bvh_triangle's (other kinds: (1, 0, 0, 1)).
+bool bvh_primitive(BvhRay r, uint prim, float t_max, out float t, out vec4 uvwd) {
 #ifdef BVH_COUNT_WORK
     bvh_work_prims += 1u;
 #endif
     uint kind = ONE_KIND ? 0u : bvh_prim_header(prim) >> 30;
-    bary = vec3(1.0, 0.0, 0.0);
+    uvwd = vec4(1.0, 0.0, 0.0, 1.0);
     vec4 r0 = bvh_prim_row(prim, 0u);
     vec4 r1 = bvh_prim_row(prim, 1u);
     vec4 r2 = bvh_prim_row(prim, 2u);
 #ifndef LAMPA_WITHOUT_TRIANGLES
     if (HAS_TRIANGLES && (ONE_KIND || kind == PRIM_TRIANGLE)) {
-        return bvh_triangle(r, r0, r1, r2, t_max, t, bary);
+        return bvh_triangle(r, r0, r1, r2, t_max, t, uvwd);
     }
 #endif
 #ifndef LAMPA_WITHOUT_SPHERES
@@ -392,17 +400,17 @@ vec4 bvh_list_row(uint i, uint row) {
 // call site, the dead ones took lavapipe half a second to compile away.
 bool bvh_list_walk(BvhRay r, inout float best_t, inout uint best_prim, inout vec3 best_bary) {
     float t;
-    vec3 bary;
+    vec4 uvwd;
 #ifndef LAMPA_WITHOUT_TRIANGLES
     [[unroll]] for (uint i = 0u; i < LIST_TRIANGLES; ++i) {
 #ifdef BVH_COUNT_WORK
         bvh_work_prims += 1u;
 #endif
         if (bvh_triangle(r, bvh_list_row(i, 0u), bvh_list_row(i, 1u), bvh_list_row(i, 2u),
-                         best_t, t, bary)) {
+                         best_t, t, uvwd)) {
             best_t = t;
             best_prim = i;
-            best_bary = bary;
+            best_bary = bvh_bary(uvwd);
         }
     }
 #endif
@@ -459,6 +467,8 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     uint stack[BVH_STACK_SIZE];
     uint stack_masks[BVH_SMALL ? 1u : BVH_STACK_SIZE];
     uint sp = 0u;
+    // The nearest hit's undivided barycentrics (bvh_triangle), the list's (divided) to start.
+    vec4 best_uvwd = vec4(best_bary, 1.0);
     uvec2 current = uvec2(0u, 0x80000000u);
     uvec2 prims = uvec2(0u);
     while (true) {
@@ -519,18 +529,20 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                 uint k = msb24(prims.y);
                 prims.y &= ~(1u << k);
                 float t;
-                vec3 bary;
-                if (bvh_primitive(r, prims.x + k, best_t, t, bary)) {
+                vec4 uvwd;
+                if (bvh_primitive(r, prims.x + k, best_t, t, uvwd)) {
                     best_t = t;
                     best_prim = prims.x + k;
-                    best_bary = bary;
+                    best_uvwd = uvwd;
                     if (any) {
+                        best_bary = bvh_bary(best_uvwd);
                         return true;
                     }
                 }
             }
         } while (prims.y != 0u);
     }
+    best_bary = bvh_bary(best_uvwd);
     return best_prim != 0xffffffffu;
 #endif
 }
