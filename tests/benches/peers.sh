@@ -47,6 +47,12 @@ for scene in whitted bunny bunny59k; do
   lampa_json=$("$lampa" bench "$toml" --frames "$frames" --json)
   lampa_mrays=$(echo "$lampa_json" | jq '.passes[] | select(.name == "trace") | .rays_per_second / 1e6')
   lampa_trace_ms=$(echo "$lampa_json" | jq '.passes[] | select(.name == "trace") | .gpu_ms.median')
+  # The fastest frame beside the median, against Embree's best run: on a shared machine the
+  # load lengthens some frames and runs more than others, and the two runs last differently long
+  # (Embree's about 20 ms), so the medians alone can compare unlike hours.
+  lampa_min_ms=$(echo "$lampa_json" | jq '[.per_frame[].passes[] | select(.name == "trace") | .gpu_ms] | min')
+  lampa_rays=$(echo "$lampa_json" | jq '.rays.primary + .rays.secondary + .rays.shadow')
+  embree_best=$(echo "$embree" | sed 's/.*(best \([0-9.]*\)).*/\1/')
   # Whole processes, best of three (the first of lampa's may compile shaders: Mesa's disk cache).
   lampa_s=9999; pov_s=9999
   for i in 1 2 3; do
@@ -56,7 +62,9 @@ for scene in whitted bunny bunny59k; do
     pov_s=$(echo "$t1 - $t0 $pov_s" | awk '{ d = $1 - $3; print (d < $4 ? d : $4) }')
   done
   awk -v s="$scene" -v lm="$lampa_mrays" -v em="$embree_mrays" -v lt="$lampa_trace_ms" \
+      -v ln="$lampa_min_ms" -v lr="$lampa_rays" -v eb="$embree_best" \
       -v ls="$lampa_s" -v ps="$pov_s" 'BEGIN {
     printf "%s: lampa trace pass %.2f Mrays/s (%.0f ms/frame), Embree %.2f Mrays/s: lampa/Embree %.3f\n", s, lm, lt, em, lm / em
+    printf "%s: fastest: lampa %.2f Mrays/s (%.1f ms), Embree best %.2f Mrays/s: lampa/Embree %.3f\n", s, lr / ln / 1e3, ln, eb, lr / ln / 1e3 / eb
     printf "%s: whole process lampa %.2f s, POV-Ray %.2f s: lampa/POV-Ray %.2f\n", s, ls, ps, ls / ps }'
 done
