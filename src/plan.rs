@@ -2440,6 +2440,25 @@ mod tests {
         assert_eq!(trace(&hybrid).pipeline, "trace/hybrid.comp");
         assert_eq!(groups(&trace(&hybrid)), Some(5));
         assert_eq!(colour(&trace(&hybrid)), Access::ComputeStorageReadWrite);
+        // Without groups too, in either shading: its SPIR-V reads the target (colour_before.glsl)
+        // whatever a specialisation constant leaves of the reads, and synchronisation validation
+        // checks the barrier before it against the SPIR-V's accesses.
+        for shading in [Shading::Pixel, Shading::Vertex] {
+            let mut s = s.clone();
+            s.render.mode = Mode::Hybrid;
+            s.render.shading = shading;
+            let options = PlanOptions {
+                output: FrameOutput::Png,
+                ..Default::default()
+            };
+            let plan = plan_with(&s, &caps, &world, options).unwrap();
+            assert_eq!(groups(&trace(&plan)), None, "{shading:?}");
+            assert_eq!(
+                colour(&trace(&plan)),
+                Access::ComputeStorageReadWrite,
+                "{shading:?}"
+            );
+        }
         // At most one light a group; none is an error.
         let six = with(Mode::Raytrace, Some(6)).unwrap();
         assert_eq!(groups(&trace(&six)), Some(5));
