@@ -417,25 +417,25 @@ struct TraceWaiting {
 // removes only where every index is a constant.
 TraceWaiting trace_stack[TRACE_STACK_SIZE];
 
+// Slot k of the stack holds p (its fields one by one: with GREY_WEIGHTS, weight_gb is left alone).
+void trace_stack_write(uint k, TracePending p) {
+    trace_stack[k].origin = p.origin;
+    trace_stack[k].dir = p.dir;
+    trace_stack[k].weight_r = p.weight.x;
+    if (!GREY_WEIGHTS) {
+        trace_stack[k].weight_gb = p.weight.yz;
+    }
+}
+
 // The ray p waits in its level's slot (p.depth - 1).
 void trace_push(TracePending p) {
     uint slot = p.depth - 1u;
     if (TRACE_STACK_LADDER == 0u) {
-        trace_stack[slot].origin = p.origin;
-        trace_stack[slot].dir = p.dir;
-        trace_stack[slot].weight_r = p.weight.x;
-        if (!GREY_WEIGHTS) {
-            trace_stack[slot].weight_gb = p.weight.yz;
-        }
+        trace_stack_write(slot, p);
     }
     [[unroll]] for (uint k = 0u; k < TRACE_STACK_LADDER; ++k) {
         if (k == slot) {
-            trace_stack[k].origin = p.origin;
-            trace_stack[k].dir = p.dir;
-            trace_stack[k].weight_r = p.weight.x;
-            if (!GREY_WEIGHTS) {
-                trace_stack[k].weight_gb = p.weight.yz;
-            }
+            trace_stack_write(k, p);
         }
     }
 }
