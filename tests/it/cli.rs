@@ -110,7 +110,13 @@ fn info_names_the_device() {
         text.to_lowercase().contains("llvmpipe") || text.contains("GPU"),
         "{text}"
     );
-    assert!(text.contains("Vulkan 1.3"), "{text}");
+    // lampa asks for 1.3; lavapipe reports what it offers (Mesa 22.3: 1.3, 25.0: 1.4).
+    let minor = text
+        .split("Vulkan 1.")
+        .nth(1)
+        .and_then(|v| v.split('.').next())
+        .and_then(|m| m.parse::<u32>().ok());
+    assert!(minor.is_some_and(|m| m >= 3), "{text}");
 }
 
 #[test]

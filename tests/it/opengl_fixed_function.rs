@@ -15,6 +15,8 @@
 //!
 //! Measured with Mesa 22.3.6 (llvmpipe, LLVM 15): at most 1 step, on 1 to 3 of ~54 000 compared
 //! channels, in every configuration; the whole image, silhouettes included, agrees as closely.
+//! With Mesa 25.0.7 (bookworm-backports, lavapipe and GL alike, what CI runs): at most 1 step, on
+//! 0 to 4 of the 53,844 compared channels.
 //!
 //! Needs Mesa's EGL and DRI drivers (Debian: libegl1, libegl-mesa0, libgl1-mesa-dri); without
 //! them the test fails and says so.

@@ -435,11 +435,12 @@ material = "glass"
 #[test]
 fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
     // The thousand shadowed lights above at four pixels a lane, which the plan would not choose
-    // (plan::MANY_SHADOWED_LIGHTS): on lavapipe their batches run past llvmpipe's 65,535 loop
-    // turns, which ended the loops silently and left speckles before trace.glsl's
-    // trace_loop_check. Now the frame is rendered again at fewer pixels a lane.
+    // (plan::MANY_SHADOWED_LIGHTS): on a lavapipe with the loop limiter (common::loop_limiter)
+    // their batches run past llvmpipe's 65,535 loop turns, which ended the loops silently and
+    // left speckles before trace.glsl's trace_loop_check. Now the frame is rendered again at
+    // fewer pixels a lane. Without the limiter the same frames must come out whole as planned.
     let ctx = common::context();
-    let llvmpipe = ctx.info().driver.contains("llvmpipe");
+    let limiter = common::loop_limiter(ctx.info());
     let scene = with_mode(&many_lights(1024), Mode::Hybrid);
     let four = lampa::plan::PlanOptions {
         trace_items_per_lane: Some(4),
@@ -468,12 +469,14 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
     }
     let timings = renderer.timings();
     assert_eq!(timings.iter().map(|t| t.frame).collect::<Vec<_>>(), [0, 1]);
-    if llvmpipe {
-        let fewer = items(&renderer).unwrap();
-        assert!(
+    let fewer = items(&renderer).unwrap();
+    match limiter {
+        Some(true) => assert!(
             fewer < 4,
             "the renderer fell back to fewer pixels a lane: {fewer}"
-        );
+        ),
+        Some(false) => assert_eq!(fewer, 4, "no loop limit, so no fallback"),
+        None => {}
     }
 
     // Streamed frames are not rendered again: the error, exit status 1, and no frame. Then the
@@ -483,7 +486,7 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         .submit_frame(0.25, None)
         .and_then(|_| streamed.flush());
     common::assert_no_validation_messages(&ctx);
-    if llvmpipe {
+    if limiter.unwrap_or_else(|| result.is_err()) {
         let err = result.expect_err("the loop limit is reported");
         assert!(
             matches!(
@@ -525,9 +528,11 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
     assert_eq!(renderer.trace_light_groups(), Some(1));
     let frame = renderer.render(0.5).unwrap();
     common::assert_no_validation_messages(&ctx);
-    if llvmpipe {
-        let groups = renderer.trace_light_groups().unwrap();
-        assert!(groups > 1, "the lights were shared out: {groups}");
+    let groups = renderer.trace_light_groups().unwrap();
+    match limiter {
+        Some(true) => assert!(groups > 1, "the lights were shared out: {groups}"),
+        Some(false) => assert_eq!(groups, 1, "no loop limit, so one dispatch"),
+        None => {}
     }
     assert_within_bounds(
         "2560 lights in groups",
@@ -536,33 +541,37 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
 
     // Nothing left to split: one light, and a ray tree no batch of one pixel a lane fits (glass
     // between two facing mirrors to max_depth 64 and a min_weight of 1e-9: the glass splits
-    // every ray that crosses it). The error, exit status 1, and no frame.
-    let deep = Scene::from_toml_str(DEEP_GLASS_BETWEEN_MIRRORS).unwrap();
-    let mut renderer = lampa::Renderer::new(ctx.clone(), deep).unwrap();
-    let mut delivered = 0;
-    let result = renderer.render_each(&[0.5], |_, _| {
-        delivered += 1;
-        Ok(())
-    });
-    common::assert_no_validation_messages(&ctx);
-    if llvmpipe {
-        let err = result.expect_err("the loop limit is reported");
-        assert!(
-            matches!(
-                err,
-                lampa::Error::LoopLimit {
-                    time: 0.5,
-                    items_per_lane: 1,
-                    light_groups: 1,
-                }
-            ),
-            "{err:?}"
-        );
-        assert!(err.to_string().contains("lower render.max_depth"), "{err}");
-        assert_eq!(delivered, 0);
-        assert!(!renderer.split_trace_work().unwrap());
-    } else {
-        result.unwrap();
+    // every ray that crosses it). The error, exit status 1, and no frame. Without a limiter the
+    // tree is finite but large (near normal incidence a split keeps 0.04 and 0.96 of the weight,
+    // so about a million paths a pixel stay above min_weight), and it is not rendered here.
+    if limiter != Some(false) {
+        let deep = Scene::from_toml_str(DEEP_GLASS_BETWEEN_MIRRORS).unwrap();
+        let mut renderer = lampa::Renderer::new(ctx.clone(), deep).unwrap();
+        let mut delivered = 0;
+        let result = renderer.render_each(&[0.5], |_, _| {
+            delivered += 1;
+            Ok(())
+        });
+        common::assert_no_validation_messages(&ctx);
+        if limiter.unwrap_or_else(|| result.is_err()) {
+            let err = result.expect_err("the loop limit is reported");
+            assert!(
+                matches!(
+                    err,
+                    lampa::Error::LoopLimit {
+                        time: 0.5,
+                        items_per_lane: 1,
+                        light_groups: 1,
+                    }
+                ),
+                "{err:?}"
+            );
+            assert!(err.to_string().contains("lower render.max_depth"), "{err}");
+            assert_eq!(delivered, 0);
+            assert!(!renderer.split_trace_work().unwrap());
+        } else {
+            result.unwrap();
+        }
     }
 
     // Out of range, a plan error.

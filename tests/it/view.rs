@@ -540,13 +540,17 @@ fn a_frame_past_lavapipes_loop_limit_costs_the_view_that_frame_not_the_session()
     // Before, the first frame's error ended the session (exit status 1).
     let (_, err) = run_script(&display, dir.path(), &scene, (128, 96));
     let ctx = crate::common::context();
-    if ctx.info().driver.contains("llvmpipe") {
-        assert!(
-            err.iter()
-                .any(|l| l.contains("loop limit at 4 pixel(s) per invocation")
-                    && l.contains("from now on take 2 pixel(s)")),
+    let lowered = err.iter().any(|l| {
+        l.contains("loop limit at 4 pixel(s) per invocation")
+            && l.contains("from now on take 2 pixel(s)")
+    });
+    match crate::common::loop_limiter(ctx.info()) {
+        Some(true) => assert!(
+            lowered,
             "the view said it lowered the pixels per invocation: {err:?}"
-        );
+        ),
+        Some(false) => assert!(!lowered, "no loop limit, nothing lowered: {err:?}"),
+        None => {}
     }
     // The frames after it are whole: the screenshot is `lampa render` of its scene file, which
     // traces the failing frame again itself (and at two pixels a lane, byte for byte the same).
