@@ -82,6 +82,8 @@ pub enum ResourceId {
     BvhPrimitives,
     /// The BVH's triangle normals ([`crate::bvh::GpuNormals`]), one entry per primitive.
     BvhNormals,
+    /// The BVH root's box ([`crate::bvh::GpuRootBox`]), a uniform block every walk tests first.
+    BvhRoot,
     /// The trace kernel's camera: basis, image size and sub-pixel sample offsets.
     TraceCamera,
     /// Per frame slot, the rays the trace pass cast, by kind.
@@ -1149,6 +1151,12 @@ fn plan_over(
             bytes(std::mem::size_of_val(bvh.normals.as_slice())),
             Memory::DeviceLocal,
         ));
+        list.push(once(
+            ResourceId::BvhRoot,
+            "BVH root box",
+            bytes_of::<crate::bvh::GpuRootBox>(1),
+            Memory::DeviceLocal,
+        ));
         if raytrace {
             list.push(once(
                 ResourceId::TraceCamera,
@@ -1925,6 +1933,7 @@ fn trace_passes(
                 // The list's records (bvh.glsl's BvhList), read at constant offsets.
                 u(BvhPrimitives, ComputeUniformRead),
                 u(BvhNormals, ComputeTexelRead),
+                u(BvhRoot, ComputeUniformRead),
                 u(TraceCamera, ComputeUniformRead),
                 // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
                 u(RayCounts, TransferWrite),
@@ -2020,6 +2029,7 @@ fn hybrid_passes(
                 // The list's records (bvh.glsl's BvhList), read at constant offsets.
                 u(BvhPrimitives, ComputeUniformRead),
                 u(BvhNormals, ComputeTexelRead),
+                u(BvhRoot, ComputeUniformRead),
                 u(GBufferHit, ComputeStorageRead),
                 u(GBufferNormals, ComputeStorageRead),
                 u(RayCounts, TransferWrite),
@@ -3354,6 +3364,7 @@ mod tests {
             ResourceId::BvhNodes,
             ResourceId::BvhPrimitives,
             ResourceId::BvhNormals,
+            ResourceId::BvhRoot,
             ResourceId::TraceCamera,
             ResourceId::RayCounts,
         ] {

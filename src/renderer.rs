@@ -1198,6 +1198,7 @@ struct InitialData {
     material_data: Vec<GpuMaterial>,
     camera_data: GpuTraceCamera,
     bvh: Option<Arc<crate::bvh::Bvh>>,
+    root_box: Option<crate::bvh::GpuRootBox>,
 }
 
 impl InitialData {
@@ -1228,6 +1229,7 @@ impl InitialData {
             material_data,
             camera_data: passes::trace::camera(scene, &jitter_offsets(scene.output.samples, 1)),
             bvh: plan.bvh.clone(),
+            root_box: plan.bvh.as_ref().map(|b| b.root_box()),
         }
     }
 
@@ -1240,6 +1242,7 @@ impl InitialData {
             ResourceId::BvhNodes => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.nodes)),
             ResourceId::BvhPrimitives => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.primitives)),
             ResourceId::BvhNormals => Some(bytemuck::cast_slice(&self.bvh.as_ref()?.normals)),
+            ResourceId::BvhRoot => Some(bytemuck::bytes_of(self.root_box.as_ref()?)),
             _ => None,
         }
     }

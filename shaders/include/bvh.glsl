@@ -97,6 +97,16 @@ layout(set = 0, binding = 3, rgba32ui) uniform readonly uimageBuffer bvh_primiti
 const uint LIST_COUNT = LIST_TRIANGLES + LIST_SPHERES + LIST_RECTANGLES;
 const uint LIST_ROWS = 4u * (LIST_COUNT > 0u ? LIST_COUNT : 1u);
 layout(std140, set = 0, binding = 9) uniform BvhList { uvec4 bvh_list_rows[LIST_ROWS]; };
+#ifndef LAMPA_BVH_LIST_ONLY
+// The root's box (src/bvh's GpuRootBox): the union of the root's children in its quantised frame,
+// one step wider, which a ray misses only where it misses every child. Read by bvh_load_root.
+layout(std140, set = 0, binding = 12) uniform BvhRoot {
+    vec4 bvh_root_origin;
+    vec4 bvh_root_scale;
+    vec4 bvh_root_lo;
+    vec4 bvh_root_hi;
+};
+#endif
 // 3 texels per primitive (float bits): a triangle's corner shading normals. Read at a closest
 // triangle hit, inside the walk's branches, so a texel buffer for the same reason.
 layout(set = 0, binding = 4, rgba32ui) uniform readonly uimageBuffer bvh_normals;
@@ -368,11 +378,24 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
 // move build it again, a third of a second on lavapipe.
 vec4 bvh_list_cache[LIST_ROWS];
 #include "bvh_list_rows.glsl"
+// The root's box, loaded with the list's rows before any branch, for the reason they are: read
+// where the walk tests it, Mesa 22.3 gathered it lane by lane at every walk (the bunny's kernel
+// 5.1% more instructions there, against 1.1% loaded here; on Mesa 25, 3.5% and 6.2% fewer).
+vec3 bvh_root_cache[4];
+void bvh_load_root() {
+#ifndef LAMPA_BVH_LIST_ONLY
+    bvh_root_cache[0] = bvh_root_origin.xyz;
+    bvh_root_cache[1] = bvh_root_scale.xyz;
+    bvh_root_cache[2] = bvh_root_lo.xyz;
+    bvh_root_cache[3] = bvh_root_hi.xyz;
+#endif
+}
 void bvh_load_list() {
     [[unroll]] for (uint k = 0u; k < 4u * LIST_COUNT; ++k) {
         bvh_list_cache[k] = uintBitsToFloat(bvh_list_rows[k]);
     }
     bvh_list_load_constants();
+    bvh_load_root();
 }
 
 // Record i of the list's rows: the same values as the buffer's, the eye-free words from the
@@ -441,6 +464,30 @@ bool bvh_list_walk(BvhRay r, inout float best_t, inout uint best_prim, inout vec
     return best_prim != 0xffffffffu;
 }
 
+#ifndef LAMPA_BVH_LIST_ONLY
+// Whether the ray meets the root's box below t_max: bvh_node_hits's slab test of one child (as
+// root_met in src/bvh/traverse.rs). A walk that misses it would visit the root and meet no child;
+// skipping it changes no hit. Where no lane of a batch meets the box, Mesa 25's lavapipe (and a
+// GPU) jumps over the walk: the bunny's kernel 6.2% fewer instructions, the room's in raytrace
+// mode 12.1% (jit-instructions.sh). Mesa 22.3's llvmpipe runs every branch, masked, so there it
+// costs the test (1.1% more) and saves nothing.
+
+bool bvh_root_met(BvhRay r, float t_max) {
+    vec3 adjusted_inv = bvh_root_cache[1] * r.inv_dir;
+    vec3 adjusted_origin = (bvh_root_cache[0] - r.origin) * r.inv_dir;
+    bvec3 negative = lessThan(r.inv_dir, vec3(0.0));
+    vec3 near_q = mix(bvh_root_cache[2], bvh_root_cache[3], negative);
+    vec3 far_q = mix(bvh_root_cache[3], bvh_root_cache[2], negative);
+    vec3 near = near_q * adjusted_inv + adjusted_origin;
+    vec3 far = far_q * adjusted_inv + adjusted_origin;
+    int t0 = max(max(floatBitsToInt(near.x), floatBitsToInt(near.y)),
+                 max(floatBitsToInt(near.z), 0));
+    int t1 = min(min(floatBitsToInt(far.x), floatBitsToInt(far.y)),
+                 min(floatBitsToInt(far.z), floatBitsToInt(t_max)));
+    return intBitsToFloat(t0) <= intBitsToFloat(t1);
+}
+#endif
+
 // The walk shared by the closest-hit and any-hit queries. On return `best_t`, `best_prim` and
 // `best_bary` describe the nearest hit found (with `any`, the first the tree walk met; a list's
 // walk finds the nearest either way).
@@ -461,6 +508,9 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     // A shadow ray a record of the list beside the tree stops needs no walk.
     if (LIST_BESIDE_TREE && bvh_list_walk(r, best_t, best_prim, best_bary) && any) {
         return true;
+    }
+    if (!bvh_root_met(r, best_t)) {
+        return best_prim != 0xffffffffu;
     }
     // Entries: the word of BVH_SMALL, else the child base here and the hit and inner mask bits
     // in stack_masks.

@@ -66,6 +66,71 @@ pub struct GpuPrimitive {
     pub rows: [[f32; 4]; 4],
 }
 
+/// The root's bounds as bvh.glsl's `BvhRoot` block reads them: the union of the root node's
+/// children in the node's own quantised frame, one step wider on each side. A ray that misses it
+/// misses every child of the root (the same slab arithmetic on planes no nearer, so no child's
+/// entry is earlier nor its exit later), so the walk may skip the tree without changing a hit;
+/// the step absorbs a compiler's different contraction of the two tests into FMAs. Where no lane
+/// of a batch meets it, a driver that branches over code no lane needs (Mesa 25's lavapipe, GPUs)
+/// skips the whole walk, as for the bunny scene's rays that pass beside the bunny (bvh.glsl's
+/// `bvh_root_met` has the numbers).
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct GpuRootBox {
+    /// xyz: the root node's origin `p`.
+    pub origin: [f32; 4],
+    /// xyz: the root node's scale per axis, `2^(e - 127)`.
+    pub scale: [f32; 4],
+    /// xyz: the smallest quantised plane of any child, less one.
+    pub lo: [f32; 4],
+    /// xyz: the largest quantised plane of any child, plus one.
+    pub hi: [f32; 4],
+}
+
+impl GpuRootBox {
+    /// The box of `node` (the root); one no ray meets where the node has no child.
+    pub fn of(node: &CwBvhNode) -> GpuRootBox {
+        let children = (0..8).filter(|&i| node.child_meta[i] != 0);
+        let (mut lo, mut hi) = ([255u8; 3], [0u8; 3]);
+        for i in children {
+            let mins = [
+                node.child_min_x[i],
+                node.child_min_y[i],
+                node.child_min_z[i],
+            ];
+            let maxs = [
+                node.child_max_x[i],
+                node.child_max_y[i],
+                node.child_max_z[i],
+            ];
+            for a in 0..3 {
+                lo[a] = lo[a].min(mins[a]);
+                hi[a] = hi[a].max(maxs[a]);
+            }
+        }
+        if (0..3).any(|a| lo[a] > hi[a]) {
+            // Planes at infinity, the near one beyond the far one whatever the ray's direction
+            // (its reciprocal is finite and non-zero): met by none, with no NaN.
+            return GpuRootBox {
+                origin: [0.0; 4],
+                scale: [1.0, 1.0, 1.0, 0.0],
+                lo: [f32::INFINITY, f32::INFINITY, f32::INFINITY, 0.0],
+                hi: [f32::NEG_INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY, 0.0],
+            };
+        }
+        let scale = |e: u8| f32::from_bits(u32::from(e) << 23);
+        let widen = |q: [u8; 3], by: f32| q.map(|q| f32::from(q) + by);
+        let [lx, ly, lz] = widen(lo, -1.0);
+        let [hx, hy, hz] = widen(hi, 1.0);
+        GpuRootBox {
+            origin: [node.p.x, node.p.y, node.p.z, 0.0],
+            scale: [scale(node.e[0]), scale(node.e[1]), scale(node.e[2]), 0.0],
+            lo: [lx, ly, lz, 0.0],
+            hi: [hx, hy, hz, 0.0],
+        }
+    }
+}
+
 impl GpuPrimitive {
     /// The header word (`kind << 30 | material`), stored as the bits of `rows[3][3]`.
     pub fn header(&self) -> u32 {
@@ -262,6 +327,10 @@ impl Bvh {
     /// Whether the scene has no traced primitive (the tree is then a single empty root).
     pub fn is_empty(&self) -> bool {
         self.source.is_empty()
+    }
+    /// The root's bounds for bvh.glsl's `BvhRoot` block ([`GpuRootBox`]).
+    pub fn root_box(&self) -> GpuRootBox {
+        GpuRootBox::of(&self.nodes[0])
     }
     /// Whether every node index fits bvh.glsl's one-word stack entry (`BVH_SMALL`).
     pub fn small(&self) -> bool {

@@ -112,6 +112,28 @@ fn node_hits(node: &CwBvhNode, origin: Vec3, inv_dir: Vec3, oct_inv: u32, t_max:
     hits
 }
 
+/// Whether the ray meets the root's box (bvh.glsl's `bvh_root_met`): the slab test of
+/// [`node_hits`] on the union of the root's children ([`super::GpuRootBox`]).
+fn root_met(root: &super::GpuRootBox, origin: Vec3, inv_dir: Vec3, t_max: f32) -> bool {
+    let v = |a: [f32; 4]| Vec3::new(a[0], a[1], a[2]);
+    let adjusted_inv = v(root.scale) * inv_dir;
+    let adjusted_origin = (v(root.origin) - origin) * inv_dir;
+    let (lo, hi) = (v(root.lo), v(root.hi));
+    let pick = |a: usize| {
+        if inv_dir[a] < 0.0 {
+            (hi[a], lo[a])
+        } else {
+            (lo[a], hi[a])
+        }
+    };
+    let ((x0, x1), (y0, y1), (z0, z1)) = (pick(0), pick(1), pick(2));
+    let near = Vec3::new(x0, y0, z0) * adjusted_inv + adjusted_origin;
+    let far = Vec3::new(x1, y1, z1) * adjusted_inv + adjusted_origin;
+    let t0 = bits_max(bits_max(near.x, near.y), bits_max(near.z, 0.0));
+    let t1 = bits_min(bits_min(far.x, far.y), bits_min(far.z, t_max));
+    t0 <= t1
+}
+
 /// The nearest hit below `t_max` (bvh.glsl's bvh_walk): with `any`, the tree walk stops at the
 /// first hit it meets; a list is tested whole either way.
 fn walk(
@@ -149,6 +171,9 @@ fn walk(
         }
     }
     let inv_dir = safe_inverse(dir);
+    if !root_met(&bvh.root_box(), origin, inv_dir, t_max as f32) {
+        return best;
+    }
     let oct_inv = octant_inv(dir);
     let mut stack = [(0u32, 0u32); STACK_SIZE as usize];
     let mut sp = 0usize;
@@ -391,6 +416,59 @@ pub(crate) mod tests {
                 }
             }
             assert!(hits > 1000, "the rays meet the scene: {hits}");
+        }
+    }
+
+    #[test]
+    fn the_root_box_is_met_wherever_a_child_of_the_root_is() {
+        // root_met lets the walk skip the tree, so it may never miss a ray that node_hits gives
+        // a child of the root: rays from outside, inside and grazing the scene, axis-aligned and
+        // tiny direction components, short and endless t_max. It must also cull (rays aimed away
+        // from the scene), or the walk gains nothing.
+        let prims = mixed_scene();
+        let eye = DVec3::new(0.5, 1.0, 20.0);
+        let (mut met, mut culled) = (0, 0);
+        for preset in [Preset::Morton, Preset::Fast, Preset::VerySlow] {
+            let bvh = build(&prims, eye, &[0], preset).unwrap();
+            let root = bvh.root_box();
+            let mut rng = Rng(77);
+            for i in 0..20_000 {
+                let origin = (DVec3::new(
+                    rng.range(-12.0, 12.0),
+                    rng.range(-12.0, 12.0),
+                    rng.range(-12.0, 12.0),
+                ) - eye)
+                    .as_vec3();
+                let mut dir = rng.unit().as_vec3();
+                match i % 5 {
+                    0 => dir = Vec3::new(dir.x, 0.0, 0.0).normalize_or(Vec3::X),
+                    1 => dir.y = 1e-30,
+                    _ => {}
+                }
+                let t_max = if i % 3 == 0 { f32::MAX } else { rng.range(0.0, 30.0) as f32 };
+                let inv_dir = safe_inverse(dir);
+                let hits = node_hits(&bvh.nodes[0], origin, inv_dir, octant_inv(dir), t_max);
+                let box_met = root_met(&root, origin, inv_dir, t_max);
+                assert!(
+                    box_met || hits == 0,
+                    "{preset:?} ray {i}: the root's children {hits:#x}, its box missed"
+                );
+                met += usize::from(box_met);
+                culled += usize::from(!box_met);
+            }
+        }
+        assert!(met > 10_000 && culled > 10_000, "met {met}, culled {culled}");
+    }
+
+    #[test]
+    fn an_empty_tree_has_a_root_box_no_ray_meets() {
+        let bvh = build(&[], DVec3::ZERO, &[0], Preset::Fast).unwrap();
+        let root = bvh.root_box();
+        let mut rng = Rng(5);
+        for _ in 0..1000 {
+            let origin = rng.unit().as_vec3() * rng.range(0.0, 1e6) as f32;
+            let dir = rng.unit().as_vec3();
+            assert!(!root_met(&root, origin, safe_inverse(dir), f32::MAX));
         }
     }
 

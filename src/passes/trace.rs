@@ -122,6 +122,11 @@ impl TracePass {
                 ResourceId::BvhPrimitives,
                 (crate::bvh::LIST_LIMIT * std::mem::size_of::<crate::bvh::GpuPrimitive>()) as u64,
             ),
+            (
+                binding::BVH_ROOT,
+                ResourceId::BvhRoot,
+                std::mem::size_of::<crate::bvh::GpuRootBox>() as u64,
+            ),
         ];
         if !hybrid {
             uniforms.push((

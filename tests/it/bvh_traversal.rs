@@ -85,6 +85,13 @@ fn trace_on_gpu(
             texels,
         )
         .unwrap(),
+        Buffer::with_data(
+            ctx,
+            "bvh root box",
+            bytemuck::bytes_of(&bvh.root_box()),
+            vk::BufferUsageFlags::UNIFORM_BUFFER,
+        )
+        .unwrap(),
     ];
     use lampa::shaders::{binding, spec_id};
     assert!(!small || bvh.small(), "{} nodes", bvh.nodes.len());
@@ -106,8 +113,9 @@ fn trace_on_gpu(
             spec = spec.u32(c.id, &c.name, c.value);
         }
     }
-    // Bindings 0..=4 as listed below; 5..=8 are other kernels' (unused here); 9 is the list's
-    // uniform block, bound for a tree too (the shader declares it either way).
+    // Bindings 0..=4 as listed below; 5..=8, 10 and 11 are other kernels' (unused here); 9 is the
+    // list's uniform block, bound for a tree too (the shader declares it either way), and 12 the
+    // root's box.
     let mut bindings = vec![
         Binding::StorageBuffer,
         Binding::StorageBuffer,
@@ -116,6 +124,8 @@ fn trace_on_gpu(
         Binding::TexelBuffer,
     ];
     bindings.resize(binding::BVH_LIST as usize, Binding::StorageBuffer);
+    bindings.push(Binding::UniformBuffer);
+    bindings.resize(binding::BVH_ROOT as usize, Binding::StorageBuffer);
     bindings.push(Binding::UniformBuffer);
     let mut compute = ComputePipeline::new(
         ctx,
@@ -153,6 +163,8 @@ fn trace_on_gpu(
     }
     let list_bytes = lampa::bvh::LIST_LIMIT * std::mem::size_of::<lampa::bvh::GpuPrimitive>();
     compute.bind_uniform_buffer(0, binding::BVH_LIST, &buffers[3], list_bytes as u64);
+    let root_bytes = std::mem::size_of::<lampa::bvh::GpuRootBox>() as u64;
+    compute.bind_uniform_buffer(0, binding::BVH_ROOT, &buffers[5], root_bytes);
     let mut commands = Commands::new(ctx, 1).unwrap();
     let mut rec = commands.begin(0).unwrap();
     compute.dispatch(&mut rec, 0, &[], [(rays.len() as u32).div_ceil(64), 1, 1]);
