@@ -130,6 +130,9 @@ pub struct BenchFrame {
 pub struct BenchReport {
     /// The device's name.
     pub device: String,
+    /// The driver and its version (VK_KHR_driver_properties): lavapipe's name does not change
+    /// between Mesa releases, and its speed does (the README's Benchmarks).
+    pub driver: String,
     /// What was timed: the scene file, or a label.
     pub scene: String,
     /// Frame width in pixels.
@@ -379,6 +382,7 @@ pub fn bench_with(
         .collect();
     Ok(BenchReport {
         device: ctx.info().name.clone(),
+        driver: format!("{} {}", ctx.info().driver, ctx.info().driver_info),
         scene: label.to_string(),
         width,
         height,

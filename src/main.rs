@@ -579,9 +579,10 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
         outln!(
-            "{} on {}: {}x{}, {} frames, {} triangles",
+            "{} on {} ({}): {}x{}, {} frames, {} triangles",
             report.scene,
             report.device,
+            report.driver,
             report.width,
             report.height,
             report.frames,

@@ -445,7 +445,11 @@ pub(crate) mod tests {
                     1 => dir.y = 1e-30,
                     _ => {}
                 }
-                let t_max = if i % 3 == 0 { f32::MAX } else { rng.range(0.0, 30.0) as f32 };
+                let t_max = if i % 3 == 0 {
+                    f32::MAX
+                } else {
+                    rng.range(0.0, 30.0) as f32
+                };
                 let inv_dir = safe_inverse(dir);
                 let hits = node_hits(&bvh.nodes[0], origin, inv_dir, octant_inv(dir), t_max);
                 let box_met = root_met(&root, origin, inv_dir, t_max);
@@ -457,7 +461,10 @@ pub(crate) mod tests {
                 culled += usize::from(!box_met);
             }
         }
-        assert!(met > 10_000 && culled > 10_000, "met {met}, culled {culled}");
+        assert!(
+            met > 10_000 && culled > 10_000,
+            "met {met}, culled {culled}"
+        );
     }
 
     #[test]

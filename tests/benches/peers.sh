@@ -45,6 +45,8 @@ for scene in whitted bunny bunny59k; do
   echo "$embree"
   embree_mrays=$(echo "$embree" | sed 's/.*s, \([0-9.]*\) Mrays\/s.*/\1/')
   lampa_json=$("$lampa" bench "$toml" --frames "$frames" --json)
+  # Which Mesa: lavapipe's speed changes between releases, its device name does not.
+  echo "$lampa_json" | jq -r '"lampa on \(.device), \(.driver // "driver not reported")"'
   lampa_mrays=$(echo "$lampa_json" | jq '.passes[] | select(.name == "trace") | .rays_per_second / 1e6')
   lampa_trace_ms=$(echo "$lampa_json" | jq '.passes[] | select(.name == "trace") | .gpu_ms.median')
   # The fastest frame beside the median, against Embree's best run: on a shared machine the

@@ -161,9 +161,15 @@ fn the_library_bench_reports_every_frame() {
     assert_eq!(report.per_frame.len(), 3);
     assert_eq!(report.encode_ms, None, "--no-encode");
     assert!(report.per_frame.iter().all(|f| f.encode_ms.is_none()));
+    assert!(
+        report.driver.starts_with(&ctx.info().driver),
+        "{}",
+        report.driver
+    );
     let json = serde_json::to_value(&report).unwrap();
     for key in [
         "device",
+        "driver",
         "width",
         "height",
         "frames",
