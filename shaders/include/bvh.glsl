@@ -471,7 +471,6 @@ bool bvh_list_walk(BvhRay r, inout float best_t, inout uint best_prim, inout vec
 // GPU) jumps over the walk: the bunny's kernel 6.2% fewer instructions, the room's in raytrace
 // mode 12.1% (jit-instructions.sh). Mesa 22.3's llvmpipe runs every branch, masked, so there it
 // costs the test (1.1% more) and saves nothing.
-
 bool bvh_root_met(BvhRay r, float t_max) {
     vec3 adjusted_inv = bvh_root_cache[1] * r.inv_dir;
     vec3 adjusted_origin = (bvh_root_cache[0] - r.origin) * r.inv_dir;

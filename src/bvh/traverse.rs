@@ -422,9 +422,9 @@ pub(crate) mod tests {
     #[test]
     fn the_root_box_is_met_wherever_a_child_of_the_root_is() {
         // root_met lets the walk skip the tree, so it may never miss a ray that node_hits gives
-        // a child of the root: rays from outside, inside and grazing the scene, axis-aligned and
-        // tiny direction components, short and endless t_max. It must also cull (rays aimed away
-        // from the scene), or the walk gains nothing.
+        // a child of the root: rays from outside and inside the scene in every direction, with
+        // axis-aligned and tiny direction components, short and endless t_max. It must also cull
+        // (rays that pass beside the scene), or the walk gains nothing.
         let prims = mixed_scene();
         let eye = DVec3::new(0.5, 1.0, 20.0);
         let (mut met, mut culled) = (0, 0);
