@@ -101,6 +101,33 @@ pub struct RayStats {
     /// Per depth of the ray tree from 0 (each count's median over the frames): closest-hit rays
     /// of that depth (primary at 0) and the shadow rays cast from their hits.
     pub levels: Vec<LevelStats>,
+    /// The BVH tree walks' work per frame (each count's median over the frames): what limits a
+    /// traced scene's rate on a SIMD device, node and primitive tests and the share of a
+    /// subgroup's lanes that did them ([`crate::passes::trace::WalkWork`]).
+    pub walk: WalkStats,
+}
+
+/// [`RayStats::walk`]: closest-hit queries' walks and shadow rays'.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct WalkStats {
+    /// Walks of closest-hit queries (primary, reflected and refracted rays).
+    pub closest: WalkWorkStats,
+    /// Walks of shadow rays.
+    pub shadow: WalkWorkStats,
+}
+
+/// One kind of query's walks, per frame: [`crate::passes::trace::WalkWork`]'s counts.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct WalkWorkStats {
+    /// Nodes tested.
+    pub nodes: f64,
+    /// Lane-turns of the node loop: nodes over node_slots is the share of the loop's lanes that
+    /// tested a node.
+    pub node_slots: f64,
+    /// Primitives tested.
+    pub primitives: f64,
+    /// Lane-turns of the primitive loop.
+    pub primitive_slots: f64,
 }
 
 /// One level of [`RayStats::levels`].
@@ -175,6 +202,16 @@ pub struct BenchReport {
     pub trace_light_groups: Option<u32>,
     /// Every timed frame, in order.
     pub per_frame: Vec<BenchFrame>,
+}
+
+/// The median over the frames that counted their rays of one count of theirs.
+fn kind_of(timings: &[FrameTiming], f: impl Fn(&crate::passes::trace::RayCounts) -> u64) -> f64 {
+    let v: Vec<f64> = timings
+        .iter()
+        .filter_map(|t| t.rays.as_ref())
+        .map(|r| f(r) as f64)
+        .collect();
+    Stats::of(&v).median
 }
 
 /// Renders `scene` for `options.frames` frames after a warm-up and reports their timings;
@@ -336,14 +373,7 @@ pub fn bench_with(
         })
         .collect();
     let rays = timings.iter().any(|t| t.rays.is_some()).then(|| {
-        let kind = |f: fn(&crate::passes::trace::RayCounts) -> u64| {
-            let v: Vec<f64> = timings
-                .iter()
-                .filter_map(|t| t.rays.as_ref())
-                .map(|r| f(r) as f64)
-                .collect();
-            Stats::of(&v).median
-        };
+        let kind = |f: fn(&crate::passes::trace::RayCounts) -> u64| kind_of(&timings, f);
         let deepest = timings
             .iter()
             .filter_map(|t| Some(t.rays.as_ref()?.levels.len()))
@@ -357,7 +387,19 @@ pub fn bench_with(
                 .collect();
             Stats::of(&v).median
         };
+        let work = |f: fn(&crate::passes::trace::WalkCounts) -> crate::passes::trace::WalkWork| {
+            WalkWorkStats {
+                nodes: kind_of(&timings, |r| f(&r.walk).nodes),
+                node_slots: kind_of(&timings, |r| f(&r.walk).node_slots),
+                primitives: kind_of(&timings, |r| f(&r.walk).primitives),
+                primitive_slots: kind_of(&timings, |r| f(&r.walk).primitive_slots),
+            }
+        };
         RayStats {
+            walk: WalkStats {
+                closest: work(|w| w.closest),
+                shadow: work(|w| w.shadow),
+            },
             primary: kind(|r| r.primary),
             secondary: kind(|r| r.secondary),
             shadow: kind(|r| r.shadow),

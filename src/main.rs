@@ -638,6 +638,32 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                         levels.join(", ")
                     )?;
                 }
+                // What the tree walks cost, per ray of each kind, and how many of a subgroup's
+                // lanes their loops kept busy: a divergence or tree regression shows here.
+                let walk = |w: &lampa::bench::WalkWorkStats, rays: f64| {
+                    let share = |n: f64, slots: f64| {
+                        if slots > 0.0 {
+                            format!("{:.0}%", 100.0 * n / slots)
+                        } else {
+                            "-".into()
+                        }
+                    };
+                    format!(
+                        "{:.2} nodes and {:.2} primitives a ray, lanes busy {} and {}",
+                        w.nodes / rays.max(1.0),
+                        w.primitives / rays.max(1.0),
+                        share(w.nodes, w.node_slots),
+                        share(w.primitives, w.primitive_slots)
+                    )
+                };
+                let w = &rays.walk;
+                if w.closest.node_slots + w.shadow.node_slots > 0.0 {
+                    outln!(
+                        "         tree walks (node loop, primitive loop): closest {}; shadow {}",
+                        walk(&w.closest, rays.primary + rays.secondary),
+                        walk(&w.shadow, rays.shadow)
+                    )?;
+                }
             }
         }
         outln!(

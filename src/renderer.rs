@@ -1077,10 +1077,10 @@ impl Renderer {
                 light_groups: self.trace_light_groups().unwrap_or(1),
             });
         }
-        Ok(self
-            .plan
-            .count_rays
-            .then(|| passes::trace::RayCounts::from_levels(&words[..2 * passes::trace::LEVELS])))
+        Ok(self.plan.count_rays.then(|| passes::trace::RayCounts {
+            walk: passes::trace::WalkCounts::from_words(&words[2 * passes::trace::WALK_ENTRY..]),
+            ..passes::trace::RayCounts::from_levels(&words[..2 * passes::trace::LEVELS])
+        }))
     }
 }
 

@@ -128,6 +128,34 @@ uint bvh_work_nodes = 0u;
 uint bvh_work_prims = 0u;
 #endif
 
+#ifdef TRACE_COUNT_RAYS
+#extension GL_KHR_shader_subgroup_basic : require
+// See trace.glsl, which declares it here where a kernel walks a BVH, so that the walks count too.
+#define LAMPA_COUNT_RAYS_DECLARED
+layout(constant_id = 26) const bool COUNT_RAYS = false;
+// The tree walks' work in this invocation, where the plan counts rays (bench's `walk`): [0] for
+// closest-hit queries, [1] for shadow rays; x node tests, y node-loop slots, z primitive tests, w
+// primitive-loop slots. A subgroup's lanes run a loop in lockstep until its last lane leaves it,
+// so every turn of the node or primitive loop costs the whole subgroup, whichever lanes test
+// anything: a slot is one lane of one such turn (the subgroup's first active lane adds the
+// subgroup's size), and tests over slots is the share of the loop's lanes that did work.
+uvec4 bvh_walk_work[2] = uvec4[2](uvec4(0u), uvec4(0u));
+
+// One turn of a walk loop (`primitives`: the primitive loop, else the node loop) in which this
+// lane tests something where `works`.
+void bvh_count_turn(bool any, bool primitives, bool works) {
+    if (COUNT_RAYS) {
+        uvec2 add = uvec2(works ? 1u : 0u, subgroupElect() ? gl_SubgroupSize : 0u);
+        uint q = any ? 1u : 0u;
+        if (primitives) {
+            bvh_walk_work[q].zw += add;
+        } else {
+            bvh_walk_work[q].xy += add;
+        }
+    }
+}
+#endif
+
 // Same guard as MIN_DIRECTION in src/bvh/traverse.rs: 1/d stays finite, so the slab test never
 // computes 0 * inf.
 const float BVH_MIN_DIRECTION = 1e-20;
@@ -531,6 +559,9 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         // the same order as before, so the same hits (the README's traversal notes).
         bool done = false;
         do {
+#ifdef TRACE_COUNT_RAYS
+            bvh_count_turn(any, false, (current.y & 0xff000000u) != 0u);
+#endif
             if ((current.y & 0xff000000u) != 0u) {
                 uint hits_imask = current.y;
                 uint offset = 24u + msb24(hits_imask >> 24u);
@@ -574,6 +605,9 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         // last lane's last primitive. Every lane here has primitives to test (the node loop above
         // ended for it with some, or it has left the walk).
         do {
+#ifdef TRACE_COUNT_RAYS
+            bvh_count_turn(any, true, prims.y != 0u);
+#endif
             if (prims.y != 0u) {
                 uint k = msb24(prims.y);
                 prims.y &= ~(1u << k);

@@ -101,12 +101,17 @@ layout(std430, set = 0, binding = 6) buffer TraceRays { uvec2 level_rays[]; };
 #error "a kernel that counts rays defines TRACE_LANE_ITEMS"
 #endif
 
+// COUNT_RAYS, whether this pipeline counts at all: declared in bvh.glsl where a kernel walks a
+// BVH, which counts its walks' work too (bvh_walk_work).
+#ifndef LAMPA_COUNT_RAYS_DECLARED
+#define LAMPA_COUNT_RAYS_DECLARED
 // Whether this pipeline counts at all (the plan's `count_rays`: bench and `lampa view` ask, a
 // render does not). Off, the compiler drops every count below: they were 8% of a Whitted frame's
 // instructions and trace pass (callgrind and alternating runs), mostly the subgroup sums at the end,
 // which llvmpipe runs as a loop over the lanes per level and which an invocation of few rays
 // does not amortise. The counts never change what is traced, so the images are the same.
 layout(constant_id = 26) const bool COUNT_RAYS = false;
+#endif
 
 // This invocation's rays per level d (0..MAX_DEPTH), as the reference's ray tree counts them:
 // the closest-hit rays of depth d (the primary ray at 0, reflected and refracted ones deeper) and
@@ -174,10 +179,35 @@ const uint TRACE_SUBGROUP_LIMIT = 128u;
 // 23.9). A subgroup sum is such a loop too, so a level's two counts are summed as one word where
 // the subgroup's sums fit its halves too (TRACE_LANE_ITEMS * 2^d per lane, as above, times the
 // subgroup's lanes).
+// The entries of level_rays after the loop check's (src/passes/trace.rs's WALK_ENTRY): per query
+// kind (closest-hit, then shadow) bvh_walk_work's four counts, each a 64-bit sum as two words
+// (x low, y high).
+const uint TRACE_WALK_ENTRY = 66u;
+
+// Adds v to entry `entry`'s 64-bit sum: the high word takes the carry out of the low one (an atomic
+// returns the value it added to). A frame's walks can exceed 2^32 node visits (a deep glass tree at
+// 4K); a lane's and its subgroup's own counts stay 32-bit.
+void trace_add_wide(uint entry, uint v) {
+    if (v != 0u) {
+        uint before = atomicAdd(level_rays[entry].x, v);
+        if (before + v < before) {
+            atomicAdd(level_rays[entry].y, 1u);
+        }
+    }
+}
+
 void trace_count_end() {
     if (!COUNT_RAYS) {
         return;
     }
+#ifdef LAMPA_BVH_GLSL
+    // The walks' work: an atomic per lane and count, lane by lane on llvmpipe, where the levels'
+    // sums below avoid that, but these are eight per invocation whatever the tree's depth.
+    [[unroll]] for (uint c = 0u; c < 4u; ++c) {
+        trace_add_wide(TRACE_WALK_ENTRY + c, bvh_walk_work[0][c]);
+        trace_add_wide(TRACE_WALK_ENTRY + 4u + c, bvh_walk_work[1][c]);
+    }
+#endif
     [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         uvec2 lane = trace_lane_packed(d)
             ? uvec2(trace_level_rays[d].x & 0xffffu, trace_level_rays[d].x >> 16u)

@@ -344,10 +344,14 @@ pub fn camera(scene: &crate::Scene, offsets: &[(f64, f64)]) -> GpuTraceCamera {
 /// scene format allows.
 pub const LEVELS: usize = 65;
 
+/// The first of the ray-count buffer's entries for the tree walks' work (trace.glsl's
+/// `TRACE_WALK_ENTRY`): after the levels and the loop check's entry.
+pub const WALK_ENTRY: usize = LEVELS + 1;
+
 /// Entries (two words each) of the ray-count buffer: the levels, then the one in which a kernel
 /// flags a batch that llvmpipe's loop limiter cut short (trace.glsl's `TRACE_LOOP_CHECK_ENTRY`,
-/// which is `LEVELS`).
-pub const COUNT_ENTRIES: usize = LEVELS + 1;
+/// which is `LEVELS`), then the walks' work ([`WalkCounts`]: four 64-bit counts per query kind).
+pub const COUNT_ENTRIES: usize = WALK_ENTRY + 8;
 
 /// Whether the ray-count buffer's words (`COUNT_ENTRIES` entries of two) flag a batch whose loops
 /// llvmpipe cut short, so that the frame lost rays.
@@ -364,8 +368,67 @@ pub struct LevelRays {
     pub shadow: u64,
 }
 
+/// The work of one kind of query's walks through the BVH tree in a frame (bvh.glsl's
+/// `bvh_walk_work`). A subgroup runs a walk loop until its last lane leaves it, so each turn
+/// costs all its lanes: a slot is one lane of one turn, and tests over slots is the share of the
+/// loop's lane-turns that tested something (1 where every lane always had a node or primitive to
+/// test). A scene with no tree (a list of records) walks no loop: all zero.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct WalkWork {
+    /// Nodes tested (each with its eight children's boxes).
+    pub nodes: u64,
+    /// Lane-turns of the node loop.
+    pub node_slots: u64,
+    /// Primitives tested.
+    pub primitives: u64,
+    /// Lane-turns of the primitive loop.
+    pub primitive_slots: u64,
+}
+
+impl WalkWork {
+    fn plus(self, o: WalkWork) -> WalkWork {
+        WalkWork {
+            nodes: self.nodes + o.nodes,
+            node_slots: self.node_slots + o.node_slots,
+            primitives: self.primitives + o.primitives,
+            primitive_slots: self.primitive_slots + o.primitive_slots,
+        }
+    }
+}
+
+/// [`WalkWork`] of the closest-hit queries (primary, reflected, refracted rays) and of the
+/// shadow rays.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct WalkCounts {
+    /// Closest-hit queries' walks.
+    pub closest: WalkWork,
+    /// Shadow rays' (any-hit) walks.
+    pub shadow: WalkWork,
+}
+
+impl WalkCounts {
+    /// The counts of the ray-count buffer's walk entries (from [`WALK_ENTRY`]): eight 64-bit
+    /// counts, each a low and a high word, closest-hit queries' four first.
+    pub fn from_words(words: &[u32]) -> WalkCounts {
+        let wide = |i: usize| {
+            let word = |k: usize| u64::from(words.get(k).copied().unwrap_or(0));
+            word(2 * i) | word(2 * i + 1) << 32
+        };
+        let work = |q: usize| WalkWork {
+            nodes: wide(4 * q),
+            node_slots: wide(4 * q + 1),
+            primitives: wide(4 * q + 2),
+            primitive_slots: wide(4 * q + 3),
+        };
+        WalkCounts {
+            closest: work(0),
+            shadow: work(1),
+        }
+    }
+}
+
 /// Rays one frame cast, by kind (SPEC 5's `rays`) and by level of the ray tree, counted on the
-/// GPU (trace.glsl's `trace_level_rays`).
+/// GPU (trace.glsl's `trace_level_rays`), and the work of their walks.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RayCounts {
     /// Camera rays, one per pixel sample.
@@ -377,6 +440,8 @@ pub struct RayCounts {
     /// Per depth from 0, up to the deepest level that cast a ray (empty when none did); the
     /// kinds above are its sums.
     pub levels: Vec<LevelRays>,
+    /// The tree walks' work.
+    pub walk: WalkCounts,
 }
 
 impl RayCounts {
@@ -413,6 +478,10 @@ impl RayCounts {
             secondary: levels.iter().skip(1).map(|l| l.closest).sum(),
             shadow: levels.iter().map(|l| l.shadow).sum(),
             levels,
+            walk: WalkCounts {
+                closest: self.walk.closest.plus(other.walk.closest),
+                shadow: self.walk.shadow.plus(other.walk.shadow),
+            },
         }
     }
 
@@ -507,5 +576,37 @@ mod tests {
             }
         );
         assert_eq!(RayCounts::from_levels(&[0; 8]), RayCounts::default());
+    }
+
+    /// Each walk count is a 64-bit sum of a low and a high word, in the order the kernel writes
+    /// them (trace.glsl's `trace_count_end`), and frames' counts add up.
+    #[test]
+    fn walk_counts_are_wide_sums_in_the_kernels_order() {
+        let mut words = [0u32; 16];
+        for (i, w) in words.chunks_exact_mut(2).enumerate() {
+            w[0] = 10 + i as u32;
+            w[1] = u32::from(i == 5);
+        }
+        let w = WalkCounts::from_words(&words);
+        assert_eq!(
+            w.closest,
+            WalkWork {
+                nodes: 10,
+                node_slots: 11,
+                primitives: 12,
+                primitive_slots: 13
+            }
+        );
+        assert_eq!(w.shadow.nodes, 14);
+        assert_eq!(w.shadow.node_slots, (1 << 32) + 15);
+        assert_eq!(w.shadow.primitive_slots, 17);
+        let one = RayCounts {
+            walk: w,
+            ..RayCounts::default()
+        };
+        let two = one.plus(&one);
+        assert_eq!(two.walk.shadow.node_slots, 2 * ((1 << 32) + 15));
+        assert_eq!(two.walk.closest.primitives, 24);
+        assert_eq!(WalkCounts::from_words(&[]), WalkCounts::default());
     }
 }

@@ -411,6 +411,8 @@ fn bench_text_prints_the_ray_tree_by_depth() {
         "{text}"
     );
     assert_eq!(levels.iter().map(|l| l.1).sum::<u64>(), totals[2], "{text}");
+    // A list scene walks no tree, and the walks' line is left out.
+    assert!(!text.contains("tree walks"), "{text}");
 }
 
 /// `bench` counts the rays in a second, untimed run over the timed frames (the timed pipeline
@@ -445,6 +447,16 @@ fn bench_no_rays_times_the_frames_only() {
     );
     assert!(counted["passes"][0]["rays_per_second"].as_f64().unwrap() > 0.0);
     assert!(counted["per_frame"][1]["rays"].is_object(), "{counted}");
+    // Whitted's five records are a list, which no ray walks a tree for.
+    for kind in ["closest", "shadow"] {
+        for count in ["nodes", "node_slots", "primitives", "primitive_slots"] {
+            assert_eq!(
+                counted["rays"]["walk"][kind][count].as_f64(),
+                Some(0.0),
+                "{counted}"
+            );
+        }
+    }
     let timed = run(&["--no-rays"]);
     assert!(timed["rays"].is_null(), "{timed}");
     assert!(timed["passes"][0]["rays_per_second"].is_null(), "{timed}");

@@ -539,3 +539,72 @@ fn primary_rays_are_clipped_by_the_near_and_far_planes_as_the_raster_pass() {
     }
     common::assert_no_validation_messages(&ctx);
 }
+
+/// bench's `walk` counts what the kernel's tree walks do: its node and primitive tests over a
+/// frame of the bunny (a mesh in a tree, the floor a record beside it) are those of the walk's CPU
+/// twin (`lampa::bvh::traverse`, the same test, order and stack) over the reference tracer's ray
+/// tree, and its loops' lane slots hold every test. A count in the wrong loop or kind, or one
+/// that counts waiting lanes as work, moves a count by far more than the margin.
+#[test]
+fn the_walk_counts_are_the_work_of_the_walks_cpu_twin() {
+    use lampa::bvh::traverse::{self, Work};
+    let scene = shipped_scene("bunny", 96, 72, 1);
+    let tracer = lampa::reference::trace::RayTracer::new(&scene, 0.0);
+    let ctx = common::context();
+    let mut renderer = lampa::Renderer::with_options(ctx.clone(), scene, counting()).unwrap();
+    renderer.render(0.0).unwrap();
+    common::assert_no_validation_messages(&ctx);
+    let walk = renderer.timings()[0].rays.clone().unwrap().walk;
+    let bvh = renderer
+        .plan()
+        .bvh
+        .clone()
+        .expect("the bunny is traced over a tree");
+    assert!(
+        bvh.beside.is_some(),
+        "the floor is a record beside the tree"
+    );
+    // The twin counts the records beside the tree among its primitives; the kernel's loops
+    // count the tree's.
+    let listed = u64::from(bvh.listed().iter().sum::<u32>());
+    let mut cpu = [(0u64, 0u64); 2];
+    for ray in tracer.ray_tree(&Default::default()) {
+        let start = ray.origin + ray.t_min * ray.dir;
+        let (o, d, t_max) = (start.as_vec3(), ray.dir.as_vec3(), ray.t_max - ray.t_min);
+        let mut work = Work::default();
+        let q = if ray.kind == lampa::reference::RayKind::Shadow {
+            traverse::any(&bvh, o, d, t_max, &mut work);
+            1
+        } else {
+            traverse::closest(&bvh, o, d, t_max, &mut work);
+            0
+        };
+        cpu[q].0 += u64::from(work.nodes);
+        cpu[q].1 += u64::from(work.primitives) - listed;
+    }
+    for (name, gpu, (nodes, primitives)) in [
+        ("closest", walk.closest, cpu[0]),
+        ("shadow", walk.shadow, cpu[1]),
+    ] {
+        // The kernel's rays are the reference's to f32 rounding (measured on lavapipe: every
+        // count equal); another driver's rounding (a fused multiply-add) can move a spawn point
+        // or a grazing reflection into another box: 1%.
+        for (what, g, c) in [
+            ("nodes", gpu.nodes, nodes),
+            ("primitives", gpu.primitives, primitives),
+        ] {
+            assert!(
+                (g as f64 - c as f64).abs() <= 0.01 * c as f64 && c > 100,
+                "{name} {what}: kernel {g}, CPU twin {c}"
+            );
+        }
+        assert!(gpu.node_slots >= gpu.nodes && gpu.primitive_slots >= gpu.primitives);
+        // A slot is a lane of a turn some lane works in, and half or more of them work
+        // (measured: 52-54% of the node loop's and 38-39% of the primitive loop's here, 82% and
+        // 69-70% at the scene's 640x480); a quarter.
+        assert!(
+            gpu.node_slots <= 4 * gpu.nodes && gpu.primitive_slots <= 4 * gpu.primitives,
+            "{name}: {gpu:?}"
+        );
+    }
+}
