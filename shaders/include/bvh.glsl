@@ -624,6 +624,21 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                 }
             }
         } while (prims.y != 0u);
+        // The next group now, not in a turn of the node loop of its own: a lane whose leaf's node
+        // met no inner child spent that turn popping and tested nothing, and so did the batch
+        // where every lane did. The same nodes and primitives in the same order (the images the
+        // same); the bunny's node-loop slots (bench's `walk`) 15% fewer, lanes busy 70% -> 82%,
+        // its kernel's instructions on Mesa 22.3 (which runs a turn no lane needs, masked)
+        // 2,816.8 M -> 2,585.9 M and on Mesa 25 (which jumps over the node test there) 2,217.9 M
+        // -> 2,205.8 M (jit-instructions.sh).
+        if ((current.y & 0xff000000u) == 0u) {
+            if (sp == 0u) {
+                break;
+            }
+            sp -= 1u;
+            current = BVH_SMALL ? uvec2((stack[sp] >> 8u) & 0xffffu, stack[sp] & 0xff0000ffu)
+                                : uvec2(stack[sp], stack_masks[sp]);
+        }
     }
     best_bary = bvh_bary(best_uvwd);
     return best_prim != 0xffffffffu;
