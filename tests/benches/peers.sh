@@ -4,11 +4,16 @@
 # triangles: lampa (raytrace on lavapipe), Embree 3
 # (16-ray packets on every core, on the f64 reference's own ray tree: tests/benches/embree.c)
 # and POV-Ray 3.7. Prints each figure and the ratios. Usage, from the repository root:
-#   sh tests/benches/peers.sh [frames]
+#   sh tests/benches/peers.sh [frames] [rounds]
+# lampa and Embree take turns, `rounds` times (5 unless given) per scene, lampa timing `frames`
+# frames a turn: on this shared 2-core machine either one's rate moves by a third within minutes,
+# so each round's ratio compares two runs seconds apart, and the median of the rounds' ratios is
+# the figure, their range beside it.
 # (LAMPA=path/to/lampa times another build of lampa, such as an older commit's, on the same rays.)
 # Needs Debian's libembree-dev, povray and a C compiler; builds nothing that `cargo test` builds.
 set -eu
 frames=${1:-10}
+rounds=${2:-5}
 lampa=${LAMPA:-./target/release/lampa}
 tmp=${TMPDIR:-/tmp}/lampa-peers
 mkdir -p "$tmp"
@@ -41,20 +46,35 @@ for scene in whitted bunny bunny59k; do
     *) toml=assets/scenes/$scene.toml; pov=$scene; lib=$tmp ;;
   esac
   cargo bench --quiet --bench raytree -- "$toml" "$tmp/$scene.rays" | sed 's/^/raytree: /'
-  embree=$("$tmp/embree" "$tmp/$scene.rays")
-  echo "$embree"
-  embree_mrays=$(echo "$embree" | sed 's/.*s, \([0-9.]*\) Mrays\/s.*/\1/')
-  lampa_json=$("$lampa" bench "$toml" --frames "$frames" --json)
-  # Which Mesa: lavapipe's speed changes between releases, its device name does not.
-  echo "$lampa_json" | jq -r '"lampa on \(.device), \(.driver // "driver not reported")"'
-  lampa_mrays=$(echo "$lampa_json" | jq '.passes[] | select(.name == "trace") | .rays_per_second / 1e6')
-  lampa_trace_ms=$(echo "$lampa_json" | jq '.passes[] | select(.name == "trace") | .gpu_ms.median')
-  # The fastest frame beside the median, against Embree's best run: on a shared machine the
-  # load lengthens some frames and runs more than others, and the two runs last differently long
-  # (Embree's about 20 ms), so the medians alone can compare unlike hours.
-  lampa_min_ms=$(echo "$lampa_json" | jq '[.per_frame[].passes[] | select(.name == "trace") | .gpu_ms] | min')
-  lampa_rays=$(echo "$lampa_json" | jq '.rays.primary + .rays.secondary + .rays.shadow')
-  embree_best=$(echo "$embree" | sed 's/.*(best \([0-9.]*\)).*/\1/')
+  # Round by round: Embree's median of its runs, then lampa's frames. Each line of $tmp/rounds:
+  # Embree's median and best Mrays/s, lampa's median Mrays/s, its fastest frame's ms, its rays.
+  : > "$tmp/rounds"
+  for round in $(seq "$rounds"); do
+    embree=$("$tmp/embree" "$tmp/$scene.rays")
+    [ "$round" = 1 ] && echo "$embree"
+    embree_mrays=$(echo "$embree" | sed 's/.*s, \([0-9.]*\) Mrays\/s.*/\1/')
+    embree_best=$(echo "$embree" | sed 's/.*(best \([0-9.]*\)).*/\1/')
+    lampa_json=$("$lampa" bench "$toml" --frames "$frames" --json)
+    # Which Mesa: lavapipe's speed changes between releases, its device name does not.
+    [ "$round" = 1 ] && echo "$lampa_json" | jq -r '"lampa on \(.device), \(.driver // "driver not reported")"'
+    lampa_mrays=$(echo "$lampa_json" | jq '.passes[] | select(.name == "trace") | .rays_per_second / 1e6')
+    # The fastest frame beside the median, against Embree's best run: the load lengthens some
+    # frames and runs more than others.
+    lampa_min_ms=$(echo "$lampa_json" | jq '[.per_frame[].passes[] | select(.name == "trace") | .gpu_ms] | min')
+    lampa_rays=$(echo "$lampa_json" | jq '.rays.primary + .rays.secondary + .rays.shadow')
+    echo "$embree_mrays $embree_best $lampa_mrays $lampa_min_ms $lampa_rays" >> "$tmp/rounds"
+  done
+  awk -v s="$scene" '{
+      e[NR] = $1; eb[NR] = $2; l[NR] = $3; r[NR] = $3 / $1
+      fast = $5 / $4 / 1e3; if (NR == 1 || fast > lf) lf = fast; if (NR == 1 || $2 > ebest) ebest = $2
+      printf "%s: round %d: lampa trace pass %.2f Mrays/s, Embree %.2f Mrays/s: lampa/Embree %.3f\n", s, NR, $3, $1, $3 / $1 }
+    function median(a, n,   i, j, t) {
+      for (i = 2; i <= n; i++) for (j = i; j > 1 && a[j - 1] > a[j]; j--) { t = a[j]; a[j] = a[j - 1]; a[j - 1] = t }
+      return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2 }
+    END {
+      n = NR; me = median(e, n); ml = median(l, n); mr = median(r, n)
+      printf "%s: %d rounds: lampa/Embree median %.3f (range %.3f to %.3f); medians lampa %.2f, Embree %.2f Mrays/s\n", s, n, mr, r[1], r[n], ml, me
+      printf "%s: fastest: lampa %.2f Mrays/s, Embree best %.2f Mrays/s: lampa/Embree %.3f\n", s, lf, ebest, lf / ebest }' "$tmp/rounds"
   # Whole processes, best of three (the first of lampa's may compile shaders: Mesa's disk cache).
   lampa_s=9999; pov_s=9999
   for i in 1 2 3; do
@@ -63,10 +83,6 @@ for scene in whitted bunny bunny59k; do
     t0=$(now); povray +W640 +H480 -A -D -V +L"$lib" +Itests/benches/$pov.pov +O"$tmp/$scene-pov.png" 2>/dev/null; t1=$(now)
     pov_s=$(echo "$t1 - $t0 $pov_s" | awk '{ d = $1 - $3; print (d < $4 ? d : $4) }')
   done
-  awk -v s="$scene" -v lm="$lampa_mrays" -v em="$embree_mrays" -v lt="$lampa_trace_ms" \
-      -v ln="$lampa_min_ms" -v lr="$lampa_rays" -v eb="$embree_best" \
-      -v ls="$lampa_s" -v ps="$pov_s" 'BEGIN {
-    printf "%s: lampa trace pass %.2f Mrays/s (%.0f ms/frame), Embree %.2f Mrays/s: lampa/Embree %.3f\n", s, lm, lt, em, lm / em
-    printf "%s: fastest: lampa %.2f Mrays/s (%.1f ms), Embree best %.2f Mrays/s: lampa/Embree %.3f\n", s, lr / ln / 1e3, ln, eb, lr / ln / 1e3 / eb
+  awk -v s="$scene" -v ls="$lampa_s" -v ps="$pov_s" 'BEGIN {
     printf "%s: whole process lampa %.2f s, POV-Ray %.2f s: lampa/POV-Ray %.2f\n", s, ls, ps, ls / ps }'
 done
