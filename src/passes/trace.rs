@@ -372,7 +372,9 @@ pub struct LevelRays {
 /// `bvh_walk_work`). A subgroup runs a walk loop until its last lane leaves it, so each turn
 /// costs all its lanes: a slot is one lane of one turn, and tests over slots is the share of the
 /// loop's lane-turns that tested something (1 where every lane always had a node or primitive to
-/// test). A scene with no tree (a list of records) walks no loop: all zero.
+/// test). A scene with no tree (a list of records) walks no loop: all zero. Where a frame's
+/// lights are shared out among dispatches, each dispatch walks the closest-hit rays again, and
+/// these count every walk (the rays themselves are counted once).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct WalkWork {
     /// Nodes tested (each with its eight children's boxes).

@@ -1096,8 +1096,29 @@ fn lights_shared_out_among_dispatches_sum_to_the_frame_with_the_same_rays() {
         let (whole, whole_rays, one) = render(None);
         let (summed, summed_rays, two) = render(Some(2));
         assert_eq!((one, two), (Some(1), Some(2)));
+        // Each dispatch walks the closest-hit rays again (and counts them once) and casts its
+        // own lights' shadow rays: the walks' work counts every walk.
+        let twice = |w: lampa::passes::trace::WalkWork| lampa::passes::trace::WalkWork {
+            nodes: 2 * w.nodes,
+            node_slots: 2 * w.node_slots,
+            primitives: 2 * w.primitives,
+            primitive_slots: 2 * w.primitive_slots,
+        };
         assert_eq!(
-            summed_rays, whole_rays,
+            summed_rays.walk.closest,
+            twice(whole_rays.walk.closest),
+            "{mode:?}: the closest-hit walks twice"
+        );
+        assert_eq!(
+            summed_rays.walk.shadow, whole_rays.walk.shadow,
+            "{mode:?}: the shadow rays' walks once"
+        );
+        assert_eq!(
+            lampa::passes::trace::RayCounts {
+                walk: whole_rays.walk,
+                ..summed_rays
+            },
+            whole_rays,
             "{mode:?}: the same rays, level by level"
         );
         // A sum of two f32 colours instead of one running sum: a few ulps of the pixel.
