@@ -170,15 +170,6 @@ void trace_count_begin() {
 // The most lanes a subgroup has (Vulkan's limit on maxSubgroupSize), for trace_count_end's bound.
 const uint TRACE_SUBGROUP_LIMIT = 128u;
 
-// The counts added to level_rays. Each level is summed over the subgroup, then lane i adds level
-// first + i of the sums, a round of as many levels as the subgroup has lanes. llvmpipe (Mesa
-// 22.3) runs an atomic as a loop over the eight lanes with a branch per lane, whatever lanes are
-// active, so one elected lane adding each level's two counts, 14 such loops at max_depth 6 and 130
-// at 64, took as long as all lanes adding theirs: Whitted's trace pass min 26.1 -> 24.7 ms, two
-// facing mirrors (depth 64) 92.1 -> 85.8 (alternating runs; with no atomics at all Whitted's is
-// 23.9). A subgroup sum is such a loop too, so a level's two counts are summed as one word where
-// the subgroup's sums fit its halves too (TRACE_LANE_ITEMS * 2^d per lane, as above, times the
-// subgroup's lanes).
 // The entries of level_rays after the loop check's (src/passes/trace.rs's WALK_ENTRY): per query
 // kind (closest-hit, then shadow) bvh_walk_work's four counts, each a 64-bit sum as two words
 // (x low, y high).
@@ -186,7 +177,7 @@ const uint TRACE_WALK_ENTRY = 66u;
 
 // Adds v to entry `entry`'s 64-bit sum: the high word takes the carry out of the low one (an atomic
 // returns the value it added to). A frame's walks can exceed 2^32 node visits (a deep glass tree at
-// 4K); a lane's and its subgroup's own counts stay 32-bit.
+// 4K); a lane's own counts stay 32-bit.
 void trace_add_wide(uint entry, uint v) {
     if (v != 0u) {
         uint before = atomicAdd(level_rays[entry].x, v);
@@ -196,13 +187,22 @@ void trace_add_wide(uint entry, uint v) {
     }
 }
 
+// The counts added to level_rays. Each level is summed over the subgroup, then lane i adds level
+// first + i of the sums, a round of as many levels as the subgroup has lanes. llvmpipe (Mesa
+// 22.3) runs an atomic as a loop over the eight lanes with a branch per lane, whatever lanes are
+// active, so one elected lane adding each level's two counts, 14 such loops at max_depth 6 and 130
+// at 64, took as long as all lanes adding theirs: Whitted's trace pass min 26.1 -> 24.7 ms, two
+// facing mirrors (depth 64) 92.1 -> 85.8 (alternating runs; with no atomics at all Whitted's is
+// 23.9). A subgroup sum is such a loop too, so a level's two counts are summed as one word where
+// the subgroup's sums fit its halves too (TRACE_LANE_ITEMS * 2^d per lane, as above, times the
+// subgroup's lanes).
 void trace_count_end() {
     if (!COUNT_RAYS) {
         return;
     }
 #ifdef LAMPA_BVH_GLSL
-    // The walks' work: an atomic per lane and count, lane by lane on llvmpipe, where the levels'
-    // sums below avoid that, but these are eight per invocation whatever the tree's depth.
+    // The walks' work: eight atomics per lane, which llvmpipe runs lane by lane (the levels below
+    // are summed over the subgroup first to avoid that), a fixed cost per invocation.
     [[unroll]] for (uint c = 0u; c < 4u; ++c) {
         trace_add_wide(TRACE_WALK_ENTRY + c, bvh_walk_work[0][c]);
         trace_add_wide(TRACE_WALK_ENTRY + 4u + c, bvh_walk_work[1][c]);

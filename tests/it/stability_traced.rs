@@ -1097,20 +1097,18 @@ fn lights_shared_out_among_dispatches_sum_to_the_frame_with_the_same_rays() {
         let (summed, summed_rays, two) = render(Some(2));
         assert_eq!((one, two), (Some(1), Some(2)));
         // Each dispatch walks the closest-hit rays again (and counts them once) and casts its
-        // own lights' shadow rays: the walks' work counts every walk.
-        let twice = |w: lampa::passes::trace::WalkWork| lampa::passes::trace::WalkWork {
-            nodes: 2 * w.nodes,
-            node_slots: 2 * w.node_slots,
-            primitives: 2 * w.primitives,
-            primitive_slots: 2 * w.primitive_slots,
-        };
+        // own lights' shadow rays: the walks' work counts every walk. (The tests only: how a
+        // driver's lanes share the loops' turns may differ between the two dispatches.)
+        let tests = |w: lampa::passes::trace::WalkWork| (w.nodes, w.primitives);
+        let (nodes, primitives) = tests(whole_rays.walk.closest);
         assert_eq!(
-            summed_rays.walk.closest,
-            twice(whole_rays.walk.closest),
+            tests(summed_rays.walk.closest),
+            (2 * nodes, 2 * primitives),
             "{mode:?}: the closest-hit walks twice"
         );
         assert_eq!(
-            summed_rays.walk.shadow, whole_rays.walk.shadow,
+            tests(summed_rays.walk.shadow),
+            tests(whole_rays.walk.shadow),
             "{mode:?}: the shadow rays' walks once"
         );
         assert_eq!(
