@@ -105,6 +105,7 @@ layout(std140, set = 0, binding = 12) uniform BvhRoot {
     vec4 bvh_root_scale;
     vec4 bvh_root_lo;
     vec4 bvh_root_hi;
+    uvec4 bvh_root_node[5];
 };
 #endif
 // 3 texels per primitive (float bits): a triangle's corner shading normals. Read at a closest
@@ -320,15 +321,12 @@ uvec4 bvh_bytes(uint word) {
 // The hit mask of one node, as node_hits in src/bvh/traverse.rs: bits 24..32 the inner children
 // met (at 24 + (slot ^ octant): the highest bit is the nearest), bits 0..24 the leaf primitives met
 // (offsets from the node's primitive base).
-uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint imask) {
+// `n0`..`n4`: the node's five texels.
+uint bvh_node_test(BvhRay r, uvec4 n0, uvec4 n1, uvec4 n2, uvec4 n3, uvec4 n4, float t_max,
+                   out uvec2 bases, out uint imask) {
 #ifdef BVH_COUNT_WORK
     bvh_work_nodes += 1u;
 #endif
-    uvec4 n0 = imageLoad(bvh_nodes, int(5u * node));
-    uvec4 n1 = imageLoad(bvh_nodes, int(5u * node + 1u));
-    uvec4 n2 = imageLoad(bvh_nodes, int(5u * node + 2u));
-    uvec4 n3 = imageLoad(bvh_nodes, int(5u * node + 3u));
-    uvec4 n4 = imageLoad(bvh_nodes, int(5u * node + 4u));
     bases = n1.xy;
     imask = n0.w >> 24;
     vec3 p = uintBitsToFloat(n0.xyz);
@@ -388,6 +386,15 @@ uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint i
     return hits;
 }
 
+// bvh_node_test of node `node` of bvh_nodes.
+uint bvh_node_hits(BvhRay r, uint node, float t_max, out uvec2 bases, out uint imask) {
+    return bvh_node_test(r, imageLoad(bvh_nodes, int(5u * node)),
+                         imageLoad(bvh_nodes, int(5u * node + 1u)),
+                         imageLoad(bvh_nodes, int(5u * node + 2u)),
+                         imageLoad(bvh_nodes, int(5u * node + 3u)),
+                         imageLoad(bvh_nodes, int(5u * node + 4u)), t_max, bases, imask);
+}
+
 // The list's rows, loaded from the uniform block once per invocation by bvh_load_list, which
 // every kernel including this file calls first, before any branch. lavapipe (Mesa 22.3) reads a
 // uniform block inside a loop or branch as a gather per component and lane, whatever the offset
@@ -410,12 +417,17 @@ vec4 bvh_list_cache[LIST_ROWS];
 // where the walk tests it, Mesa 22.3 gathered it lane by lane at every walk (the bunny's kernel
 // 5.1% more instructions there, against 1.1% loaded here; on Mesa 25, 3.5% and 6.2% fewer).
 vec3 bvh_root_cache[4];
+// The root node's texels, loaded there too, for the reason below (bvh_walk).
+uvec4 bvh_root_node_cache[5];
 void bvh_load_root() {
 #ifndef LAMPA_BVH_LIST_ONLY
     bvh_root_cache[0] = bvh_root_origin.xyz;
     bvh_root_cache[1] = bvh_root_scale.xyz;
     bvh_root_cache[2] = bvh_root_lo.xyz;
     bvh_root_cache[3] = bvh_root_hi.xyz;
+    [[unroll]] for (uint i = 0u; i < 5u; ++i) {
+        bvh_root_node_cache[i] = bvh_root_node[i];
+    }
 #endif
 }
 void bvh_load_list() {
@@ -546,8 +558,28 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     uint sp = 0u;
     // The nearest hit's undivided barycentrics (bvh_triangle), the list's (divided) to start.
     vec4 best_uvwd = vec4(best_bary, 1.0);
-    uvec2 current = uvec2(0u, 0x80000000u);
-    uvec2 prims = uvec2(0u);
+    // The root first, from its texels loaded with the root's box (bvh_load_root), not from
+    // bvh_nodes: every walk visits it, and each of a node's five texel loads is a call in
+    // lavapipe (Mesa 25), around which every live vector register is saved and restored. The
+    // same nodes and primitives in the same order, so the same images; the kernels'
+    // instructions (jit-instructions.sh): the bunny's 2,205.8 M -> 2,113.6 M (its node loads
+    // 330.9 M -> 276.2 M), the 58,784-triangle bunny's 3,236.0 M -> 3,147.4 M, the room's in
+    // raytrace mode 6,630.9 M -> 6,448.7 M. On Mesa 22.3, whose texel loads are inline, the
+    // bunny's went up instead, 2,585.9 M -> 2,635.2 M: the root's 20 words live across the
+    // Trace loop cost spills there (the README's tracer notes).
+    uvec2 root_bases;
+    uint root_imask;
+    uint root_hits = bvh_node_test(r, bvh_root_node_cache[0], bvh_root_node_cache[1],
+                                   bvh_root_node_cache[2], bvh_root_node_cache[3],
+                                   bvh_root_node_cache[4], best_t, root_bases, root_imask);
+#ifdef TRACE_COUNT_RAYS
+    bvh_count_turn(any, false, true);
+#endif
+    uvec2 current = uvec2(root_bases.x, (root_hits & 0xff000000u) | root_imask);
+    uvec2 prims = uvec2(root_bases.y, root_hits & 0x00ffffffu);
+    if (root_hits == 0u) {
+        return best_prim != 0xffffffffu;
+    }
     while (true) {
         // Inner nodes until this lane has leaf primitives to test, or none left to visit. llvmpipe
         // runs a subgroup's lanes in lockstep and every loop body at least once, so with one node
@@ -558,44 +590,48 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
         // at the walk's start. Each lane visits the same nodes and tests the same primitives in
         // the same order as before, so the same hits (the README's traversal notes).
         bool done = false;
-        do {
+        // A lane whose root has leaves tests their primitives first, as the walk did when the
+        // root was its first turn here.
+        if (prims.y == 0u) {
+            do {
 #ifdef TRACE_COUNT_RAYS
-            bvh_count_turn(any, false, (current.y & 0xff000000u) != 0u);
+                bvh_count_turn(any, false, (current.y & 0xff000000u) != 0u);
 #endif
-            if ((current.y & 0xff000000u) != 0u) {
-                uint hits_imask = current.y;
-                uint offset = 24u + msb24(hits_imask >> 24u);
-                current.y &= ~(1u << offset);
                 if ((current.y & 0xff000000u) != 0u) {
-                    if (BVH_SMALL) {
-                        stack[sp] = (current.x << 8u) | current.y;
-                    } else {
-                        stack[sp] = current.x;
-                        stack_masks[sp] = current.y;
+                    uint hits_imask = current.y;
+                    uint offset = 24u + msb24(hits_imask >> 24u);
+                    current.y &= ~(1u << offset);
+                    if ((current.y & 0xff000000u) != 0u) {
+                        if (BVH_SMALL) {
+                            stack[sp] = (current.x << 8u) | current.y;
+                        } else {
+                            stack[sp] = current.x;
+                            stack_masks[sp] = current.y;
+                        }
+                        sp += 1u;
                     }
-                    sp += 1u;
-                }
-                uint slot = (offset - 24u) ^ r.oct_inv;
-                uint relative = bitCount(hits_imask & ~(0xffffffffu << slot));
-                uvec2 bases;
-                uint imask;
-                uint hits = bvh_node_hits(r, current.x + relative, best_t, bases, imask);
-                current = uvec2(bases.x, (hits & 0xff000000u) | imask);
-                prims = uvec2(bases.y, hits & 0x00ffffffu);
-            } else {
-                current = uvec2(0u);
-            }
-            if (prims.y == 0u && (current.y & 0xff000000u) == 0u) {
-                if (sp == 0u) {
-                    done = true;
+                    uint slot = (offset - 24u) ^ r.oct_inv;
+                    uint relative = bitCount(hits_imask & ~(0xffffffffu << slot));
+                    uvec2 bases;
+                    uint imask;
+                    uint hits = bvh_node_hits(r, current.x + relative, best_t, bases, imask);
+                    current = uvec2(bases.x, (hits & 0xff000000u) | imask);
+                    prims = uvec2(bases.y, hits & 0x00ffffffu);
                 } else {
-                    sp -= 1u;
-                    current = BVH_SMALL
-                        ? uvec2((stack[sp] >> 8u) & 0xffffu, stack[sp] & 0xff0000ffu)
-                        : uvec2(stack[sp], stack_masks[sp]);
+                    current = uvec2(0u);
                 }
-            }
-        } while (!done && prims.y == 0u);
+                if (prims.y == 0u && (current.y & 0xff000000u) == 0u) {
+                    if (sp == 0u) {
+                        done = true;
+                    } else {
+                        sp -= 1u;
+                        current = BVH_SMALL
+                            ? uvec2((stack[sp] >> 8u) & 0xffffu, stack[sp] & 0xff0000ffu)
+                            : uvec2(stack[sp], stack_masks[sp]);
+                    }
+                }
+            } while (!done && prims.y == 0u);
+        }
         if (done) {
             break;
         }

@@ -85,11 +85,15 @@ pub struct GpuRootBox {
     pub lo: [f32; 4],
     /// xyz: the largest quantised plane of any child, plus one.
     pub hi: [f32; 4],
+    /// The root node itself, its five texels as `bvh_nodes` holds them: the walk tests the root
+    /// from these, which the kernel loads once, before its loops (bvh.glsl's `bvh_walk`).
+    pub node: [[u32; 4]; 5],
 }
 
 impl GpuRootBox {
     /// The box of `node` (the root); one no ray meets where the node has no child.
     pub fn of(node: &CwBvhNode) -> GpuRootBox {
+        let texels: [[u32; 4]; 5] = bytemuck::cast(*node);
         let children = (0..8).filter(|&i| node.child_meta[i] != 0);
         let (mut lo, mut hi) = ([255u8; 3], [0u8; 3]);
         for i in children {
@@ -116,6 +120,7 @@ impl GpuRootBox {
                 scale: [1.0, 1.0, 1.0, 0.0],
                 lo: [f32::INFINITY, f32::INFINITY, f32::INFINITY, 0.0],
                 hi: [f32::NEG_INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY, 0.0],
+                node: texels,
             };
         }
         let scale = |e: u8| f32::from_bits(u32::from(e) << 23);
@@ -127,6 +132,7 @@ impl GpuRootBox {
             scale: [scale(node.e[0]), scale(node.e[1]), scale(node.e[2]), 0.0],
             lo: [lx, ly, lz, 0.0],
             hi: [hx, hy, hz, 0.0],
+            node: texels,
         }
     }
 }
@@ -993,6 +999,24 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    #[test]
+    fn the_root_block_holds_the_root_node_as_the_node_buffer_does() {
+        // bvh.glsl's walk tests the root from the BvhRoot block and every other node from
+        // bvh_nodes: the block's texels must be the buffer's first 80 bytes.
+        let bvh = build(
+            &soup(500, 3),
+            DVec3::new(0.5, 1.0, 20.0),
+            &[0],
+            DEFAULT_PRESET,
+        )
+        .unwrap();
+        let root_box = bvh.root_box();
+        let root: &[u8] = bytemuck::cast_slice(&root_box.node);
+        let nodes: &[u8] = bytemuck::cast_slice(&bvh.nodes);
+        assert_eq!(root, &nodes[..std::mem::size_of::<CwBvhNode>()]);
+        assert_eq!(root.len(), std::mem::size_of::<CwBvhNode>());
     }
 
     #[test]
