@@ -573,6 +573,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                                    bvh_root_node_cache[2], bvh_root_node_cache[3],
                                    bvh_root_node_cache[4], best_t, root_bases, root_imask);
 #ifdef TRACE_COUNT_RAYS
+    // Counted as the node loop's turn it was, so that bench's walk counts keep their meaning.
     bvh_count_turn(any, false, true);
 #endif
     uvec2 current = uvec2(root_bases.x, (root_hits & 0xff000000u) | root_imask);
