@@ -200,6 +200,10 @@ pub struct BenchReport {
     /// where a frame at one pixel per invocation still ran past lavapipe's loop limit
     /// ([`crate::plan::PlanOptions::light_groups`]); `None` for plans that trace nothing.
     pub trace_light_groups: Option<u32>,
+    /// Whether the trace kernel's subgroups took their work from a counter in the timed frames
+    /// ([`crate::plan::DeviceCaps::trace_shared_work`]) rather than each workgroup its own
+    /// pixels; `None` for plans that trace nothing.
+    pub trace_shared_work: Option<bool>,
     /// Every timed frame, in order.
     pub per_frame: Vec<BenchFrame>,
 }
@@ -331,6 +335,7 @@ pub fn bench_with(
     let plan = renderer.plan().clone();
     let trace_items_per_lane = renderer.trace_items_per_lane();
     let trace_light_groups = renderer.trace_light_groups();
+    let trace_shared_work = renderer.trace_shared_work();
     // One renderer's resources at a time.
     drop(renderer);
     if options.count_rays && plan.bvh.is_some() {
@@ -442,6 +447,7 @@ pub fn bench_with(
         bvh_build_ms: plan.bvh_build_ms,
         trace_items_per_lane,
         trace_light_groups,
+        trace_shared_work,
         per_frame,
     })
 }

@@ -103,6 +103,10 @@ struct Overrides {
     /// G-buffer; every light, material and code path is kept). Same image, full cost.
     #[arg(long)]
     no_plan: bool,
+    /// Measurement: each trace workgroup takes its own pixels, even on a device where the trace
+    /// kernels take their work from a counter (lavapipe on Mesa 25). Same image, same rays.
+    #[arg(long)]
+    trace_work_per_group: bool,
 }
 
 impl Overrides {
@@ -114,6 +118,7 @@ impl Overrides {
             count_rays: false,
             trace_items_per_lane: None,
             light_groups: None,
+            trace_work_per_group: self.trace_work_per_group,
         }
     }
 }
@@ -614,7 +619,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             if let (Some(r), Some(rays)) = (pass.rays_per_second, &report.rays) {
                 outln!(
                     "         {:.2} Mrays/s, rays per frame: {} primary, {} secondary, {} shadow; \
-                     {} pixels per invocation{}",
+                     {} pixels per invocation{}{}",
                     r / 1e6,
                     rays.primary,
                     rays.secondary,
@@ -623,6 +628,11 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                     match report.trace_light_groups.unwrap_or(1) {
                         1 => String::new(),
                         n => format!(", the lights in {n} groups"),
+                    },
+                    if report.trace_shared_work == Some(true) {
+                        "; the subgroups take their work from a counter"
+                    } else {
+                        ""
                     }
                 )?;
                 // The ray tree level by level, so a traversal or pruning change shows as a count.
@@ -784,6 +794,7 @@ fn check(path: &Path, json: bool, no_plan: bool, output: &Path) -> anyhow::Resul
         count_rays: false,
         trace_items_per_lane: None,
         light_groups: None,
+        trace_work_per_group: false,
     };
     let plan = lampa::plan::plan_with(
         &scene,

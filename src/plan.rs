@@ -24,6 +24,12 @@ pub struct DeviceCaps {
     pub device_memory_bytes: u64,
     /// The largest single allocation (maxMemoryAllocationSize).
     pub max_allocation_bytes: u64,
+    /// Whether the trace kernels take their work from a counter (trace.glsl's
+    /// `TRACE_SHARED_WORK`): where the driver shares a dispatch's workgroups out among its CPU
+    /// threads before any of them runs and counts no loop turns (lavapipe on Mesa 25, not 22.3:
+    /// `gpu::DeviceInfo::loop_limiter`), and its subgroups fit a workgroup whole
+    /// (`renderer::device_caps`).
+    pub trace_shared_work: bool,
 }
 
 impl DeviceCaps {
@@ -37,6 +43,7 @@ impl DeviceCaps {
             max_uniform_buffer_range: u64::from(u32::MAX),
             device_memory_bytes: u64::MAX,
             max_allocation_bytes: u64::MAX,
+            trace_shared_work: false,
         }
     }
 }
@@ -88,6 +95,10 @@ pub enum ResourceId {
     TraceCamera,
     /// Per frame slot, the rays the trace pass cast, by kind.
     RayCounts,
+    /// Per frame slot, the units of work each of the trace pass's dispatches has handed out
+    /// (trace.glsl's `TRACE_SHARED_WORK`; bound, and zeroed, whether or not the kernel takes
+    /// its work so, as the kernel's code names it either way).
+    TraceWork,
     /// Hybrid mode's G-buffer: the primary hit's camera-relative position and material, and its
     /// shading and geometric normals (see shaders/include/gbuffer.glsl).
     GBufferHit,
@@ -643,6 +654,10 @@ pub struct PlanOptions {
     /// past one pixel per invocation. The image is the same to rounding (the sum's order); the
     /// closest-hit rays are walked once per group. No effect on a plan without a trace pass.
     pub light_groups: Option<u32>,
+    /// Each trace workgroup takes its own pixels even where the device would have the kernels
+    /// take their work from a counter ([`DeviceCaps::trace_shared_work`]): for measuring that
+    /// choice and for testing it. The image and the rays are the same; only the cost differs.
+    pub trace_work_per_group: bool,
 }
 
 /// Plans `scene` for a device with `caps`, over the scene's world mesh, leaving out what changes
@@ -1075,6 +1090,7 @@ fn plan_over(
         count_rays: options.count_rays,
         items_per_lane,
         light_groups,
+        shared_work: caps.trace_shared_work && !options.trace_work_per_group,
     });
     let passes = match &traced {
         Some(traced) if hybrid => {
@@ -1170,6 +1186,12 @@ fn plan_over(
             "ray counts",
             bytes_of::<[u32; 2]>(crate::passes::trace::COUNT_ENTRIES as u64),
             Memory::DeviceToHost,
+        ));
+        list.push(per_slot(
+            ResourceId::TraceWork,
+            "trace work counters",
+            bytes_of::<u32>(u64::from(light_groups)),
+            Memory::DeviceLocal,
         ));
     }
     let buffers: Vec<BufferPlan> = list
@@ -1592,6 +1614,8 @@ struct Traced<'a> {
     items_per_lane: u32,
     /// `LIGHT_GROUPS` ([`PlanOptions::light_groups`]).
     light_groups: u32,
+    /// `TRACE_SHARED_WORK` ([`DeviceCaps::trace_shared_work`]).
+    shared_work: bool,
 }
 
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
@@ -1709,6 +1733,14 @@ fn trace_specialisation(
             name: "LIGHT_GROUPS".into(),
             id: spec_id::LIGHT_GROUPS,
             value: traced.light_groups,
+        });
+    }
+    if traced.shared_work {
+        // Only where the device calls for it: other devices' constants stay as they were.
+        specialisation.push(SpecConstant {
+            name: "TRACE_SHARED_WORK".into(),
+            id: spec_id::TRACE_SHARED_WORK,
+            value: 1,
         });
     }
     specialisation.extend(list_specialisation(bvh));
@@ -1938,6 +1970,8 @@ fn trace_passes(
                 // Zeroed by a fill, then counted into by the kernel (the pass orders the two).
                 u(RayCounts, TransferWrite),
                 u(RayCounts, ComputeStorageReadWrite),
+                u(TraceWork, TransferWrite),
+                u(TraceWork, ComputeStorageReadWrite),
                 // Light groups add to what the dispatch before wrote.
                 u(
                     Colour,
@@ -2034,6 +2068,8 @@ fn hybrid_passes(
                 u(GBufferNormals, ComputeStorageRead),
                 u(RayCounts, TransferWrite),
                 u(RayCounts, ComputeStorageReadWrite),
+                u(TraceWork, TransferWrite),
+                u(TraceWork, ComputeStorageReadWrite),
                 // Read and written whatever the shading and groups: the kernel reads the raster
                 // pass's Gouraud colours with vertex shading and a light group's sum after the
                 // first, and its SPIR-V holds both reads either way (a specialisation constant
@@ -2396,6 +2432,76 @@ mod tests {
             &crate::scene::obj::load_with_options,
         )
         .unwrap()
+    }
+
+    /// Work from a counter: only on a device that asks for it (`trace_shared_work`) and not with
+    /// `trace_work_per_group`, as the constant TRACE_SHARED_WORK, in both trace kernels; the
+    /// counters always (the kernel's code names them either way), one per light group.
+    #[test]
+    fn trace_work_comes_from_a_counter_only_where_the_device_asks() {
+        let mut text = String::from(
+            "[output]\nwidth = 64\nheight = 48\n[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n\
+             [render]\nshadows = true\n[[material]]\nname = \"m\"\n",
+        );
+        for i in 0..3 {
+            text += &format!("[[light]]\ntype = \"point\"\nposition = [{i}, 1, 1]\n");
+        }
+        text += "[[object]]\nsphere = { center = [0, 0, 0], radius = 1 }\nmaterial = \"m\"\n";
+        let s = scene(&text);
+        let world = crate::scene::tessellate::build_world(&s);
+        let lavapipe = DeviceCaps {
+            trace_shared_work: true,
+            ..DeviceCaps::unlimited()
+        };
+        let with = |caps: &DeviceCaps, mode: Mode, options: PlanOptions| {
+            let mut s = s.clone();
+            s.render.mode = mode;
+            plan_with(&s, caps, &world, options).unwrap()
+        };
+        let shared = |p: &Plan| {
+            let traced = [PassKind::Trace, PassKind::HybridTrace];
+            let pass = p.passes.iter().find(|p| traced.contains(&p.kind));
+            pass.unwrap().constant(spec_id::TRACE_SHARED_WORK)
+        };
+        let counters = |p: &Plan| {
+            let b = p.buffers.iter().find(|b| b.id == ResourceId::TraceWork);
+            b.map(|b| (b.bytes_each, b.memory))
+        };
+        for mode in [Mode::Raytrace, Mode::Hybrid] {
+            let plain = PlanOptions::default();
+            let asked = with(&lavapipe, mode, plain);
+            assert_eq!(shared(&asked), Some(1), "{mode:?}");
+            assert_eq!(counters(&asked), Some((4, Memory::DeviceLocal)), "{mode:?}");
+            let gpu = with(&DeviceCaps::unlimited(), mode, plain);
+            assert_eq!(shared(&gpu), None, "{mode:?}");
+            assert_eq!(counters(&gpu), Some((4, Memory::DeviceLocal)), "{mode:?}");
+            let per_group = PlanOptions {
+                trace_work_per_group: true,
+                ..plain
+            };
+            assert_eq!(
+                with(&lavapipe, mode, per_group).passes,
+                gpu.passes,
+                "{mode:?}"
+            );
+            let grouped = PlanOptions {
+                light_groups: Some(3),
+                ..plain
+            };
+            let three = with(&lavapipe, mode, grouped);
+            assert_eq!(shared(&three), Some(1), "{mode:?}");
+            assert_eq!(
+                counters(&three),
+                Some((12, Memory::DeviceLocal)),
+                "{mode:?}"
+            );
+        }
+        // Nothing traced: no trace pass, no counters.
+        let mut raster = s.clone();
+        raster.render.shadows = false;
+        raster.render.mode = Mode::Raster;
+        let p = plan(&raster, &lavapipe, &world).unwrap();
+        assert_eq!(counters(&p), None);
     }
 
     /// Light groups: the kernel that adds to its target, a float one, and the constant.
@@ -3293,7 +3399,13 @@ mod tests {
         let world = crate::scene::tessellate::build_world(&s);
         let p = plan(&s, &DeviceCaps::unlimited(), &world).unwrap();
         let json = serde_json::to_string(&p).unwrap();
-        for absent in ["\"trace\"", "bvh_nodes", "g_buffer", "ray_counts"] {
+        for absent in [
+            "\"trace\"",
+            "bvh_nodes",
+            "g_buffer",
+            "ray_counts",
+            "trace_work",
+        ] {
             assert!(!json.contains(absent), "{absent} in {json}");
         }
     }

@@ -32,7 +32,19 @@ pub fn device_caps(ctx: &Context) -> DeviceCaps {
         max_uniform_buffer_range: u64::from(ctx.limits().max_uniform_buffer_range),
         device_memory_bytes: info.device_local_memory_bytes,
         max_allocation_bytes: info.max_allocation_bytes,
+        trace_shared_work: shares_dispatches_out_up_front(info)
+            && info.loop_limiter() == Some(false)
+            && info.full_subgroups
+            && (1..=64).contains(&info.max_subgroup_size),
     }
+}
+
+/// Whether the device's driver shares a dispatch's workgroups out among CPU threads before any
+/// of them runs: lavapipe's (llvmpipe's `lp_cs_tpool.c` gives each thread one run of a
+/// dispatch's workgroups, the same share however long each takes). GPUs hand workgroups to
+/// their cores as cores free up; other CPU drivers lampa has not measured.
+fn shares_dispatches_out_up_front(info: &crate::gpu::DeviceInfo) -> bool {
+    info.kind == "CPU" && info.driver.contains("llvmpipe")
 }
 
 /// Sub-pixel offsets of the jittered passes: the standard Vulkan sample positions for `passes`
@@ -785,6 +797,14 @@ impl Renderer {
             pass.constant(crate::shaders::spec_id::LIGHT_GROUPS)
                 .unwrap_or(1),
         )
+    }
+
+    /// Whether the trace kernel's subgroups take their work from a counter
+    /// ([`plan::DeviceCaps::trace_shared_work`], [`plan::PlanOptions::trace_work_per_group`]);
+    /// `None` without a trace pass.
+    pub fn trace_shared_work(&self) -> Option<bool> {
+        let pass = self.trace_pass()?;
+        Some(pass.constant(crate::shaders::spec_id::TRACE_SHARED_WORK) == Some(1))
     }
 
     /// After an [`Error::LoopLimit`], re-plans so that each invocation batch of the trace kernel

@@ -163,16 +163,19 @@ Material material_at(uint i) { return materials[i]; }
 layout(push_constant) uniform PushFrame { Frame frame; uint draw_material; uint draw_back_material; };
 #elif defined(LAMPA_TRACE_PUSH)
 // The trace kernels get the stride of their rows' order after the frame (trace.glsl's
-// trace_group_begin; src/passes/trace.rs's row_stride computes it once per dispatch), then the
+// trace_group_at; src/passes/trace.rs's row_stride computes it once per dispatch), then the
 // turns of trace_loop_check's loop (3, src/passes/trace.rs's LOOP_CHECK_TURNS: a value the
 // compiler cannot fold), then the dispatch's lights where a frame's are shared out among several
-// (trace.glsl's LIGHT_GROUPS).
+// (trace.glsl's LIGHT_GROUPS), then for work taken from a counter (trace.glsl's
+// TRACE_SHARED_WORK) the grid it is cut from (columns | rows << 16) and the dispatch's counter.
 layout(push_constant) uniform PushFrame {
     Frame frame;
     uint trace_row_stride;
     uint trace_check_turns;
     uint trace_light_first;
     uint trace_light_end;
+    uint trace_grid;
+    uint trace_work_slot;
 };
 #else
 layout(push_constant) uniform PushFrame { Frame frame; };

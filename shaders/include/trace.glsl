@@ -165,6 +165,10 @@ void trace_count_begin() {
     [[unroll]] for (uint d = 0u; d <= MAX_DEPTH; ++d) {
         trace_level_rays[d] = uvec2(0u);
     }
+#ifdef LAMPA_BVH_GLSL
+    // trace_count_end adds them for each unit of work the invocation takes.
+    bvh_walk_work = uvec4[2](uvec4(0u), uvec4(0u));
+#endif
 }
 
 // The most lanes a subgroup has (Vulkan's limit on maxSubgroupSize), for trace_count_end's bound.
@@ -540,30 +544,101 @@ void trace_keep(uint k, vec3 colour) {
     }
 }
 
-// The row of workgroups, counted from the image's top, that this workgroup takes. lavapipe (Mesa
-// 22.3's lp_cs_tpool_queue_task) splits a dispatch into one contiguous run of workgroups per
-// thread, in gl_WorkGroupID order with x fastest, so with the rows in image order each of its two
-// threads here took one half of the image, and where the halves differ (the bunny's mirror floor
-// below it, glass.toml's glass) one thread sat idle for a quarter to a third of the pass. A kernel
-// that defines LAMPA_TRACE_PUSH takes its rows in a golden-ratio stride order instead
-// (trace_group_begin), a bijection under which every contiguous run of workgroups is spread over
-// the whole image, whatever the thread count. (Quarter rows as the unit were slower, glass.toml
-// by 6%: neighbouring workgroups along a row trace alike rays. The README's tracer notes.)
+// The row of workgroups, counted from the image's top, that this invocation's work takes, its
+// column of workgroups, and its index within the workgroup (trace_item_pixel): a dispatch's own
+// (trace_group_begin) or those of a unit taken from the frame's counter (trace_take_unit).
 uint trace_group_row = 0u;
+uint trace_group_column = 0u;
+uint trace_group_local = 0u;
 
 #ifdef LAMPA_TRACE_PUSH
-// Row y takes the image's row y * s mod rows, s = trace_row_stride (coprime to rows, from the
-// host: a gcd search here ran once per eight lanes, each llvmpipe integer division one scalar
-// division per lane, and cost Whitted's trace pass 5%). The remainder without an integer
-// division, for the same reason: y * s is below rows^2 <= 2^26 (output.height is at most 65,536,
-// rows at most 8,192), so the float quotient is within one of the true one.
-void trace_group_begin() {
-    int rows = int(gl_NumWorkGroups.y);
-    int p = int(gl_WorkGroupID.y * trace_row_stride);
-    int r = p - rows * int(float(p) / float(rows));
-    r += r < 0 ? rows : 0;
-    r -= r >= rows ? rows : 0;
+#extension GL_KHR_shader_subgroup_basic : require
+#extension GL_KHR_shader_subgroup_ballot : require
+// Whether the kernel's subgroups take their work from a counter, one subgroup's share of a
+// workgroup (a unit) at a time, until none is left (trace_take_unit), rather than each workgroup
+// the pixels of its own gl_WorkGroupID. lavapipe (lp_cs_tpool.c) hands each of its threads one
+// contiguous run of a dispatch's workgroups, fixed before any runs, so when another process takes
+// a core for a while the frame waits for the thread that lost it: with one busy loop beside it the
+// bunny's trace pass took 1.9x its time where Embree's bench, whose threads take 16-ray packets
+// from a counter, took 1.4-1.75x. With units from a counter the host dispatches one workgroup per
+// thread (src/passes/trace.rs's shared_work_groups), whose first subgroup runs until the counter
+// runs out, and a thread that is held up takes fewer units. On a GPU the host dispatches the whole
+// grid and each subgroup takes what it takes. Only where no loop limiter counts a batch's turns
+// (Mesa 22.3's would end a batch's loops part way through its units: the README's Limits) and a
+// subgroup fits a workgroup (the plan's choice, src/passes/trace.rs).
+layout(constant_id = 31) const bool TRACE_SHARED_WORK = false;
+// The invocations of a trace workgroup (the kernels' local size), the pixels of one item each.
+const uint TRACE_GROUP_SIZE = 64u;
+// Per dispatch of the frame, the units taken so far (the host zeroes them before the first).
+layout(std430, set = 0, binding = 13) buffer TraceWork { uint trace_units_taken[]; };
+
+// Sets the workgroup row, column and local index of the work: the row y of `rows` takes the
+// image's row y * s mod rows, s = trace_row_stride (coprime to rows, from the host: a gcd search
+// here ran once per eight lanes, each llvmpipe integer division one scalar division per lane, and
+// cost Whitted's trace pass 5%). The remainder without an integer division, for the same reason:
+// y * s is below rows^2 <= 2^26 (output.height is at most 65,536, rows at most 8,192), so the
+// float quotient is within one of the true one.
+//
+// Why the order: lavapipe (Mesa 22.3's lp_cs_tpool_queue_task, 25.0's too) splits a dispatch into
+// one contiguous run of workgroups per thread, in gl_WorkGroupID order with x fastest, so with the
+// rows in image order each of its two threads here took one half of the image, and where the
+// halves differ (the bunny's mirror floor below it, glass.toml's glass) one thread sat idle for a
+// quarter to a third of the pass. The stride order is a bijection under which every contiguous run
+// of workgroups is spread over the whole image, whatever the thread count. (Quarter rows as the
+// unit were slower, glass.toml by 6%: neighbouring workgroups along a row trace alike rays. The
+// README's tracer notes.) Units from a counter keep the order: the last units taken, which decide
+// how long the first thread to finish waits for the other, are then spread as thinly.
+void trace_group_at(uint column, uint y, uint rows, uint local) {
+    int p = int(y * trace_row_stride);
+    int r = p - int(rows) * int(float(p) / float(rows));
+    r += r < 0 ? int(rows) : 0;
+    r -= r >= int(rows) ? int(rows) : 0;
     trace_group_row = uint(r);
+    trace_group_column = column;
+    trace_group_local = local;
+}
+
+// A dispatch's own workgroup.
+void trace_group_begin() {
+    trace_group_at(gl_WorkGroupID.x, gl_WorkGroupID.y, gl_NumWorkGroups.y,
+                   gl_LocalInvocationIndex);
+}
+
+// Takes the subgroup's next unit from the counter: true with the work set, false where none is
+// left. Unit u is subgroup u % n of workgroup u / n of the dispatch's grid (trace_grid: columns |
+// rows << 16), n = TRACE_GROUP_SIZE / gl_SubgroupSize, its lanes the consecutive local indices
+// from (u % n) * gl_SubgroupSize. One atomic per unit, by one lane: llvmpipe runs an atomic as a
+// loop over the lanes.
+bool trace_take_unit() {
+    uint taken = 0u;
+    if (subgroupElect()) {
+        taken = atomicAdd(trace_units_taken[trace_work_slot], 1u);
+    }
+    uint unit = subgroupBroadcastFirst(taken);
+    uint columns = trace_grid & 0xffffu;
+    uint rows = trace_grid >> 16u;
+    uint per_group = TRACE_GROUP_SIZE / gl_SubgroupSize;
+    if (unit >= columns * rows * per_group) {
+        return false;
+    }
+    uint group = unit / per_group;
+    uint y = group / columns;
+    trace_group_at(group - y * columns, y, rows,
+                   (unit - group * per_group) * gl_SubgroupSize + gl_SubgroupInvocationID);
+    return true;
+}
+
+// The invocation's next work: its workgroup's once (`first`), or with TRACE_SHARED_WORK its
+// subgroup's next unit. One site for the kernel's loop over its work, so that lavapipe inlines
+// trace_items once.
+bool trace_next_work(bool first) {
+    if (TRACE_SHARED_WORK) {
+        return trace_take_unit();
+    }
+    if (first) {
+        trace_group_begin();
+    }
+    return first;
 }
 #endif
 
@@ -576,10 +651,10 @@ void trace_group_begin() {
 // batches of eight lanes (consecutive invocations) each take a 4 x 2 tile rather than a row of 8:
 // nearer pixels, more alike rays, so a batch's lanes part ways in the tree less often.
 uvec2 trace_item_pixel(uint k) {
-    uint batch = gl_LocalInvocationIndex >> 3;
-    uint lane = gl_LocalInvocationIndex & 7u;
+    uint batch = trace_group_local >> 3;
+    uint lane = trace_group_local & 7u;
     uvec2 in_block = uvec2((batch & 1u) * 4u + (lane & 3u), (batch >> 1) * 2u + (lane >> 2));
-    return uvec2((gl_WorkGroupID.x * TRACE_ITEMS_PER_LANE + k) * 8u + in_block.x,
+    return uvec2((trace_group_column * TRACE_ITEMS_PER_LANE + k) * 8u + in_block.x,
                  trace_group_row * 8u + in_block.y);
 }
 

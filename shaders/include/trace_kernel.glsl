@@ -25,7 +25,10 @@ layout(constant_id = 41) const uint SAMPLES = 1u;
 #include "bvh.glsl"
 #include "trace.glsl"
 
-layout(local_size_x = 8, local_size_y = 8) in;
+// 64 x 1 rather than 8 x 8 (trace.glsl's trace_item_pixel makes each invocation's pixel from its
+// index alone): a pipeline that requires full subgroups needs its x size a multiple of the
+// device's largest subgroup (VUID-VkPipelineShaderStageCreateInfo-flags-02759).
+layout(local_size_x = TRACE_GROUP_SIZE) in;
 
 // Primary rays as src/reference/render.rs's CameraBasis::ray: through pixel coordinates
 // (px, py), top-left (0, 0), dir = forward + right * sx + up * sy with
@@ -117,26 +120,33 @@ void trace_item_end(uint k, vec3 colour) {
 }
 
 void main() {
-    trace_group_begin();
     bvh_load_list();
     lights_load();
+    // One turn per unit of work (trace.glsl's trace_next_work): the dispatch's own workgroup, or
+    // units from the frame's counter until none is left. The rays are counted per unit: a lane's
+    // counts stay within the bounds trace_lane_packed takes, whatever its units.
+    for (bool first = true; trace_next_work(first); first = false) {
 #ifdef TRACE_COUNT_RAYS
-    trace_count_begin();
+        trace_count_begin();
 #endif
-    trace_items();
-    [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
-        uvec2 pixel = trace_item_pixel(q);
-        if (pixel.x < uint(camera_size.x) && pixel.y < uint(camera_size.y)) {
+        trace_items();
+        [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
+            uvec2 pixel = trace_item_pixel(q);
+            if (pixel.x < uint(camera_size.x) && pixel.y < uint(camera_size.y)) {
 #ifdef LAMPA_TRACE_FLOAT_TARGET
-            vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, ivec2(pixel));
-            imageStore(colour_target, ivec2(pixel), vec4(before.xyz + trace_kept[q], 1.0));
+                vec4 before = trace_first_group() ? vec4(0.0)
+                                                  : imageLoad(colour_before, ivec2(pixel));
+                imageStore(colour_target, ivec2(pixel), vec4(before.xyz + trace_kept[q], 1.0));
 #else
-            imageStore(colour_target, ivec2(pixel), trace_target_texel(trace_kept[q]));
+                imageStore(colour_target, ivec2(pixel), trace_target_texel(trace_kept[q]));
 #endif
+            }
         }
+#ifdef TRACE_COUNT_RAYS
+        trace_count_end();
+#endif
     }
 #ifdef TRACE_COUNT_RAYS
-    trace_count_end();
     trace_loop_check();
 #endif
 }

@@ -25,7 +25,8 @@
 #include "trace.glsl"
 #include "gbuffer.glsl"
 
-layout(local_size_x = 8, local_size_y = 8) in;
+// 64 x 1, as trace_kernel.glsl's (see there).
+layout(local_size_x = TRACE_GROUP_SIZE) in;
 
 layout(constant_id = 6) const bool VERTEX_SHADING = false;
 
@@ -72,19 +73,21 @@ void trace_item_end(uint k, vec3 colour) {
 }
 
 void main() {
-    trace_group_begin();
     bvh_load_list();
     lights_load();
-    trace_count_begin();
-    trace_items();
     ivec2 size = imageSize(colour_target);
-    [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
-        ivec2 pixel = ivec2(trace_item_pixel(q));
-        if (all(lessThan(pixel, size))) {
-            vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, pixel);
-            imageStore(colour_target, pixel, vec4(before.xyz + trace_kept[q], 1.0));
+    // One turn per unit of work, counted per unit (trace_kernel.glsl's main says why).
+    for (bool first = true; trace_next_work(first); first = false) {
+        trace_count_begin();
+        trace_items();
+        [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
+            ivec2 pixel = ivec2(trace_item_pixel(q));
+            if (all(lessThan(pixel, size))) {
+                vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, pixel);
+                imageStore(colour_target, pixel, vec4(before.xyz + trace_kept[q], 1.0));
+            }
         }
+        trace_count_end();
     }
-    trace_count_end();
     trace_loop_check();
 }

@@ -54,6 +54,10 @@ pub struct ComputeDesc<'a> {
     pub push_constant_bytes: u32,
     /// Descriptor sets to allocate (one per frame slot, typically).
     pub sets: usize,
+    /// Whether every subgroup must be full (REQUIRE_FULL_SUBGROUPS): for a shader whose work is
+    /// cut into subgroups' shares. The context enables computeFullSubgroups where the device has
+    /// it (`DeviceInfo::full_subgroups`).
+    pub full_subgroups: bool,
 }
 
 /// A compute pipeline with its own set layout, pipeline layout and descriptor sets; destroyed on
@@ -123,7 +127,13 @@ impl ComputePipeline {
         // SAFETY: a valid device and set layout.
         self.layout = unsafe { d.create_pipeline_layout(&info, None) }
             .map_err(vk_err("vkCreatePipelineLayout"))?;
-        self.pipeline = pipeline::compute_pipeline(&self.ctx, desc.code, desc.spec, self.layout)?;
+        self.pipeline = pipeline::compute_pipeline(
+            &self.ctx,
+            desc.code,
+            desc.spec,
+            self.layout,
+            desc.full_subgroups,
+        )?;
         self.ctx.name_object(self.pipeline, desc.name);
         if desc.bindings.contains(&Binding::SampledImage) {
             let info = vk::SamplerCreateInfo::default()

@@ -79,9 +79,39 @@ pub struct DeviceInfo {
     pub max_allocation_bytes: u64,
     /// Nanoseconds per timestamp tick, for turning query results into times.
     pub timestamp_period_ns: f32,
+    /// The most invocations a compute subgroup has (maxSubgroupSize).
+    pub max_subgroup_size: u32,
+    /// Whether a compute pipeline may require full subgroups (computeFullSubgroups, which lampa
+    /// enables where the device has it).
+    pub full_subgroups: bool,
     /// Whether lampa can use the device: Vulkan 1.3, the features it needs, and a graphics+compute
     /// queue.
     pub suitable: bool,
+}
+
+impl DeviceInfo {
+    /// Whether the driver cuts an invocation batch's loops short after a fixed number of turns,
+    /// all its loops together: Mesa 22.3's llvmpipe (`LP_MAX_TGSI_LOOP_ITERATIONS`, 65,535; the
+    /// README's Limits) does, Mesa 25.0's does not, other drivers do not; `None` for an llvmpipe
+    /// between the two, which lampa has not measured.
+    pub fn loop_limiter(&self) -> Option<bool> {
+        if !self.driver.contains("llvmpipe") {
+            return Some(false);
+        }
+        let major: u32 = self
+            .driver_info
+            .split("Mesa ")
+            .nth(1)?
+            .split('.')
+            .next()?
+            .parse()
+            .ok()?;
+        match major {
+            ..=22 => Some(true),
+            25.. => Some(false),
+            _ => None,
+        }
+    }
 }
 
 /// Warnings and errors from the validation layer, kept for the caller to print or count.
@@ -292,9 +322,11 @@ fn describe(
 ) -> (DeviceInfo, vk::PhysicalDeviceLimits, Option<u32>) {
     let mut driver = vk::PhysicalDeviceDriverProperties::default();
     let mut maintenance3 = vk::PhysicalDeviceMaintenance3Properties::default();
+    let mut subgroup_size = vk::PhysicalDeviceSubgroupSizeControlProperties::default();
     let mut props2 = vk::PhysicalDeviceProperties2::default()
         .push_next(&mut driver)
-        .push_next(&mut maintenance3);
+        .push_next(&mut maintenance3)
+        .push_next(&mut subgroup_size);
     // SAFETY: `physical` was enumerated from `instance`; the out-structs are valid.
     unsafe { instance.get_physical_device_properties2(physical, &mut props2) };
     let props = props2.properties;
@@ -349,6 +381,9 @@ fn describe(
         device_local_memory_bytes: device_local,
         max_allocation_bytes: maintenance3.max_memory_allocation_size,
         timestamp_period_ns: limits.timestamp_period,
+        max_subgroup_size: subgroup_size.max_subgroup_size,
+        full_subgroups: f13.subgroup_size_control == vk::TRUE
+            && f13.compute_full_subgroups == vk::TRUE,
         suitable: props.api_version >= vk::API_VERSION_1_3 && has_features && family.is_some(),
     };
     (info, limits, family.map(|f| f as u32))
@@ -493,10 +528,14 @@ impl Context {
             .queue_family_index(queue_family)
             .queue_priorities(&priorities)];
         // maintenance4: glslang's SPIR-V 1.6 uses LocalSizeId for compute shaders, which needs it.
+        // computeFullSubgroups (with subgroupSizeControl, which it belongs to): the trace
+        // kernels that take their work by subgroups need them full (src/passes/trace.rs).
         let mut f13 = vk::PhysicalDeviceVulkan13Features::default()
             .dynamic_rendering(true)
             .synchronization2(true)
-            .maintenance4(true);
+            .maintenance4(true)
+            .subgroup_size_control(info.full_subgroups)
+            .compute_full_subgroups(info.full_subgroups);
         let mut f12 = vk::PhysicalDeviceVulkan12Features::default().host_query_reset(true);
         // shaderStorageImageWriteWithoutFormat: the raytrace kernel writes a float or an 8-bit
         // colour target (shaders/include/trace_kernel.glsl).

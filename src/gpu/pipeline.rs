@@ -165,16 +165,25 @@ pub fn graphics_pipeline(ctx: &Context, desc: &GraphicsDesc<'_>) -> Result<vk::P
     }
 }
 
-/// A compute pipeline of `code`, specialised by `spec`.
+/// A compute pipeline of `code`, specialised by `spec`; with `full_subgroups`, every subgroup
+/// full (the shader's x size must be a multiple of the device's largest subgroup:
+/// VUID-VkPipelineShaderStageCreateInfo-flags-02759).
 pub fn compute_pipeline(
     ctx: &Context,
     code: &[u32],
     spec: &SpecConstants,
     layout: vk::PipelineLayout,
+    full_subgroups: bool,
 ) -> Result<vk::Pipeline> {
     let module = shader_module(ctx, code)?;
     let spec = spec.info();
+    let flags = if full_subgroups {
+        vk::PipelineShaderStageCreateFlags::REQUIRE_FULL_SUBGROUPS
+    } else {
+        vk::PipelineShaderStageCreateFlags::empty()
+    };
     let stage = vk::PipelineShaderStageCreateInfo::default()
+        .flags(flags)
         .stage(vk::ShaderStageFlags::COMPUTE)
         .module(module)
         .name(c"main")

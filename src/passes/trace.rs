@@ -6,9 +6,10 @@
 //! pixel's G-buffer hit as its first ray's) is built here too.
 //!
 //! Reads: lights, materials, the BVH's three buffers, the trace camera, the push constants (the
-//! frame, and the stride of the order its rows of workgroups are taken in: `row_stride`).
-//! Writes: the colour target (GENERAL layout), the ray counts. The barriers around it follow from
-//! the plan's declared uses; inside, it orders its own fill of the counters before the dispatch.
+//! frame, the stride of the order its rows of workgroups are taken in: `row_stride`, and the grid
+//! that work taken from a counter is cut from). Writes: the colour target (GENERAL layout), the
+//! ray counts and the work counters. The barriers around it follow from the plan's declared uses;
+//! inside, it orders its own fills of the counters before the dispatch.
 
 use crate::gpu::commands::Recording;
 use crate::gpu::compute::{Binding, ComputeDesc, ComputePipeline};
@@ -36,6 +37,9 @@ pub struct TracePass {
     /// Each dispatch's lights, first and end: one dispatch of every light but where the plan
     /// shares them out (its `LIGHT_GROUPS`, trace.glsl's notes).
     light_groups: Vec<(u32, u32)>,
+    /// Whether the kernel's subgroups take their work from the dispatch's counter (the plan's
+    /// `TRACE_SHARED_WORK`), which needs them full.
+    shared_work: bool,
     /// What its descriptor sets point at.
     bindings: Bindings,
 }
@@ -89,6 +93,7 @@ impl TracePass {
         let buffers = vec![
             (binding::LIGHTS_STORAGE, ResourceId::Lights),
             (binding::TRACE_RAYS, ResourceId::RayCounts),
+            (binding::TRACE_WORK, ResourceId::TraceWork),
         ];
         // The target twice: written at one binding, read at the other (colour_before.glsl says
         // why); a kernel that only writes leaves the second unused.
@@ -154,6 +159,9 @@ impl TracePass {
         for &(b, _, _) in &uniforms {
             bindings[b as usize] = Binding::UniformBuffer;
         }
+        let shared_work = pass
+            .constant(crate::shaders::spec_id::TRACE_SHARED_WORK)
+            .is_some_and(|v| v != 0);
         let defines: Vec<&str> = pass.defines.iter().map(String::as_str).collect();
         // build.rs makes every subset of a kernel's variants (a test holds it to that); the
         // kernel with everything in renders the same image, only its pipeline builds slower.
@@ -177,6 +185,9 @@ impl TracePass {
                 bindings: &bindings,
                 push_constant_bytes: PUSH_BYTES as u32,
                 sets: slots,
+                // A unit is one subgroup's lanes (trace.glsl's trace_take_unit): a partial
+                // subgroup would leave pixels untraced.
+                full_subgroups: shared_work,
             },
         )?;
         let bindings = Bindings {
@@ -199,6 +210,7 @@ impl TracePass {
             extent: (plan.width, plan.height),
             items_per_lane,
             light_groups,
+            shared_work,
             bindings,
         })
     }
@@ -217,39 +229,50 @@ impl Pass for TracePass {
     }
 
     fn record(&self, rec: &mut Recording, resources: &Resources, input: &FrameInput<'_>) {
-        let counts = resources.buffer(ResourceId::RayCounts, rec.slot());
-        // SAFETY: the command buffer is recording; the buffer lives in `resources`, which the
-        // renderer keeps until the slot's fence, and was created with TRANSFER_DST (the plan
-        // declares the fill as a transfer write).
-        unsafe {
-            self.ctx
-                .device()
-                .cmd_fill_buffer(rec.raw(), counts.raw, 0, vk::WHOLE_SIZE, 0);
-        }
-        let zeroed = [vk::BufferMemoryBarrier2::default()
-            // vkCmdFillBuffer runs in the COPY stage (synchronisation validation reports it there).
-            .src_stage_mask(vk::PipelineStageFlags2::ALL_TRANSFER)
-            .src_access_mask(vk::AccessFlags2::TRANSFER_WRITE)
-            .dst_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
-            .dst_access_mask(
-                vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
-            )
-            .buffer(counts.raw)
-            .offset(0)
-            .size(vk::WHOLE_SIZE)];
+        let slot = rec.slot();
+        let zeroed = [ResourceId::RayCounts, ResourceId::TraceWork].map(|id| {
+            let buffer = resources.buffer(id, slot);
+            // SAFETY: the command buffer is recording; the buffer lives in `resources`, which
+            // the renderer keeps until the slot's fence, and was created with TRANSFER_DST (the
+            // plan declares the fill as a transfer write).
+            unsafe {
+                self.ctx
+                    .device()
+                    .cmd_fill_buffer(rec.raw(), buffer.raw, 0, vk::WHOLE_SIZE, 0);
+            }
+            vk::BufferMemoryBarrier2::default()
+                // vkCmdFillBuffer runs in the COPY stage (synchronisation validation reports it
+                // there).
+                .src_stage_mask(vk::PipelineStageFlags2::ALL_TRANSFER)
+                .src_access_mask(vk::AccessFlags2::TRANSFER_WRITE)
+                .dst_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
+                .dst_access_mask(
+                    vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
+                )
+                .buffer(buffer.raw)
+                .offset(0)
+                .size(vk::WHOLE_SIZE)
+        });
         rec.barrier(&vk::DependencyInfo::default().buffer_memory_barriers(&zeroed));
         let groups = [
             self.extent.0.div_ceil(TILE * self.items_per_lane),
             self.extent.1.div_ceil(TILE),
             1,
         ];
+        // Work from a counter: a few workgroups, whose first subgroups take every unit
+        // (shared_work_groups); else the grid.
+        let dispatched = if self.shared_work {
+            [shared_work_groups(groups[0] * groups[1]), 1, 1]
+        } else {
+            groups
+        };
         let mut push = [0u8; PUSH_BYTES];
         let frame = bytemuck::bytes_of(input.frame);
         push[..frame.len()].copy_from_slice(frame);
         let f = frame.len();
         push[f..f + 4].copy_from_slice(&row_stride(groups[1]).to_ne_bytes());
         push[f + 4..f + 8].copy_from_slice(&LOOP_CHECK_TURNS.to_ne_bytes());
-        let slot = rec.slot();
+        push[f + 16..f + 20].copy_from_slice(&(groups[0] | groups[1] << 16).to_ne_bytes());
         for (i, &(first, end)) in self.light_groups.iter().enumerate() {
             if i > 0 {
                 // Each group adds to the colours the one before stored, and counts into the same
@@ -265,8 +288,10 @@ impl Pass for TracePass {
                 rec.barrier(&vk::DependencyInfo::default().memory_barriers(&added));
             }
             push[f + 8..f + 12].copy_from_slice(&first.to_ne_bytes());
-            push[f + 12..].copy_from_slice(&end.to_ne_bytes());
-            self.compute.dispatch(rec, slot, &push, groups);
+            push[f + 12..f + 16].copy_from_slice(&end.to_ne_bytes());
+            // Each dispatch its own counter (the plan sizes the buffer for its groups).
+            push[f + 20..].copy_from_slice(&(i as u32).to_ne_bytes());
+            self.compute.dispatch(rec, slot, &push, dispatched);
         }
     }
 }
@@ -282,8 +307,20 @@ fn light_group_ranges(lights: u32, groups: u32) -> Vec<(u32, u32)> {
 }
 
 /// The trace kernels' push constants: the frame, then `trace_row_stride`, `trace_check_turns`,
-/// `trace_light_first` and `trace_light_end` (bindings.glsl's LAMPA_TRACE_PUSH block).
-const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 16;
+/// `trace_light_first`, `trace_light_end`, `trace_grid` and `trace_work_slot` (bindings.glsl's
+/// LAMPA_TRACE_PUSH block): 120 bytes, within the 128 every device has.
+const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 24;
+
+/// The workgroups a dispatch whose kernel takes its work from a counter launches, for a grid of
+/// `grid` workgroups: at most 64. lavapipe splits a dispatch's workgroups among its threads (at
+/// most 32, Mesa's LP_MAX_THREADS) into one run each before any runs, and the first subgroup a
+/// thread runs takes units until none is left, so each thread needs one workgroup and the rest
+/// find the counter spent: each of those costs its subgroups an atomic, and the bunny's trace pass
+/// was the same with 2 or 64 (28.4-29.5 against 28.5-29.6 ms, three alternating runs). Fewer than
+/// the grid where that is smaller, as the units are.
+pub fn shared_work_groups(grid: u32) -> u32 {
+    grid.clamp(1, 64)
+}
 
 /// The turns of the loop with which a trace kernel checks that llvmpipe's loop limiter left its
 /// loops alone (trace.glsl's `trace_loop_check`): a push constant rather than a literal, so that

@@ -136,6 +136,7 @@ fn trace_on_gpu(
             bindings: &bindings,
             push_constant_bytes: 0,
             sets: 1,
+            full_subgroups: false,
         },
     )
     .unwrap();

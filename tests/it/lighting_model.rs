@@ -130,6 +130,7 @@ fn run_on_gpu(ctx: &Arc<Context>, cases: &[Case]) -> Vec<DVec3> {
             bindings: &[Binding::StorageBuffer; 4],
             push_constant_bytes: std::mem::size_of::<GpuFrame>() as u32,
             sets: 1,
+            full_subgroups: false,
         },
     )
     .unwrap();

@@ -378,6 +378,76 @@ fn counting_the_rays_changes_no_pixel() {
     }
 }
 
+/// Where the device's driver shares a dispatch's workgroups out among its threads up front
+/// (lavapipe on Mesa 25, which CI runs), the trace kernels' subgroups take their work from a
+/// counter (trace.glsl's TRACE_SHARED_WORK) and the dispatch launches a few workgroups; each pixel
+/// is still traced once, by the same code and in a batch of the same lanes, so every image is the
+/// same bytes as with each workgroup its own pixels (PlanOptions::trace_work_per_group), and the
+/// rays and the walks' work the same counts: a tree in raytrace mode, a list with four samples at
+/// a size no workgroup divides (units past the image's edge trace nothing), hybrid mode, and a
+/// frame's lights shared out among two dispatches, each with its own counter.
+#[test]
+fn work_taken_from_a_counter_traces_each_pixel_as_each_workgroup_its_own() {
+    let ctx = common::context();
+    let caps = lampa::renderer::device_caps(&ctx);
+    let info = ctx.info();
+    if info.driver.contains("llvmpipe") && common::loop_limiter(info) == Some(false) {
+        assert!(caps.trace_shared_work, "{}: {info:?}", info.driver_info);
+    }
+    let mut room = shipped_scene("room", 80, 56, 1);
+    room.render.mode = Mode::Hybrid;
+    let cases = [
+        ("bunny", shipped_scene("bunny", 96, 72, 1), None),
+        ("glass", shipped_scene("glass", 99, 70, 4), None),
+        ("room in hybrid mode", room, None),
+        (
+            "glass in two light groups",
+            shipped_scene("glass", 72, 48, 1),
+            Some(2),
+        ),
+    ];
+    for (name, scene, light_groups) in cases {
+        let renders: Vec<_> = [false, true]
+            .into_iter()
+            .map(|per_group| {
+                let options = lampa::plan::PlanOptions {
+                    count_rays: true,
+                    light_groups,
+                    trace_work_per_group: per_group,
+                    ..Default::default()
+                };
+                let mut renderer =
+                    lampa::Renderer::with_options(ctx.clone(), scene.clone(), options).unwrap();
+                assert_eq!(
+                    renderer.trace_shared_work(),
+                    Some(caps.trace_shared_work && !per_group),
+                    "{name}"
+                );
+                assert_eq!(
+                    renderer.trace_light_groups(),
+                    Some(light_groups.unwrap_or(1))
+                );
+                let frame = renderer.render(0.0).unwrap();
+                let rays = renderer.timings()[0].rays.clone().expect("counted rays");
+                (frame, rays)
+            })
+            .collect();
+        common::assert_no_validation_messages(&ctx);
+        let (shared, per_group) = (&renders[0], &renders[1]);
+        assert!(shared.0 == per_group.0, "{name}: the images differ");
+        assert_eq!(shared.1, per_group.1, "{name}: the rays differ");
+        if scene.render.mode == Mode::Raytrace {
+            // No unit traced twice, none left out.
+            let o = &scene.output;
+            assert_eq!(
+                shared.1.primary,
+                u64::from(o.width * o.height * o.samples),
+                "{name}"
+            );
+        }
+    }
+}
+
 /// A scene of at most eight materials gets them as specialisation constants (the plan's
 /// material_specialisation), every scene above among them; one of more reads them as texels.
 /// Whitted's spheres with five more materials, on five small spheres hidden inside its large

@@ -298,6 +298,7 @@ fn run_on_gpu(ctx: &Arc<Context>, t: &TestScene, rays: &[Ray], mode: u32) -> Vec
             bindings: &[Binding::StorageBuffer; 5],
             push_constant_bytes: std::mem::size_of::<GpuFrame>() as u32,
             sets: 1,
+            full_subgroups: false,
         },
     )
     .unwrap();

@@ -53,27 +53,13 @@ pub fn in_a_process_of_its_own(test: &str) -> bool {
 
 /// Whether the device's llvmpipe ends a shader's loops after LP_MAX_TGSI_LOOP_ITERATIONS
 /// (65,535) turns, which the trace kernels detect and the renderer answers by tracing again at
-/// fewer pixels a lane (the README's Limits). Mesa 22.3 (Debian 12's) has the limiter; Mesa 25.0
-/// (bookworm-backports', which CI runs) has none: its libvulkan_lvp.so no longer names the
-/// `looplimiter` value 22.3's does, and a batch past 65,535 turns there runs to its end. `None`
-/// for another device or a Mesa between the two, where the tests check the images only.
+/// fewer pixels a lane (the README's Limits): `DeviceInfo::loop_limiter`. Mesa 22.3 (Debian 12's)
+/// has the limiter; Mesa 25.0 (bookworm-backports', which CI runs) has none: its
+/// libvulkan_lvp.so no longer names the `looplimiter` value 22.3's does, and a batch past 65,535
+/// turns there runs to its end. `None` for a Mesa between the two, where the tests check the
+/// images only.
 pub fn loop_limiter(info: &lampa::gpu::DeviceInfo) -> Option<bool> {
-    if !info.driver.contains("llvmpipe") {
-        return Some(false);
-    }
-    let major: u32 = info
-        .driver_info
-        .split("Mesa ")
-        .nth(1)?
-        .split('.')
-        .next()?
-        .parse()
-        .ok()?;
-    match major {
-        ..=22 => Some(true),
-        25.. => Some(false),
-        _ => None,
-    }
+    info.loop_limiter()
 }
 
 /// Fails the test if the validation layer has reported anything so far in this binary.
