@@ -560,12 +560,12 @@ uint trace_group_local = 0u;
 // contiguous run of a dispatch's workgroups, fixed before any runs, so when another process takes
 // a core for a while the frame waits for the thread that lost it: with one busy loop beside it the
 // bunny's trace pass took 1.9x its time where Embree's bench, whose threads take 16-ray packets
-// from a counter, took 1.4-1.75x. With units from a counter the host dispatches one workgroup per
-// thread (src/passes/trace.rs's shared_work_groups), whose first subgroup runs until the counter
-// runs out, and a thread that is held up takes fewer units. On a GPU the host dispatches the whole
-// grid and each subgroup takes what it takes. Only where no loop limiter counts a batch's turns
-// (Mesa 22.3's would end a batch's loops part way through its units: the README's Limits) and a
-// subgroup fits a workgroup (the plan's choice, src/passes/trace.rs).
+// from a counter, took 1.4-1.75x. With units from a counter the host dispatches a few workgroups
+// (at most 64, src/passes/trace.rs's shared_work_groups), the first subgroup each thread runs
+// takes units until the counter runs out, and a thread that is held up takes fewer. Only where
+// the driver shares dispatches out so, no loop limiter counts a batch's turns (Mesa 22.3's would
+// end a batch's loops part way through its units: the README's Limits) and a subgroup fits a
+// workgroup (renderer.rs's device_caps): a GPU hands workgroups to its cores as they free up.
 layout(constant_id = 31) const bool TRACE_SHARED_WORK = false;
 // The invocations of a trace workgroup (the kernels' local size), the pixels of one item each.
 const uint TRACE_GROUP_SIZE = 64u;

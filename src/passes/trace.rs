@@ -313,11 +313,11 @@ const PUSH_BYTES: usize = std::mem::size_of::<GpuFrame>() + 24;
 
 /// The workgroups a dispatch whose kernel takes its work from a counter launches, for a grid of
 /// `grid` workgroups: at most 64. lavapipe splits a dispatch's workgroups among its threads (at
-/// most 32, Mesa's LP_MAX_THREADS) into one run each before any runs, and the first subgroup a
-/// thread runs takes units until none is left, so each thread needs one workgroup and the rest
-/// find the counter spent: each of those costs its subgroups an atomic, and the bunny's trace pass
-/// was the same with 2 or 64 (28.4-29.5 against 28.5-29.6 ms, three alternating runs). Fewer than
-/// the grid where that is smaller, as the units are.
+/// most Mesa's LP_MAX_THREADS, 32 in the lp_limits.h read) into one run each before any runs,
+/// and the first subgroup a thread runs takes units until none is left, so each thread needs one
+/// workgroup and the rest find the counter spent: each of those costs its subgroups an atomic,
+/// and the bunny's trace pass was the same with 2 or 64 (28.4-29.5 against 28.5-29.6 ms, three
+/// alternating runs). Fewer than the grid where that is smaller, as the units are.
 pub fn shared_work_groups(grid: u32) -> u32 {
     grid.clamp(1, 64)
 }
