@@ -523,9 +523,11 @@ struct TraceItem {
     vec3 local;
 };
 
-// The kernel's work items, numbered from 0 for each invocation: begin fills item k and returns
-// true, or false when the invocation has no item k (nor any after it); end takes item k's colour.
-bool trace_item_begin(uint k, out TraceItem item);
+// The kernel's work items, numbered from 0 for each invocation: begin moves k on past any items
+// the invocation has none of (a pixel past the image's edge: trace_item_pixel's regions do not
+// keep those last), fills item k and returns true, or false when no item k or after it is left;
+// end takes item k's colour.
+bool trace_item_begin(inout uint k, out TraceItem item);
 void trace_item_end(uint k, vec3 colour);
 
 // The colours of an invocation's items, kept (trace_keep) until its loop is done, so that the
@@ -642,20 +644,33 @@ bool trace_next_work(bool first) {
 }
 #endif
 
-// The pixel of an 8 x 8 workgroup's invocation for its item k: each workgroup covers 8 *
-// TRACE_ITEMS_PER_LANE columns and 8 rows (of its row trace_group_row), an 8 x 8 block per item,
-// and an invocation's items are 8 columns apart. Side by side rather than 8 rows apart, so that
-// the rows of workgroups are 8 pixels high, not 32: four times as many rows for the order above to
-// share out, which the room in hybrid mode took 223.2 -> 190.6 ms and glass.toml in hybrid mode
-// 455.8 -> 433.4 (alternating runs; the others within the noise). Within a block, llvmpipe's
-// batches of eight lanes (consecutive invocations) each take a 4 x 2 tile rather than a row of 8:
-// nearer pixels, more alike rays, so a batch's lanes part ways in the tree less often.
+// The pixel of a workgroup's invocation for its item k: each workgroup covers 8 *
+// TRACE_ITEMS_PER_LANE columns and 8 rows (of its row trace_group_row), cut into 4 x 2 tiles, one
+// per item of a batch of eight lanes (llvmpipe runs consecutive invocations eight at a time), the
+// lane its pixel within the tile: nearer pixels, more alike rays, so a batch's lanes part ways in
+// the tree less often than along a row of 8. A batch's items are the tiles of one region of the
+// band (an 8 x 8 block at eight items a lane, 8 x 4 at four), so
+// that lanes which have drifted to different items, as they do once their ray trees differ, still
+// trace pixels within a few of each other: with a batch's items in eight blocks side by side, two
+// lanes could be 56 pixels apart. Rows of workgroups 8 pixels high, not 32, for the order
+// trace_group_at shares out (the room in hybrid mode took 223.2 -> 190.6 ms with them, glass.toml
+// in hybrid mode 455.8 -> 433.4: alternating runs).
 uvec2 trace_item_pixel(uint k) {
     uint batch = trace_group_local >> 3;
     uint lane = trace_group_local & 7u;
-    uvec2 in_block = uvec2((batch & 1u) * 4u + (lane & 3u), (batch >> 1) * 2u + (lane >> 2));
-    return uvec2((trace_group_column * TRACE_ITEMS_PER_LANE + k) * 8u + in_block.x,
-                 trace_group_row * 8u + in_block.y);
+    // The region's tiles down and across (TRACE_ITEMS_PER_LANE of them), and the regions down the
+    // band's 8 rows (4 rows of tiles; the band holds 8 regions). Nested selects, no `&&`: glslang
+    // made `&&` of specialisation constants an OpSpecConstantOp naming an id it never defined.
+    // They fold once the pipeline is specialised.
+    uint down = TRACE_ITEMS_PER_LANE % 4u == 0u ? (TRACE_ITEMS_PER_LANE >= 8u ? 4u : 2u)
+              : (TRACE_ITEMS_PER_LANE % 2u == 0u ? 2u : 1u);
+    uint across = TRACE_ITEMS_PER_LANE / down;
+    uint regions_down = 4u / down;
+    uvec2 region = uvec2(batch / regions_down, batch % regions_down);
+    uvec2 tile = region * uvec2(across, down) + uvec2(k % across, k / across);
+    uvec2 in_band = tile * uvec2(4u, 2u) + uvec2(lane & 3u, lane >> 2);
+    return uvec2(trace_group_column * 8u * TRACE_ITEMS_PER_LANE + in_band.x,
+                 trace_group_row * 8u + in_band.y);
 }
 
 // Where the invocation goes after a ray that made no next ray: to the deepest waiting ray, or

@@ -167,7 +167,7 @@ bool scene_any(vec3 origin, vec3 dir, float t_max) {
 #include "trace.glsl"
 
 // Mode 0's one work item per invocation: its ray, unclipped.
-bool trace_item_begin(uint k, out TraceItem item) {
+bool trace_item_begin(inout uint k, out TraceItem item) {
     TestRay ray = rays[gl_GlobalInvocationID.x];
     item = trace_primary_item(ray.origin.xyz, ray.dir.xyz, 0.0, TRACE_INFINITY);
     return k == 0u;

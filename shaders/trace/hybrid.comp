@@ -35,10 +35,15 @@ layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
 #include "colour_before.glsl"
 layout(set = 0, binding = 8, rg32ui) readonly uniform uimage2D gbuffer_normals;
 
-// Item k is the pixel trace_item_pixel(k): its G-buffer hit is the first ray's.
-bool trace_item_begin(uint k, out TraceItem item) {
-    ivec2 pixel = ivec2(trace_item_pixel(k));
+// Item k is the pixel trace_item_pixel(k): its G-buffer hit is the first ray's. Pixels past the
+// image's edge are skipped.
+bool trace_item_begin(inout uint k, out TraceItem item) {
     ivec2 size = imageSize(colour_target);
+    ivec2 pixel = ivec2(trace_item_pixel(k));
+    while (k < TRACE_ITEMS_PER_LANE && any(greaterThanEqual(pixel, size))) {
+        k += 1u;
+        pixel = ivec2(trace_item_pixel(k));
+    }
     // Past the image's edge (no item there) the loads read its last pixel instead: an image load
     // out of bounds is undefined without robustImageAccess.
     ivec2 at = min(pixel, size - 1);
@@ -65,7 +70,7 @@ bool trace_item_begin(uint k, out TraceItem item) {
     // (Only the first of a frame's light groups: the target holds the groups' sum after it.)
     item.local = VERTEX_SHADING && trace_first_group() ? imageLoad(colour_before, at).xyz
                                                        : vec3(0.0);
-    return k < TRACE_ITEMS_PER_LANE && all(lessThan(pixel, size));
+    return k < TRACE_ITEMS_PER_LANE;
 }
 
 void trace_item_end(uint k, vec3 colour) {
