@@ -649,10 +649,10 @@ bool trace_next_work(bool first) {
 // per item of a batch of eight lanes (llvmpipe runs consecutive invocations eight at a time), the
 // lane its pixel within the tile: nearer pixels, more alike rays, so a batch's lanes part ways in
 // the tree less often than along a row of 8. A batch's items are the tiles of one region of the
-// band (an 8 x 8 block at eight items a lane, 8 x 4 at four), so
-// that lanes which have drifted to different items, as they do once their ray trees differ, still
-// trace pixels within a few of each other: with a batch's items in eight blocks side by side, two
-// lanes could be 56 pixels apart. Rows of workgroups 8 pixels high, not 32, for the order
+// band (an 8 x 8 block at eight items a lane, 8 x 4 at four), so that lanes which have drifted to
+// different items, as they do once their ray trees differ, still trace pixels within a few of
+// each other: with a batch's items in eight blocks side by side, two lanes could be 56 pixels
+// apart (the README's tracer notes). Rows of workgroups 8 pixels high, not 32, for the order
 // trace_group_at shares out (the room in hybrid mode took 223.2 -> 190.6 ms with them, glass.toml
 // in hybrid mode 455.8 -> 433.4: alternating runs).
 uvec2 trace_item_pixel(uint k) {
