@@ -23,8 +23,10 @@ use ash::vk;
 use glam::{DVec3, Vec4};
 use std::sync::Arc;
 
-/// The kernels' workgroup: 8 x 8 invocations (trace.comp's and hybrid.comp's local size), each
-/// taking `TRACE_ITEMS_PER_LANE` pixels 8 columns apart (trace.glsl's trace_item_pixel).
+/// The kernels' workgroups cover 8 x 8 pixels per item of a lane: 64 invocations (trace.comp's
+/// and hybrid.comp's local size, 64 x 1), each taking `TRACE_ITEMS_PER_LANE` pixels of its
+/// batch's region of the workgroup's band (trace.glsl's trace_item_pixel), so a workgroup spans
+/// 8 x `TRACE_ITEMS_PER_LANE` columns and 8 rows.
 const TILE: u32 = 8;
 
 /// The compute pass that ray-traces reflections, refractions and shadows over the BVH.
