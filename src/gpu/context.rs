@@ -91,9 +91,13 @@ pub struct DeviceInfo {
 
 impl DeviceInfo {
     /// Whether the driver cuts an invocation batch's loops short after a fixed number of turns,
-    /// all its loops together: Mesa 22.3's llvmpipe (`LP_MAX_TGSI_LOOP_ITERATIONS`, 65,535; the
-    /// README's Limits) does, Mesa 25.0's does not, other drivers do not; `None` for an llvmpipe
-    /// between the two, which lampa has not measured.
+    /// all its loops together, which the trace kernels detect and the renderer answers by tracing
+    /// again at fewer pixels a lane (the README's Limits): Mesa 22.3's llvmpipe (Debian 12's,
+    /// `LP_MAX_TGSI_LOOP_ITERATIONS`, 65,535) does; Mesa 25.0's (bookworm-backports', which CI
+    /// runs) does not: its libvulkan_lvp.so no longer names the `looplimiter` value 22.3's does,
+    /// and a batch past 65,535 turns there runs to its end. Other drivers do not. `None` for an
+    /// llvmpipe between the two, which lampa has not measured (the tests then check the images
+    /// only).
     pub fn loop_limiter(&self) -> Option<bool> {
         if !self.driver.contains("llvmpipe") {
             return Some(false);

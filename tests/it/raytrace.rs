@@ -391,7 +391,7 @@ fn work_taken_from_a_counter_traces_each_pixel_as_each_workgroup_its_own() {
     let ctx = common::context();
     let caps = lampa::renderer::device_caps(&ctx);
     let info = ctx.info();
-    if info.driver.contains("llvmpipe") && common::loop_limiter(info) == Some(false) {
+    if info.driver.contains("llvmpipe") && info.loop_limiter() == Some(false) {
         assert!(caps.trace_shared_work, "{}: {info:?}", info.driver_info);
     }
     let mut room = shipped_scene("room", 80, 56, 1);

@@ -435,12 +435,12 @@ material = "glass"
 #[test]
 fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
     // The thousand shadowed lights above at four pixels a lane, which the plan would not choose
-    // (plan::MANY_SHADOWED_LIGHTS): on a lavapipe with the loop limiter (common::loop_limiter)
+    // (plan::MANY_SHADOWED_LIGHTS): on a lavapipe with the loop limiter (DeviceInfo::loop_limiter)
     // their batches run past llvmpipe's 65,535 loop turns, which ended the loops silently and
     // left speckles before trace.glsl's trace_loop_check. Now the frame is rendered again at
     // fewer pixels a lane. Without the limiter the same frames must come out whole as planned.
     let ctx = common::context();
-    let limiter = common::loop_limiter(ctx.info());
+    let limiter = ctx.info().loop_limiter();
     let scene = with_mode(&many_lights(1024), Mode::Hybrid);
     let four = lampa::plan::PlanOptions {
         trace_items_per_lane: Some(4),

@@ -544,7 +544,7 @@ fn a_frame_past_lavapipes_loop_limit_costs_the_view_that_frame_not_the_session()
         l.contains("loop limit at 4 pixel(s) per invocation")
             && l.contains("from now on take 2 pixel(s)")
     });
-    match crate::common::loop_limiter(ctx.info()) {
+    match ctx.info().loop_limiter() {
         Some(true) => assert!(
             lowered,
             "the view said it lowered the pixels per invocation: {err:?}"

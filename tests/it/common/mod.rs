@@ -51,17 +51,6 @@ pub fn in_a_process_of_its_own(test: &str) -> bool {
     false
 }
 
-/// Whether the device's llvmpipe ends a shader's loops after LP_MAX_TGSI_LOOP_ITERATIONS
-/// (65,535) turns, which the trace kernels detect and the renderer answers by tracing again at
-/// fewer pixels a lane (the README's Limits): `DeviceInfo::loop_limiter`. Mesa 22.3 (Debian 12's)
-/// has the limiter; Mesa 25.0 (bookworm-backports', which CI runs) has none: its
-/// libvulkan_lvp.so no longer names the `looplimiter` value 22.3's does, and a batch past 65,535
-/// turns there runs to its end. `None` for a Mesa between the two, where the tests check the
-/// images only.
-pub fn loop_limiter(info: &lampa::gpu::DeviceInfo) -> Option<bool> {
-    info.loop_limiter()
-}
-
 /// Fails the test if the validation layer has reported anything so far in this binary.
 #[track_caller]
 pub fn assert_no_validation_messages(ctx: &Context) {
