@@ -673,6 +673,20 @@ uvec2 trace_item_pixel(uint k) {
                  trace_group_row * 8u + in_band.y);
 }
 
+// The first of the invocation's items k' >= k, `per_pixel` items a pixel (trace_item_pixel(k' /
+// per_pixel)) and `items` in all, whose pixel lies inside an image of `size`; `items` where none
+// is left. A region's tiles are not left to right (trace_item_pixel), so a pixel past the image's
+// edge may come before one inside: the kernels' trace_item_begin skips, rather than stops at, it.
+// Called at a pixel's first item: the items of a pixel begun are all inside.
+uint trace_item_inside(uint k, uint per_pixel, uint items, uvec2 size) {
+    uvec2 pixel = trace_item_pixel(k / per_pixel);
+    while (k < items && (pixel.x >= size.x || pixel.y >= size.y)) {
+        k += per_pixel;
+        pixel = trace_item_pixel(k / per_pixel);
+    }
+    return k;
+}
+
 // Where the invocation goes after a ray that made no next ray: to the deepest waiting ray, or
 // else, with the colour of the item just done taken, to its next item's first ray. False when it
 // has no item left.

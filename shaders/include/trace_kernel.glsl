@@ -86,16 +86,12 @@ vec4 trace_target_texel(vec3 c) {
 // The samples of the pixel being traced, summed (its items are its samples in turn).
 vec3 sample_sum = vec3(0.0);
 
-// Item k is sample k % SAMPLES of the invocation's pixel k / SAMPLES (trace_item_pixel). A pixel
-// past the image's edge is skipped whole, from its first sample: the samples of a pixel begun are
-// all inside.
+// Item k is sample k % SAMPLES of the invocation's pixel k / SAMPLES (trace_item_pixel); a pixel
+// past the image's edge is skipped whole (trace_item_inside).
 bool trace_item_begin(inout uint k, out TraceItem item) {
     vec2 size = camera_size.xy;
+    k = trace_item_inside(k, SAMPLES, TRACE_LANE_ITEMS, uvec2(size));
     uvec2 pixel = trace_item_pixel(k / SAMPLES);
-    while (k < TRACE_LANE_ITEMS && (pixel.x >= uint(size.x) || pixel.y >= uint(size.y))) {
-        k += SAMPLES;
-        pixel = trace_item_pixel(k / SAMPLES);
-    }
     // The sample's offset by a compare and select per sample: k differs between lanes, and a
     // uniform block read at a per-lane index crashed lavapipe 22.3 (the README's tracer notes).
     vec2 offset = sample_offsets[0].xy;

@@ -36,14 +36,11 @@ layout(set = 0, binding = 7, rgba32f) writeonly uniform image2D colour_target;
 layout(set = 0, binding = 8, rg32ui) readonly uniform uimage2D gbuffer_normals;
 
 // Item k is the pixel trace_item_pixel(k): its G-buffer hit is the first ray's. Pixels past the
-// image's edge are skipped.
+// image's edge are skipped (trace_item_inside).
 bool trace_item_begin(inout uint k, out TraceItem item) {
     ivec2 size = imageSize(colour_target);
+    k = trace_item_inside(k, 1u, TRACE_ITEMS_PER_LANE, uvec2(size));
     ivec2 pixel = ivec2(trace_item_pixel(k));
-    while (k < TRACE_ITEMS_PER_LANE && any(greaterThanEqual(pixel, size))) {
-        k += 1u;
-        pixel = ivec2(trace_item_pixel(k));
-    }
     // Past the image's edge (no item there) the loads read its last pixel instead: an image load
     // out of bounds is undefined without robustImageAccess.
     ivec2 at = min(pixel, size - 1);
