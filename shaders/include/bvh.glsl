@@ -527,6 +527,38 @@ bool bvh_root_met(BvhRay r, float t_max) {
 }
 #endif
 
+// The walk's stack: BVH_SMALL's one-word entries in `ladder`, read and written at constant
+// indices only (a compare and select per entry), else the child bases in `stack` and the hit and
+// inner mask bits in `stack_masks`, at the lane's index. Mesa 25's llvmpipe stores to a private
+// array at a per-lane index lane by lane, with a branch on each lane's mask bit, and those
+// branches go whichever way the lanes' pushes went: callgrind's branch simulation
+// (`--branch-sim=yes`) counted 2.41 M mispredicted branches in the bunny's kernel for three
+// frames with the array, 1.70 M with the ladder (the 58,784-triangle bunny 5.25 M -> 3.31 M), for
+// 0.4% (0.6%) fewer instructions; the same entries, so the same walks and images. Macros rather
+// than functions: an array passed as an `inout` parameter is copied at every call (the README's
+// tracer notes: the Trace stack that way ran 20x slower).
+#define BVH_PUSH(word)                                                                             \
+    if (BVH_SMALL) {                                                                               \
+        [[unroll]] for (uint j = 0u; j < BVH_STACK_SIZE; ++j) {                                    \
+            ladder[j] = j == sp ? (word) : ladder[j];                                              \
+        }                                                                                          \
+    } else {                                                                                       \
+        stack[sp] = current.x;                                                                     \
+        stack_masks[sp] = current.y;                                                               \
+    }                                                                                              \
+    sp += 1u;
+#define BVH_POP()                                                                                  \
+    sp -= 1u;                                                                                      \
+    if (BVH_SMALL) {                                                                               \
+        uint top = ladder[0];                                                                      \
+        [[unroll]] for (uint j = 1u; j < BVH_STACK_SIZE; ++j) {                                    \
+            top = j == sp ? ladder[j] : top;                                                       \
+        }                                                                                          \
+        current = uvec2((top >> 8u) & 0xffffu, top & 0xff0000ffu);                                 \
+    } else {                                                                                       \
+        current = uvec2(stack[sp], stack_masks[sp]);                                               \
+    }
+
 // The walk shared by the closest-hit and any-hit queries. On return `best_t`, `best_prim` and
 // `best_bary` describe the nearest hit found (with `any`, the first the tree walk met; a list's
 // walk finds the nearest either way).
@@ -551,9 +583,9 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     if (!bvh_root_met(r, best_t)) {
         return best_prim != 0xffffffffu;
     }
-    // Entries: the word of BVH_SMALL, else the child base here and the hit and inner mask bits
-    // in stack_masks.
-    uint stack[BVH_STACK_SIZE];
+    // The stack (BVH_PUSH and BVH_POP above).
+    uint ladder[BVH_STACK_SIZE];
+    uint stack[BVH_SMALL ? 1u : BVH_STACK_SIZE];
     uint stack_masks[BVH_SMALL ? 1u : BVH_STACK_SIZE];
     uint sp = 0u;
     // The nearest hit's undivided barycentrics (bvh_triangle), the list's (divided) to start.
@@ -603,13 +635,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                     uint offset = 24u + msb24(hits_imask >> 24u);
                     current.y &= ~(1u << offset);
                     if ((current.y & 0xff000000u) != 0u) {
-                        if (BVH_SMALL) {
-                            stack[sp] = (current.x << 8u) | current.y;
-                        } else {
-                            stack[sp] = current.x;
-                            stack_masks[sp] = current.y;
-                        }
-                        sp += 1u;
+                        BVH_PUSH((current.x << 8u) | current.y)
                     }
                     uint slot = (offset - 24u) ^ r.oct_inv;
                     uint relative = bitCount(hits_imask & ~(0xffffffffu << slot));
@@ -625,10 +651,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                     if (sp == 0u) {
                         done = true;
                     } else {
-                        sp -= 1u;
-                        current = BVH_SMALL
-                            ? uvec2((stack[sp] >> 8u) & 0xffffu, stack[sp] & 0xff0000ffu)
-                            : uvec2(stack[sp], stack_masks[sp]);
+                        BVH_POP()
                     }
                 }
             } while (!done && prims.y == 0u);
@@ -672,9 +695,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
             if (sp == 0u) {
                 break;
             }
-            sp -= 1u;
-            current = BVH_SMALL ? uvec2((stack[sp] >> 8u) & 0xffffu, stack[sp] & 0xff0000ffu)
-                                : uvec2(stack[sp], stack_masks[sp]);
+            BVH_POP()
         }
     }
     best_bary = bvh_bary(best_uvwd);
