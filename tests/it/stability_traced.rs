@@ -520,9 +520,11 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         result.unwrap();
     }
 
-    // Past the limit at one pixel a lane too (2560 lights, which the plan gives one): the lights
-    // are shared out among dispatches until a batch fits, and the frame is whole.
-    let scene = with_mode(&many_lights(2560), Mode::Hybrid);
+    // Past the limit at one pixel a lane too (5120 lights, which the plan gives one): the lights
+    // are shared out among dispatches until a batch fits, and the frame is whole. (2560 had been
+    // enough until the walks took fewer loop turns: on Mesa 22.3 their batches came to fit within
+    // the limit, so this part no longer tested the split there.)
+    let scene = with_mode(&many_lights(5120), Mode::Hybrid);
     let mut renderer = lampa::Renderer::new(ctx.clone(), scene.clone()).unwrap();
     assert_eq!(items(&renderer), Some(1));
     assert_eq!(renderer.trace_light_groups(), Some(1));
@@ -535,7 +537,7 @@ fn a_batch_past_lavapipes_loop_limit_is_traced_again_rather_than_lose_rays() {
         None => {}
     }
     assert_within_bounds(
-        "2560 lights in groups",
+        "5120 lights in groups",
         &agreement(&frame, &reference(&scene)),
     );
 
