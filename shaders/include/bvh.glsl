@@ -661,7 +661,8 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                         BVH_PUSH((current.x << 8u) | current.y)
                     }
                     uint slot = (offset - 24u) ^ r.oct_inv;
-                    uint relative = bitCount(hits_imask & ~(0xffffffffu << slot));
+                    // The inner children in slots below `slot` (imask's low bits only: slot < 8).
+                    uint relative = bit_count8(hits_imask & ~(0xffffffffu << slot));
                     uvec2 bases;
                     uint imask;
                     uint hits = bvh_node_hits(r, current.x + relative, best_t, bases, imask);

@@ -270,6 +270,19 @@ pub(crate) mod tests {
     use super::*;
     use crate::bvh::{build, Preset, Primitive};
 
+    /// bits.glsl's `bit_count8`, which bvh.glsl's walk takes where this file's takes
+    /// `count_ones` (a node's nearest child's index among its inner children), written out the
+    /// same way: its arithmetic holds for every byte.
+    #[test]
+    fn the_shaders_byte_bit_count_is_count_ones_for_every_byte() {
+        let bit_count8 = |x: u32| {
+            ((x.wrapping_mul(0x0804_0201) >> 3) & 0x1111_1111).wrapping_mul(0x1111_1111) >> 28
+        };
+        for x in 0..256u32 {
+            assert_eq!(bit_count8(x), x.count_ones(), "{x:#010b}");
+        }
+    }
+
     /// xorshift64*: deterministic, so a failing ray can be reproduced by its index.
     pub(crate) struct Rng(pub u64);
 
