@@ -166,11 +166,20 @@ struct BvhRay {
     vec3 dir;
     vec3 inv_dir;
     uint oct_inv;   // bit 2: +x, 1: +y, 0: +z
-    // Watertight triangle test (Woop, Benthin, Wald 2013): the axis of largest |dir| is z, the
-    // other two are kept in winding order, and the shear maps dir to +z.
-    uint kx, ky, kz;
+    // Watertight triangle test (Woop, Benthin, Wald 2013): the axis of largest |dir| (kz) is z,
+    // the other two follow it in cyclic order (bvh_rotate), and the shear maps dir to +z. The
+    // paper swaps x and y where dir[kz] < 0, to keep the winding; the test takes either sign of
+    // u, v, w, and the swap only negates them and det exactly (and tz), so t and the barycentrics
+    // are the same to the bit. Without it, x and y are kz's rotation alone, and each corner's
+    // permutation needs two masks (kz == 0, kz == 1) where three indices needed six.
+    uint kz;
     vec3 shear;
 };
+
+// v's coordinates rotated to (kx, ky, kz) = (kz + 1, kz + 2, kz) mod 3.
+vec3 bvh_rotate(BvhRay r, vec3 v) {
+    return r.kz == 0u ? v.yzx : (r.kz == 1u ? v.zxy : v);
+}
 
 BvhRay bvh_ray(vec3 origin, vec3 dir) {
     BvhRay r;
@@ -186,14 +195,8 @@ BvhRay bvh_ray(vec3 origin, vec3 dir) {
     r.oct_inv = (dir.x < 0.0 ? 0u : 4u) | (dir.y < 0.0 ? 0u : 2u) | (dir.z < 0.0 ? 0u : 1u);
     vec3 a = abs(dir);
     r.kz = a.x > a.y ? (a.x > a.z ? 0u : 2u) : (a.y > a.z ? 1u : 2u);
-    r.kx = r.kz == 2u ? 0u : r.kz + 1u;
-    r.ky = r.kx == 2u ? 0u : r.kx + 1u;
-    if (dir[r.kz] < 0.0) {
-        uint k = r.kx;
-        r.kx = r.ky;
-        r.ky = k;
-    }
-    r.shear = vec3(dir[r.kx] / dir[r.kz], dir[r.ky] / dir[r.kz], 1.0 / dir[r.kz]);
+    vec3 d = bvh_rotate(r, dir);
+    r.shear = vec3(d.x / d.z, d.y / d.z, 1.0 / d.z);
     return r;
 }
 
@@ -214,14 +217,14 @@ uint bvh_prim_header(uint prim) {
 // walk divides once, for the nearest hit, not at every triangle it meets: three of the four
 // divisions of the test (the same quotients, so the same hits and images).
 bool bvh_triangle(BvhRay r, vec4 p0, vec4 p1, vec4 p2, float t_max, out float t, out vec4 uvwd) {
-    vec3 a = p0.xyz - r.origin;
-    vec3 b = p1.xyz - r.origin;
-    vec3 c = p2.xyz - r.origin;
+    vec3 a = bvh_rotate(r, p0.xyz - r.origin);
+    vec3 b = bvh_rotate(r, p1.xyz - r.origin);
+    vec3 c = bvh_rotate(r, p2.xyz - r.origin);
     // The three corners side by side (a, b, c as x, y, z): the same arithmetic per corner as one
     // at a time, in fewer instructions for lavapipe's NIR passes (bvh_node_hits says why).
-    vec3 z = vec3(a[r.kz], b[r.kz], c[r.kz]);
-    vec3 x = vec3(a[r.kx], b[r.kx], c[r.kx]) - r.shear.x * z;
-    vec3 y = vec3(a[r.ky], b[r.ky], c[r.ky]) - r.shear.y * z;
+    vec3 z = vec3(a.z, b.z, c.z);
+    vec3 x = vec3(a.x, b.x, c.x) - r.shear.x * z;
+    vec3 y = vec3(a.y, b.y, c.y) - r.shear.y * z;
     // u = cx by - cy bx, v = ax cy - ay cx, w = bx ay - by ax.
     vec3 uvw = x.zxy * y.yzx - y.zxy * x.yzx;
     if (any(lessThan(uvw, vec3(0.0))) && any(greaterThan(uvw, vec3(0.0)))) {
