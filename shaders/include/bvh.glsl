@@ -321,31 +321,12 @@ uvec4 bvh_bytes(uint word) {
     return (uvec4(word) >> uvec4(0u, 8u, 16u, 24u)) & 0xffu;
 }
 
-// The planes of four children (one per component) in their node's quantised frame: the ray's
-// near and far plane on each axis.
-struct BvhPlanes {
-    vec4 near_x, near_y, near_z, far_x, far_y, far_z;
-};
-
-// Half `h` (children 4h..4h+3) of a node's planes from its texels n2..n4, near and far picked by
-// the ray's direction: min for a positive direction, else max.
-BvhPlanes bvh_planes(BvhRay r, uvec4 n2, uvec4 n3, uvec4 n4, uint h) {
-    uvec2 lo_x = r.inv_dir.x < 0.0 ? n2.zw : n2.xy;
-    uvec2 hi_x = r.inv_dir.x < 0.0 ? n2.xy : n2.zw;
-    uvec2 lo_y = r.inv_dir.y < 0.0 ? n3.zw : n3.xy;
-    uvec2 hi_y = r.inv_dir.y < 0.0 ? n3.xy : n3.zw;
-    uvec2 lo_z = r.inv_dir.z < 0.0 ? n4.zw : n4.xy;
-    uvec2 hi_z = r.inv_dir.z < 0.0 ? n4.xy : n4.zw;
-    return BvhPlanes(vec4(bvh_bytes(lo_x[h])), vec4(bvh_bytes(lo_y[h])), vec4(bvh_bytes(lo_z[h])),
-                     vec4(bvh_bytes(hi_x[h])), vec4(bvh_bytes(hi_y[h])), vec4(bvh_bytes(hi_z[h])));
-}
-
 // The hit mask of one node, as node_hits in src/bvh/traverse.rs: bits 24..32 the inner children
 // met (at 24 + (slot ^ octant): the highest bit is the nearest), bits 0..24 the leaf primitives met
-// (offsets from the node's primitive base). `n0`, `n1`: the node's first two texels; `planes`:
-// its two halves' planes (bvh_planes).
-uint bvh_node_test_planes(BvhRay r, uvec4 n0, uvec4 n1, BvhPlanes planes[2], float t_max,
-                          out uvec2 bases, out uint imask) {
+// (offsets from the node's primitive base).
+// `n0`..`n4`: the node's five texels.
+uint bvh_node_test(BvhRay r, uvec4 n0, uvec4 n1, uvec4 n2, uvec4 n3, uvec4 n4, float t_max,
+                   out uvec2 bases, out uint imask) {
 #ifdef BVH_COUNT_WORK
     bvh_work_nodes += 1u;
 #endif
@@ -355,6 +336,13 @@ uint bvh_node_test_planes(BvhRay r, uvec4 n0, uvec4 n1, BvhPlanes planes[2], flo
     uvec3 e = (uvec3(n0.w) >> uvec3(0u, 8u, 16u)) & 0xffu;
     vec3 adjusted_inv = uintBitsToFloat(e << 23) * r.inv_dir;
     vec3 adjusted_origin = (p - r.origin) * r.inv_dir;
+    // Per axis, the words of the near and far planes: min for a positive direction, else max.
+    uvec2 lo_x = r.inv_dir.x < 0.0 ? n2.zw : n2.xy;
+    uvec2 hi_x = r.inv_dir.x < 0.0 ? n2.xy : n2.zw;
+    uvec2 lo_y = r.inv_dir.y < 0.0 ? n3.zw : n3.xy;
+    uvec2 hi_y = r.inv_dir.y < 0.0 ? n3.xy : n3.zw;
+    uvec2 lo_z = r.inv_dir.z < 0.0 ? n4.zw : n4.xy;
+    uvec2 hi_z = r.inv_dir.z < 0.0 ? n4.xy : n4.zw;
     // Four children at a time, one byte of each word a component: the same arithmetic per child
     // as one at a time, in a quarter of the instructions for lavapipe's NIR passes to run over
     // (its SoA code is the same). An empty slot's meta byte is 0, which adds no bit.
@@ -380,12 +368,12 @@ uint bvh_node_test_planes(BvhRay r, uvec4 n0, uvec4 n1, BvhPlanes planes[2], flo
     uint hits = 0u;
     [[unroll]] for (uint h = 0u; h < 2u; ++h) {
         uint meta4 = h == 0u ? n1.z : n1.w;
-        vec4 t_near_x = planes[h].near_x * adjusted_inv.x + adjusted_origin.x;
-        vec4 t_near_y = planes[h].near_y * adjusted_inv.y + adjusted_origin.y;
-        vec4 t_near_z = planes[h].near_z * adjusted_inv.z + adjusted_origin.z;
-        vec4 t_far_x = planes[h].far_x * adjusted_inv.x + adjusted_origin.x;
-        vec4 t_far_y = planes[h].far_y * adjusted_inv.y + adjusted_origin.y;
-        vec4 t_far_z = planes[h].far_z * adjusted_inv.z + adjusted_origin.z;
+        vec4 t_near_x = vec4(bvh_bytes(lo_x[h])) * adjusted_inv.x + adjusted_origin.x;
+        vec4 t_near_y = vec4(bvh_bytes(lo_y[h])) * adjusted_inv.y + adjusted_origin.y;
+        vec4 t_near_z = vec4(bvh_bytes(lo_z[h])) * adjusted_inv.z + adjusted_origin.z;
+        vec4 t_far_x = vec4(bvh_bytes(hi_x[h])) * adjusted_inv.x + adjusted_origin.x;
+        vec4 t_far_y = vec4(bvh_bytes(hi_y[h])) * adjusted_inv.y + adjusted_origin.y;
+        vec4 t_far_z = vec4(bvh_bytes(hi_z[h])) * adjusted_inv.z + adjusted_origin.z;
         ivec4 t0_bits = max(max(floatBitsToInt(t_near_x), floatBitsToInt(t_near_y)),
                             max(floatBitsToInt(t_near_z), ivec4(0)));
         ivec4 t1_bits = min(min(floatBitsToInt(t_far_x), floatBitsToInt(t_far_y)),
@@ -399,17 +387,6 @@ uint bvh_node_test_planes(BvhRay r, uvec4 n0, uvec4 n1, BvhPlanes planes[2], flo
         hits |= (add.x | add.y) | (add.z | add.w);
     }
     return hits;
-}
-
-// bvh_node_test_planes of a node given as its five texels `n0`..`n4`. The planes picked and
-// converted per half, in a function of their own, rather than the six words of both halves
-// picked before the halves' loop: the same values, so the same hits and images, in 0.3% fewer
-// instructions (the bunny's kernel 2,083.1 M -> 2,076.8 M, the 58,784-triangle bunny's 3,107.9 M
-// -> 3,096.0 M, jit-instructions.sh): LLVM allocates the registers around them differently.
-uint bvh_node_test(BvhRay r, uvec4 n0, uvec4 n1, uvec4 n2, uvec4 n3, uvec4 n4, float t_max,
-                   out uvec2 bases, out uint imask) {
-    BvhPlanes planes[2] = BvhPlanes[2](bvh_planes(r, n2, n3, n4, 0u), bvh_planes(r, n2, n3, n4, 1u));
-    return bvh_node_test_planes(r, n0, n1, planes, t_max, bases, imask);
 }
 
 // bvh_node_test of node `node` of bvh_nodes.
@@ -559,7 +536,7 @@ bool bvh_root_met(BvhRay r, float t_max) {
 // array at a per-lane index lane by lane, with a branch on each lane's mask bit, and those
 // branches go whichever way the lanes' pushes went: callgrind's branch simulation
 // (`--branch-sim=yes`) counted 2.41 M mispredicted branches in the bunny's kernel for three
-// frames with the array, 1.70 M with the ladder (the 58,784-triangle bunny 5.25 M -> 3.31 M), for
+// frames with the array, 1.70 M with the ladder (the 58,784-triangle bunny 5.06 M -> 3.12 M), for
 // 0.4% (0.6%) fewer instructions; the same entries, so the same walks and images. Macros rather
 // than functions: an array passed as an `inout` parameter is copied at every call (the README's
 // tracer notes: the Trace stack that way ran 20x slower).
