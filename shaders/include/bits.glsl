@@ -15,8 +15,8 @@ uint msb24(uint x) {
 // multiply. Exact for every byte (a unit test in src/bvh/traverse.rs holds it to count_ones).
 // LLVM 15 builds a vector bitCount on AVX2 from byte shuffles and sums of absolute differences:
 // the walk's one call (a node's nearest child's index among the inner children) this way, the
-// bunny kernel's instructions 2,076.8 M -> 2,054.9 M (-1.1%), the 58,784-triangle bunny's
-// 3,096.0 M -> 3,058.5 M (jit-instructions.sh), images byte-identical.
+// bunny kernel's instructions 1.1% fewer and the 58,784-triangle bunny's 1.2% (jit-instructions.sh,
+// the README's tracer notes), images byte-identical.
 uint bit_count8(uint x) {
     return ((((x * 0x08040201u) >> 3u) & 0x11111111u) * 0x11111111u) >> 28u;
 }
