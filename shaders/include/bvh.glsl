@@ -540,14 +540,15 @@ bool bvh_root_met(BvhRay r, float t_max) {
 // 0.4% (0.6%) fewer instructions; the same entries, so the same walks and images. Macros rather
 // than functions: an array passed as an `inout` parameter is copied at every call (the README's
 // tracer notes: the Trace stack that way ran 20x slower).
-#define BVH_PUSH(word)                                                                             \
+#define BVH_PUSH(entry)                                                                            \
     if (BVH_SMALL) {                                                                               \
+        uint word = ((entry).x << 8u) | (entry).y;                                                 \
         [[unroll]] for (uint j = 0u; j < BVH_STACK_SIZE; ++j) {                                    \
-            ladder[j] = j == sp ? (word) : ladder[j];                                              \
+            ladder[j] = j == sp ? word : ladder[j];                                                \
         }                                                                                          \
     } else {                                                                                       \
-        stack[sp] = current.x;                                                                     \
-        stack_masks[sp] = current.y;                                                               \
+        stack[sp] = (entry).x;                                                                     \
+        stack_masks[sp] = (entry).y;                                                               \
     }                                                                                              \
     sp += 1u;
 #define BVH_POP()                                                                                  \
@@ -638,7 +639,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
                     uint offset = 24u + msb24(hits_imask >> 24u);
                     current.y &= ~(1u << offset);
                     if ((current.y & 0xff000000u) != 0u) {
-                        BVH_PUSH((current.x << 8u) | current.y)
+                        BVH_PUSH(current)
                     }
                     uint slot = (offset - 24u) ^ r.oct_inv;
                     // The inner children in slots below `slot` (imask's low bits only: slot < 8).
