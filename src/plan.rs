@@ -1530,13 +1530,18 @@ fn trace_target_encoding(format: Format, encoding: crate::scene::Encoding) -> u3
     }
 }
 
-/// The traversal stack the trace pipeline is specialised on: the BVH's depth rounded up to a
-/// multiple of 4. A camera move rebuilds the eye-relative BVH, whose depth may change by a level
-/// (the room's is 7 or 8 as the eye moves); rounding keeps the specialisation, and so the
-/// pipeline, across such moves ([`crate::Renderer::replan`]). A deeper stack than the tree needs
-/// is only unused room.
+/// The traversal stack the trace pipeline is specialised on: the most groups a walk of the BVH
+/// pushes ([`crate::bvh::stack_entries`], its depth less one) rounded up to a multiple of 4. A
+/// camera move rebuilds the eye-relative BVH, whose depth may change by a level (the room's is 7
+/// or 8 as the eye moves); rounding keeps the specialisation, and so the pipeline, across such
+/// moves ([`crate::Renderer::replan`]). Unused room is not free: bvh.glsl's one-word stack is a
+/// ladder, a compare and select per entry at every push and pop. Sized by the depth itself, as it
+/// was, the bunny's stack (depth 5) had 8 entries where 4 are ever used; with 4 its kernel runs
+/// 0.8% fewer instructions (2,037.8 M -> 2,021.1 M, `jit-instructions.sh`), the same walks.
 fn bvh_stack_size(depth: u32) -> u32 {
-    depth.next_multiple_of(4).min(crate::bvh::STACK_SIZE)
+    crate::bvh::stack_entries(depth)
+        .next_multiple_of(4)
+        .min(crate::bvh::STACK_SIZE)
 }
 
 /// The pixels each invocation of a trace kernel takes in turn (trace.glsl's
@@ -3468,7 +3473,8 @@ mod tests {
             s.render.min_weight as f32
         );
         let bvh = p.bvh.as_ref().expect("a BVH for the trace pass");
-        assert!((bvh.depth..bvh.depth + 4).contains(&spec["BVH_STACK_SIZE"]));
+        let entries = crate::bvh::stack_entries(bvh.depth);
+        assert!((entries..entries + 4).contains(&spec["BVH_STACK_SIZE"]));
         assert_eq!(spec["BVH_STACK_SIZE"] % 4, 0);
         assert_eq!(spec["BVH_SMALL"], 1, "{} nodes", bvh.nodes.len());
         let ids: Vec<ResourceId> = p.buffers.iter().map(|b| b.id).collect();

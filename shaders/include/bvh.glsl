@@ -6,7 +6,7 @@
 // The tree is a compressed eight-wide BVH (Ylitie, Karras and Laine 2017) built by obvhs; every
 // coordinate is relative to the camera eye. Traversal is iterative: a node's hit children are one
 // bit group (nearest first, by the ray's octant), a group with children left is pushed, and a short
-// stack (BVH_STACK_SIZE, the tree's depth, from the plan) holds them.
+// stack (BVH_STACK_SIZE, from the tree's depth: the plan's bvh_stack_size) holds them.
 #ifndef LAMPA_BVH_GLSL
 #define LAMPA_BVH_GLSL
 
@@ -24,8 +24,9 @@
 #define PRIM_RECTANGLE 2u
 #define PRIM_MATERIAL_MASK 0x3fffffffu
 
-// The deepest tree traversed; src/bvh refuses deeper ones, and the plan sets it to the tree's own
-// depth so lavapipe keeps a smaller stack per lane.
+// The stack's entries: at most src/bvh's STACK_SIZE (it refuses deeper trees), and the plan sets
+// it to what a walk of the tree pushes at most (bvh::stack_entries, rounded up), so that lavapipe
+// keeps a smaller stack per lane and the ladder (BVH_PUSH) has no step never used.
 layout(constant_id = 40) const uint BVH_STACK_SIZE = 32u;
 
 // Whether every node index fits 16 bits (at most bvh::SMALL_NODES nodes, src/bvh/mod.rs): a stack

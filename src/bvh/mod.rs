@@ -49,6 +49,15 @@ pub const MATERIAL_MASK: u32 = (1 << 30) - 1;
 /// wrong.
 pub const STACK_SIZE: u32 = 32;
 
+/// The most groups a walk's stack holds in a tree `depth` levels deep (at least one): a walk
+/// pushes a node's other hit children only as it goes down to one of its inner children, so the
+/// stack holds at most one group for each level above the deepest (the root is level 1).
+/// bvh.glsl's stack (`BVH_STACK_SIZE`, the plan's `bvh_stack_size`) is at least this big, and the
+/// CPU twin ([`traverse`]) checks every push against it.
+pub fn stack_entries(depth: u32) -> u32 {
+    depth.saturating_sub(1).max(1)
+}
+
 /// The most nodes a tree may have for bvh.glsl's one-word stack entries (`BVH_SMALL`): every node
 /// index then fits the entry's 16 bits. About half a million triangles' worth of tree.
 pub const SMALL_NODES: usize = 1 << 16;

@@ -3,7 +3,7 @@
 //! ([`intersect_f64`]). It holds the flattened layout to the brute-force answer without a device,
 //! and counts node visits per ray, the figure that dominates a tracer on lavapipe.
 
-use super::{intersect_f64, Bvh, STACK_SIZE};
+use super::{intersect_f64, stack_entries, Bvh, STACK_SIZE};
 use glam::{DVec3, Vec3};
 use obvhs::cwbvh::node::CwBvhNode;
 
@@ -176,6 +176,8 @@ fn walk(
     }
     let oct_inv = octant_inv(dir);
     let mut stack = [(0u32, 0u32); STACK_SIZE as usize];
+    // bvh.glsl's stack holds no more (the plan sizes it from the tree's depth).
+    let entries = stack_entries(bvh.depth) as usize;
     let mut sp = 0usize;
     let mut current = (0u32, 0x8000_0000u32);
     let mut prims = (0u32, 0u32);
@@ -204,6 +206,11 @@ fn walk(
             let offset = 31 - hits_imask.leading_zeros();
             current.1 &= !(1 << offset);
             if current.1 & 0xff00_0000 != 0 {
+                assert!(
+                    sp < entries,
+                    "a walk of a tree {} levels deep pushed past stack_entries",
+                    bvh.depth
+                );
                 stack[sp] = current;
                 sp += 1;
             }
