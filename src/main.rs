@@ -107,6 +107,11 @@ struct Overrides {
     /// kernels take their work from a counter (lavapipe on Mesa 25). Same image, same rays.
     #[arg(long)]
     trace_work_per_group: bool,
+    /// Measurement: the trace kernels keep their pixels' colours and store them after their
+    /// loop, even on a device where each is stored as its items are done (all but lavapipe on
+    /// Mesa 22.3). Same image, same rays.
+    #[arg(long)]
+    trace_store_after_loop: bool,
 }
 
 impl Overrides {
@@ -119,6 +124,7 @@ impl Overrides {
             trace_items_per_lane: None,
             light_groups: None,
             trace_work_per_group: self.trace_work_per_group,
+            trace_store_after_loop: self.trace_store_after_loop,
         }
     }
 }
@@ -795,6 +801,7 @@ fn check(path: &Path, json: bool, no_plan: bool, output: &Path) -> anyhow::Resul
         trace_items_per_lane: None,
         light_groups: None,
         trace_work_per_group: false,
+        trace_store_after_loop: false,
     };
     let plan = lampa::plan::plan_with(
         &scene,

@@ -30,6 +30,12 @@ pub struct DeviceCaps {
     /// `gpu::DeviceInfo::loop_limiter`), and its subgroups fit a workgroup whole
     /// (`renderer::device_caps`).
     pub trace_shared_work: bool,
+    /// Whether the trace kernels keep their pixels' colours until their loop is done and store
+    /// them after it, rather than each as its items are done (trace.glsl's
+    /// `TRACE_STORE_PER_ITEM`): where an image store inside the Trace loop costs every turn
+    /// (lavapipe on Mesa 22.3, and an llvmpipe lampa has not measured:
+    /// `gpu::DeviceInfo::loop_limiter`).
+    pub trace_stores_after_loop: bool,
 }
 
 impl DeviceCaps {
@@ -44,6 +50,7 @@ impl DeviceCaps {
             device_memory_bytes: u64::MAX,
             max_allocation_bytes: u64::MAX,
             trace_shared_work: false,
+            trace_stores_after_loop: false,
         }
     }
 }
@@ -658,6 +665,11 @@ pub struct PlanOptions {
     /// take their work from a counter ([`DeviceCaps::trace_shared_work`]): for measuring that
     /// choice and for testing it. The image and the rays are the same; only the cost differs.
     pub trace_work_per_group: bool,
+    /// The trace kernels keep their pixels' colours and store them after their loop even where
+    /// the device would have each stored as its items are done
+    /// ([`DeviceCaps::trace_stores_after_loop`]): for measuring that choice and for testing it.
+    /// The image and the rays are the same; only the cost differs.
+    pub trace_store_after_loop: bool,
 }
 
 /// Plans `scene` for a device with `caps`, over the scene's world mesh, leaving out what changes
@@ -1091,6 +1103,7 @@ fn plan_over(
         items_per_lane,
         light_groups,
         shared_work: caps.trace_shared_work && !options.trace_work_per_group,
+        stores_after_loop: caps.trace_stores_after_loop || options.trace_store_after_loop,
     });
     let passes = match &traced {
         Some(traced) if hybrid => {
@@ -1621,6 +1634,8 @@ struct Traced<'a> {
     light_groups: u32,
     /// `TRACE_SHARED_WORK` ([`DeviceCaps::trace_shared_work`]).
     shared_work: bool,
+    /// `TRACE_STORE_PER_ITEM` off ([`DeviceCaps::trace_stores_after_loop`]).
+    stores_after_loop: bool,
 }
 
 /// The trace constants (trace.glsl's and the kernels'), after the lighting constants, and
@@ -1746,6 +1761,14 @@ fn trace_specialisation(
             name: "TRACE_SHARED_WORK".into(),
             id: spec_id::TRACE_SHARED_WORK,
             value: 1,
+        });
+    }
+    if traced.stores_after_loop {
+        // Likewise.
+        specialisation.push(SpecConstant {
+            name: "TRACE_STORE_PER_ITEM".into(),
+            id: spec_id::TRACE_STORE_PER_ITEM,
+            value: 0,
         });
     }
     specialisation.extend(list_specialisation(bvh));
@@ -2507,6 +2530,49 @@ mod tests {
         raster.render.mode = Mode::Raster;
         let p = plan(&raster, &lavapipe, &world).unwrap();
         assert_eq!(counters(&p), None);
+    }
+
+    /// Each pixel stored as its items are done (trace.glsl's TRACE_STORE_PER_ITEM, on by
+    /// default), but where the device asks to store after the loop (Mesa 22.3's lavapipe) or the
+    /// options do: then the constant is 0 in both trace kernels, and nothing else changes.
+    #[test]
+    fn trace_kernels_store_after_their_loop_only_where_asked() {
+        let text = "[output]\nwidth = 64\nheight = 48\n[camera]\neye = [0, 0, 5]\n\
+                    target = [0, 0, 0]\n[render]\nshadows = true\n[[material]]\nname = \"m\"\n\
+                    [[light]]\ntype = \"point\"\nposition = [1, 1, 1]\n[[object]]\n\
+                    sphere = { center = [0, 0, 0], radius = 1 }\nmaterial = \"m\"\n";
+        let s = scene(text);
+        let world = crate::scene::tessellate::build_world(&s);
+        let old_lavapipe = DeviceCaps {
+            trace_stores_after_loop: true,
+            ..DeviceCaps::unlimited()
+        };
+        let with = |caps: &DeviceCaps, mode: Mode, options: PlanOptions| {
+            let mut s = s.clone();
+            s.render.mode = mode;
+            plan_with(&s, caps, &world, options).unwrap()
+        };
+        let per_item = |p: &Plan| {
+            let traced = [PassKind::Trace, PassKind::HybridTrace];
+            let pass = p.passes.iter().find(|p| traced.contains(&p.kind));
+            pass.unwrap().constant(spec_id::TRACE_STORE_PER_ITEM)
+        };
+        for mode in [Mode::Raytrace, Mode::Hybrid] {
+            let plain = PlanOptions::default();
+            let gpu = with(&DeviceCaps::unlimited(), mode, plain);
+            assert_eq!(per_item(&gpu), None, "{mode:?}");
+            let old = with(&old_lavapipe, mode, plain);
+            assert_eq!(per_item(&old), Some(0), "{mode:?}");
+            let asked = PlanOptions {
+                trace_store_after_loop: true,
+                ..plain
+            };
+            assert_eq!(
+                with(&DeviceCaps::unlimited(), mode, asked).passes,
+                old.passes,
+                "{mode:?}"
+            );
+        }
     }
 
     /// Light groups: the kernel that adds to its target, a float one, and the constant.

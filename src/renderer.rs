@@ -36,6 +36,7 @@ pub fn device_caps(ctx: &Context) -> DeviceCaps {
             && info.loop_limiter() == Some(false)
             && info.full_subgroups
             && (1..=64).contains(&info.max_subgroup_size),
+        trace_stores_after_loop: info.loop_limiter() != Some(false),
     }
 }
 

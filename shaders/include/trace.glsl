@@ -530,11 +530,21 @@ struct TraceItem {
 bool trace_item_begin(inout uint k, out TraceItem item);
 void trace_item_end(uint k, vec3 colour);
 
-// The colours of an invocation's items, kept (trace_keep) until its loop is done, so that the
-// kernel writes its pixels after trace_items with all its lanes in step. An image store in
-// llvmpipe (Mesa 22.3) is a loop over the lanes with a branch per lane and component; inside the
-// Trace loop it ran every turn, its branches taken by whichever lanes had just finished an item,
-// and it was the hottest spot of a Whitted kernel's profile (7% of its samples).
+// Whether the kernel stores each pixel as soon as its items are done, inside the Trace loop
+// (the plan's default), or keeps the invocation's colours (trace_keep) until its loop is done and
+// stores them all after trace_items with its lanes in step (false: lavapipe on Mesa 22.3, the
+// plan's DeviceCaps::trace_stores_after_loop). An image store in Mesa 22.3's llvmpipe is a loop
+// over the lanes with a branch per lane and component; inside the Trace loop it ran every turn,
+// its branches taken by whichever lanes had just finished an item, and it was the hottest spot of
+// a Whitted kernel's profile (7% of its samples). Mesa 25's is one call, jumped over where no
+// lane has finished an item, and the kept colours (three words an item) cost every item's end a
+// compare and select per item and word, and their room across the loop: kept, the kernels ran
+// 0.8% more instructions (`jit-instructions.sh`: the bunny, Whitted, the 58,784-triangle bunny).
+// The same colours in the same pixels either way.
+layout(constant_id = 32) const bool TRACE_STORE_PER_ITEM = true;
+// The items whose colours are kept, for the kernels' stores after the loop. (A product, not a
+// `?:`, of the constants: see LIST_BESIDE in bvh.glsl.)
+const uint TRACE_KEPT_ITEMS = (1u - uint(TRACE_STORE_PER_ITEM)) * TRACE_ITEMS_PER_LANE;
 vec3 trace_kept[TRACE_ITEMS_PER_LANE];
 
 // Keeps item k's colour, through a compare and select per item (trace_push says why).
@@ -772,8 +782,10 @@ bool trace_shade(SurfaceHit hit, TracePending p, TraceItem item, inout vec3 colo
 // lavapipe to inline and compile, not two. A lane whose first ray's hit is given still runs that
 // turn's walk, masked, beside the others.
 void trace_items() {
-    [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
-        trace_kept[q] = vec3(0.0);
+    if (!TRACE_STORE_PER_ITEM) {
+        [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
+            trace_kept[q] = vec3(0.0);
+        }
     }
     TraceItem item;
     uint k = 0u;

@@ -112,10 +112,27 @@ bool trace_item_begin(inout uint k, out TraceItem item) {
     return k < TRACE_LANE_ITEMS;
 }
 
+// The colour of the invocation's pixel q (trace_item_pixel) into the target: inside the image.
+void trace_store(uint q, vec3 colour) {
+    ivec2 pixel = ivec2(trace_item_pixel(q));
+#ifdef LAMPA_TRACE_FLOAT_TARGET
+    vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, pixel);
+    imageStore(colour_target, pixel, vec4(before.xyz + colour, 1.0));
+#else
+    imageStore(colour_target, pixel, trace_target_texel(colour));
+#endif
+}
+
+// A pixel's last sample done: its mean stored now or kept (trace.glsl's TRACE_STORE_PER_ITEM).
 void trace_item_end(uint k, vec3 colour) {
     sample_sum += colour;
     if (k % SAMPLES == SAMPLES - 1u) {
-        trace_keep(k / SAMPLES, sample_sum / float(SAMPLES));
+        vec3 mean = sample_sum / float(SAMPLES);
+        if (TRACE_STORE_PER_ITEM) {
+            trace_store(k / SAMPLES, mean);
+        } else {
+            trace_keep(k / SAMPLES, mean);
+        }
         sample_sum = vec3(0.0);
     }
 }
@@ -131,16 +148,10 @@ void main() {
         trace_count_begin();
 #endif
         trace_items();
-        [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
+        [[unroll]] for (uint q = 0u; q < TRACE_KEPT_ITEMS; ++q) {
             uvec2 pixel = trace_item_pixel(q);
             if (pixel.x < uint(camera_size.x) && pixel.y < uint(camera_size.y)) {
-#ifdef LAMPA_TRACE_FLOAT_TARGET
-                vec4 before = trace_first_group() ? vec4(0.0)
-                                                  : imageLoad(colour_before, ivec2(pixel));
-                imageStore(colour_target, ivec2(pixel), vec4(before.xyz + trace_kept[q], 1.0));
-#else
-                imageStore(colour_target, ivec2(pixel), trace_target_texel(trace_kept[q]));
-#endif
+                trace_store(q, trace_kept[q]);
             }
         }
 #ifdef TRACE_COUNT_RAYS

@@ -70,8 +70,21 @@ bool trace_item_begin(inout uint k, out TraceItem item) {
     return k < TRACE_ITEMS_PER_LANE;
 }
 
+// The colour of the invocation's pixel q (trace_item_pixel) into the target, added to the frame's
+// earlier light groups': inside the image.
+void trace_store(uint q, vec3 colour) {
+    ivec2 pixel = ivec2(trace_item_pixel(q));
+    vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, pixel);
+    imageStore(colour_target, pixel, vec4(before.xyz + colour, 1.0));
+}
+
+// Stored now or kept (trace.glsl's TRACE_STORE_PER_ITEM).
 void trace_item_end(uint k, vec3 colour) {
-    trace_keep(k, colour);
+    if (TRACE_STORE_PER_ITEM) {
+        trace_store(k, colour);
+    } else {
+        trace_keep(k, colour);
+    }
 }
 
 void main() {
@@ -82,11 +95,9 @@ void main() {
     for (bool first = true; trace_next_work(first); first = false) {
         trace_count_begin();
         trace_items();
-        [[unroll]] for (uint q = 0u; q < TRACE_ITEMS_PER_LANE; ++q) {
-            ivec2 pixel = ivec2(trace_item_pixel(q));
-            if (all(lessThan(pixel, size))) {
-                vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, pixel);
-                imageStore(colour_target, pixel, vec4(before.xyz + trace_kept[q], 1.0));
+        [[unroll]] for (uint q = 0u; q < TRACE_KEPT_ITEMS; ++q) {
+            if (all(lessThan(ivec2(trace_item_pixel(q)), size))) {
+                trace_store(q, trace_kept[q]);
             }
         }
         trace_count_end();

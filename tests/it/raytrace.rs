@@ -385,7 +385,10 @@ fn counting_the_rays_changes_no_pixel() {
 /// same bytes as with each workgroup its own pixels (PlanOptions::trace_work_per_group), and the
 /// rays and the walks' work the same counts: a tree in raytrace mode, a list with four samples at
 /// a size no workgroup divides (units past the image's edge trace nothing), hybrid mode, and a
-/// frame's lights shared out among two dispatches, each with its own counter.
+/// frame's lights shared out among two dispatches, each with its own counter. Likewise with each
+/// pixel's colour kept until the kernel's loop is done and stored after it
+/// (PlanOptions::trace_store_after_loop, trace.glsl's TRACE_STORE_PER_ITEM), rather than stored
+/// as its items are done: the same bytes, the same rays.
 #[test]
 fn work_taken_from_a_counter_traces_each_pixel_as_each_workgroup_its_own() {
     let ctx = common::context();
@@ -407,13 +410,14 @@ fn work_taken_from_a_counter_traces_each_pixel_as_each_workgroup_its_own() {
         ),
     ];
     for (name, scene, light_groups) in cases {
-        let renders: Vec<_> = [false, true]
+        let renders: Vec<_> = [(false, false), (true, false), (false, true)]
             .into_iter()
-            .map(|per_group| {
+            .map(|(per_group, after_loop)| {
                 let options = lampa::plan::PlanOptions {
                     count_rays: true,
                     light_groups,
                     trace_work_per_group: per_group,
+                    trace_store_after_loop: after_loop,
                     ..Default::default()
                 };
                 let mut renderer =
@@ -421,6 +425,19 @@ fn work_taken_from_a_counter_traces_each_pixel_as_each_workgroup_its_own() {
                 assert_eq!(
                     renderer.trace_shared_work(),
                     Some(caps.trace_shared_work && !per_group),
+                    "{name}"
+                );
+                let trace = renderer.plan().passes.iter().find(|p| {
+                    matches!(
+                        p.kind,
+                        lampa::plan::PassKind::Trace | lampa::plan::PassKind::HybridTrace
+                    )
+                });
+                assert_eq!(
+                    trace
+                        .unwrap()
+                        .constant(lampa::shaders::spec_id::TRACE_STORE_PER_ITEM),
+                    (after_loop || caps.trace_stores_after_loop).then_some(0),
                     "{name}"
                 );
                 assert_eq!(
@@ -433,9 +450,17 @@ fn work_taken_from_a_counter_traces_each_pixel_as_each_workgroup_its_own() {
             })
             .collect();
         common::assert_no_validation_messages(&ctx);
-        let (shared, per_group) = (&renders[0], &renders[1]);
+        let (shared, per_group, after_loop) = (&renders[0], &renders[1], &renders[2]);
         assert!(shared.0 == per_group.0, "{name}: the images differ");
         assert_eq!(shared.1, per_group.1, "{name}: the rays differ");
+        assert!(
+            shared.0 == after_loop.0,
+            "{name}: stored after the loop, the image differs"
+        );
+        assert_eq!(
+            shared.1, after_loop.1,
+            "{name}: stored after the loop, the rays differ"
+        );
         if scene.render.mode == Mode::Raytrace {
             // No unit traced twice, none left out.
             let o = &scene.output;
