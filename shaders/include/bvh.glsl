@@ -107,6 +107,9 @@ layout(std140, set = 0, binding = 12) uniform BvhRoot {
     vec4 bvh_root_lo;
     vec4 bvh_root_hi;
     uvec4 bvh_root_node[5];
+    // The root's child planes as floats, four children a vec4 (GpuRootBox::planes): index
+    // 4 * axis + 2 * side + half, side 0 the minima, 1 the maxima.
+    vec4 bvh_root_planes[12];
 };
 #endif
 // 3 texels per primitive (float bits): a triangle's corner shading normals. Read at a closest
@@ -322,6 +325,29 @@ uvec4 bvh_bytes(uint word) {
     return (uvec4(word) >> uvec4(0u, 8u, 16u, 24u)) & 0xffu;
 }
 
+// The hit bits of four children of a node (bvh_node_test's), from their near and far planes
+// per axis (the quantised planes as floats, four children a vec4) and their packed meta bytes.
+uint bvh_half_hits(BvhRay r, vec3 adjusted_inv, vec3 adjusted_origin, vec4 near_x, vec4 far_x,
+                   vec4 near_y, vec4 far_y, vec4 near_z, vec4 far_z, uint meta4, float t_max) {
+    vec4 t_near_x = near_x * adjusted_inv.x + adjusted_origin.x;
+    vec4 t_near_y = near_y * adjusted_inv.y + adjusted_origin.y;
+    vec4 t_near_z = near_z * adjusted_inv.z + adjusted_origin.z;
+    vec4 t_far_x = far_x * adjusted_inv.x + adjusted_origin.x;
+    vec4 t_far_y = far_y * adjusted_inv.y + adjusted_origin.y;
+    vec4 t_far_z = far_z * adjusted_inv.z + adjusted_origin.z;
+    ivec4 t0_bits = max(max(floatBitsToInt(t_near_x), floatBitsToInt(t_near_y)),
+                        max(floatBitsToInt(t_near_z), ivec4(0)));
+    ivec4 t1_bits = min(min(floatBitsToInt(t_far_x), floatBitsToInt(t_far_y)),
+                        min(floatBitsToInt(t_far_z), ivec4(floatBitsToInt(t_max))));
+    vec4 t0 = intBitsToFloat(t0_bits);
+    vec4 t1 = intBitsToFloat(t1_bits);
+    uint inner4 = ((meta4 & (meta4 << 1u)) >> 4u) & 0x01010101u;
+    uvec4 bit = bvh_bytes((meta4 ^ inner4 * r.oct_inv) & 0x1f1f1f1fu);
+    uvec4 count = bvh_bytes((meta4 >> 5u) & 0x07070707u);
+    uvec4 add = mix(uvec4(0u), count << bit, lessThanEqual(t0, t1));
+    return (add.x | add.y) | (add.z | add.w);
+}
+
 // The hit mask of one node, as node_hits in src/bvh/traverse.rs: bits 24..32 the inner children
 // met (at 24 + (slot ^ octant): the highest bit is the nearest), bits 0..24 the leaf primitives met
 // (offsets from the node's primitive base).
@@ -368,24 +394,10 @@ uint bvh_node_test(BvhRay r, uvec4 n0, uvec4 n1, uvec4 n2, uvec4 n3, uvec4 n4, f
     // the same nodes and primitives).
     uint hits = 0u;
     [[unroll]] for (uint h = 0u; h < 2u; ++h) {
-        uint meta4 = h == 0u ? n1.z : n1.w;
-        vec4 t_near_x = vec4(bvh_bytes(lo_x[h])) * adjusted_inv.x + adjusted_origin.x;
-        vec4 t_near_y = vec4(bvh_bytes(lo_y[h])) * adjusted_inv.y + adjusted_origin.y;
-        vec4 t_near_z = vec4(bvh_bytes(lo_z[h])) * adjusted_inv.z + adjusted_origin.z;
-        vec4 t_far_x = vec4(bvh_bytes(hi_x[h])) * adjusted_inv.x + adjusted_origin.x;
-        vec4 t_far_y = vec4(bvh_bytes(hi_y[h])) * adjusted_inv.y + adjusted_origin.y;
-        vec4 t_far_z = vec4(bvh_bytes(hi_z[h])) * adjusted_inv.z + adjusted_origin.z;
-        ivec4 t0_bits = max(max(floatBitsToInt(t_near_x), floatBitsToInt(t_near_y)),
-                            max(floatBitsToInt(t_near_z), ivec4(0)));
-        ivec4 t1_bits = min(min(floatBitsToInt(t_far_x), floatBitsToInt(t_far_y)),
-                            min(floatBitsToInt(t_far_z), ivec4(floatBitsToInt(t_max))));
-        vec4 t0 = intBitsToFloat(t0_bits);
-        vec4 t1 = intBitsToFloat(t1_bits);
-        uint inner4 = ((meta4 & (meta4 << 1u)) >> 4u) & 0x01010101u;
-        uvec4 bit = bvh_bytes((meta4 ^ inner4 * r.oct_inv) & 0x1f1f1f1fu);
-        uvec4 count = bvh_bytes((meta4 >> 5u) & 0x07070707u);
-        uvec4 add = mix(uvec4(0u), count << bit, lessThanEqual(t0, t1));
-        hits |= (add.x | add.y) | (add.z | add.w);
+        hits |= bvh_half_hits(r, adjusted_inv, adjusted_origin, vec4(bvh_bytes(lo_x[h])),
+                              vec4(bvh_bytes(hi_x[h])), vec4(bvh_bytes(lo_y[h])),
+                              vec4(bvh_bytes(hi_y[h])), vec4(bvh_bytes(lo_z[h])),
+                              vec4(bvh_bytes(hi_z[h])), h == 0u ? n1.z : n1.w, t_max);
     }
     return hits;
 }
@@ -421,16 +433,21 @@ vec4 bvh_list_cache[LIST_ROWS];
 // where the walk tests it, Mesa 22.3 gathered it lane by lane at every walk (the bunny's kernel
 // 5.1% more instructions there, against 1.1% loaded here; on Mesa 25, 3.5% and 6.2% fewer).
 vec3 bvh_root_cache[4];
-// The root node's texels, loaded there too, for the reason below (bvh_walk).
-uvec4 bvh_root_node_cache[5];
+// The root node's first two texels (its bases, exponents, inner mask and meta bytes) and its
+// planes as floats, loaded there too, for the reason below (bvh_walk).
+uvec4 bvh_root_node_cache[2];
+vec4 bvh_root_planes_cache[12];
 void bvh_load_root() {
 #ifndef LAMPA_BVH_LIST_ONLY
     bvh_root_cache[0] = bvh_root_origin.xyz;
     bvh_root_cache[1] = bvh_root_scale.xyz;
     bvh_root_cache[2] = bvh_root_lo.xyz;
     bvh_root_cache[3] = bvh_root_hi.xyz;
-    [[unroll]] for (uint i = 0u; i < 5u; ++i) {
+    [[unroll]] for (uint i = 0u; i < 2u; ++i) {
         bvh_root_node_cache[i] = bvh_root_node[i];
+    }
+    [[unroll]] for (uint i = 0u; i < 12u; ++i) {
+        bvh_root_planes_cache[i] = bvh_root_planes[i];
     }
 #endif
 }
@@ -515,9 +532,9 @@ bool bvh_list_walk(BvhRay r, inout float best_t, inout uint best_prim, inout vec
 // GPU) jumps over the walk: the bunny's kernel 6.2% fewer instructions, the room's in raytrace
 // mode 12.1% (jit-instructions.sh). Mesa 22.3's llvmpipe runs every branch, masked, so there it
 // costs the test (1.1% more) and saves nothing.
-bool bvh_root_met(BvhRay r, float t_max) {
-    vec3 adjusted_inv = bvh_root_cache[1] * r.inv_dir;
-    vec3 adjusted_origin = (bvh_root_cache[0] - r.origin) * r.inv_dir;
+// `adjusted_inv` and `adjusted_origin`: the root's frame as bvh_node_test takes a node's, from the
+// root's scale and origin (bvh_walk).
+bool bvh_root_met(BvhRay r, vec3 adjusted_inv, vec3 adjusted_origin, float t_max) {
     bvec3 negative = lessThan(r.inv_dir, vec3(0.0));
     vec3 near_q = mix(bvh_root_cache[2], bvh_root_cache[3], negative);
     vec3 far_q = mix(bvh_root_cache[3], bvh_root_cache[2], negative);
@@ -528,6 +545,36 @@ bool bvh_root_met(BvhRay r, float t_max) {
     int t1 = min(min(floatBitsToInt(far.x), floatBitsToInt(far.y)),
                  min(floatBitsToInt(far.z), floatBitsToInt(t_max)));
     return intBitsToFloat(t0) <= intBitsToFloat(t1);
+}
+
+// bvh_node_test of the root, in its frame (bvh_root_met's), from its planes as floats
+// (GpuRootBox::planes) rather than its bytes: the bytes' shifts and conversions, on the same
+// values in every lane, were a third of the root's test. The same arithmetic on the same values
+// (a byte converts to its float exactly), so the same hits.
+uint bvh_root_hits(BvhRay r, vec3 adjusted_inv, vec3 adjusted_origin, float t_max,
+                   out uvec2 bases, out uint imask) {
+#ifdef BVH_COUNT_WORK
+    bvh_work_nodes += 1u;
+#endif
+    uvec4 n1 = bvh_root_node_cache[1];
+    bases = n1.xy;
+    imask = bvh_root_node_cache[0].w >> 24;
+    uint hits = 0u;
+    [[unroll]] for (uint h = 0u; h < 2u; ++h) {
+        vec4 lo_x = bvh_root_planes_cache[h];
+        vec4 hi_x = bvh_root_planes_cache[2u + h];
+        vec4 lo_y = bvh_root_planes_cache[4u + h];
+        vec4 hi_y = bvh_root_planes_cache[6u + h];
+        vec4 lo_z = bvh_root_planes_cache[8u + h];
+        vec4 hi_z = bvh_root_planes_cache[10u + h];
+        bool nx = r.inv_dir.x < 0.0;
+        bool ny = r.inv_dir.y < 0.0;
+        bool nz = r.inv_dir.z < 0.0;
+        hits |= bvh_half_hits(r, adjusted_inv, adjusted_origin, nx ? hi_x : lo_x,
+                              nx ? lo_x : hi_x, ny ? hi_y : lo_y, ny ? lo_y : hi_y,
+                              nz ? hi_z : lo_z, nz ? lo_z : hi_z, h == 0u ? n1.z : n1.w, t_max);
+    }
+    return hits;
 }
 #endif
 
@@ -585,7 +632,10 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     if (LIST_BESIDE_TREE && bvh_list_walk(r, best_t, best_prim, best_bary) && any) {
         return true;
     }
-    if (!bvh_root_met(r, best_t)) {
+    // The root's frame, as bvh_node_test takes a node's (its scale is 2^e, exactly).
+    vec3 root_inv = bvh_root_cache[1] * r.inv_dir;
+    vec3 root_origin = (bvh_root_cache[0] - r.origin) * r.inv_dir;
+    if (!bvh_root_met(r, root_inv, root_origin, best_t)) {
         return best_prim != 0xffffffffu;
     }
     // The stack (BVH_PUSH and BVH_POP above).
@@ -606,9 +656,7 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     // Trace loop cost spills there (the README's tracer notes).
     uvec2 root_bases;
     uint root_imask;
-    uint root_hits = bvh_node_test(r, bvh_root_node_cache[0], bvh_root_node_cache[1],
-                                   bvh_root_node_cache[2], bvh_root_node_cache[3],
-                                   bvh_root_node_cache[4], best_t, root_bases, root_imask);
+    uint root_hits = bvh_root_hits(r, root_inv, root_origin, best_t, root_bases, root_imask);
 #ifdef TRACE_COUNT_RAYS
     // Counted as the node loop's turn it was, so that bench's walk counts keep their meaning.
     bvh_count_turn(any, false, true);

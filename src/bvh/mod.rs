@@ -97,12 +97,31 @@ pub struct GpuRootBox {
     /// The root node itself, its five texels as `bvh_nodes` holds them: the walk tests the root
     /// from these, which the kernel loads once, before its loops (bvh.glsl's `bvh_walk`).
     pub node: [[u32; 4]; 5],
+    /// The root's quantised child planes as floats (exactly: bytes), four children a vec4:
+    /// `planes[4 * axis + 2 * side + half]` holds children `4 * half .. 4 * half + 3`'s minimum
+    /// (`side` 0) or maximum (1) on `axis`. The root's test reads them rather than take its
+    /// node's bytes apart (bvh.glsl's `bvh_root_hits`).
+    pub planes: [[f32; 4]; 12],
 }
 
 impl GpuRootBox {
     /// The box of `node` (the root); one no ray meets where the node has no child.
     pub fn of(node: &CwBvhNode) -> GpuRootBox {
         let texels: [[u32; 4]; 5] = bytemuck::cast(*node);
+        let mut planes = [[0.0f32; 4]; 12];
+        let sides = [
+            [node.child_min_x, node.child_max_x],
+            [node.child_min_y, node.child_max_y],
+            [node.child_min_z, node.child_max_z],
+        ];
+        for (axis, sides) in sides.iter().enumerate() {
+            for (side, bytes) in sides.iter().enumerate() {
+                for half in 0..2 {
+                    planes[4 * axis + 2 * side + half] =
+                        std::array::from_fn(|c| f32::from(bytes[4 * half + c]));
+                }
+            }
+        }
         let children = (0..8).filter(|&i| node.child_meta[i] != 0);
         let (mut lo, mut hi) = ([255u8; 3], [0u8; 3]);
         for i in children {
@@ -130,6 +149,7 @@ impl GpuRootBox {
                 lo: [f32::INFINITY, f32::INFINITY, f32::INFINITY, 0.0],
                 hi: [f32::NEG_INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY, 0.0],
                 node: texels,
+                planes,
             };
         }
         let scale = |e: u8| f32::from_bits(u32::from(e) << 23);
@@ -142,6 +162,7 @@ impl GpuRootBox {
             lo: [lx, ly, lz, 0.0],
             hi: [hx, hy, hz, 0.0],
             node: texels,
+            planes,
         }
     }
 }
@@ -1026,6 +1047,18 @@ mod tests {
         let nodes: &[u8] = bytemuck::cast_slice(&bvh.nodes);
         assert_eq!(root, &nodes[..std::mem::size_of::<CwBvhNode>()]);
         assert_eq!(root.len(), std::mem::size_of::<CwBvhNode>());
+        // And its planes as floats are the bytes the node test reads from texels 2..4 (x, y, z):
+        // words 0-1 the minima of children 0-3 and 4-7, words 2-3 their maxima, a byte a child.
+        for axis in 0..3 {
+            for side in 0..2 {
+                for half in 0..2 {
+                    let word = root_box.node[2 + axis][2 * side + half];
+                    let bytes = word.to_le_bytes().map(f32::from);
+                    assert_eq!(root_box.planes[4 * axis + 2 * side + half], bytes);
+                }
+            }
+        }
+        assert!(root_box.planes.iter().flatten().any(|&q| q > 0.0));
     }
 
     #[test]
