@@ -793,8 +793,18 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     [[unroll]] for (uint i = 0u; i < LIST_COUNT; ++i) {
         header = prim == i ? bvh_list_headers[i] : header;
     }
-    if (!LIST && !(LIST_BESIDE_TREE && prim < LIST_COUNT)) {
-        header = bvh_prim_header(prim);
+    bool tree_hit = !LIST && !(LIST_BESIDE_TREE && prim < LIST_COUNT);
+    // In a tree of triangles alone, from the first corner's row (src/bvh's GpuPrimitive), which
+    // the hit needs anyway: one texel load per hit, of the seven, fewer.
+    const bool TREE_TRIANGLES = HAS_TRIANGLES && ONE_KIND;
+    vec4 corner0 = vec4(0.0);
+    if (tree_hit) {
+        if (TREE_TRIANGLES) {
+            corner0 = bvh_prim_row(prim, 0u);
+            header = floatBitsToUint(corner0.w);
+        } else {
+            header = bvh_prim_header(prim);
+        }
     }
     uint kind = header >> 30;
     hit.t = t;
@@ -802,7 +812,12 @@ bool scene_closest(vec3 origin, vec3 dir, float t_max, out SurfaceHit hit) {
     hit.primitive = prim;
 #ifndef LAMPA_WITHOUT_TRIANGLES
     if (HIT_TRIANGLES && (HIT_ONE_KIND || kind == PRIM_TRIANGLE)) {
-        vec3 p0 = bvh_hit_row(prim, 0u, 0u, LIST_TRIANGLES).xyz;
+        vec3 p0;
+        if (TREE_TRIANGLES && tree_hit) {
+            p0 = corner0.xyz;
+        } else {
+            p0 = bvh_hit_row(prim, 0u, 0u, LIST_TRIANGLES).xyz;
+        }
         vec3 p1 = bvh_hit_row(prim, 1u, 0u, LIST_TRIANGLES).xyz;
         vec3 p2 = bvh_hit_row(prim, 2u, 0u, LIST_TRIANGLES).xyz;
         // On the triangle's own plane, not the ray's rounding of it.

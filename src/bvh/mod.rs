@@ -64,7 +64,9 @@ pub const SMALL_NODES: usize = 1 << 16;
 
 /// One primitive as bvh.glsl reads it: four vec4 rows; `rows[3][3]`'s bits are the header
 /// (`kind << 30 | material`).
-/// - triangle: rows 0-2 the corners (xyz), camera-relative;
+/// - triangle: rows 0-2 the corners (xyz), camera-relative, and the header again in `rows[0][3]`:
+///   a closest hit in a tree of triangles alone reads it there, with the corner it fetches
+///   anyway (bvh.glsl's `scene_closest`);
 /// - sphere: rows 0-2 the world-to-unit-sphere matrix `[W | w]` on camera-relative points;
 /// - rectangle: row 0 the centre, row 1 the unit normal, rows 2-3 the dual axes `du`, `dv`
 ///   (a point `p` is inside when `|du.(p-c)| <= 1` and `|dv.(p-c)| <= 1`).
@@ -448,7 +450,7 @@ fn record(p: &Primitive, eye: DVec3, gpu_material: &[u32]) -> (GpuPrimitive, Gpu
             let corners = positions.map(|q| (q - eye).as_vec3().as_dvec3());
             let record = GpuPrimitive {
                 rows: [
-                    row(corners[0], 0.0),
+                    row(corners[0], header(PRIM_TRIANGLE)),
                     row(corners[1], 0.0),
                     row(corners[2], 0.0),
                     [0.0, 0.0, 0.0, header(PRIM_TRIANGLE)],
@@ -1059,6 +1061,30 @@ mod tests {
             }
         }
         assert!(root_box.planes.iter().flatten().any(|&q| q > 0.0));
+    }
+
+    #[test]
+    fn a_triangles_header_is_in_its_first_row_too() {
+        // bvh.glsl's scene_closest reads a tree triangle's header from the row it fetches for
+        // the hit's first corner.
+        let prims: Vec<Primitive> = soup(200, 5)
+            .into_iter()
+            .map(|p| match p {
+                Primitive::Triangle {
+                    positions, normals, ..
+                } => Primitive::Triangle {
+                    positions,
+                    normals,
+                    material: 1,
+                },
+                other => other,
+            })
+            .collect();
+        let bvh = build(&prims, DVec3::new(0.5, 1.0, 20.0), &[0, 5], DEFAULT_PRESET).unwrap();
+        for p in &bvh.primitives {
+            assert_eq!((p.kind(), p.material()), (PRIM_TRIANGLE, 5));
+            assert_eq!(p.rows[0][3].to_bits(), p.header());
+        }
     }
 
     #[test]
