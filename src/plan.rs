@@ -2462,11 +2462,34 @@ mod tests {
         .unwrap()
     }
 
+    /// `s` planned in `mode` for `caps` with `options`.
+    fn plan_in_mode(
+        s: &Scene,
+        world: &WorldMesh,
+        caps: &DeviceCaps,
+        mode: Mode,
+        options: PlanOptions,
+    ) -> Plan {
+        let mut s = s.clone();
+        s.render.mode = mode;
+        plan_with(&s, caps, world, options).unwrap()
+    }
+
+    /// The specialisation constant `id` of the plan's trace pass (raytrace's or hybrid's).
+    fn trace_constant(p: &Plan, id: u32) -> Option<u32> {
+        let traced = [PassKind::Trace, PassKind::HybridTrace];
+        let pass = p.passes.iter().find(|p| traced.contains(&p.kind));
+        pass.unwrap().constant(id)
+    }
+
     /// Work from a counter: only on a device that asks for it (`trace_shared_work`) and not with
     /// `trace_work_per_group`, as the constant TRACE_SHARED_WORK, in both trace kernels; the
-    /// counters always (the kernel's code names them either way), one per light group.
+    /// counters always (the kernel's code names them either way), one per light group. And each
+    /// pixel stored as its items are done (TRACE_STORE_PER_ITEM, on by default) but where the
+    /// device asks to store after the loop (Mesa 22.3's lavapipe) or the options do: then the
+    /// constant is 0 in both kernels, and nothing else changes.
     #[test]
-    fn trace_work_comes_from_a_counter_only_where_the_device_asks() {
+    fn trace_work_from_a_counter_and_stores_after_the_loop_only_where_asked() {
         let mut text = String::from(
             "[output]\nwidth = 64\nheight = 48\n[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n\
              [render]\nshadows = true\n[[material]]\nname = \"m\"\n",
@@ -2482,15 +2505,9 @@ mod tests {
             ..DeviceCaps::unlimited()
         };
         let with = |caps: &DeviceCaps, mode: Mode, options: PlanOptions| {
-            let mut s = s.clone();
-            s.render.mode = mode;
-            plan_with(&s, caps, &world, options).unwrap()
+            plan_in_mode(&s, &world, caps, mode, options)
         };
-        let shared = |p: &Plan| {
-            let traced = [PassKind::Trace, PassKind::HybridTrace];
-            let pass = p.passes.iter().find(|p| traced.contains(&p.kind));
-            pass.unwrap().constant(spec_id::TRACE_SHARED_WORK)
-        };
+        let shared = |p: &Plan| trace_constant(p, spec_id::TRACE_SHARED_WORK);
         let counters = |p: &Plan| {
             let b = p.buffers.iter().find(|b| b.id == ResourceId::TraceWork);
             b.map(|b| (b.bytes_each, b.memory))
@@ -2524,39 +2541,11 @@ mod tests {
                 "{mode:?}"
             );
         }
-        // Nothing traced: no trace pass, no counters.
-        let mut raster = s.clone();
-        raster.render.shadows = false;
-        raster.render.mode = Mode::Raster;
-        let p = plan(&raster, &lavapipe, &world).unwrap();
-        assert_eq!(counters(&p), None);
-    }
-
-    /// Each pixel stored as its items are done (trace.glsl's TRACE_STORE_PER_ITEM, on by
-    /// default), but where the device asks to store after the loop (Mesa 22.3's lavapipe) or the
-    /// options do: then the constant is 0 in both trace kernels, and nothing else changes.
-    #[test]
-    fn trace_kernels_store_after_their_loop_only_where_asked() {
-        let text = "[output]\nwidth = 64\nheight = 48\n[camera]\neye = [0, 0, 5]\n\
-                    target = [0, 0, 0]\n[render]\nshadows = true\n[[material]]\nname = \"m\"\n\
-                    [[light]]\ntype = \"point\"\nposition = [1, 1, 1]\n[[object]]\n\
-                    sphere = { center = [0, 0, 0], radius = 1 }\nmaterial = \"m\"\n";
-        let s = scene(text);
-        let world = crate::scene::tessellate::build_world(&s);
         let old_lavapipe = DeviceCaps {
             trace_stores_after_loop: true,
             ..DeviceCaps::unlimited()
         };
-        let with = |caps: &DeviceCaps, mode: Mode, options: PlanOptions| {
-            let mut s = s.clone();
-            s.render.mode = mode;
-            plan_with(&s, caps, &world, options).unwrap()
-        };
-        let per_item = |p: &Plan| {
-            let traced = [PassKind::Trace, PassKind::HybridTrace];
-            let pass = p.passes.iter().find(|p| traced.contains(&p.kind));
-            pass.unwrap().constant(spec_id::TRACE_STORE_PER_ITEM)
-        };
+        let per_item = |p: &Plan| trace_constant(p, spec_id::TRACE_STORE_PER_ITEM);
         for mode in [Mode::Raytrace, Mode::Hybrid] {
             let plain = PlanOptions::default();
             let gpu = with(&DeviceCaps::unlimited(), mode, plain);
@@ -2573,6 +2562,12 @@ mod tests {
                 "{mode:?}"
             );
         }
+        // Nothing traced: no trace pass, no counters.
+        let mut raster = s.clone();
+        raster.render.shadows = false;
+        raster.render.mode = Mode::Raster;
+        let p = plan(&raster, &lavapipe, &world).unwrap();
+        assert_eq!(counters(&p), None);
     }
 
     /// Light groups: the kernel that adds to its target, a float one, and the constant.
