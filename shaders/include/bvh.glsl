@@ -548,9 +548,10 @@ bool bvh_root_met(BvhRay r, vec3 adjusted_inv, vec3 adjusted_origin, float t_max
 }
 
 // bvh_node_test of the root, in its frame (bvh_root_met's), from its planes as floats
-// (GpuRootBox::planes) rather than its bytes: the bytes' shifts and conversions, on the same
-// values in every lane, were a third of the root's test. The same arithmetic on the same values
-// (a byte converts to its float exactly), so the same hits.
+// (GpuRootBox::planes) rather than from its bytes, which every lane took apart by shifts and
+// conversions, the same values in each: the bunny's kernel 0.3% fewer instructions (the README's
+// tracer notes). The same arithmetic on the same values (a byte converts to its float exactly),
+// so the same hits.
 uint bvh_root_hits(BvhRay r, vec3 adjusted_inv, vec3 adjusted_origin, float t_max,
                    out uvec2 bases, out uint imask) {
 #ifdef BVH_COUNT_WORK
@@ -645,15 +646,16 @@ bool bvh_walk(BvhRay r, float t_max, bool any, out float best_t, out uint best_p
     uint sp = 0u;
     // The nearest hit's undivided barycentrics (bvh_triangle), the list's (divided) to start.
     vec4 best_uvwd = vec4(best_bary, 1.0);
-    // The root first, from its texels loaded with the root's box (bvh_load_root), not from
-    // bvh_nodes: every walk visits it, and each of a node's five texel loads is a call in
-    // lavapipe (Mesa 25), around which every live vector register is saved and restored. The
-    // same nodes and primitives in the same order, so the same images; the kernels'
-    // instructions (jit-instructions.sh): the bunny's 2,205.8 M -> 2,113.6 M (its node loads
-    // 330.9 M -> 276.2 M), the 58,784-triangle bunny's 3,236.0 M -> 3,147.4 M, the room's in
-    // raytrace mode 6,630.9 M -> 6,448.7 M. On Mesa 22.3, whose texel loads are inline, the
-    // bunny's went up instead, 2,585.9 M -> 2,635.2 M: the root's 20 words live across the
-    // Trace loop cost spills there (the README's tracer notes).
+    // The root first, from what bvh_load_root loaded with the root's box (its first two texels
+    // and its planes as floats, bvh_root_hits), not from bvh_nodes: every walk visits it, and
+    // each of a node's five texel loads is a call in lavapipe (Mesa 25), around which every live
+    // vector register is saved and restored. The same nodes and primitives in the same order,
+    // so the same images; the kernels' instructions with the root's five texels
+    // (jit-instructions.sh): the bunny's 2,205.8 M -> 2,113.6 M (its node loads 330.9 M ->
+    // 276.2 M), the 58,784-triangle bunny's 3,236.0 M -> 3,147.4 M, the room's in raytrace mode
+    // 6,630.9 M -> 6,448.7 M. On Mesa 22.3, whose texel loads are inline, the bunny's went up
+    // instead, 2,585.9 M -> 2,635.2 M: the root's 20 words live across the Trace loop cost
+    // spills there (the README's tracer notes).
     uvec2 root_bases;
     uint root_imask;
     uint root_hits = bvh_root_hits(r, root_inv, root_origin, best_t, root_bases, root_imask);

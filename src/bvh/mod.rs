@@ -97,7 +97,8 @@ pub struct GpuRootBox {
     /// xyz: the largest quantised plane of any child, plus one.
     pub hi: [f32; 4],
     /// The root node itself, its five texels as `bvh_nodes` holds them: the walk tests the root
-    /// from these, which the kernel loads once, before its loops (bvh.glsl's `bvh_walk`).
+    /// from the first two (its bases, exponents, inner mask and meta bytes) and [`Self::planes`],
+    /// which the kernel loads once, before its loops (bvh.glsl's `bvh_walk`).
     pub node: [[u32; 4]; 5],
     /// The root's quantised child planes as floats (exactly: bytes), four children a vec4:
     /// `planes[4 * axis + 2 * side + half]` holds children `4 * half .. 4 * half + 3`'s minimum
