@@ -560,6 +560,9 @@ uint bvh_root_hits(BvhRay r, vec3 adjusted_inv, vec3 adjusted_origin, float t_ma
     uvec4 n1 = bvh_root_node_cache[1];
     bases = n1.xy;
     imask = bvh_root_node_cache[0].w >> 24;
+    bool nx = r.inv_dir.x < 0.0;
+    bool ny = r.inv_dir.y < 0.0;
+    bool nz = r.inv_dir.z < 0.0;
     uint hits = 0u;
     [[unroll]] for (uint h = 0u; h < 2u; ++h) {
         vec4 lo_x = bvh_root_planes_cache[h];
@@ -568,9 +571,6 @@ uint bvh_root_hits(BvhRay r, vec3 adjusted_inv, vec3 adjusted_origin, float t_ma
         vec4 hi_y = bvh_root_planes_cache[6u + h];
         vec4 lo_z = bvh_root_planes_cache[8u + h];
         vec4 hi_z = bvh_root_planes_cache[10u + h];
-        bool nx = r.inv_dir.x < 0.0;
-        bool ny = r.inv_dir.y < 0.0;
-        bool nz = r.inv_dir.z < 0.0;
         hits |= bvh_half_hits(r, adjusted_inv, adjusted_origin, nx ? hi_x : lo_x,
                               nx ? lo_x : hi_x, ny ? hi_y : lo_y, ny ? lo_y : hi_y,
                               nz ? hi_z : lo_z, nz ? lo_z : hi_z, h == 0u ? n1.z : n1.w, t_max);

@@ -112,9 +112,9 @@ bool trace_item_begin(inout uint k, out TraceItem item) {
     return k < TRACE_LANE_ITEMS;
 }
 
-// The colour of the invocation's pixel q (trace_item_pixel) into the target: inside the image.
-void trace_store(uint q, vec3 colour) {
-    ivec2 pixel = ivec2(trace_item_pixel(q));
+// A pixel's colour into the target: inside the image.
+void trace_store(uvec2 at, vec3 colour) {
+    ivec2 pixel = ivec2(at);
 #ifdef LAMPA_TRACE_FLOAT_TARGET
     vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, pixel);
     imageStore(colour_target, pixel, vec4(before.xyz + colour, 1.0));
@@ -129,7 +129,7 @@ void trace_item_end(uint k, vec3 colour) {
     if (k % SAMPLES == SAMPLES - 1u) {
         vec3 mean = sample_sum / float(SAMPLES);
         if (TRACE_STORE_PER_ITEM) {
-            trace_store(k / SAMPLES, mean);
+            trace_store(trace_item_pixel(k / SAMPLES), mean);
         } else {
             trace_keep(k / SAMPLES, mean);
         }
@@ -151,7 +151,7 @@ void main() {
         [[unroll]] for (uint q = 0u; q < TRACE_KEPT_ITEMS; ++q) {
             uvec2 pixel = trace_item_pixel(q);
             if (pixel.x < uint(camera_size.x) && pixel.y < uint(camera_size.y)) {
-                trace_store(q, trace_kept[q]);
+                trace_store(pixel, trace_kept[q]);
             }
         }
 #ifdef TRACE_COUNT_RAYS

@@ -70,10 +70,9 @@ bool trace_item_begin(inout uint k, out TraceItem item) {
     return k < TRACE_ITEMS_PER_LANE;
 }
 
-// The colour of the invocation's pixel q (trace_item_pixel) into the target, added to the frame's
-// earlier light groups': inside the image.
-void trace_store(uint q, vec3 colour) {
-    ivec2 pixel = ivec2(trace_item_pixel(q));
+// A pixel's colour into the target, added to the frame's earlier light groups': inside the
+// image.
+void trace_store(ivec2 pixel, vec3 colour) {
     vec4 before = trace_first_group() ? vec4(0.0) : imageLoad(colour_before, pixel);
     imageStore(colour_target, pixel, vec4(before.xyz + colour, 1.0));
 }
@@ -81,7 +80,7 @@ void trace_store(uint q, vec3 colour) {
 // Stored now or kept (trace.glsl's TRACE_STORE_PER_ITEM).
 void trace_item_end(uint k, vec3 colour) {
     if (TRACE_STORE_PER_ITEM) {
-        trace_store(k, colour);
+        trace_store(ivec2(trace_item_pixel(k)), colour);
     } else {
         trace_keep(k, colour);
     }
@@ -96,8 +95,9 @@ void main() {
         trace_count_begin();
         trace_items();
         [[unroll]] for (uint q = 0u; q < TRACE_KEPT_ITEMS; ++q) {
-            if (all(lessThan(ivec2(trace_item_pixel(q)), size))) {
-                trace_store(q, trace_kept[q]);
+            ivec2 pixel = ivec2(trace_item_pixel(q));
+            if (all(lessThan(pixel, size))) {
+                trace_store(pixel, trace_kept[q]);
             }
         }
         trace_count_end();
