@@ -616,17 +616,34 @@ void trace_group_begin() {
                    gl_LocalInvocationIndex);
 }
 
-// Takes the subgroup's next unit from the counter: true with the work set, false where none is
-// left. Unit u is subgroup u % n of workgroup u / n of the dispatch's grid (trace_grid: columns |
-// rows << 16), n = TRACE_GROUP_SIZE / gl_SubgroupSize, its lanes the consecutive local indices
-// from (u % n) * gl_SubgroupSize. One atomic per unit, by one lane: llvmpipe runs an atomic as a
-// loop over the lanes.
+// The units a subgroup takes from the counter at once. Each take is an atomic on one cache line
+// that both of lavapipe's threads write, so the line moves between the cores at nearly every
+// take: one unit at a time, the atomic's `lock xadd` held 2.1% of the samples of Whitted's
+// kernel (perf), four at a time 0.3%, and Whitted's trace pass was faster in seven of eight
+// alternating runs (their medians 10.3-15.9 ms against 11.9-16.7). Four of the bunny's units are about
+// 50 us of one thread's work, so the thread that finishes first waits at most that much longer.
+const uint TRACE_UNITS_PER_TAKE = 4u;
+// The subgroup's units taken and not yet begun: the next one's index and how many are left.
+uint trace_next_unit = 0u;
+uint trace_units_left = 0u;
+
+// Takes the subgroup's next unit, from the counter where its last take is used up: true with the
+// work set, false where none is left. Unit u is subgroup u % n of workgroup u / n of the
+// dispatch's grid (trace_grid: columns | rows << 16), n = TRACE_GROUP_SIZE / gl_SubgroupSize,
+// its lanes the consecutive local indices from (u % n) * gl_SubgroupSize. One atomic per take, by
+// one lane: llvmpipe runs an atomic as a loop over the lanes.
 bool trace_take_unit() {
-    uint taken = 0u;
-    if (subgroupElect()) {
-        taken = atomicAdd(trace_units_taken[trace_work_slot], 1u);
+    if (trace_units_left == 0u) {
+        uint taken = 0u;
+        if (subgroupElect()) {
+            taken = atomicAdd(trace_units_taken[trace_work_slot], TRACE_UNITS_PER_TAKE);
+        }
+        trace_next_unit = subgroupBroadcastFirst(taken);
+        trace_units_left = TRACE_UNITS_PER_TAKE;
     }
-    uint unit = subgroupBroadcastFirst(taken);
+    uint unit = trace_next_unit;
+    trace_next_unit += 1u;
+    trace_units_left -= 1u;
     uint columns = trace_grid & 0xffffu;
     uint rows = trace_grid >> 16u;
     uint per_group = TRACE_GROUP_SIZE / gl_SubgroupSize;
