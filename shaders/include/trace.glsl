@@ -623,9 +623,11 @@ void trace_group_begin() {
 // alternating runs (their medians 10.3-15.9 ms against 11.9-16.7). Four of the bunny's units are about
 // 50 us of one thread's work, so the thread that finishes first waits at most that much longer.
 const uint TRACE_UNITS_PER_TAKE = 4u;
-// The subgroup's units taken and not yet begun: the next one's index and how many are left.
+// The subgroup's next unit. Every take adds TRACE_UNITS_PER_TAKE to the counter, so a take starts
+// at a multiple of it, and the next unit is one of a take's where it is not: one word of state
+// across the kernel's loop rather than two (the unit and the units left: the bunny's JIT code
+// 1,995.9 M instructions with two, 1,990.9 M with one; Whitted's 651.9 M and 657.9 M).
 uint trace_next_unit = 0u;
-uint trace_units_left = 0u;
 
 // Takes the subgroup's next unit, from the counter where its last take is used up: true with the
 // work set, false where none is left. Unit u is subgroup u % n of workgroup u / n of the
@@ -633,17 +635,15 @@ uint trace_units_left = 0u;
 // its lanes the consecutive local indices from (u % n) * gl_SubgroupSize. One atomic per take, by
 // one lane: llvmpipe runs an atomic as a loop over the lanes.
 bool trace_take_unit() {
-    if (trace_units_left == 0u) {
+    if (trace_next_unit % TRACE_UNITS_PER_TAKE == 0u) {
         uint taken = 0u;
         if (subgroupElect()) {
             taken = atomicAdd(trace_units_taken[trace_work_slot], TRACE_UNITS_PER_TAKE);
         }
         trace_next_unit = subgroupBroadcastFirst(taken);
-        trace_units_left = TRACE_UNITS_PER_TAKE;
     }
     uint unit = trace_next_unit;
     trace_next_unit += 1u;
-    trace_units_left -= 1u;
     uint columns = trace_grid & 0xffffu;
     uint rows = trace_grid >> 16u;
     uint per_group = TRACE_GROUP_SIZE / gl_SubgroupSize;
