@@ -619,9 +619,10 @@ void trace_group_begin() {
 // The units a subgroup takes from the counter at once. Each take is an atomic on one cache line
 // that both of lavapipe's threads write, so the line moves between the cores at nearly every
 // take: one unit at a time, the atomic's `lock xadd` held 2.1% of the samples of Whitted's
-// kernel (perf), four at a time 0.3%, and Whitted's trace pass was faster in seven of eight
-// alternating runs (their medians 10.3-15.9 ms against 11.9-16.7). Four of the bunny's units are about
-// 50 us of one thread's work, so the thread that finishes first waits at most that much longer.
+// kernel (perf) and 1.3% of the bunny's, four at a time 0.3% and 0.4%, and Whitted's trace pass
+// was faster in seven of eight alternating runs (their medians 10.3-15.9 ms against 11.9-16.7).
+// Four of the bunny's units are about 50 us of one thread's work, so the thread that finishes
+// first waits at most that much longer.
 const uint TRACE_UNITS_PER_TAKE = 4u;
 // The subgroup's next unit. Every take adds TRACE_UNITS_PER_TAKE to the counter, so a take starts
 // at a multiple of it, and the next unit is one of a take's where it is not: one word of state
